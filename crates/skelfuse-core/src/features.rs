@@ -1,0 +1,62 @@
+//! The network's input and output layout, `views_normalized_xyzc_v1`.
+//!
+//! **Input** (n = K·J·4 values, f32), camera-major then joint-major: for camera k (rig order) and
+//! joint j, the four values `[x, y, z, c]` at offset `4·(k·J + j)`, where
+//! - `x, y, z` (mm) is joint j of camera k's skeleton after the transform into the world and the
+//!   kinematic-tree normalisation with the model's reference bone lengths (paper Eq. 2–3): world
+//!   orientation, root at the origin;
+//! - `c` is the joint's confidence level as a number (0 NONE, 1 LOW, 2 MEDIUM, 3 HIGH);
+//! - a joint that is NONE, or whose normalised position is not finite (a NONE joint above it in the
+//!   tree), is written as `[0, 0, 0, 0]`.
+//!
+//! **Output** (m = J·3 values): the fused skeleton in the same normalised space, `[x, y, z]` of joint
+//! j at offset `3·j` (mm, root at the origin). It is then rebuilt with the user's bone lengths at the
+//! fused root position.
+//!
+//! The model file stores `input_mean`/`input_std` and `output_mean`/`output_std`: the network sees
+//! `(input − input_mean) / input_std` and its raw output `o` means `o · output_std + output_mean`.
+//! The loader folds both into the first and last layers, so they cost nothing per frame.
+
+/// Name of this layout in the model file's metadata.
+pub const LAYOUT: &str = "views_normalized_xyzc_v1";
+
+/// Values per (camera, joint) in the input.
+pub const VALUES_PER_JOINT: usize = 4;
+
+/// Input width for K cameras and J joints.
+pub fn input_width(cameras: usize, joints: usize) -> usize {
+    cameras * joints * VALUES_PER_JOINT
+}
+
+/// Output width for J joints.
+pub fn output_width(joints: usize) -> usize {
+    joints * 3
+}
+
+/// Write the input of one frame: `normalized` `[K*J*3]` (per-view normalised skeletons), `confidence`
+/// `[K*J]` → `out` `[K*J*4]`.
+pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
+    for ((o, p), &c) in out.chunks_exact_mut(VALUES_PER_JOINT).zip(normalized.chunks_exact(3)).zip(confidence) {
+        if c > 0 && p.iter().all(|v| v.is_finite()) {
+            o[..3].copy_from_slice(p);
+            o[3] = f32::from(c);
+        } else {
+            o.fill(0.0);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_zeroes_none_and_nan() {
+        let p = [1.0, 2.0, 3.0, f32::NAN, 0.0, 0.0, 4.0, 5.0, 6.0];
+        let mut out = [9.0; 12];
+        write_input(&p, &[2, 1, 0], &mut out);
+        assert_eq!(out, [1.0, 2.0, 3.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(input_width(3, 32), 384);
+        assert_eq!(output_width(32), 96);
+    }
+}

@@ -1,0 +1,497 @@
+//! The per-frame pipeline (DESIGN §4): transform → normalise → fuse → denormalise.
+//!
+//! A [`Fuser`] holds the rig (camera ids and `world_from_camera`), the topology, the method and the
+//! running estimate of the user's bone lengths. For each frame of K views it
+//! 1. checks the input (shapes, levels ≤ 3, finite positions wherever the level is above NONE),
+//! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
+//! 3. maps every view into the world (`p_world = R_k p_camera + t_k`),
+//! 4. normalises every view on the kinematic tree with the reference bone lengths (Eq. 2–3),
+//! 5. fuses the normalised views (a hand-made fuser, or the BP network on the
+//!    [`crate::features`] layout),
+//! 6. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
+//!    fused in the world by the hand-made fuser; the `confidence` one for the network).
+
+use thiserror::Error;
+
+use crate::features;
+use crate::fusion::{ConfidenceWeights, HandFuser};
+use crate::model::{FusionModel, ModelError};
+use crate::normalize::{denormalize_into, normalize_into, BoneLengthConfig, BoneLengthEstimator};
+use crate::topology::Topology;
+use crate::transform::{RigidTransform, RigidTransformF32};
+
+/// Highest valid confidence level (K4ABT HIGH).
+pub const MAX_LEVEL: u8 = 3;
+
+/// Errors of the per-frame pipeline.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum FuseError {
+    /// An input of the wrong size.
+    #[error("{what}: expected {expected}, got {got}")]
+    Shape {
+        /// Which input.
+        what: String,
+        /// Expected shape.
+        expected: String,
+        /// Actual shape.
+        got: String,
+    },
+    /// A value that is not allowed.
+    #[error("{0}")]
+    Value(String),
+    /// The model does not fit.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// How the views are fused.
+#[derive(Debug, Clone)]
+pub enum Method {
+    /// A hand-made fuser.
+    Hand(HandFuser),
+    /// The BP network.
+    Mlp(Box<FusionModel>),
+}
+
+impl Method {
+    /// Short name: `mean`, `confidence`, `robust` or `mlp`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Hand(HandFuser::Mean) => "mean",
+            Method::Hand(HandFuser::Confidence(_)) => "confidence",
+            Method::Hand(HandFuser::Robust(_)) => "robust",
+            Method::Mlp(_) => "mlp",
+        }
+    }
+}
+
+/// One fused skeleton.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedFrame {
+    /// `[J*3]` world mm; NaN where no camera saw the joint (or a joint above it in the tree).
+    pub positions: Vec<f32>,
+    /// `[J]`: the highest level among the views that carried the joint (0 where none did).
+    pub confidence: Vec<f32>,
+    /// `[J*3]` mm: the fused skeleton in the normalised space (reference bone lengths, root at 0).
+    pub normalized: Vec<f32>,
+}
+
+impl FusedFrame {
+    /// An empty frame for `joints` joints.
+    pub fn new(joints: usize) -> Self {
+        Self { positions: vec![0.0; joints * 3], confidence: vec![0.0; joints], normalized: vec![0.0; joints * 3] }
+    }
+}
+
+/// The per-frame fusion pipeline for one rig; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Fuser {
+    topology: Topology,
+    camera_ids: Vec<u32>,
+    world_from_camera: Vec<RigidTransformF32>,
+    method: Method,
+    reference_mm: Vec<f32>,
+    bones: BoneLengthEstimator,
+    bone_config: BoneLengthConfig,
+    root_fuser: HandFuser,
+    world: Vec<f32>,
+    normalized: Vec<f32>,
+    input: Vec<f32>,
+    mlp_scratch: [Vec<f32>; 2],
+}
+
+impl Fuser {
+    /// A fuser for a rig of `camera_ids.len()` cameras. A network method must fit the topology and
+    /// the camera ids (in order).
+    pub fn new(
+        topology: Topology,
+        camera_ids: Vec<u32>,
+        world_from_camera: &[RigidTransform],
+        method: Method,
+        bone_config: BoneLengthConfig,
+    ) -> Result<Self, FuseError> {
+        if camera_ids.is_empty() || camera_ids.len() != world_from_camera.len() {
+            return Err(FuseError::Shape {
+                what: "rig".into(),
+                expected: "at least one camera, one transform per camera id".into(),
+                got: format!("{} ids and {} transforms", camera_ids.len(), world_from_camera.len()),
+            });
+        }
+        let (reference_mm, root_fuser) = match &method {
+            Method::Mlp(model) => {
+                model.check_fits(&topology, &camera_ids)?;
+                (model.parts().reference_bone_lengths_mm.clone(), HandFuser::Confidence(ConfidenceWeights::default()))
+            }
+            Method::Hand(h) => (topology.reference_bone_lengths_mm().to_vec(), *h),
+        };
+        let (k, j) = (camera_ids.len(), topology.num_joints());
+        Ok(Self {
+            bones: BoneLengthEstimator::new(&reference_mm, bone_config),
+            bone_config,
+            world: vec![0.0; k * j * 3],
+            normalized: vec![0.0; k * j * 3],
+            input: vec![0.0; features::input_width(k, j)],
+            mlp_scratch: [Vec::new(), Vec::new()],
+            world_from_camera: world_from_camera.iter().map(RigidTransform::to_f32).collect(),
+            topology,
+            camera_ids,
+            method,
+            reference_mm,
+            root_fuser,
+        })
+    }
+
+    /// The topology.
+    pub fn topology(&self) -> &Topology {
+        &self.topology
+    }
+    /// Camera ids, rig order.
+    pub fn camera_ids(&self) -> &[u32] {
+        &self.camera_ids
+    }
+    /// The method.
+    pub fn method(&self) -> &Method {
+        &self.method
+    }
+    /// The current estimate of the user's bone lengths, `[J]` mm.
+    pub fn bone_lengths_mm(&self) -> &[f32] {
+        self.bones.lengths_mm()
+    }
+    /// Bone lengths of the normalised space, `[J]` mm (the model's, or the topology's reference).
+    pub fn reference_bone_lengths_mm(&self) -> &[f32] {
+        &self.reference_mm
+    }
+    /// Forget the user's bone lengths (a new person steps in).
+    pub fn reset(&mut self) {
+        self.bones = BoneLengthEstimator::new(&self.reference_mm, self.bone_config);
+    }
+
+    /// Fuse one frame: `positions` `[K*J*3]` camera-frame mm, `confidence` `[K*J]`.
+    pub fn fuse(&mut self, positions: &[f32], confidence: &[u8], out: &mut FusedFrame) -> Result<(), FuseError> {
+        self.check(1, positions, confidence)?;
+        self.prepare(positions, confidence);
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        match &self.method {
+            Method::Hand(h) => h.fuse(k, j, &self.normalized, confidence, &mut out.normalized, &mut out.confidence),
+            Method::Mlp(model) => {
+                features::write_input(&self.normalized, confidence, &mut self.input);
+                model.network().forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
+                max_levels(k, j, &self.normalized, confidence, &mut out.confidence);
+            }
+        }
+        self.finish(confidence, &out.normalized, &mut out.positions, &mut out.confidence);
+        Ok(())
+    }
+
+    /// Fuse T frames: `positions` `[T*K*J*3]`, `confidence` `[T*K*J]` → `out_positions` `[T*J*3]`,
+    /// `out_confidence` `[T*J]`, `out_normalized` `[T*J*3]`. Frames are taken in order (the bone-length
+    /// estimate follows them); the network runs once over the whole batch.
+    pub fn fuse_batch(
+        &mut self,
+        frames: usize,
+        positions: &[f32],
+        confidence: &[u8],
+        out_positions: &mut [f32],
+        out_confidence: &mut [f32],
+        out_normalized: &mut [f32],
+    ) -> Result<(), FuseError> {
+        self.check(frames, positions, confidence)?;
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        let (kj3, kj, j3) = (k * j * 3, k * j, j * 3);
+        if let Method::Hand(h) = self.method {
+            for t in 0..frames {
+                let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
+                self.prepare(p, c);
+                let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
+                h.fuse(k, j, &self.normalized, c, on, oc);
+                self.finish(c, on, &mut out_positions[t * j3..(t + 1) * j3], oc);
+            }
+            return Ok(());
+        }
+        let n = features::input_width(k, j);
+        let mut inputs = vec![0.0f32; frames * n];
+        let mut roots = vec![0.0f32; frames * 3];
+        let mut lengths = vec![0.0f32; frames * j];
+        for t in 0..frames {
+            let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
+            self.prepare(p, c);
+            features::write_input(&self.normalized, c, &mut inputs[t * n..(t + 1) * n]);
+            max_levels(k, j, &self.normalized, c, &mut out_confidence[t * j..(t + 1) * j]);
+            let (root, _) = self.root_fuser.fuse_joint(k, j, self.topology.root(), &self.world, c);
+            roots[t * 3..t * 3 + 3].copy_from_slice(&root);
+            lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
+        }
+        if let Method::Mlp(model) = &self.method {
+            model.network().forward_batch(&inputs, frames, out_normalized, &mut self.mlp_scratch);
+        }
+        for t in 0..frames {
+            let root = [roots[3 * t], roots[3 * t + 1], roots[3 * t + 2]];
+            let on = &out_normalized[t * j3..(t + 1) * j3];
+            denormalize_into(&self.topology, on, &lengths[t * j..(t + 1) * j], root, &mut out_positions[t * j3..(t + 1) * j3]);
+            mark_unseen(&mut out_positions[t * j3..(t + 1) * j3], &out_confidence[t * j..(t + 1) * j]);
+        }
+        Ok(())
+    }
+
+    /// The network's input for T frames (`[T*n]`, the [`crate::features`] layout), computed by the same
+    /// code as live fusion; the bone-length estimate is not touched.
+    pub fn features(&mut self, frames: usize, positions: &[f32], confidence: &[u8], out: &mut [f32]) -> Result<(), FuseError> {
+        self.check(frames, positions, confidence)?;
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        let n = features::input_width(k, j);
+        if out.len() != frames * n {
+            return Err(FuseError::Shape { what: "features".into(), expected: format!("{} values", frames * n), got: out.len().to_string() });
+        }
+        for t in 0..frames {
+            let c = &confidence[t * k * j..(t + 1) * k * j];
+            self.world_views(&positions[t * k * j * 3..(t + 1) * k * j * 3]);
+            self.normalize_views();
+            features::write_input(&self.normalized, c, &mut out[t * n..(t + 1) * n]);
+        }
+        Ok(())
+    }
+
+    fn check(&self, frames: usize, positions: &[f32], confidence: &[u8]) -> Result<(), FuseError> {
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        if positions.len() != frames * k * j * 3 || confidence.len() != frames * k * j {
+            return Err(FuseError::Shape {
+                what: "positions/confidence".into(),
+                expected: format!("{frames} frame(s) x {k} cameras x {j} joints ({} and {} values)", frames * k * j * 3, frames * k * j),
+                got: format!("{} and {} values", positions.len(), confidence.len()),
+            });
+        }
+        for (i, (&c, p)) in confidence.iter().zip(positions.chunks_exact(3)).enumerate() {
+            if c > MAX_LEVEL {
+                return Err(FuseError::Value(format!("confidence {}: level {c} is above HIGH (3)", self.locate(i))));
+            }
+            if c > 0 && !p.iter().all(|v| v.is_finite()) {
+                return Err(FuseError::Value(format!(
+                    "positions {}: {p:?} is not finite but its confidence is {c} (only NONE joints may be NaN)",
+                    self.locate(i)
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn locate(&self, flat: usize) -> String {
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        let (t, rest) = (flat / (k * j), flat % (k * j));
+        let (cam, joint) = (rest / j, rest % j);
+        format!("frame {t}, camera {} (index {cam}), joint {} ({})", self.camera_ids[cam], joint, self.topology.names()[joint])
+    }
+
+    fn world_views(&mut self, positions: &[f32]) {
+        let kj3 = self.topology.num_joints() * 3;
+        for (k, tf) in self.world_from_camera.iter().enumerate() {
+            tf.apply_slice(&positions[k * kj3..(k + 1) * kj3], &mut self.world[k * kj3..(k + 1) * kj3]);
+        }
+    }
+
+    fn normalize_views(&mut self) {
+        let kj3 = self.topology.num_joints() * 3;
+        for k in 0..self.camera_ids.len() {
+            let view = &self.world[k * kj3..(k + 1) * kj3];
+            normalize_into(&self.topology, view, &self.reference_mm, &mut self.normalized[k * kj3..(k + 1) * kj3]);
+        }
+    }
+
+    /// Steps 2–4 for one frame (already checked).
+    fn prepare(&mut self, positions: &[f32], confidence: &[u8]) {
+        self.bones.observe(&self.topology, positions, confidence);
+        self.world_views(positions);
+        self.normalize_views();
+    }
+
+    /// Step 6: rebuild at the fused root with the user's bone lengths.
+    fn finish(&self, confidence: &[u8], normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
+        let j = self.topology.num_joints();
+        let (root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, self.topology.root(), &self.world, confidence);
+        denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
+        mark_unseen(out_positions, out_confidence);
+    }
+}
+
+/// Joints no view carried get NaN (the network would otherwise invent them from nothing).
+fn mark_unseen(positions: &mut [f32], confidence: &[f32]) {
+    for (p, &c) in positions.chunks_exact_mut(3).zip(confidence) {
+        if c <= 0.0 {
+            p.fill(f32::NAN);
+        }
+    }
+}
+
+/// Per joint, the highest level among the views where it is valid (level > NONE, finite).
+fn max_levels(k: usize, j: usize, normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
+    for (joint, o) in out.iter_mut().enumerate().take(j) {
+        let mut level = 0u8;
+        for v in 0..k {
+            let idx = v * j + joint;
+            let p = &normalized[3 * idx..3 * idx + 3];
+            if confidence[idx] > 0 && p.iter().all(|x| x.is_finite()) {
+                level = level.max(confidence[idx]);
+            }
+        }
+        *o = f32::from(level);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fusion::RobustConfig;
+    use crate::model::ModelParts;
+    use crate::mlp::Dense;
+    use nalgebra::{Rotation3, Vector3};
+
+    fn rig() -> Vec<RigidTransform> {
+        (0..3)
+            .map(|i| {
+                let a = i as f64 * 2.0 * std::f64::consts::PI / 3.0;
+                RigidTransform {
+                    rotation: *Rotation3::from_axis_angle(&Vector3::y_axis(), a).matrix(),
+                    translation_mm: Vector3::new(2000.0 * a.sin(), 0.0, 2000.0 * (1.0 - a.cos())),
+                }
+            })
+            .collect()
+    }
+
+    /// A skeleton in the world: joints spread out along the tree so no bone is degenerate.
+    fn skeleton(t: &Topology) -> Vec<f32> {
+        let mut p = vec![0.0f32; t.num_joints() * 3];
+        for &(a, b) in t.bones() {
+            let dir = [((b * 7) % 5) as f32 - 2.0, -1.0 - (b % 3) as f32, ((b * 3) % 4) as f32 - 1.5];
+            for i in 0..3 {
+                p[3 * b + i] = p[3 * a + i] + 40.0 * dir[i];
+            }
+        }
+        for v in p.chunks_exact_mut(3) {
+            v[2] += 2500.0;
+        }
+        p
+    }
+
+    fn views_of(world: &[f32], rig: &[RigidTransform]) -> Vec<f32> {
+        rig.iter()
+            .flat_map(|tf| {
+                let mut v = world.to_vec();
+                tf.inverse().apply_in_place(&mut v);
+                v
+            })
+            .collect()
+    }
+
+    fn methods() -> Vec<Method> {
+        vec![
+            Method::Hand(HandFuser::Mean),
+            Method::Hand(HandFuser::Confidence(ConfidenceWeights::default())),
+            Method::Hand(HandFuser::Robust(RobustConfig::default())),
+        ]
+    }
+
+    #[test]
+    fn consistent_views_reconstruct_the_skeleton_with_every_method() {
+        let t = Topology::k4abt_32();
+        let world = skeleton(&t);
+        let views = views_of(&world, &rig());
+        let conf = vec![2u8; 3 * 32];
+        for m in methods() {
+            let name = m.name();
+            let mut f = Fuser::new(t.clone(), vec![0, 1, 2], &rig(), m, BoneLengthConfig::default()).unwrap();
+            let mut out = FusedFrame::new(32);
+            f.fuse(&views, &conf, &mut out).unwrap();
+            for i in 0..96 {
+                assert!((out.positions[i] - world[i]).abs() < 0.05, "{name} {i}: {} vs {}", out.positions[i], world[i]);
+            }
+            assert!(out.confidence.iter().all(|&c| c == 2.0));
+            // Batch gives the same.
+            let mut bp = vec![0.0; 2 * 96];
+            let mut bc = vec![0.0; 64];
+            let mut bn = vec![0.0; 2 * 96];
+            let two: Vec<f32> = views.iter().chain(views.iter()).copied().collect();
+            let c2: Vec<u8> = conf.iter().chain(conf.iter()).copied().collect();
+            f.fuse_batch(2, &two, &c2, &mut bp, &mut bc, &mut bn).unwrap();
+            assert!((0..96).all(|i| (bp[96 + i] - world[i]).abs() < 0.05));
+        }
+    }
+
+    /// A network that copies camera 0's normalised joints: checks the MLP path end to end.
+    fn copy_camera0_model(t: &Topology) -> FusionModel {
+        let j = t.num_joints();
+        let n = features::input_width(3, j);
+        let m = j * 3;
+        let mut w = vec![0.0f32; m * n];
+        for joint in 0..j {
+            for a in 0..3 {
+                w[(3 * joint + a) * n + 4 * joint + a] = 1.0;
+            }
+        }
+        FusionModel::from_parts(ModelParts {
+            layers: vec![Dense { weight: w, bias: vec![0.0; m], inputs: n, outputs: m }],
+            input_mean: vec![0.0; n],
+            input_std: vec![1.0; n],
+            output_mean: vec![0.0; m],
+            output_std: vec![1.0; m],
+            reference_bone_lengths_mm: t.reference_bone_lengths_mm().to_vec(),
+            topology: t.name().into(),
+            joints: j,
+            camera_ids: vec![0, 1, 2],
+            training: "{}".into(),
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn mlp_path_single_and_batch() {
+        let t = Topology::k4abt_32();
+        let world = skeleton(&t);
+        let views = views_of(&world, &rig());
+        let conf = vec![2u8; 96];
+        let model = copy_camera0_model(&t);
+        let mut f = Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
+        let mut out = FusedFrame::new(32);
+        f.fuse(&views, &conf, &mut out).unwrap();
+        assert!((0..96).all(|i| (out.positions[i] - world[i]).abs() < 0.1));
+        let (mut bp, mut bc, mut bn) = (vec![0.0; 96], vec![0.0; 32], vec![0.0; 96]);
+        f.fuse_batch(1, &views, &conf, &mut bp, &mut bc, &mut bn).unwrap();
+        assert!((0..96).all(|i| (bp[i] - out.positions[i]).abs() < 1e-3));
+        // A model for another rig is refused.
+        let e = Fuser::new(t, vec![0, 1, 5], &rig(), Method::Mlp(Box::new(model)), BoneLengthConfig::default()).unwrap_err();
+        assert!(e.to_string().contains("[0, 1, 2]"), "{e}");
+    }
+
+    #[test]
+    fn bad_input_is_refused_with_where() {
+        let t = Topology::k4abt_32();
+        let mut f = Fuser::new(t.clone(), vec![0, 1, 2], &rig(), methods().remove(0), BoneLengthConfig::default()).unwrap();
+        let views = views_of(&skeleton(&t), &rig());
+        let mut out = FusedFrame::new(32);
+        let e = f.fuse(&views[..95], &[2; 96], &mut out).unwrap_err();
+        assert!(matches!(e, FuseError::Shape { .. }));
+        let mut bad = views.clone();
+        bad[3 * 40] = f32::NAN; // camera 1, joint 8
+        let e = f.fuse(&bad, &[2; 96], &mut out).unwrap_err().to_string();
+        assert!(e.contains("camera 1") && e.contains("HAND_LEFT"), "{e}");
+        let mut conf = vec![2u8; 96];
+        conf[40] = 0; // NaN with NONE is allowed
+        f.fuse(&bad, &conf, &mut out).unwrap();
+        conf[5] = 4;
+        assert!(f.fuse(&views, &conf, &mut out).unwrap_err().to_string().contains("above HIGH"));
+    }
+
+    #[test]
+    fn joint_seen_by_nobody_is_nan() {
+        let t = Topology::k4abt_32();
+        let world = skeleton(&t);
+        let views = views_of(&world, &rig());
+        let mut conf = vec![2u8; 96];
+        for k in 0..3 {
+            conf[k * 32 + 9] = 0; // HANDTIP_LEFT, nobody
+        }
+        let mut f = Fuser::new(t, vec![0, 1, 2], &rig(), methods().remove(1), BoneLengthConfig::default()).unwrap();
+        let mut out = FusedFrame::new(32);
+        f.fuse(&views, &conf, &mut out).unwrap();
+        assert!(out.positions[27].is_nan() && out.confidence[9] == 0.0);
+        assert!(out.positions[24].is_finite());
+    }
+}

@@ -1,0 +1,263 @@
+//! The hand-made fusers (DESIGN §4 step 4): `mean`, `confidence` and `robust`.
+//!
+//! Each maps K views of J joints (`[K*J*3]` points in one common frame, `[K*J]` confidence levels)
+//! to one skeleton (`[J*3]`) and a per-joint fused confidence (`[J]`). A view's joint takes part only
+//! when its level is above NONE and its point is finite. The fused confidence is the highest level
+//! among the views that carried the joint (for `robust`, among the views it kept as inliers), 0 with
+//! NaN coordinates where no view saw the joint at all.
+
+/// Number of K4ABT confidence levels (NONE, LOW, MEDIUM, HIGH).
+pub const LEVELS: usize = 4;
+
+/// Per-level weights of the `confidence` and `robust` fusers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConfidenceWeights {
+    /// Weight of NONE, LOW, MEDIUM, HIGH. NONE is always treated as 0, whatever is set here.
+    /// Default 0, 0.25, 0.6, 1: the weights of the best open-source peer (PEERS.md §2.2), so our
+    /// `confidence` baseline is theirs.
+    pub per_level: [f32; LEVELS],
+}
+
+impl Default for ConfidenceWeights {
+    fn default() -> Self {
+        Self { per_level: [0.0, 0.25, 0.6, 1.0] }
+    }
+}
+
+impl ConfidenceWeights {
+    #[inline]
+    fn of(&self, level: u8) -> f32 {
+        if level == 0 {
+            0.0
+        } else {
+            self.per_level[usize::from(level.min(3))]
+        }
+    }
+}
+
+/// Settings of the `robust` fuser.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustConfig {
+    /// Base weights per confidence level.
+    pub weights: ConfidenceWeights,
+    /// Views further than this (mm) from the per-joint consensus are down-weighted by
+    /// `(inlier_distance_mm / d)²`. 100 mm: twice the p90 disagreement of two MEDIUM views on the
+    /// real dual recording (≈ 50 mm), so true observations stay inliers and swapped or predicted
+    /// (LOW) joints, typically further off, lose most of their weight.
+    pub inlier_distance_mm: f32,
+    /// Weiszfeld iterations of the weighted geometric median used as the consensus. 4 converges to
+    /// well under a millimetre for K ≤ 8 views.
+    pub iterations: usize,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self { weights: ConfidenceWeights::default(), inlier_distance_mm: 100.0, iterations: 4 }
+    }
+}
+
+/// Distances below this (mm) are clamped in the Weiszfeld step to avoid dividing by zero.
+const WEISZFELD_EPS_MM: f32 = 1e-3;
+
+/// A hand-made fuser.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HandFuser {
+    /// Plain average of the valid views (what the paper trains towards).
+    Mean,
+    /// Average weighted by confidence level.
+    Confidence(ConfidenceWeights),
+    /// Per-joint consensus (weighted geometric median), far views down-weighted.
+    Robust(RobustConfig),
+}
+
+#[inline]
+fn point(points: &[f32], idx: usize) -> [f32; 3] {
+    [points[3 * idx], points[3 * idx + 1], points[3 * idx + 2]]
+}
+
+#[inline]
+fn is_finite3(p: [f32; 3]) -> bool {
+    p[0].is_finite() && p[1].is_finite() && p[2].is_finite()
+}
+
+#[inline]
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+impl HandFuser {
+    /// Base weight of a view's joint at `level`, before any consensus (0 for NONE).
+    #[inline]
+    pub fn base_weight(&self, level: u8) -> f32 {
+        match self {
+            HandFuser::Mean => f32::from(u8::from(level > 0)),
+            HandFuser::Confidence(w) => w.of(level),
+            HandFuser::Robust(r) => r.weights.of(level),
+        }
+    }
+
+    /// Fuse every joint: `points` `[K*J*3]`, `confidence` `[K*J]` → `out_points` `[J*3]`, `out_confidence` `[J]`.
+    pub fn fuse(&self, k: usize, j: usize, points: &[f32], confidence: &[u8], out_points: &mut [f32], out_confidence: &mut [f32]) {
+        for joint in 0..j {
+            let (p, c) = self.fuse_joint(k, j, joint, points, confidence);
+            out_points[3 * joint..3 * joint + 3].copy_from_slice(&p);
+            out_confidence[joint] = c;
+        }
+    }
+
+    /// Fuse one joint of K views laid out as in [`HandFuser::fuse`]; returns (point, fused confidence).
+    pub fn fuse_joint(&self, k: usize, j: usize, joint: usize, points: &[f32], confidence: &[u8]) -> ([f32; 3], f32) {
+        let view = |v: usize| -> Option<([f32; 3], u8, f32)> {
+            let idx = v * j + joint;
+            let level = confidence[idx];
+            let p = point(points, idx);
+            let w = self.base_weight(level);
+            (w > 0.0 && is_finite3(p)).then_some((p, level, w))
+        };
+        let Some((mean, any_level)) = weighted_mean(k, &view, |_, w| w) else {
+            return ([f32::NAN; 3], 0.0);
+        };
+        match self {
+            HandFuser::Mean | HandFuser::Confidence(_) => (mean, f32::from(any_level)),
+            HandFuser::Robust(cfg) => robust_joint(k, &view, mean, cfg),
+        }
+    }
+}
+
+/// Σ wᵢ·pᵢ / Σ wᵢ over the valid views, with `reweight(point, base_weight)` giving wᵢ; also the highest
+/// level among views with wᵢ > 0. `None` when no view has weight.
+#[inline]
+fn weighted_mean(
+    k: usize,
+    view: &impl Fn(usize) -> Option<([f32; 3], u8, f32)>,
+    reweight: impl Fn([f32; 3], f32) -> f32,
+) -> Option<([f32; 3], u8)> {
+    let mut acc = [0.0f32; 3];
+    let mut total = 0.0f32;
+    let mut level = 0u8;
+    for v in 0..k {
+        if let Some((p, l, w0)) = view(v) {
+            let w = reweight(p, w0);
+            if w > 0.0 {
+                for a in 0..3 {
+                    acc[a] += w * p[a];
+                }
+                total += w;
+                level = level.max(l);
+            }
+        }
+    }
+    (total > 0.0).then(|| ([acc[0] / total, acc[1] / total, acc[2] / total], level))
+}
+
+fn robust_joint(
+    k: usize,
+    view: &impl Fn(usize) -> Option<([f32; 3], u8, f32)>,
+    start: [f32; 3],
+    cfg: &RobustConfig,
+) -> ([f32; 3], f32) {
+    // Weighted geometric median by Weiszfeld iterations: the consensus a minority of views cannot drag.
+    let mut consensus = start;
+    for _ in 0..cfg.iterations {
+        match weighted_mean(k, view, |p, w| w / distance(p, consensus).max(WEISZFELD_EPS_MM)) {
+            Some((next, _)) => consensus = next,
+            None => break,
+        }
+    }
+    let tau = cfg.inlier_distance_mm;
+    let down_weight = |p: [f32; 3], w: f32| {
+        let d = distance(p, consensus);
+        if d <= tau { w } else { w * (tau / d) * (tau / d) }
+    };
+    let fused = weighted_mean(k, view, down_weight).map_or(consensus, |(p, _)| p);
+    let inlier_level = (0..k)
+        .filter_map(view)
+        .filter(|(p, _, _)| distance(*p, consensus) <= tau)
+        .map(|(_, l, _)| l)
+        .max();
+    let level = inlier_level.or_else(|| (0..k).filter_map(view).map(|(_, l, _)| l).max()).unwrap_or(0);
+    (fused, f32::from(level))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const ALL: [HandFuser; 3] = [
+        HandFuser::Mean,
+        HandFuser::Confidence(ConfidenceWeights { per_level: [0.0, 0.25, 0.6, 1.0] }),
+        HandFuser::Robust(RobustConfig {
+            weights: ConfidenceWeights { per_level: [0.0, 0.25, 0.6, 1.0] },
+            inlier_distance_mm: 100.0,
+            iterations: 4,
+        }),
+    ];
+
+    proptest! {
+        #[test]
+        fn identical_views_give_the_view(p in prop::collection::vec(-2000.0f32..2000.0, 3 * 5),
+                                         c in prop::collection::vec(1u8..=2, 5), k in 1usize..5) {
+            let points: Vec<f32> = (0..k).flat_map(|_| p.iter().copied()).collect();
+            let conf: Vec<u8> = (0..k).flat_map(|_| c.iter().copied()).collect();
+            for f in ALL {
+                let mut out = vec![0.0; 15];
+                let mut oc = vec![0.0; 5];
+                f.fuse(k, 5, &points, &conf, &mut out, &mut oc);
+                for i in 0..15 { prop_assert!((out[i] - p[i]).abs() < 1e-2, "{f:?} {i}: {} vs {}", out[i], p[i]); }
+            }
+        }
+
+        #[test]
+        fn camera_order_does_not_matter(points in prop::collection::vec(-2000.0f32..2000.0, 4 * 6 * 3),
+                                        conf in prop::collection::vec(0u8..=2, 4 * 6),
+                                        perm in Just([2usize, 0, 3, 1])) {
+            let mut p2 = points.clone();
+            let mut c2 = conf.clone();
+            for (dst, &src) in perm.iter().enumerate() {
+                p2[dst * 18..(dst + 1) * 18].copy_from_slice(&points[src * 18..(src + 1) * 18]);
+                c2[dst * 6..(dst + 1) * 6].copy_from_slice(&conf[src * 6..(src + 1) * 6]);
+            }
+            for f in ALL {
+                let (mut a, mut b) = (vec![0.0; 18], vec![0.0; 18]);
+                let (mut ca, mut cb) = (vec![0.0; 6], vec![0.0; 6]);
+                f.fuse(4, 6, &points, &conf, &mut a, &mut ca);
+                f.fuse(4, 6, &p2, &c2, &mut b, &mut cb);
+                for i in 0..18 {
+                    prop_assert!(a[i].is_nan() == b[i].is_nan());
+                    if a[i].is_finite() { prop_assert!((a[i] - b[i]).abs() < 0.05, "{f:?}: {} vs {}", a[i], b[i]); }
+                }
+                prop_assert_eq!(ca, cb);
+            }
+        }
+    }
+
+    #[test]
+    fn none_never_contributes_and_all_none_is_nan() {
+        let points = [0.0, 0.0, 0.0, 1000.0, 1000.0, 1000.0];
+        for f in ALL {
+            let (p, c) = f.fuse_joint(2, 1, 0, &points, &[2, 0]);
+            assert_eq!((p, c), ([0.0; 3], 2.0), "{f:?}");
+            let (p, c) = f.fuse_joint(2, 1, 0, &points, &[0, 0]);
+            assert!(p[0].is_nan() && c == 0.0);
+        }
+    }
+
+    #[test]
+    fn confidence_weights_and_robust_rejection() {
+        // Two MEDIUM views agree, one LOW view is 400 mm off.
+        let points = [0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 400.0, 0.0, 0.0];
+        let conf = [2, 2, 1];
+        let (m, _) = HandFuser::Mean.fuse_joint(3, 1, 0, &points, &conf);
+        assert!((m[0] - 136.666).abs() < 0.01);
+        let (c, _) = ALL[1].fuse_joint(3, 1, 0, &points, &conf);
+        assert!((c[0] - (0.6 * 10.0 + 0.25 * 400.0) / 1.45).abs() < 0.01);
+        let (r, level) = ALL[2].fuse_joint(3, 1, 0, &points, &conf);
+        // The outlier keeps (100/390)² of its weight: the result stays near the two agreeing views.
+        assert!(r[0] < 15.0, "robust kept the outlier: {r:?}");
+        assert_eq!(level, 2.0);
+        // NaN with a level above NONE is skipped by the fuser (validation upstream refuses it).
+        let (p, _) = HandFuser::Mean.fuse_joint(2, 1, 0, &[f32::NAN, 0.0, 0.0, 5.0, 5.0, 5.0], &[2, 2]);
+        assert_eq!(p, [5.0; 3]);
+    }
+}

@@ -1,0 +1,305 @@
+//! The BP network's forward pass (paper Eq. 4–6): sigmoid hidden layers, a linear output layer, f32.
+//!
+//! One frame runs through a hand-written matrix–vector kernel (selected at run time: AVX2+FMA where
+//! the CPU has it, portable code otherwise); batches run through faer's matrix products. Both use the
+//! same vectorisable sigmoid, accurate to about 2e-7 relative, so they agree with a NumPy reference
+//! to well under 1e-5.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// One dense layer: `y = W x + b`, `W` row-major `[outputs, inputs]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    /// Row-major weights `[outputs * inputs]`.
+    pub weight: Vec<f32>,
+    /// Bias `[outputs]`.
+    pub bias: Vec<f32>,
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+}
+
+/// A multi-layer perceptron: every layer but the last is followed by the sigmoid (Eq. 5), the last is
+/// linear (Eq. 6).
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    layers: Vec<Dense>,
+    kernel: MatVecKernel,
+}
+
+type MatVecKernel = fn(&Dense, &[f32], &mut [f32]);
+
+impl PartialEq for Mlp {
+    fn eq(&self, other: &Self) -> bool {
+        self.layers == other.layers
+    }
+}
+
+impl Mlp {
+    /// Build from layers whose widths chain (`layers[i].outputs == layers[i+1].inputs`); the caller
+    /// (the model loader) has checked the shapes.
+    pub fn new(layers: Vec<Dense>) -> Self {
+        Self { layers, kernel: select_kernel() }
+    }
+
+    /// The layers, input first.
+    pub fn layers(&self) -> &[Dense] {
+        &self.layers
+    }
+
+    /// Input width n.
+    pub fn inputs(&self) -> usize {
+        self.layers.first().map_or(0, |l| l.inputs)
+    }
+
+    /// Output width m.
+    pub fn outputs(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.outputs)
+    }
+
+    /// Widest layer, the scratch size one frame needs.
+    pub fn widest(&self) -> usize {
+        self.layers.iter().map(|l| l.outputs.max(l.inputs)).max().unwrap_or(0)
+    }
+
+    /// Multiply–adds of one forward pass.
+    pub fn multiply_adds(&self) -> usize {
+        self.layers.iter().map(|l| l.inputs * l.outputs).sum()
+    }
+
+    /// One frame: `input` `[n]` → `output` `[m]`, using `scratch` (two buffers of at least [`Mlp::widest`]).
+    pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        let widest = self.widest();
+        for s in scratch.iter_mut() {
+            if s.len() < widest {
+                s.resize(widest, 0.0);
+            }
+        }
+        let [a, b] = scratch;
+        a[..input.len()].copy_from_slice(input);
+        let (mut cur, mut next) = (a, b);
+        let last = self.layers.len().saturating_sub(1);
+        for (i, layer) in self.layers.iter().enumerate() {
+            (self.kernel)(layer, &cur[..layer.inputs], &mut next[..layer.outputs]);
+            if i < last {
+                sigmoid_in_place(&mut next[..layer.outputs]);
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+        let m = self.outputs();
+        output[..m].copy_from_slice(&cur[..m]);
+    }
+
+    /// Many frames: `input` row-major `[B, n]` → `output` `[B, m]`, with two scratch buffers that grow
+    /// to `B * widest`.
+    pub fn forward_batch(&self, input: &[f32], batch: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        let need = batch * self.widest();
+        for s in scratch.iter_mut() {
+            if s.len() < need {
+                s.resize(need, 0.0);
+            }
+        }
+        let [a, b] = scratch;
+        a[..input.len()].copy_from_slice(input);
+        let (mut cur, mut next) = (a, b);
+        let last = self.layers.len().saturating_sub(1);
+        for (i, layer) in self.layers.iter().enumerate() {
+            let x = MatRef::from_row_major_slice(&cur[..batch * layer.inputs], batch, layer.inputs);
+            let w = MatRef::from_row_major_slice(&layer.weight, layer.outputs, layer.inputs);
+            let out = &mut next[..batch * layer.outputs];
+            for row in out.chunks_exact_mut(layer.outputs) {
+                row.copy_from_slice(&layer.bias);
+            }
+            let y = MatMut::from_row_major_slice_mut(out, batch, layer.outputs);
+            matmul(y, Accum::Add, x, w.transpose(), 1.0f32, Par::Seq);
+            if i < last {
+                sigmoid_in_place(out);
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+        let m = self.outputs();
+        output[..batch * m].copy_from_slice(&cur[..batch * m]);
+    }
+}
+
+fn select_kernel() -> MatVecKernel {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return matvec_avx2_entry;
+        }
+    }
+    matvec_portable
+}
+
+#[cfg(target_arch = "x86_64")]
+fn matvec_avx2_entry(layer: &Dense, x: &[f32], y: &mut [f32]) {
+    // SAFETY: chosen by `select_kernel` only after the CPU reported AVX2 and FMA.
+    unsafe { matvec_avx2(layer, x, y) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn matvec_avx2(layer: &Dense, x: &[f32], y: &mut [f32]) {
+    matvec::<true>(layer, x, y);
+}
+
+fn matvec_portable(layer: &Dense, x: &[f32], y: &mut [f32]) {
+    matvec::<false>(layer, x, y);
+}
+
+/// Lanes of the dot-product accumulators: two AVX registers, enough independent sums to hide the
+/// FMA latency.
+const LANES: usize = 16;
+
+#[inline(always)]
+fn matvec<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32]) {
+    let n = layer.inputs;
+    for (row, (out, b)) in layer.weight.chunks_exact(n).zip(y.iter_mut().zip(&layer.bias)) {
+        let mut acc = [0.0f32; LANES];
+        let mut wc = row.chunks_exact(LANES);
+        let mut xc = x.chunks_exact(LANES);
+        for (w, v) in (&mut wc).zip(&mut xc) {
+            for l in 0..LANES {
+                acc[l] = if FMA { w[l].mul_add(v[l], acc[l]) } else { acc[l] + w[l] * v[l] };
+            }
+        }
+        let mut tail = 0.0f32;
+        for (w, v) in wc.remainder().iter().zip(xc.remainder()) {
+            tail += w * v;
+        }
+        // Pairwise reduction of the lanes.
+        let mut width = LANES / 2;
+        while width > 0 {
+            for l in 0..width {
+                acc[l] += acc[l + width];
+            }
+            width /= 2;
+        }
+        *out = acc[0] + tail + b;
+    }
+}
+
+/// `1 / (1 + e^-x)` element-wise, in a form the compiler vectorises (no libm calls).
+pub fn sigmoid_in_place(values: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU reported AVX2 and FMA just above.
+            unsafe { sigmoid_avx2(values) };
+            return;
+        }
+    }
+    sigmoid_portable(values);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sigmoid_avx2(values: &mut [f32]) {
+    sigmoid_portable(values);
+}
+
+#[inline(always)]
+fn sigmoid_portable(values: &mut [f32]) {
+    for v in values.iter_mut() {
+        *v = 1.0 / (1.0 + exp_approx(-*v));
+    }
+}
+
+/// e^x for f32 by Cephes' range reduction and degree-6 polynomial (relative error < 2e-7 on
+/// [-87, 88]); inputs are clamped to that range, so the sigmoid saturates cleanly to 0 and 1.
+#[inline(always)]
+pub fn exp_approx(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + 0.5).floor();
+    let r = x - n * C1 - n * C2;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 0.166_666_65;
+    p = p * r + 0.5;
+    let e = p * r * r + r + 1.0;
+    // 2^n from the exponent bits; n is in [-126, 127] after the clamp.
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    e * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn layer(inputs: usize, outputs: usize, seed: u32) -> Dense {
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        Dense { weight: (0..inputs * outputs).map(|_| next()).collect(), bias: (0..outputs).map(|_| next()).collect(), inputs, outputs }
+    }
+
+    fn reference(mlp: &Mlp, x: &[f32]) -> Vec<f64> {
+        let mut cur: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        for (i, l) in mlp.layers().iter().enumerate() {
+            let mut next = vec![0.0f64; l.outputs];
+            for (o, n) in next.iter_mut().enumerate() {
+                let mut s = f64::from(l.bias[o]);
+                for (w, v) in l.weight[o * l.inputs..(o + 1) * l.inputs].iter().zip(&cur) {
+                    s += f64::from(*w) * v;
+                }
+                *n = if i + 1 < mlp.layers().len() { 1.0 / (1.0 + (-s).exp()) } else { s };
+            }
+            cur = next;
+        }
+        cur
+    }
+
+    #[test]
+    fn exp_is_accurate() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let rel = ((f64::from(exp_approx(x)) - f64::from(x).exp()) / f64::from(x).exp()).abs();
+            worst = worst.max(rel);
+            x += 0.0137;
+        }
+        assert!(worst < 3e-7, "worst relative error {worst}");
+        assert_eq!(exp_approx(-1000.0) > 0.0, true);
+        assert!(exp_approx(1000.0).is_finite());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn single_and_batch_match_f64_reference(seed in 0u32..1000, batch in 1usize..9, n in 1usize..70) {
+            let mlp = Mlp::new(vec![layer(n, 33, seed), layer(33, 17, seed + 1), layer(17, 5, seed + 2)]);
+            let mut s = seed;
+            let x: Vec<f32> = (0..batch * n).map(|_| { s = s.wrapping_mul(747_796_405).wrapping_add(1); (s % 2000) as f32 / 500.0 - 2.0 }).collect();
+            let mut scratch = [Vec::new(), Vec::new()];
+            let mut out_batch = vec![0.0; batch * 5];
+            mlp.forward_batch(&x, batch, &mut out_batch, &mut scratch);
+            for b in 0..batch {
+                let r = reference(&mlp, &x[b * n..(b + 1) * n]);
+                let mut one = vec![0.0; 5];
+                mlp.forward(&x[b * n..(b + 1) * n], &mut one, &mut scratch);
+                for o in 0..5 {
+                    prop_assert!((f64::from(one[o]) - r[o]).abs() <= 1e-5 * (1.0 + r[o].abs()), "single {o}: {} vs {}", one[o], r[o]);
+                    prop_assert!((f64::from(out_batch[b * 5 + o]) - r[o]).abs() <= 1e-5 * (1.0 + r[o].abs()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn counts() {
+        let mlp = Mlp::new(vec![layer(384, 128, 1), layer(128, 128, 2), layer(128, 128, 3), layer(128, 96, 4)]);
+        assert_eq!(mlp.multiply_adds(), 384 * 128 + 2 * 128 * 128 + 128 * 96);
+        assert_eq!((mlp.inputs(), mlp.outputs(), mlp.widest()), (384, 96, 384));
+    }
+}

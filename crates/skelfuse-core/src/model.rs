@@ -1,0 +1,441 @@
+//! The fusion model file: safetensors with the network's tensors and metadata (DESIGN §5).
+//!
+//! Tensors (all f32, little-endian, as safetensors stores them):
+//!
+//! | name | shape | meaning |
+//! |---|---|---|
+//! | `layers.{i}.weight` | `[out_i, in_i]` | layer i's weights, i = 0 (input side) … L−1 (output) |
+//! | `layers.{i}.bias` | `[out_i]` | layer i's bias |
+//! | `input_mean`, `input_std` | `[n]` | feature standardisation (std > 0) |
+//! | `output_mean`, `output_std` | `[m]` | target standardisation (std > 0) |
+//! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone parents[j] → j) |
+//!
+//! Metadata (string → string): `format` = `skelfuse-model`, `format_version` = `1`, `topology`
+//! (e.g. `k4abt_32`), `joints`, `cameras`, `camera_ids` (JSON list), `feature_layout`
+//! (= [`crate::features::LAYOUT`]), `hidden_activation` = `sigmoid`, `output_activation` = `linear`,
+//! and optionally `training` (free JSON describing how it was trained). Hidden layers use the
+//! sigmoid (paper Eq. 5), the last layer is linear (Eq. 6).
+
+use std::collections::HashMap;
+
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+use thiserror::Error;
+
+use crate::features;
+use crate::mlp::{Dense, Mlp};
+use crate::topology::Topology;
+
+/// Value of the `format` metadata key.
+pub const FORMAT: &str = "skelfuse-model";
+/// The model file version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Errors reading, writing or matching a model.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ModelError {
+    /// The bytes are not a valid safetensors file.
+    #[error("not a valid safetensors file: {0}")]
+    Container(String),
+    /// A metadata key is missing or has a bad value.
+    #[error("model metadata {key:?}: expected {expected}, got {got}")]
+    Metadata {
+        /// The key.
+        key: String,
+        /// What was expected.
+        expected: String,
+        /// What came.
+        got: String,
+    },
+    /// A model written by a newer (or unknown) format version.
+    #[error("model format version {got} is not supported (this skelfuse reads version {FORMAT_VERSION})")]
+    Version {
+        /// The file's version.
+        got: String,
+    },
+    /// A tensor is missing, of the wrong dtype or shape, or holds non-finite values.
+    #[error("model tensor {name:?}: expected {expected}, got {got}")]
+    Tensor {
+        /// Tensor name.
+        name: String,
+        /// What was expected.
+        expected: String,
+        /// What came.
+        got: String,
+    },
+    /// The model does not fit the rig or topology it is used with.
+    #[error("model does not fit: {0}")]
+    Mismatch(String),
+}
+
+/// Everything a model file holds, before the standardisation is folded into the layers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelParts {
+    /// Layers, input side first.
+    pub layers: Vec<Dense>,
+    /// `[n]`.
+    pub input_mean: Vec<f32>,
+    /// `[n]`, all > 0.
+    pub input_std: Vec<f32>,
+    /// `[m]`.
+    pub output_mean: Vec<f32>,
+    /// `[m]`, all > 0.
+    pub output_std: Vec<f32>,
+    /// `[J]` mm.
+    pub reference_bone_lengths_mm: Vec<f32>,
+    /// Topology name (must match the fuser's).
+    pub topology: String,
+    /// Number of joints J.
+    pub joints: usize,
+    /// Camera ids of the rig it was trained for, in rig order (K of them).
+    pub camera_ids: Vec<u32>,
+    /// Free JSON text on how it was trained ("{}" when unknown).
+    pub training: String,
+}
+
+/// A loaded fusion model: the parts as stored, and the network with the standardisation folded in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionModel {
+    parts: ModelParts,
+    network: Mlp,
+}
+
+impl FusionModel {
+    /// Validate parts and build the model.
+    pub fn from_parts(parts: ModelParts) -> Result<Self, ModelError> {
+        validate(&parts)?;
+        let network = Mlp::new(fold_standardisation(&parts));
+        Ok(Self { parts, network })
+    }
+
+    /// The parts as stored in the file.
+    pub fn parts(&self) -> &ModelParts {
+        &self.parts
+    }
+
+    /// The network, standardisation folded in: raw features in, normalised skeleton (mm) out.
+    pub fn network(&self) -> &Mlp {
+        &self.network
+    }
+
+    /// Number of cameras K the model takes.
+    pub fn cameras(&self) -> usize {
+        self.parts.camera_ids.len()
+    }
+
+    /// Refuse the model unless it was made for this topology and these camera ids (rig order).
+    pub fn check_fits(&self, topology: &Topology, camera_ids: &[u32]) -> Result<(), ModelError> {
+        let p = &self.parts;
+        if p.topology != topology.name() || p.joints != topology.num_joints() {
+            return Err(ModelError::Mismatch(format!(
+                "model is for topology {} ({} joints), the fuser uses {} ({} joints)",
+                p.topology,
+                p.joints,
+                topology.name(),
+                topology.num_joints()
+            )));
+        }
+        if p.camera_ids.len() != camera_ids.len() {
+            return Err(ModelError::Mismatch(format!(
+                "model was trained for a {}-camera rig {:?}, the rig has {} cameras {:?}",
+                p.camera_ids.len(),
+                p.camera_ids,
+                camera_ids.len(),
+                camera_ids
+            )));
+        }
+        if p.camera_ids != camera_ids {
+            return Err(ModelError::Mismatch(format!(
+                "model was trained for cameras {:?} (in this order), the rig has {:?}",
+                p.camera_ids, camera_ids
+            )));
+        }
+        Ok(())
+    }
+
+    /// Parse a model file's bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, ModelError> {
+        let st = SafeTensors::deserialize(bytes).map_err(|e| ModelError::Container(e.to_string()))?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| ModelError::Container(e.to_string()))?;
+        let empty = HashMap::new();
+        let meta = header.metadata().as_ref().unwrap_or(&empty);
+        let key = |k: &str| -> Result<&String, ModelError> {
+            meta.get(k).ok_or_else(|| ModelError::Metadata { key: k.into(), expected: "a value".into(), got: "nothing".into() })
+        };
+        if key("format")? != FORMAT {
+            return Err(ModelError::Metadata { key: "format".into(), expected: FORMAT.into(), got: key("format")?.clone() });
+        }
+        let version = key("format_version")?;
+        if version.parse::<u32>().ok() != Some(FORMAT_VERSION) {
+            return Err(ModelError::Version { got: version.clone() });
+        }
+        expect_meta(meta, "feature_layout", features::LAYOUT)?;
+        expect_meta(meta, "hidden_activation", "sigmoid")?;
+        expect_meta(meta, "output_activation", "linear")?;
+        let joints = parse_meta::<usize>(meta, "joints")?;
+        let cameras = parse_meta::<usize>(meta, "cameras")?;
+        let camera_ids: Vec<u32> = serde_json::from_str(key("camera_ids")?).map_err(|e| ModelError::Metadata {
+            key: "camera_ids".into(),
+            expected: "a JSON list of non-negative integers".into(),
+            got: format!("{:?} ({e})", key("camera_ids").map(String::as_str).unwrap_or("")),
+        })?;
+        if camera_ids.len() != cameras {
+            return Err(ModelError::Metadata {
+                key: "camera_ids".into(),
+                expected: format!("{cameras} ids (metadata \"cameras\")"),
+                got: format!("{camera_ids:?}"),
+            });
+        }
+        let mut layers = Vec::new();
+        while st.names().iter().any(|n| *n == format!("layers.{}.weight", layers.len())) {
+            let i = layers.len();
+            let (weight, shape) = read_tensor(&st, &format!("layers.{i}.weight"), 2)?;
+            let (bias, _) = read_tensor(&st, &format!("layers.{i}.bias"), 1)?;
+            layers.push(Dense { weight, bias, inputs: shape[1], outputs: shape[0] });
+        }
+        let parts = ModelParts {
+            layers,
+            input_mean: read_tensor(&st, "input_mean", 1)?.0,
+            input_std: read_tensor(&st, "input_std", 1)?.0,
+            output_mean: read_tensor(&st, "output_mean", 1)?.0,
+            output_std: read_tensor(&st, "output_std", 1)?.0,
+            reference_bone_lengths_mm: read_tensor(&st, "reference_bone_lengths_mm", 1)?.0,
+            topology: key("topology")?.clone(),
+            joints,
+            camera_ids,
+            training: meta.get("training").cloned().unwrap_or_else(|| "{}".into()),
+        };
+        Self::from_parts(parts)
+    }
+
+    /// Serialise to safetensors bytes (the layout in the module docs).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, ModelError> {
+        let p = &self.parts;
+        let mut tensors: Vec<(String, Vec<u8>, Vec<usize>)> = Vec::new();
+        for (i, l) in p.layers.iter().enumerate() {
+            tensors.push((format!("layers.{i}.weight"), le_bytes(&l.weight), vec![l.outputs, l.inputs]));
+            tensors.push((format!("layers.{i}.bias"), le_bytes(&l.bias), vec![l.outputs]));
+        }
+        for (name, v) in [
+            ("input_mean", &p.input_mean),
+            ("input_std", &p.input_std),
+            ("output_mean", &p.output_mean),
+            ("output_std", &p.output_std),
+            ("reference_bone_lengths_mm", &p.reference_bone_lengths_mm),
+        ] {
+            tensors.push((name.into(), le_bytes(v), vec![v.len()]));
+        }
+        let views = tensors
+            .iter()
+            .map(|(n, b, s)| {
+                TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)).map_err(|e| ModelError::Container(e.to_string()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let ids = serde_json::to_string(&p.camera_ids).map_err(|e| ModelError::Container(e.to_string()))?;
+        let meta: HashMap<String, String> = [
+            ("format", FORMAT.to_string()),
+            ("format_version", FORMAT_VERSION.to_string()),
+            ("topology", p.topology.clone()),
+            ("joints", p.joints.to_string()),
+            ("cameras", p.camera_ids.len().to_string()),
+            ("camera_ids", ids),
+            ("feature_layout", features::LAYOUT.to_string()),
+            ("hidden_activation", "sigmoid".to_string()),
+            ("output_activation", "linear".to_string()),
+            ("training", p.training.clone()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Container(e.to_string()))
+    }
+}
+
+fn le_bytes(values: &[f32]) -> Vec<u8> {
+    values.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+fn expect_meta(meta: &HashMap<String, String>, key: &str, expected: &str) -> Result<(), ModelError> {
+    match meta.get(key) {
+        Some(v) if v == expected => Ok(()),
+        other => Err(ModelError::Metadata {
+            key: key.into(),
+            expected: format!("{expected:?}"),
+            got: other.map_or("nothing".into(), |v| format!("{v:?}")),
+        }),
+    }
+}
+
+fn parse_meta<T: std::str::FromStr>(meta: &HashMap<String, String>, key: &str) -> Result<T, ModelError> {
+    let v = meta.get(key);
+    v.and_then(|s| s.parse().ok()).ok_or_else(|| ModelError::Metadata {
+        key: key.into(),
+        expected: "a non-negative integer".into(),
+        got: v.map_or("nothing".into(), |s| format!("{s:?}")),
+    })
+}
+
+fn read_tensor(st: &SafeTensors<'_>, name: &str, rank: usize) -> Result<(Vec<f32>, Vec<usize>), ModelError> {
+    let t = st.tensor(name).map_err(|_| ModelError::Tensor {
+        name: name.into(),
+        expected: format!("an f32 tensor of rank {rank}"),
+        got: "nothing".into(),
+    })?;
+    if t.dtype() != Dtype::F32 || t.shape().len() != rank {
+        return Err(ModelError::Tensor {
+            name: name.into(),
+            expected: format!("an f32 tensor of rank {rank}"),
+            got: format!("{:?} of shape {:?}", t.dtype(), t.shape()),
+        });
+    }
+    let values: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    Ok((values, t.shape().to_vec()))
+}
+
+fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
+    ModelError::Tensor { name: name.into(), expected, got }
+}
+
+fn validate(p: &ModelParts) -> Result<(), ModelError> {
+    let (k, j) = (p.camera_ids.len(), p.joints);
+    let (n, m) = (features::input_width(k, j), features::output_width(j));
+    if p.layers.is_empty() {
+        return Err(tensor_err("layers.0.weight", "at least one layer".into(), "none".into()));
+    }
+    let mut width = n;
+    for (i, l) in p.layers.iter().enumerate() {
+        if l.inputs != width || l.weight.len() != l.inputs * l.outputs || l.bias.len() != l.outputs || l.outputs == 0 {
+            return Err(tensor_err(
+                &format!("layers.{i}"),
+                format!("weight [out, {width}] and bias [out] (the input is {k} cameras x {j} joints x 4 = {n})"),
+                format!("weight [{}, {}] with {} values and bias of {}", l.outputs, l.inputs, l.weight.len(), l.bias.len()),
+            ));
+        }
+        if l.weight.iter().chain(&l.bias).any(|v| !v.is_finite()) {
+            return Err(tensor_err(&format!("layers.{i}"), "finite values".into(), "NaN or inf".into()));
+        }
+        width = l.outputs;
+    }
+    if width != m {
+        return Err(tensor_err("output layer", format!("{m} outputs ({j} joints x 3)"), format!("{width}")));
+    }
+    for (name, v, len, positive) in [
+        ("input_mean", &p.input_mean, n, false),
+        ("input_std", &p.input_std, n, true),
+        ("output_mean", &p.output_mean, m, false),
+        ("output_std", &p.output_std, m, true),
+        ("reference_bone_lengths_mm", &p.reference_bone_lengths_mm, j, false),
+    ] {
+        if v.len() != len {
+            return Err(tensor_err(name, format!("{len} values"), format!("{}", v.len())));
+        }
+        if v.iter().any(|x| !x.is_finite() || (positive && *x <= 0.0)) {
+            let want = if positive { "finite values > 0" } else { "finite values" };
+            return Err(tensor_err(name, want.into(), "a NaN, inf or non-positive value".into()));
+        }
+    }
+    Ok(())
+}
+
+/// Fold `(x − μ)/σ` into the first layer and `o·σ' + μ'` into the last (both computed in f64).
+fn fold_standardisation(p: &ModelParts) -> Vec<Dense> {
+    let mut layers = p.layers.clone();
+    let first = &mut layers[0];
+    for o in 0..first.outputs {
+        let row = &mut first.weight[o * first.inputs..(o + 1) * first.inputs];
+        let mut shift = 0.0f64;
+        for (i, w) in row.iter_mut().enumerate() {
+            let scaled = f64::from(*w) / f64::from(p.input_std[i]);
+            shift += scaled * f64::from(p.input_mean[i]);
+            *w = scaled as f32;
+        }
+        first.bias[o] = (f64::from(first.bias[o]) - shift) as f32;
+    }
+    let last_index = layers.len() - 1;
+    let last = &mut layers[last_index];
+    for o in 0..last.outputs {
+        let s = f64::from(p.output_std[o]);
+        for w in &mut last.weight[o * last.inputs..(o + 1) * last.inputs] {
+            *w = (f64::from(*w) * s) as f32;
+        }
+        last.bias[o] = (f64::from(last.bias[o]) * s + f64::from(p.output_mean[o])) as f32;
+    }
+    layers
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn tiny_parts(k: usize, j: usize) -> ModelParts {
+        let n = features::input_width(k, j);
+        let m = features::output_width(j);
+        let h = 7;
+        let ramp = |len: usize, s: f32| (0..len).map(|i| ((i as f32) * 0.37 * s).sin() * 0.3).collect::<Vec<f32>>();
+        ModelParts {
+            layers: vec![
+                Dense { weight: ramp(h * n, 1.0), bias: ramp(h, 2.0), inputs: n, outputs: h },
+                Dense { weight: ramp(m * h, 3.0), bias: ramp(m, 4.0), inputs: h, outputs: m },
+            ],
+            input_mean: ramp(n, 5.0),
+            input_std: vec![2.0; n],
+            output_mean: ramp(m, 6.0),
+            output_std: vec![50.0; m],
+            reference_bone_lengths_mm: vec![100.0; j],
+            topology: "kinect_v2_25".into(),
+            joints: j,
+            camera_ids: (0..k as u32).collect(),
+            training: "{\"epochs\": 1}".into(),
+        }
+    }
+
+    #[test]
+    fn round_trip_bytes() {
+        let m = FusionModel::from_parts(tiny_parts(2, 25)).unwrap();
+        let bytes = m.to_bytes().unwrap();
+        let back = FusionModel::from_bytes(&bytes).unwrap();
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn folding_matches_explicit_standardisation() {
+        let parts = tiny_parts(2, 25);
+        let m = FusionModel::from_parts(parts.clone()).unwrap();
+        let n = features::input_width(2, 25);
+        let x: Vec<f32> = (0..n).map(|i| (i as f32 * 0.1).cos() * 3.0).collect();
+        let standardised: Vec<f32> = x.iter().zip(&parts.input_mean).zip(&parts.input_std).map(|((v, mu), s)| (v - mu) / s).collect();
+        let raw = Mlp::new(parts.layers.clone());
+        let mut scratch = [Vec::new(), Vec::new()];
+        let mut o_raw = vec![0.0; 75];
+        raw.forward(&standardised, &mut o_raw, &mut scratch);
+        let mut o = vec![0.0; 75];
+        m.network().forward(&x, &mut o, &mut scratch);
+        for i in 0..75 {
+            let want = o_raw[i] * parts.output_std[i] + parts.output_mean[i];
+            assert!((o[i] - want).abs() < 1e-3 * (1.0 + want.abs()), "{i}: {} vs {want}", o[i]);
+        }
+    }
+
+    #[test]
+    fn refuses_bad_files_and_other_rigs() {
+        assert!(matches!(FusionModel::from_bytes(b"not a model"), Err(ModelError::Container(_))));
+        let mut p = tiny_parts(2, 25);
+        p.input_std[3] = 0.0;
+        assert!(matches!(FusionModel::from_parts(p), Err(ModelError::Tensor { .. })));
+        let mut p = tiny_parts(2, 25);
+        p.layers[1].outputs = 74;
+        assert!(FusionModel::from_parts(p).is_err());
+        let m = FusionModel::from_parts(tiny_parts(2, 25)).unwrap();
+        let t = Topology::kinect_v2_25();
+        assert!(m.check_fits(&t, &[0, 1]).is_ok());
+        let e = m.check_fits(&t, &[0, 1, 2]).unwrap_err().to_string();
+        assert!(e.contains("2-camera") && e.contains("3 cameras"), "{e}");
+        assert!(m.check_fits(&t, &[1, 0]).is_err());
+        assert!(m.check_fits(&Topology::k4abt_32(), &[0, 1]).is_err());
+        // A truncated file is refused, whatever the cut.
+        let bytes = m.to_bytes().unwrap();
+        for cut in [0, 7, 8, 50, bytes.len() / 2, bytes.len() - 1] {
+            assert!(FusionModel::from_bytes(&bytes[..cut]).is_err(), "cut {cut}");
+        }
+    }
+}

@@ -1,0 +1,290 @@
+//! Kinematic-tree normalisation (paper Eq. 2–3) and its inverse, plus bone-length estimation.
+//!
+//! Normalisation walks the bones from the root: each bone keeps its direction and takes a given
+//! length, then the root is moved to the origin. Denormalisation rebuilds a skeleton with given
+//! bone lengths at a given root position. Both work on one skeleton, a flat `[J*3]` slice in mm;
+//! NaN in an input joint propagates to that joint and everything below it in the tree.
+
+use crate::topology::Topology;
+
+/// Bones shorter than this (mm) have no direction: the child is placed on its parent.
+pub const DEGENERATE_BONE_MM: f32 = 1e-6;
+
+/// Confidence level from which a joint counts as observed (K4ABT MEDIUM).
+pub const OBSERVED_LEVEL: u8 = 2;
+
+#[inline]
+fn bone_direction(positions: &[f32], parent: usize, child: usize) -> [f32; 3] {
+    let d = [
+        positions[3 * child] - positions[3 * parent],
+        positions[3 * child + 1] - positions[3 * parent + 1],
+        positions[3 * child + 2] - positions[3 * parent + 2],
+    ];
+    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    if n > DEGENERATE_BONE_MM {
+        [d[0] / n, d[1] / n, d[2] / n]
+    } else if n.is_nan() {
+        [f32::NAN; 3]
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Walk the bones root first, placing each child at `parent + length * direction(source)`.
+#[inline]
+fn rebuild(topology: &Topology, source: &[f32], bone_lengths_mm: &[f32], root_mm: [f32; 3], out: &mut [f32]) {
+    let r = topology.root();
+    out[3 * r..3 * r + 3].copy_from_slice(&root_mm);
+    for &(p, c) in topology.bones() {
+        let dir = bone_direction(source, p, c);
+        let l = bone_lengths_mm[c];
+        for a in 0..3 {
+            out[3 * c + a] = out[3 * p + a] + l * dir[a];
+        }
+    }
+}
+
+/// Paper Eq. 2–3 for one skeleton: `positions` and `out` are `[J*3]` mm, `bone_lengths_mm` is `[J]`
+/// (entry j = length of the bone parents[j] → j; the root entry is ignored). The root lands at the origin.
+pub fn normalize_into(topology: &Topology, positions: &[f32], bone_lengths_mm: &[f32], out: &mut [f32]) {
+    rebuild(topology, positions, bone_lengths_mm, [0.0; 3], out);
+}
+
+/// The inverse step: a skeleton with the directions of `normalized` (`[J*3]`), the bone lengths
+/// `bone_lengths_mm` (`[J]`) and its root at `root_mm`, written to `out` (`[J*3]` mm).
+pub fn denormalize_into(topology: &Topology, normalized: &[f32], bone_lengths_mm: &[f32], root_mm: [f32; 3], out: &mut [f32]) {
+    rebuild(topology, normalized, bone_lengths_mm, root_mm, out);
+}
+
+/// Length (mm) of the bone ending at `child` in one skeleton.
+#[inline]
+pub fn bone_length(positions: &[f32], parent: usize, child: usize) -> f32 {
+    let dx = positions[3 * child] - positions[3 * parent];
+    let dy = positions[3 * child + 1] - positions[3 * parent + 1];
+    let dz = positions[3 * child + 2] - positions[3 * parent + 2];
+    (dx * dx + dy * dy + dz * dz).sqrt()
+}
+
+/// Median bone lengths over many skeletons, counting a bone in a skeleton only where both of its
+/// joints are observed (confidence ≥ MEDIUM) and finite.
+///
+/// `positions` is `[T*J*3]` mm, `confidence` `[T*J]`. Entry j of the result is the median length
+/// of the bone ending at j, or `None` where no skeleton observed it (and for the root).
+pub fn estimate_bone_lengths(topology: &Topology, positions: &[f32], confidence: &[u8]) -> Vec<Option<f32>> {
+    let j = topology.num_joints();
+    let frames = confidence.len() / j;
+    let mut out = vec![None; j];
+    let mut samples = Vec::with_capacity(frames);
+    for &(p, c) in topology.bones() {
+        samples.clear();
+        for t in 0..frames {
+            let conf = &confidence[t * j..(t + 1) * j];
+            if conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL {
+                let l = bone_length(&positions[t * j * 3..(t + 1) * j * 3], p, c);
+                if l.is_finite() {
+                    samples.push(l);
+                }
+            }
+        }
+        out[c] = median(&mut samples);
+    }
+    out
+}
+
+/// Median of `values` (reordered in place), `None` when empty. Even counts give the mean of the two middles.
+pub fn median(values: &mut [f32]) -> Option<f32> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    let (_, &mut hi, _) = values.select_nth_unstable_by(n / 2, f32::total_cmp);
+    if n % 2 == 1 {
+        return Some(hi);
+    }
+    let lo = values[..n / 2].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    Some(0.5 * (lo + hi))
+}
+
+/// Settings of the running bone-length estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneLengthConfig {
+    /// How many recent observations per bone the median is taken over. 128 ≈ 1.4 s of 3 cameras at
+    /// 30 fps: long enough to out-vote a burst of mis-tracked frames, short enough to follow a new user.
+    pub window: usize,
+    /// Recompute the medians after this many new observations of a bone (until a bone has this many
+    /// observations it is recomputed on every frame, so a new user gets their own lengths from the
+    /// first frame). 32 keeps the amortised cost per frame well under a microsecond.
+    pub refresh_every: usize,
+}
+
+impl Default for BoneLengthConfig {
+    fn default() -> Self {
+        Self { window: 128, refresh_every: 32 }
+    }
+}
+
+/// A running median of each bone's observed length (the user's own bone lengths, DESIGN §4 step 5).
+#[derive(Debug, Clone)]
+pub struct BoneLengthEstimator {
+    config: BoneLengthConfig,
+    /// Per joint (bone ending at it): ring buffer of recent observations.
+    history: Vec<Vec<f32>>,
+    next: Vec<usize>,
+    seen: Vec<u64>,
+    since_refresh: Vec<usize>,
+    current_mm: Vec<f32>,
+    scratch: Vec<f32>,
+}
+
+impl BoneLengthEstimator {
+    /// Start from `initial_mm` (`[J]`, used until a bone is observed).
+    pub fn new(initial_mm: &[f32], config: BoneLengthConfig) -> Self {
+        let j = initial_mm.len();
+        let window = config.window.max(1);
+        Self {
+            config: BoneLengthConfig { window, refresh_every: config.refresh_every.max(1) },
+            history: vec![Vec::with_capacity(window); j],
+            next: vec![0; j],
+            seen: vec![0; j],
+            since_refresh: vec![0; j],
+            current_mm: initial_mm.to_vec(),
+            scratch: Vec::with_capacity(window),
+        }
+    }
+
+    /// The current estimate, `[J]` mm (root entry as given initially).
+    pub fn lengths_mm(&self) -> &[f32] {
+        &self.current_mm
+    }
+
+    /// Feed the observed bones of K views of one frame: `positions` `[K*J*3]` (any frame: lengths are
+    /// frame-independent), `confidence` `[K*J]`.
+    pub fn observe(&mut self, topology: &Topology, positions: &[f32], confidence: &[u8]) {
+        let j = topology.num_joints();
+        let views = confidence.len() / j;
+        for &(p, c) in topology.bones() {
+            let mut added = false;
+            for k in 0..views {
+                let conf = &confidence[k * j..(k + 1) * j];
+                if conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL {
+                    let l = bone_length(&positions[k * j * 3..(k + 1) * j * 3], p, c);
+                    if l.is_finite() && l > DEGENERATE_BONE_MM {
+                        self.push(c, l);
+                        added = true;
+                    }
+                }
+            }
+            if added {
+                self.maybe_refresh(c);
+            }
+        }
+    }
+
+    fn push(&mut self, c: usize, l: f32) {
+        let h = &mut self.history[c];
+        if h.len() < self.config.window {
+            h.push(l);
+        } else {
+            h[self.next[c]] = l;
+        }
+        self.next[c] = (self.next[c] + 1) % self.config.window;
+        self.seen[c] += 1;
+        self.since_refresh[c] += 1;
+    }
+
+    fn maybe_refresh(&mut self, c: usize) {
+        // While a bone has few observations, every new frame refreshes it (cheap: few samples).
+        let early = self.seen[c] <= self.config.refresh_every as u64;
+        if early || self.since_refresh[c] >= self.config.refresh_every {
+            self.scratch.clear();
+            self.scratch.extend_from_slice(&self.history[c]);
+            if let Some(m) = median(&mut self.scratch) {
+                self.current_mm[c] = m;
+            }
+            self.since_refresh[c] = 0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn skeleton_strategy(j: usize) -> impl Strategy<Value = Vec<f32>> {
+        prop::collection::vec(-1500.0f32..1500.0, j * 3)
+    }
+
+    proptest! {
+        #[test]
+        fn normalisation_keeps_directions_and_sets_lengths(p in skeleton_strategy(32),
+                                                           lengths in prop::collection::vec(20.0f32..500.0, 32)) {
+            let t = Topology::k4abt_32();
+            let mut n = vec![0.0; 96];
+            normalize_into(&t, &p, &lengths, &mut n);
+            prop_assert_eq!(&n[0..3], &[0.0, 0.0, 0.0]);
+            for &(a, b) in t.bones() {
+                let src = bone_length(&p, a, b);
+                prop_assume!(src > 1.0);
+                let l = bone_length(&n, a, b);
+                prop_assert!((l - lengths[b]).abs() < 1e-3 * lengths[b], "bone {a}->{b}: {l} vs {}", lengths[b]);
+                // Same direction: the cosine between source and normalised bone is 1.
+                let mut dot = 0.0;
+                for i in 0..3 { dot += (p[3*b+i] - p[3*a+i]) * (n[3*b+i] - n[3*a+i]); }
+                prop_assert!((dot / (src * l) - 1.0).abs() < 1e-4);
+            }
+        }
+
+        #[test]
+        fn denormalize_with_own_lengths_reconstructs(p in skeleton_strategy(25)) {
+            let t = Topology::kinect_v2_25();
+            let mut own = vec![0.0; 25];
+            for &(a, b) in t.bones() { own[b] = bone_length(&p, a, b); prop_assume!(own[b] > 1.0); }
+            let mut n = vec![0.0; 75];
+            normalize_into(&t, &p, t.reference_bone_lengths_mm(), &mut n);
+            let mut back = vec![0.0; 75];
+            denormalize_into(&t, &n, &own, [p[0], p[1], p[2]], &mut back);
+            for i in 0..75 { prop_assert!((back[i] - p[i]).abs() < 0.05, "{i}: {} vs {}", back[i], p[i]); }
+        }
+    }
+
+    #[test]
+    fn nan_propagates_down_the_tree_only() {
+        let t = Topology::k4abt_32();
+        let mut p: Vec<f32> = (0..96).map(|i| (i as f32) * 10.0 + (i % 7) as f32).collect();
+        p[3 * 19] = f32::NAN; // KNEE_LEFT
+        let mut n = vec![0.0; 96];
+        normalize_into(&t, &p, t.reference_bone_lengths_mm(), &mut n);
+        for j in [19, 20, 21] { assert!(n[3 * j].is_nan()); }
+        for j in [18, 22, 23, 26] { assert!(n[3 * j].is_finite()); }
+    }
+
+    #[test]
+    fn median_and_estimate() {
+        assert_eq!(median(&mut []), None);
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        let t = Topology::kinect_v2_25();
+        let mut p = vec![0.0f32; 3 * 75];
+        let mut c = vec![2u8; 75];
+        for f in 0..3 { p[f * 75 + 3 + 1] = 100.0 * (f as f32 + 1.0); } // SpineMid y = 100, 200, 300
+        c[25 + 1] = 1; // frame 1 SpineMid only LOW: not counted
+        let est = estimate_bone_lengths(&t, &p, &c);
+        assert_eq!(est[1], Some(200.0));
+        assert_eq!(est[0], None);
+    }
+
+    #[test]
+    fn running_estimate_follows_the_median() {
+        let t = Topology::kinect_v2_25();
+        let mut e = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig { window: 16, refresh_every: 4 });
+        let mut p = vec![0.0f32; 75];
+        let c = vec![2u8; 25];
+        for (i, y) in [250.0, 251.0, 900.0, 249.0, 250.0, 252.0, 248.0, 250.0].iter().enumerate() {
+            p[4] = *y;
+            e.observe(&t, &p, &c);
+            if i == 0 { assert_eq!(e.lengths_mm()[1], 250.0); }
+        }
+        assert!((e.lengths_mm()[1] - 250.0).abs() <= 1.0, "{}", e.lengths_mm()[1]);
+    }
+}

@@ -1,0 +1,220 @@
+//! Rigid transforms between frames: `world_from_camera` maps a point in a camera's depth frame into
+//! the world (`p_world = R p_camera + t`, millimetres; paper §II-A).
+//!
+//! Stored in f64 (calibration precision); applied to f32 joint arrays.
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use thiserror::Error;
+
+/// Largest allowed `max |RᵀR − I|` (element-wise) for the rotation block of a 4×4 to be accepted.
+/// 1e-4 admits matrices written with 6 significant digits (JSON, YAML from OpenCV) and rejects
+/// anything with a scale, shear or reflection that would distort a skeleton by ≥ 0.1 mm per metre.
+pub const ORTHONORMAL_TOLERANCE: f64 = 1e-4;
+
+/// Why a matrix is not a rigid transform.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum TransformError {
+    /// NaN or inf entries.
+    #[error("transform contains NaN or inf")]
+    NotFinite,
+    /// The last row is not [0, 0, 0, 1].
+    #[error("transform's last row must be [0, 0, 0, 1], got {0:?}")]
+    BadLastRow([f64; 4]),
+    /// The rotation block is not orthonormal within [`ORTHONORMAL_TOLERANCE`].
+    #[error("rotation block is not orthonormal: max |R^T R - I| = {deviation:.3e}, tolerance {ORTHONORMAL_TOLERANCE:e}")]
+    NotOrthonormal {
+        /// Measured deviation.
+        deviation: f64,
+    },
+    /// det R < 0.
+    #[error("rotation block is a reflection (det = {0:.4})")]
+    Reflection(f64),
+}
+
+/// A rotation + translation (mm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidTransform {
+    /// Rotation, orthonormal with det +1.
+    pub rotation: Matrix3<f64>,
+    /// Translation in millimetres.
+    pub translation_mm: Vector3<f64>,
+}
+
+impl Default for RigidTransform {
+    fn default() -> Self {
+        Self::identity()
+    }
+}
+
+impl RigidTransform {
+    /// The identity transform.
+    pub fn identity() -> Self {
+        Self { rotation: Matrix3::identity(), translation_mm: Vector3::zeros() }
+    }
+
+    /// Build from a row-major 4×4 (as numpy lays it out), refusing non-rigid matrices.
+    pub fn from_row_major(m: &[f64; 16]) -> Result<Self, TransformError> {
+        Self::from_matrix4(&Matrix4::from_row_slice(m))
+    }
+
+    /// Build from a 4×4 homogeneous matrix, refusing non-rigid matrices.
+    pub fn from_matrix4(m: &Matrix4<f64>) -> Result<Self, TransformError> {
+        if m.iter().any(|v| !v.is_finite()) {
+            return Err(TransformError::NotFinite);
+        }
+        let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
+        if last[0].abs() > 1e-9 || last[1].abs() > 1e-9 || last[2].abs() > 1e-9 || (last[3] - 1.0).abs() > 1e-9 {
+            return Err(TransformError::BadLastRow(last));
+        }
+        let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+        let deviation = (r.transpose() * r - Matrix3::identity()).abs().max();
+        if deviation > ORTHONORMAL_TOLERANCE {
+            return Err(TransformError::NotOrthonormal { deviation });
+        }
+        let det = r.determinant();
+        if det < 0.0 {
+            return Err(TransformError::Reflection(det));
+        }
+        Ok(Self { rotation: r, translation_mm: m.fixed_view::<3, 1>(0, 3).into_owned() })
+    }
+
+    /// The 4×4 homogeneous matrix.
+    pub fn to_matrix4(&self) -> Matrix4<f64> {
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rotation);
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&self.translation_mm);
+        m
+    }
+
+    /// The inverse transform (`camera_from_world` from `world_from_camera`).
+    pub fn inverse(&self) -> Self {
+        let rt = self.rotation.transpose();
+        Self { rotation: rt, translation_mm: -(rt * self.translation_mm) }
+    }
+
+    /// `self ∘ other`: first `other`, then `self` (`a_from_c = a_from_b.compose(&b_from_c)`).
+    pub fn compose(&self, other: &Self) -> Self {
+        Self {
+            rotation: self.rotation * other.rotation,
+            translation_mm: self.rotation * other.translation_mm + self.translation_mm,
+        }
+    }
+
+    /// The transform in f32, for the per-frame path.
+    pub fn to_f32(&self) -> RigidTransformF32 {
+        let mut r = [[0.0f32; 3]; 3];
+        for (i, row) in r.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = self.rotation[(i, j)] as f32;
+            }
+        }
+        let t = [self.translation_mm.x as f32, self.translation_mm.y as f32, self.translation_mm.z as f32];
+        RigidTransformF32 { rotation: r, translation_mm: t }
+    }
+
+    /// Apply to a flat xyz array in place (`points.len()` a multiple of 3). Computed in f64.
+    pub fn apply_in_place(&self, points: &mut [f32]) {
+        let r = &self.rotation;
+        let t = &self.translation_mm;
+        for p in points.chunks_exact_mut(3) {
+            let v = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let w = r * v + t;
+            p[0] = w.x as f32;
+            p[1] = w.y as f32;
+            p[2] = w.z as f32;
+        }
+    }
+}
+
+/// A rigid transform in f32, row-major, for the per-frame hot path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidTransformF32 {
+    /// Rotation rows.
+    pub rotation: [[f32; 3]; 3],
+    /// Translation, mm.
+    pub translation_mm: [f32; 3],
+}
+
+impl RigidTransformF32 {
+    /// Map one point.
+    #[inline]
+    pub fn apply(&self, p: [f32; 3]) -> [f32; 3] {
+        let r = &self.rotation;
+        let t = &self.translation_mm;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2],
+        ]
+    }
+
+    /// Map flat xyz `input` into `output` (same length, a multiple of 3).
+    #[inline]
+    pub fn apply_slice(&self, input: &[f32], output: &mut [f32]) {
+        for (i, o) in input.chunks_exact(3).zip(output.chunks_exact_mut(3)) {
+            let w = self.apply([i[0], i[1], i[2]]);
+            o.copy_from_slice(&w);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Unit};
+    use proptest::prelude::*;
+
+    fn transform(axis: [f64; 3], angle: f64, t: [f64; 3]) -> RigidTransform {
+        let axis = Unit::new_normalize(Vector3::from(axis));
+        RigidTransform { rotation: *Rotation3::from_axis_angle(&axis, angle).matrix(), translation_mm: Vector3::from(t) }
+    }
+
+    proptest! {
+        #[test]
+        fn inverse_undoes_transform(ax in prop::array::uniform3(-1.0f64..1.0), angle in -3.1f64..3.1,
+                                    t in prop::array::uniform3(-5000.0f64..5000.0),
+                                    p in prop::array::uniform3(-3000.0f32..3000.0)) {
+            prop_assume!(ax.iter().map(|v| v * v).sum::<f64>() > 1e-3);
+            let a = transform(ax, angle, t);
+            let mut q = p;
+            a.apply_in_place(&mut q);
+            a.inverse().apply_in_place(&mut q);
+            for i in 0..3 { prop_assert!((q[i] - p[i]).abs() < 1e-2, "{q:?} vs {p:?}"); }
+            let id = a.compose(&a.inverse());
+            prop_assert!((id.rotation - Matrix3::identity()).abs().max() < 1e-12);
+            prop_assert!(id.translation_mm.norm() < 1e-9);
+        }
+
+        #[test]
+        fn matrix_round_trip_and_f32_agree(ax in prop::array::uniform3(-1.0f64..1.0), angle in -3.1f64..3.1,
+                                           t in prop::array::uniform3(-5000.0f64..5000.0)) {
+            prop_assume!(ax.iter().map(|v| v * v).sum::<f64>() > 1e-3);
+            let a = transform(ax, angle, t);
+            let b = RigidTransform::from_matrix4(&a.to_matrix4()).unwrap();
+            prop_assert!((a.rotation - b.rotation).abs().max() < 1e-12);
+            let mut p64 = [100.0f32, -200.0, 1500.0];
+            a.apply_in_place(&mut p64);
+            let p32 = a.to_f32().apply([100.0, -200.0, 1500.0]);
+            for i in 0..3 { prop_assert!((p64[i] - p32[i]).abs() < 0.05); }
+        }
+    }
+
+    #[test]
+    fn refuses_non_rigid() {
+        let mut m = Matrix4::identity();
+        m[(0, 0)] = 1.01;
+        assert!(matches!(RigidTransform::from_matrix4(&m), Err(TransformError::NotOrthonormal { .. })));
+        let mut m = Matrix4::identity();
+        m[(0, 0)] = -1.0;
+        assert!(matches!(RigidTransform::from_matrix4(&m), Err(TransformError::Reflection(_))));
+        let mut m = Matrix4::identity();
+        m[(3, 1)] = 0.5;
+        assert!(matches!(RigidTransform::from_matrix4(&m), Err(TransformError::BadLastRow(_))));
+        let mut m = Matrix4::identity();
+        m[(1, 3)] = f64::NAN;
+        assert_eq!(RigidTransform::from_matrix4(&m), Err(TransformError::NotFinite));
+        // Six significant digits, as in a YAML file, are accepted.
+        let a = transform([0.3, 0.2, 0.9], 0.7, [1.0, 2.0, 3.0]).to_matrix4().map(|v| (v * 1e6).round() / 1e6);
+        assert!(RigidTransform::from_matrix4(&a).is_ok());
+    }
+}

@@ -1,0 +1,59 @@
+"""The ``skelfuse`` command line.
+
+Each sub-command lives in its own module of this package and exposes ``register(subparsers)``,
+which adds its parser and sets ``func`` (called with the parsed arguments; returns the exit code).
+Modules are listed in ``COMMANDS`` in the order ``--help`` shows them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: (module name, one-line summary) of every sub-command, in --help order.
+COMMANDS: list[tuple[str, str]] = [
+    ("demo", "simulate a 3-camera rig, fuse it with every method and report errors and speed"),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="skelfuse",
+        description=(
+            "Fuse the skeletons that several Azure Kinect / Orbbec Femto cameras track of one person "
+            "into one reliable skeleton. Positions are millimetres; camera frames are the depth "
+            "camera's (+x right, +y down, +z forward)."
+        ),
+        epilog="Run 'skelfuse COMMAND --help' for the options of one command.",
+    )
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"skelfuse {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, _summary in COMMANDS:
+        importlib.import_module(f".{name}", __name__).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``skelfuse`` console script."""
+    from ..errors import SkelfuseError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except SkelfuseError as e:
+        print(f"skelfuse {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"skelfuse {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""A matched multi-view sequence: what fusion, training, calibration and evaluation consume.
+
+A :class:`Session` holds T ticks of K cameras looking at one person (the main person, when a
+recording has several): per camera, the skeleton in that camera's depth frame, its per-joint
+confidence and its device timestamp. Simulated sessions also carry the truth in the world frame.
+Files (recordings, the MCAP session format) are read into this shape by :mod:`skelfuse.io`; the
+simulator (:mod:`skelfuse.sim`) produces it directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ShapeError
+
+#: Timestamp of a camera that has no frame at a tick (its row is all NONE).
+MISSING_TIMESTAMP_US = -1
+
+
+@dataclass
+class Session:
+    """T ticks × K cameras × J joints of one person.
+
+    Attributes
+    ----------
+    positions: float32[T,K,J,3], millimetres, each camera's depth frame (NaN allowed where NONE).
+    confidence: uint8[T,K,J], SDK levels 0 NONE, 1 LOW, 2 MEDIUM (3 HIGH never occurs in SDK 1.x).
+    timestamps_us: int64[T,K], device timestamps; ``MISSING_TIMESTAMP_US`` where a camera has no frame.
+    rig: the :class:`~skelfuse.Rig` the cameras belong to, or None when not calibrated yet.
+    topology: the :class:`~skelfuse.Topology` of the joints (default K4ABT 32).
+    truth: float32[T,J,3] world millimetres (simulator or reference system), or None.
+    orientations: float32[T,K,J,4] quaternions wxyz in the camera frame, or None.
+    body_ids: int64[T,K] tracker body id per camera, -1 where missing, or None.
+    metadata: free JSON-able metadata (source files, simulator settings, ...).
+    """
+
+    positions: np.ndarray
+    confidence: np.ndarray
+    timestamps_us: np.ndarray
+    rig: Any = None
+    topology: Any = None
+    truth: np.ndarray | None = None
+    orientations: np.ndarray | None = None
+    body_ids: np.ndarray | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from . import K4ABT_32
+
+        if self.topology is None:
+            self.topology = K4ABT_32
+        self.positions = np.ascontiguousarray(self.positions, dtype=np.float32)
+        self.confidence = np.ascontiguousarray(self.confidence, dtype=np.uint8)
+        self.timestamps_us = np.ascontiguousarray(self.timestamps_us, dtype=np.int64)
+        p, c, t = self.positions, self.confidence, self.timestamps_us
+        if p.ndim != 4 or p.shape[3] != 3:
+            raise ShapeError(f"Session.positions: expected shape (T, K, J, 3), got {p.shape}")
+        T, K, J, _ = p.shape
+        if J != len(self.topology.names):
+            raise ShapeError(
+                f"Session.positions: topology {self.topology.name} has {len(self.topology.names)} joints, data has {J}"
+            )
+        if c.shape != (T, K, J):
+            raise ShapeError(f"Session.confidence: expected shape {(T, K, J)}, got {c.shape}")
+        if t.shape != (T, K):
+            raise ShapeError(f"Session.timestamps_us: expected shape {(T, K)}, got {t.shape}")
+        if self.truth is not None:
+            self.truth = np.ascontiguousarray(self.truth, dtype=np.float32)
+            if self.truth.shape != (T, J, 3):
+                raise ShapeError(f"Session.truth: expected shape {(T, J, 3)}, got {self.truth.shape}")
+        if self.orientations is not None:
+            self.orientations = np.ascontiguousarray(self.orientations, dtype=np.float32)
+            if self.orientations.shape != (T, K, J, 4):
+                raise ShapeError(f"Session.orientations: expected shape {(T, K, J, 4)}, got {self.orientations.shape}")
+        if self.body_ids is not None:
+            self.body_ids = np.ascontiguousarray(self.body_ids, dtype=np.int64)
+            if self.body_ids.shape != (T, K):
+                raise ShapeError(f"Session.body_ids: expected shape {(T, K)}, got {self.body_ids.shape}")
+        if self.rig is not None and self.rig.num_cameras != K:
+            raise ShapeError(f"Session: rig has {self.rig.num_cameras} cameras, data has {K}")
+
+    @property
+    def num_frames(self) -> int:
+        """T, the number of ticks."""
+        return int(self.positions.shape[0])
+
+    @property
+    def num_cameras(self) -> int:
+        """K, the number of cameras."""
+        return int(self.positions.shape[1])
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    def slice(self, start: int, stop: int) -> "Session":
+        """The ticks ``start:stop`` as a new session (arrays are views where numpy allows)."""
+        s = slice(start, stop)
+        return Session(
+            positions=self.positions[s],
+            confidence=self.confidence[s],
+            timestamps_us=self.timestamps_us[s],
+            rig=self.rig,
+            topology=self.topology,
+            truth=None if self.truth is None else self.truth[s],
+            orientations=None if self.orientations is None else self.orientations[s],
+            body_ids=None if self.body_ids is None else self.body_ids[s],
+            metadata=dict(self.metadata),
+        )
