@@ -1,0 +1,25 @@
+"""Reading and writing skeleton recordings, matching cameras' frames, and the session file format.
+
+* :class:`Recording` — one camera's stream (every body of every frame); :func:`main_person`.
+* Readers: :func:`read_k4abt_csv` (Body Tracking SDK CSV export), :func:`read_offline_json` /
+  :func:`write_offline_json` (the SDK's offline_processor), :func:`read_ntu_skeleton` (NTU RGB+D,
+  Kinect v2), :func:`read_bvh` + :func:`bvh_to_k4abt` (motion capture → K4ABT joints).
+* :func:`match_frames` — pair K recordings' frames by timestamp into a :class:`~skelfuse.session.Session`.
+* :class:`SessionWriter` / :func:`read_session` — the MCAP session format (``docs/session-format.md``).
+* :func:`read_any` / :func:`write_any` — by file name, for ``skelfuse convert``.
+"""
+
+from __future__ import annotations
+
+from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
+from .matching import DEFAULT_TOLERANCE_US, match_frames
+from .recording import Recording, main_person
+
+__all__ = [
+    "Recording",
+    "main_person",
+    "read_k4abt_csv",
+    "write_k4abt_csv",
+    "match_frames",
+    "DEFAULT_TOLERANCE_US",
+]
