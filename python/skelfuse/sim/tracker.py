@@ -1,0 +1,263 @@
+"""The observation model of the Azure Kinect Body Tracking SDK, per camera and joint.
+
+From the true joints in each camera's frame and what the camera can see, produce what the tracker
+reports: confidence NONE (out of view/range, no body, a dropped frame, or a hand on the far side —
+the SDK's habit, see below), LOW (occluded: the pose is predicted) or MEDIUM (observed); MEDIUM
+positions with noise that grows with distance and is smoothed over time (AR(1)); LOW positions as
+the tracker predicts them — the limb held at its last seen offset from its parent, relaxing towards
+a rest pose and off by a per-occlusion error, not white noise; left/right swaps when the person
+faces away; body-id changes.
+
+The parameters live in :class:`TrackerModel`; the fitted values (``tracker_fit.json``) come from
+:func:`skelfuse.sim.fit.fit_to_recording` on the real dual recording (``docs/simulator.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputValueError
+from .skeleton import JOINT_NAMES, PARENTS, J, mirror_index
+
+NONE, LOW, MEDIUM = 0, 1, 2
+FIT_FILE = Path(__file__).with_name("tracker_fit.json")
+HAND_JOINTS = {"LEFT": ("HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"), "RIGHT": ("HAND_RIGHT", "HANDTIP_RIGHT", "THUMB_RIGHT")}
+#: Joints whose spontaneous LOW flicker the real recording shows (tips of the limbs, the ears).
+FLICKER_JOINTS = ("HANDTIP_LEFT", "HANDTIP_RIGHT", "THUMB_LEFT", "THUMB_RIGHT", "WRIST_LEFT", "WRIST_RIGHT",
+                  "ANKLE_LEFT", "ANKLE_RIGHT", "FOOT_LEFT", "FOOT_RIGHT", "EAR_LEFT", "EAR_RIGHT")  # fmt: skip
+#: Distance at which ``medium_noise_mm`` holds (the real recording's subject distance, mm).
+NOISE_REFERENCE_DISTANCE_MM = 2000.0
+
+
+@dataclass
+class TrackerModel:
+    """Parameters of the observation model (units in the names; per-frame values are at 30 fps)."""
+
+    #: σ per axis of MEDIUM noise at 2 m (mm), before the per-joint factor. Fitted: median disagreement.
+    medium_noise_mm: float = 9.0
+    #: Relative growth of that σ per metre beyond 2 m (assumed, from the depth noise's growth).
+    noise_growth_per_m: float = 0.3
+    #: Noise along the viewing axis (camera z) relative to across it (assumed: depth is the weak axis).
+    depth_noise_factor: float = 1.5
+    #: AR(1) coefficient of the noise per 30 fps frame (tracker smoothing). Fitted: lag-1 autocorrelation.
+    noise_ar1: float = 0.8
+    #: Per-joint multiplier of the noise σ (32 values, K4ABT order). Fitted: per-joint median disagreement.
+    joint_noise_factor: list[float] = field(default_factory=lambda: [1.0] * len(JOINT_NAMES))
+    #: Capsule radius multiplier of the occlusion test (how much cover hides a joint). Assumed 1.
+    occluder_radius_scale: float = 1.0
+    #: σ per axis of the per-occlusion placement error of LOW joints (mm). Fitted: one-view-LOW disagreement.
+    low_error_mm: float = 40.0
+    #: Time constant (s) with which a held LOW limb relaxes to the rest pose.
+    low_relax_s: float = 1.0
+    #: Share of frames an extremity joint flickers to LOW without a geometric cause. Fitted: LOW share.
+    low_flicker_share: float = 0.003
+    #: Mean length of a flicker (frames at 30 fps). Fitted: run lengths of LOW in the recording.
+    low_flicker_frames: float = 3.0
+    #: P(hand joints NONE) per unit of the far hand's hiddenness (−lateral exposure). Fitted: NONE share.
+    hand_none_slope: float = 0.86
+    #: P(hand tip / thumb NONE | hand NONE). Fitted.
+    hand_tip_none_ratio: float = 0.5
+    #: Mean length of a hand-NONE run (frames). Fitted.
+    hand_none_frames: float = 15.0
+    #: Largest P(left/right swap) when the person faces straight away from a camera (assumed).
+    swap_max: float = 0.8
+    #: Facing (cos of the angle to the camera) below which swaps start (−0.34 = 110° away; assumed).
+    swap_facing_below: float = -0.34
+    #: Mean length of a swap episode (frames, assumed).
+    swap_frames: float = 20.0
+    #: Body-id changes per minute while tracked (assumed; real id changes come with lost tracks).
+    id_changes_per_min: float = 0.2
+    #: Share of frames a camera drops. Fitted: timestamp gaps in the recording.
+    drop_share: float = 0.0005
+    #: Share of joints in view needed for the tracker to find the body at all.
+    min_joints_in_view: float = 0.5
+
+    @classmethod
+    def fitted(cls) -> "TrackerModel":
+        """The model fitted on the real dual recording (``tracker_fit.json``), or the defaults if absent."""
+        if FIT_FILE.exists():
+            return cls.load(FIT_FILE)
+        return cls()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> "TrackerModel":
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+        params = doc.get("params", doc)
+        known = {f.name for f in fields(cls)}
+        unknown = set(params) - known
+        if unknown:
+            raise InputValueError(f"{path}: unknown tracker model parameters {sorted(unknown)}")
+        model = cls(**params)
+        model.validate()
+        return model
+
+    def save(self, path: str | os.PathLike[str], provenance: dict | None = None) -> None:
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump({"params": asdict(self), "provenance": provenance or {}}, f, indent=2)
+            f.write("\n")
+
+    def validate(self) -> None:
+        if len(self.joint_noise_factor) != len(JOINT_NAMES):
+            raise InputValueError(f"joint_noise_factor: expected {len(JOINT_NAMES)} values, got {len(self.joint_noise_factor)}")
+        if not 0 <= self.noise_ar1 < 1:
+            raise InputValueError(f"noise_ar1: expected 0 <= value < 1, got {self.noise_ar1}")
+        for name in ("medium_noise_mm", "low_error_mm", "low_relax_s", "low_flicker_frames", "hand_none_frames", "swap_frames"):
+            if not getattr(self, name) > 0:
+                raise InputValueError(f"{name}: expected a positive value, got {getattr(self, name)}")
+
+
+@dataclass
+class Observation:
+    """What the simulation knows per frame t and camera k (inputs of :func:`observe`).
+
+    joints_in_camera_mm: float64[T,K,J,3] truth in each camera's frame at its capture time;
+    in_view / occluded: bool[T,K,J]; facing: float64[T,K] cos of the angle between the person's
+    forward and the direction to the camera; hand_exposure: float64[T,K,2] (left, right) lateral
+    exposure of each hand's side to the camera (−1: straight behind the body); rest_offset_in_camera_mm:
+    float64[T,K,J,3] each joint's rest-pose offset from its parent, posed with the body's root
+    orientation, in the camera frame (where a tracker's prior puts an unseen limb).
+    """
+
+    joints_in_camera_mm: np.ndarray
+    in_view: np.ndarray
+    occluded: np.ndarray
+    facing: np.ndarray
+    hand_exposure: np.ndarray
+    rest_offset_in_camera_mm: np.ndarray
+
+
+@dataclass
+class TrackerOutput:
+    """positions float32[T,K,J,3] camera mm; confidence uint8[T,K,J]; body_ids int64[T,K]; dropped bool[T,K]; swapped bool[T,K]."""
+
+    positions: np.ndarray
+    confidence: np.ndarray
+    body_ids: np.ndarray
+    dropped: np.ndarray
+    swapped: np.ndarray
+
+
+def persistent_flags(rng: np.random.Generator, p_on: np.ndarray, mean_run_frames: float) -> np.ndarray:
+    """bool[T,...] two-state Markov chain along axis 0: P(on) ≈ ``p_on`` (float[T,...]), runs of mean length ``mean_run_frames``."""
+    p = np.clip(np.asarray(p_on, dtype=np.float64), 0.0, 0.99)
+    leave = 1.0 / max(mean_run_frames, 1.0)
+    enter = np.clip(leave * p / (1 - p), 0, 1)
+    u = rng.random(p.shape)
+    out = np.empty(p.shape, dtype=bool)
+    state = u[0] < p[0]
+    out[0] = state
+    for t in range(1, len(p)):
+        state = np.where(state, u[t] >= leave, u[t] < enter[t])
+        out[t] = state
+    return out
+
+
+def ar1(rng: np.random.Generator, shape: tuple[int, ...], phi: float) -> np.ndarray:
+    """float64[shape] unit-variance AR(1) noise along axis 0 with coefficient ``phi``."""
+    e = rng.standard_normal(shape)
+    out = np.empty(shape)
+    out[0] = e[0]
+    innovation = np.sqrt(1 - phi * phi)
+    for t in range(1, shape[0]):
+        out[t] = phi * out[t - 1] + innovation * e[t]
+    return out
+
+
+def observe(obs: Observation, model: TrackerModel, fps: float, rng: np.random.Generator) -> TrackerOutput:
+    """Apply the observation model; deterministic for the state of ``rng``."""
+    truth = obs.joints_in_camera_mm
+    t_count, k_count, j_count, _ = truth.shape
+    per_frame = 30.0 / fps  # parameters are per 30 fps frame
+    tracked = obs.in_view.mean(-1) >= model.min_joints_in_view
+    conf = confidence_levels(obs, model, tracked, per_frame, rng)
+    noisy = truth + medium_noise(truth, model, per_frame, rng)
+    positions = predict_low(noisy, truth, conf, obs.rest_offset_in_camera_mm, model, fps, rng)
+    swapped = persistent_flags(
+        rng,
+        model.swap_max * np.clip((model.swap_facing_below - obs.facing) / (1 + model.swap_facing_below), 0, 1),
+        model.swap_frames / per_frame,
+    ) & tracked
+    mirror = mirror_index()
+    positions = np.where(swapped[..., None, None], positions[:, :, mirror], positions)
+    conf = np.where(swapped[..., None], conf[:, :, mirror], conf)
+    dropped = rng.random((t_count, k_count)) < model.drop_share
+    lost = dropped | ~tracked
+    conf[lost] = NONE
+    positions[lost] = 0.0  # no body: the row is NONE; zeros keep consumers free of NaN
+    return TrackerOutput(
+        positions=positions.astype(np.float32),
+        confidence=conf.astype(np.uint8),
+        body_ids=body_ids(~lost, model.id_changes_per_min / 60.0 / fps, rng),
+        dropped=dropped,
+        swapped=swapped,
+    )
+
+
+def confidence_levels(obs: Observation, model: TrackerModel, tracked: np.ndarray, per_frame: float, rng: np.random.Generator) -> np.ndarray:
+    """uint8[T,K,J] levels before swaps and drops."""
+    conf = np.full(obs.in_view.shape, MEDIUM, dtype=np.uint8)
+    conf[obs.occluded] = LOW
+    flick_idx = [J[n] for n in FLICKER_JOINTS]
+    flicker = persistent_flags(
+        rng, np.full(conf[:, :, flick_idx].shape, model.low_flicker_share), model.low_flicker_frames / per_frame
+    )
+    conf[:, :, flick_idx] = np.where(flicker, LOW, conf[:, :, flick_idx])
+    for s, side in enumerate(("LEFT", "RIGHT")):
+        hand, tip, thumb = (J[n] for n in HAND_JOINTS[side])
+        p = np.clip(model.hand_none_slope * -obs.hand_exposure[:, :, s], 0, 0.95)
+        run = model.hand_none_frames / per_frame
+        hand_none = persistent_flags(rng, p, run)
+        conf[:, :, hand][hand_none] = NONE
+        for j in (tip, thumb):
+            conf[:, :, j][hand_none & persistent_flags(rng, np.full(p.shape, model.hand_tip_none_ratio), run)] = NONE
+    conf[~obs.in_view] = NONE
+    conf[~tracked] = NONE
+    return conf
+
+
+def medium_noise(truth: np.ndarray, model: TrackerModel, per_frame: float, rng: np.random.Generator) -> np.ndarray:
+    """float64[T,K,J,3] smoothed tracker noise (camera frame), σ growing with distance."""
+    distance_m = np.linalg.norm(truth, axis=-1) / 1000.0
+    growth = 1 + model.noise_growth_per_m * np.maximum(distance_m - NOISE_REFERENCE_DISTANCE_MM / 1000.0, -1.0)
+    sigma = model.medium_noise_mm * np.asarray(model.joint_noise_factor)[None, None, :] * growth
+    axis_scale = np.array([1.0, 1.0, model.depth_noise_factor])
+    phi = model.noise_ar1**per_frame
+    return ar1(rng, truth.shape, phi) * sigma[..., None] * axis_scale
+
+
+def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_offset: np.ndarray, model: TrackerModel, fps: float, rng: np.random.Generator) -> np.ndarray:
+    """Positions where LOW/NONE joints are predicted from their parent, root first (float64[T,K,J,3])."""
+    out = noisy.copy()
+    t_idx = np.arange(len(conf))[:, None]
+    for j in range(1, len(JOINT_NAMES)):
+        unseen = conf[:, :, j] != MEDIUM
+        if not unseen.any():
+            continue
+        p = PARENTS[j]
+        seen_offset = noisy[:, :, j] - noisy[:, :, p]
+        # last frame the joint was seen (the hold), per camera; −1 before the first sighting
+        last_seen = np.maximum.accumulate(np.where(~unseen, t_idx, -1), axis=0)
+        k_idx = np.arange(conf.shape[1])[None, :]
+        held = np.where((last_seen >= 0)[..., None], seen_offset[np.maximum(last_seen, 0), k_idx], truth[:, :, j] - truth[:, :, p])
+        age_s = (t_idx - last_seen) / fps
+        relax = np.exp(-age_s / model.low_relax_s)[..., None]
+        offset = rest_offset[:, :, j] + (held - rest_offset[:, :, j]) * relax
+        # one placement error per occlusion run, faded in over the first frames
+        run_error = rng.standard_normal(conf.shape[:2] + (3,)) * model.low_error_mm
+        error = run_error[np.maximum(last_seen, 0), k_idx] * np.minimum(1.0, age_s * fps / 3.0)[..., None]
+        out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error, out[:, :, j])
+    return out
+
+
+def body_ids(tracked: np.ndarray, change_per_frame: float, rng: np.random.Generator) -> np.ndarray:
+    """int64[T,K] tracker body ids: a new id each time a body is re-found, and at random changes; −1 when lost."""
+    found = tracked & ~np.vstack([np.zeros((1, tracked.shape[1]), dtype=bool), tracked[:-1]])
+    change = tracked & (rng.random(tracked.shape) < change_per_frame)
+    ids = np.cumsum(found | change, axis=0)
+    return np.where(tracked, ids, -1).astype(np.int64)
