@@ -1,0 +1,41 @@
+"""Calibration: every camera of a rig in one world frame.
+
+Paths, each ending in a :class:`~skelfuse.Rig`:
+
+* :func:`load_factory_calibration` — the device's own intrinsics and colour↔depth extrinsics;
+* :func:`calibrate_chessboard` — N cameras from synchronised images of a chessboard or ChArUco
+  board: per-frame poses, a pose graph, bundle adjustment, depth frames;
+* :func:`stereo_calibrate` / :func:`calibrate_intrinsics` — the classic OpenCV two-camera path;
+* :func:`calibrate_from_skeletons` — no target: robust rigid fits of the tracked people;
+* :func:`check_drift` — has a camera moved since the rig was made?
+
+Units are millimetres, camera frames the K4A depth frame (+x right, +y down, +z forward).
+"""
+
+from __future__ import annotations
+
+from .board import CharucoBoard, Chessboard, Detection, detect
+from .diagnostics import CalibrationWarning
+from .drift import CameraDrift, DriftReport, check_drift
+from .factory import CameraIntrinsics, FactoryCalibration, load_factory_calibration
+from .skeletons import calibrate_from_skeletons
+from .stereo import IntrinsicsResult, StereoResult, calibrate_intrinsics, stereo_calibrate
+
+__all__ = [
+    "CalibrationWarning",
+    "CameraDrift",
+    "DriftReport",
+    "check_drift",
+    "calibrate_from_skeletons",
+    "CameraIntrinsics",
+    "CharucoBoard",
+    "Chessboard",
+    "Detection",
+    "FactoryCalibration",
+    "IntrinsicsResult",
+    "StereoResult",
+    "calibrate_intrinsics",
+    "detect",
+    "load_factory_calibration",
+    "stereo_calibrate",
+]
