@@ -14,6 +14,14 @@ from __future__ import annotations
 from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
 from .matching import DEFAULT_TOLERANCE_US, match_frames
 from .recording import Recording, main_person
+from .session_file import (
+    FusedTrack,
+    SessionFile,
+    SessionWriter,
+    TruncatedSessionWarning,
+    read_session,
+    write_session,
+)
 
 __all__ = [
     "Recording",
@@ -22,4 +30,10 @@ __all__ = [
     "write_k4abt_csv",
     "match_frames",
     "DEFAULT_TOLERANCE_US",
+    "SessionWriter",
+    "SessionFile",
+    "FusedTrack",
+    "TruncatedSessionWarning",
+    "read_session",
+    "write_session",
 ]

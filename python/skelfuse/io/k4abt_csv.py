@@ -181,7 +181,7 @@ def _leading_columns(header: Sequence[str], table: np.ndarray, path: Path, lines
     for name, raw in ((TIMESTAMP_COLUMN, raw_ts), (BODY_COLUMN, raw_ids)):
         bad = np.flatnonzero(~np.isfinite(raw) | (raw != np.round(raw)) | (np.abs(raw) > 2.0**62))
         if bad.size:
-            raise RecordingError(f"{path}:{lines[bad[0]]}: {name} {raw[bad[0]]!r} is not an integer")
+            raise RecordingError(f"{path}:{lines[bad[0]]}: {name} {float(raw[bad[0]])!r} is not an integer")
     timestamps = raw_ts.astype(np.int64)
     back = np.flatnonzero(np.diff(timestamps) < 0)
     if back.size:
@@ -197,7 +197,7 @@ def _confidence(raw: np.ndarray, path: Path, lines: np.ndarray, header: Sequence
     if bad.size:
         r, j = bad[0]
         raise RecordingError(
-            f"{path}:{lines[r]}: column {header[cols[j]]!r}: confidence {raw[r, j]!r} is not a level 0..3"
+            f"{path}:{lines[r]}: column {header[cols[j]]!r}: confidence {float(raw[r, j])!r} is not a level 0..3"
         )
     return raw.astype(np.uint8)
 

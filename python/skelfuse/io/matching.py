@@ -56,6 +56,11 @@ def match_frames(
             raise InputValueError(
                 f"match_frames: recording {k} ({r.source}) has topology {r.topology.name}, recording 0 has {topology.name}"
             )
+        if r.num_rows and r.timestamps_us[0] < 0:
+            raise InputValueError(
+                f"match_frames: {r.source} has negative timestamp {r.timestamps_us[0]} us; sessions use "
+                f"{MISSING_TIMESTAMP_US} for 'missing', so shift the clock to start at >= 0"
+            )
     singles = [r if r.has_one_body_per_frame() else main_person(r) for r in recordings]
     _check_tolerance(singles, tolerance_us)
     tick_times, indices, counts = _core.match_timestamps(
