@@ -7,20 +7,21 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 use skelfuse_core::matching::{match_batch, MatchConfig, MatchCounts, MatchError, StreamingMatcher, Tick};
 
+use crate::errors::{error, Kind};
+
 /// A bad configuration is a value error; a bad stream (timestamps out of order) is a recording error.
-fn match_error(py: Python<'_>, err: &MatchError) -> PyErr {
-    let class = match err {
-        MatchError::NotIncreasing { .. } => "RecordingError",
-        _ => "InputValueError",
+fn match_error(err: &MatchError) -> PyErr {
+    let kind = match err {
+        MatchError::NotIncreasing { .. } => Kind::Recording,
+        MatchError::NoCameras
+        | MatchError::OffsetsLength { .. }
+        | MatchError::NegativeTolerance(_)
+        | MatchError::DeadlineTooShort { .. }
+        | MatchError::ReferenceOutOfRange { .. }
+        | MatchError::MinCameras { .. }
+        | MatchError::CameraOutOfRange { .. } => Kind::Value,
     };
-    let made = py
-        .import("skelfuse.errors")
-        .and_then(|m| m.getattr(class))
-        .and_then(|c| c.call1((err.to_string(),)));
-    match made {
-        Ok(instance) => PyErr::from_value(instance),
-        Err(import_failed) => import_failed,
-    }
+    error(kind, err.to_string())
 }
 
 fn config(
@@ -78,7 +79,7 @@ fn match_timestamps<'py>(
         let refs: Vec<&[i64]> = streams.iter().map(Vec::as_slice).collect();
         match_batch(&refs, &cfg)
     });
-    let matched = result.map_err(|e| match_error(py, &e))?;
+    let matched = result.map_err(|e| match_error(&e))?;
     let shape = (matched.num_ticks(), matched.num_cameras);
     let indices = Array2::from_shape_vec(shape, matched.frame_indices)
         .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
@@ -105,7 +106,6 @@ impl PyStreamingMatcher {
     #[new]
     #[pyo3(signature = (num_cameras, tolerance_us=2000, offsets_us=None, reference=0, min_cameras=1, deadline_us=None, max_pending=None))]
     fn new(
-        py: Python<'_>,
         num_cameras: usize,
         tolerance_us: i64,
         offsets_us: Option<Vec<i64>>,
@@ -115,13 +115,13 @@ impl PyStreamingMatcher {
         max_pending: Option<usize>,
     ) -> PyResult<Self> {
         let cfg = config(tolerance_us, offsets_us, reference, min_cameras, deadline_us, max_pending);
-        let inner = StreamingMatcher::new(num_cameras, cfg).map_err(|e| match_error(py, &e))?;
+        let inner = StreamingMatcher::new(num_cameras, cfg).map_err(|e| match_error(&e))?;
         Ok(Self { inner })
     }
 
     /// Add a frame of camera index `camera` (0..K) stamped `timestamp_us` on its device clock.
-    fn push(&mut self, py: Python<'_>, camera: usize, timestamp_us: i64, item: Py<PyAny>) -> PyResult<()> {
-        self.inner.push(camera, timestamp_us, item).map_err(|e| match_error(py, &e))
+    fn push(&mut self, camera: usize, timestamp_us: i64, item: Py<PyAny>) -> PyResult<()> {
+        self.inner.push(camera, timestamp_us, item).map_err(|e| match_error(&e))
     }
 
     /// The next decided tick, or None. With `now_us` (reference clock), also emit past the deadline.
