@@ -25,19 +25,29 @@ pub struct AccelerometerCalibration {
 }
 
 fn numbers<const N: usize>(entry: &Value, key: &str) -> Result<[f64; N], String> {
-    let list = entry.pointer(key).and_then(Value::as_array).ok_or_else(|| format!("{key} is missing or not a list"))?;
+    let list = entry
+        .pointer(key)
+        .and_then(Value::as_array)
+        .ok_or_else(|| format!("{key} is missing or not a list"))?;
     if list.len() != N {
         return Err(format!("{key}: expected {N} numbers, got {}", list.len()));
     }
     let mut out = [0.0; N];
     for (i, (slot, v)) in out.iter_mut().zip(list).enumerate() {
-        *slot = v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| format!("{key}[{i}] is not a finite number: {v}"))?;
+        *slot = v
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{key}[{i}] is not a finite number: {v}"))?;
     }
     Ok(out)
 }
 
 fn rows3(flat: &[f64; 9]) -> [[f64; 3]; 3] {
-    [[flat[0], flat[1], flat[2]], [flat[3], flat[4], flat[5]], [flat[6], flat[7], flat[8]]]
+    [
+        [flat[0], flat[1], flat[2]],
+        [flat[3], flat[4], flat[5]],
+        [flat[6], flat[7], flat[8]],
+    ]
 }
 
 fn cubic(c: &[f64; 4], t: f64) -> f64 {
@@ -56,15 +66,18 @@ impl AccelerometerCalibration {
         let entry = sensors
             .iter()
             .find(|s| s.get("SensorType").and_then(Value::as_str) == Some(ACCELEROMETER_TYPE))
-            .ok_or_else(|| format!("no InertialSensors entry with SensorType {ACCELEROMETER_TYPE}"))?;
+            .ok_or_else(|| {
+                format!("no InertialSensors entry with SensorType {ACCELEROMETER_TYPE}")
+            })?;
         let bias: [f64; 12] = numbers(entry, "/BiasTemperatureModel")?;
         let mixing: [f64; 36] = numbers(entry, "/MixingMatrixTemperatureModel")?;
         let scaling: [f64; 9] = numbers(entry, "/SecondOrderScaling")?;
         let rotation: [f64; 9] = numbers(entry, "/Rt/Rotation")?;
         let translation_m: [f64; 3] = numbers(entry, "/Rt/Translation")?;
         let bias_model = core::array::from_fn(|axis| core::array::from_fn(|k| bias[axis * 4 + k]));
-        let mixing_model =
-            core::array::from_fn(|r| core::array::from_fn(|c| core::array::from_fn(|k| mixing[(r * 3 + c) * 4 + k])));
+        let mixing_model = core::array::from_fn(|r| {
+            core::array::from_fn(|c| core::array::from_fn(|k| mixing[(r * 3 + c) * 4 + k]))
+        });
         Ok(AccelerometerCalibration {
             bias_model,
             mixing_model,
@@ -78,8 +91,12 @@ impl AccelerometerCalibration {
     pub fn corrected(&self, accel_m_s2: [f64; 3], temperature_c: f64) -> [f64; 3] {
         let a = accel_m_s2;
         core::array::from_fn(|r| {
-            let mixed: f64 = (0..3).map(|c| cubic(&self.mixing_model[r][c], temperature_c) * a[c]).sum();
-            let second: f64 = (0..3).map(|c| self.second_order_scaling[r][c] * a[c] * a[c]).sum();
+            let mixed: f64 = (0..3)
+                .map(|c| cubic(&self.mixing_model[r][c], temperature_c) * a[c])
+                .sum();
+            let second: f64 = (0..3)
+                .map(|c| self.second_order_scaling[r][c] * a[c] * a[c])
+                .sum();
             mixed + cubic(&self.bias_model[r], temperature_c) + second
         })
     }

@@ -11,7 +11,8 @@ use crate::command::CommandChannel;
 use crate::error::DeviceError;
 use crate::imu::{estimate_gravity, GravityEstimate, ImuStream, ImuStreamConfig};
 use crate::protocol::{
-    color_command, decode_calibration_text, decode_serial, depth_command, FirmwareVersions, SyncConfig, SyncJacks,
+    color_command, decode_calibration_text, decode_serial, depth_command, FirmwareVersions,
+    SyncConfig, SyncJacks,
 };
 use crate::transport::{Transport, COLOR_MCU_ENDPOINTS, DEPTH_MCU_ENDPOINTS};
 
@@ -63,14 +64,32 @@ pub struct DepthMcu {
 
 impl DepthMcu {
     /// Commands over `transport` (a claimed interface 0 of a 0x097C device, or a fake).
-    pub fn new(transport: Arc<dyn Transport>, config: DeviceConfig, name: impl Into<String>) -> Self {
-        DepthMcu { channel: CommandChannel::new(transport, DEPTH_MCU_ENDPOINTS, config.command_timeout, name), config }
+    pub fn new(
+        transport: Arc<dyn Transport>,
+        config: DeviceConfig,
+        name: impl Into<String>,
+    ) -> Self {
+        DepthMcu {
+            channel: CommandChannel::new(
+                transport,
+                DEPTH_MCU_ENDPOINTS,
+                config.command_timeout,
+                name,
+            ),
+            config,
+        }
     }
 
     /// Read the 18-byte firmware version block.
     pub fn firmware_versions(&self) -> Result<FirmwareVersions, DeviceError> {
-        let bytes = self.channel.read(depth_command::COMPONENT_VERSION_GET, &[], crate::protocol::FIRMWARE_VERSIONS_LEN)?;
-        FirmwareVersions::decode(&bytes).map_err(|e| DeviceError::protocol(format!("{}: firmware versions", self.channel.name()), e))
+        let bytes = self.channel.read(
+            depth_command::COMPONENT_VERSION_GET,
+            &[],
+            crate::protocol::FIRMWARE_VERSIONS_LEN,
+        )?;
+        FirmwareVersions::decode(&bytes).map_err(|e| {
+            DeviceError::protocol(format!("{}: firmware versions", self.channel.name()), e)
+        })
     }
 
     /// Poll the firmware versions until the MCU answers, as libk4a does after open.
@@ -93,8 +112,12 @@ impl DepthMcu {
 
     /// Read the product serial number (command 0x115).
     pub fn serial_number(&self) -> Result<String, DeviceError> {
-        let bytes = self.channel.read(depth_command::READ_PRODUCT_SN, &[], SERIAL_BUFFER_LEN)?;
-        decode_serial(&bytes).map_err(|e| DeviceError::protocol(format!("{}: serial number", self.channel.name()), e))
+        let bytes = self
+            .channel
+            .read(depth_command::READ_PRODUCT_SN, &[], SERIAL_BUFFER_LEN)?;
+        decode_serial(&bytes).map_err(|e| {
+            DeviceError::protocol(format!("{}: serial number", self.channel.name()), e)
+        })
     }
 
     /// Read the factory calibration JSON text (command 0x111), growing the buffer until the text
@@ -102,10 +125,16 @@ impl DepthMcu {
     pub fn calibration_json(&self) -> Result<String, DeviceError> {
         let mut buffer_len = self.config.calibration_initial_buffer.max(1);
         for _ in 0..self.config.calibration_tries.max(1) {
-            let bytes = self.channel.read(depth_command::READ_CALIBRATION_DATA, &[], buffer_len)?;
+            let bytes = self
+                .channel
+                .read(depth_command::READ_CALIBRATION_DATA, &[], buffer_len)?;
             if bytes.len() < buffer_len {
-                return decode_calibration_text(&bytes)
-                    .map_err(|e| DeviceError::protocol(format!("{}: factory calibration", self.channel.name()), e));
+                return decode_calibration_text(&bytes).map_err(|e| {
+                    DeviceError::protocol(
+                        format!("{}: factory calibration", self.channel.name()),
+                        e,
+                    )
+                });
             }
             buffer_len += self.config.calibration_buffer_step;
         }
@@ -113,7 +142,10 @@ impl DepthMcu {
             format!("{}: factory calibration", self.channel.name()),
             crate::error::ProtocolError::Value {
                 what: "calibration size",
-                detail: format!("still filled a {buffer_len}-byte buffer after {} tries", self.config.calibration_tries),
+                detail: format!(
+                    "still filled a {buffer_len}-byte buffer after {} tries",
+                    self.config.calibration_tries
+                ),
             },
         ))
     }
@@ -121,7 +153,13 @@ impl DepthMcu {
 
 fn is_permanent(e: &DeviceError) -> bool {
     use crate::error::TransportError as T;
-    matches!(e, DeviceError::Transport { source: T::NoDevice | T::Access, .. })
+    matches!(
+        e,
+        DeviceError::Transport {
+            source: T::NoDevice | T::Access,
+            ..
+        }
+    )
 }
 
 /// The colour MCU / IMU (PID 0x097D).
@@ -132,20 +170,33 @@ pub struct ColorMcu {
 
 impl ColorMcu {
     /// Commands over `transport` (a claimed interface 2 of a 0x097D device, or a fake).
-    pub fn new(transport: Arc<dyn Transport>, config: DeviceConfig, name: impl Into<String>) -> Self {
-        let channel = CommandChannel::new(transport, COLOR_MCU_ENDPOINTS, config.command_timeout, name);
-        ColorMcu { channel: Arc::new(channel), config }
+    pub fn new(
+        transport: Arc<dyn Transport>,
+        config: DeviceConfig,
+        name: impl Into<String>,
+    ) -> Self {
+        let channel =
+            CommandChannel::new(transport, COLOR_MCU_ENDPOINTS, config.command_timeout, name);
+        ColorMcu {
+            channel: Arc::new(channel),
+            config,
+        }
     }
 
     /// Which sync jacks have a cable (command 0x80000006).
     pub fn sync_jacks(&self) -> Result<SyncJacks, DeviceError> {
-        let bytes = self.channel.read(color_command::GET_JACK_STATE, &[], JACK_STATE_LEN)?;
-        SyncJacks::decode(&bytes).map_err(|e| DeviceError::protocol(format!("{}: sync jacks", self.channel.name()), e))
+        let bytes = self
+            .channel
+            .read(color_command::GET_JACK_STATE, &[], JACK_STATE_LEN)?;
+        SyncJacks::decode(&bytes)
+            .map_err(|e| DeviceError::protocol(format!("{}: sync jacks", self.channel.name()), e))
     }
 
     /// Send the synchronisation configuration (SET_SYS_CFG); delays are quantised to 90 kHz ticks.
     pub fn set_sync_config(&self, config: &SyncConfig) -> Result<(), DeviceError> {
-        let bytes = config.encode().map_err(|e| DeviceError::protocol(format!("{}: sync config", self.channel.name()), e))?;
+        let bytes = config.encode().map_err(|e| {
+            DeviceError::protocol(format!("{}: sync config", self.channel.name()), e)
+        })?;
         self.channel.execute(color_command::SET_SYS_CFG, &bytes)
     }
 
@@ -165,13 +216,26 @@ pub struct Camera {
 
 impl Camera {
     /// Wrap the two MCUs' transports: wait until the depth MCU answers, then read the serial.
-    pub fn from_transports(depth: Arc<dyn Transport>, color: Arc<dyn Transport>, config: DeviceConfig) -> Result<Self, DeviceError> {
+    pub fn from_transports(
+        depth: Arc<dyn Transport>,
+        color: Arc<dyn Transport>,
+        config: DeviceConfig,
+    ) -> Result<Self, DeviceError> {
         let depth = DepthMcu::new(depth, config, "depth MCU");
         let firmware = depth.wait_ready()?;
         let serial = depth.serial_number()?;
-        let depth = DepthMcu::new(depth.channel.transport(), config, format!("depth MCU of {serial}"));
+        let depth = DepthMcu::new(
+            depth.channel.transport(),
+            config,
+            format!("depth MCU of {serial}"),
+        );
         let color = ColorMcu::new(color, config, format!("colour MCU of {serial}"));
-        Ok(Camera { serial, firmware, depth, color })
+        Ok(Camera {
+            serial,
+            firmware,
+            depth,
+            color,
+        })
     }
 
     /// Find the Azure Kinect with this serial number (or the only one, if `None`) and open it.
@@ -218,8 +282,12 @@ impl Camera {
     /// calibration. The camera should rest still; [`GravityEstimate::is_still`] says if it did.
     pub fn estimate_gravity(&self, duration: Duration) -> Result<GravityEstimate, DeviceError> {
         let text = self.calibration_json()?;
-        let calibration = AccelerometerCalibration::from_json(&text)
-            .map_err(|detail| DeviceError::Calibration { serial: self.serial.clone(), detail })?;
+        let calibration = AccelerometerCalibration::from_json(&text).map_err(|detail| {
+            DeviceError::Calibration {
+                serial: self.serial.clone(),
+                detail,
+            }
+        })?;
         let stream = self.start_imu()?;
         let samples = stream.collect_for(duration, MAX_GRAVITY_SAMPLES);
         let stopped = stream.stop();

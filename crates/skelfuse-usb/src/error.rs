@@ -5,7 +5,8 @@
 use std::time::Duration;
 
 /// Where to find the udev rule that lets a normal user open the camera (KINECT.md §5.1).
-pub const UDEV_HINT: &str = "on Linux, copy the Azure Kinect SDK's scripts/99-k4a.rules to /etc/udev/rules.d/ \
+pub const UDEV_HINT: &str =
+    "on Linux, copy the Azure Kinect SDK's scripts/99-k4a.rules to /etc/udev/rules.d/ \
 (it gives MODE \"0666\", GROUP \"plugdev\" to 045e:097a, 097b, 097c, 097d and 097e), run \
 'sudo udevadm control --reload-rules && sudo udevadm trigger', then unplug and replug the camera; \
 for Orbbec Femto cameras install Orbbec's 99-obsensor-libusb.rules (vendor 2bc5) the same way";
@@ -146,16 +147,28 @@ pub enum DeviceError {
 impl DeviceError {
     /// Wrap a transport error with what was being done.
     pub fn transport(context: impl Into<String>, source: TransportError) -> Self {
-        DeviceError::Transport { context: context.into(), source }
+        DeviceError::Transport {
+            context: context.into(),
+            source,
+        }
     }
 
     /// Wrap a protocol error with what was being done.
     pub fn protocol(context: impl Into<String>, source: ProtocolError) -> Self {
-        DeviceError::Protocol { context: context.into(), source }
+        DeviceError::Protocol {
+            context: context.into(),
+            source,
+        }
     }
 
     /// True when the cause is the operating system refusing access (the udev rule is missing).
     pub fn is_permission(&self) -> bool {
-        matches!(self, DeviceError::Transport { source: TransportError::Access, .. })
+        matches!(
+            self,
+            DeviceError::Transport {
+                source: TransportError::Access,
+                ..
+            }
+        )
     }
 }

@@ -27,7 +27,10 @@ pub struct ImuStreamConfig {
 
 impl Default for ImuStreamConfig {
     fn default() -> Self {
-        ImuStreamConfig { queue_capacity: 2048, read_timeout: Duration::from_millis(100) }
+        ImuStreamConfig {
+            queue_capacity: 2048,
+            read_timeout: Duration::from_millis(100),
+        }
     }
 }
 
@@ -115,7 +118,10 @@ pub struct ImuStream {
 
 impl ImuStream {
     /// Send IMU_STREAM_START on `channel` (a colour MCU) and start the reader thread.
-    pub fn start(channel: Arc<CommandChannel>, config: ImuStreamConfig) -> Result<Self, DeviceError> {
+    pub fn start(
+        channel: Arc<CommandChannel>,
+        config: ImuStreamConfig,
+    ) -> Result<Self, DeviceError> {
         channel.execute(color_command::IMU_STREAM_START, &[])?;
         let shared = Arc::new(Shared {
             state: Mutex::new(QueueState::default()),
@@ -128,11 +134,17 @@ impl ImuStream {
             .name("skelfuse-imu".into())
             .spawn(move || reader_loop(&thread_channel, &thread_shared, config.read_timeout));
         match spawned {
-            Ok(thread) => Ok(ImuStream { channel, shared, thread: Some(thread) }),
+            Ok(thread) => Ok(ImuStream {
+                channel,
+                shared,
+                thread: Some(thread),
+            }),
             Err(e) => {
                 // Leave the device as it was; the spawn error is the one worth reporting.
                 let _ = channel.execute(color_command::IMU_STREAM_STOP, &[]);
-                Err(DeviceError::Imu(format!("could not start the reader thread: {e}")))
+                Err(DeviceError::Imu(format!(
+                    "could not start the reader thread: {e}"
+                )))
             }
         }
     }
@@ -148,7 +160,10 @@ impl ImuStream {
             }
             if state.finished {
                 return match &state.failure {
-                    Some(e) => Err(DeviceError::transport(format!("{}: IMU stream", self.channel.name()), e.clone())),
+                    Some(e) => Err(DeviceError::transport(
+                        format!("{}: IMU stream", self.channel.name()),
+                        e.clone(),
+                    )),
                     None => Ok(None),
                 };
             }
@@ -156,7 +171,12 @@ impl ImuStream {
             if now >= deadline {
                 return Ok(None);
             }
-            state = self.shared.ready.wait_timeout(state, deadline - now).map(|(s, _)| s).unwrap_or_else(|p| p.into_inner().0);
+            state = self
+                .shared
+                .ready
+                .wait_timeout(state, deadline - now)
+                .map(|(s, _)| s)
+                .unwrap_or_else(|p| p.into_inner().0);
         }
     }
 
@@ -171,7 +191,11 @@ impl ImuStream {
     }
 
     /// Collect samples for `duration` (or until `max_samples`), then return them.
-    pub fn collect_for(&self, duration: Duration, max_samples: usize) -> Result<Vec<ImuSample>, DeviceError> {
+    pub fn collect_for(
+        &self,
+        duration: Duration,
+        max_samples: usize,
+    ) -> Result<Vec<ImuSample>, DeviceError> {
         let deadline = Instant::now() + duration;
         let mut out = Vec::new();
         while out.len() < max_samples {
@@ -190,7 +214,9 @@ impl ImuStream {
     fn shutdown(&mut self) -> Result<(), DeviceError> {
         self.shared.stop.store(true, Ordering::Release);
         if let Some(thread) = self.thread.take() {
-            thread.join().map_err(|_| DeviceError::Imu("the reader thread panicked".into()))?;
+            thread
+                .join()
+                .map_err(|_| DeviceError::Imu("the reader thread panicked".into()))?;
             self.channel.execute(color_command::IMU_STREAM_STOP, &[])?;
         }
         Ok(())
@@ -249,7 +275,10 @@ fn norm(v: [f64; 3]) -> f64 {
 /// Estimate gravity from accelerometer samples of a resting camera. At rest the accelerometer
 /// measures the specific force, which points up; gravity is its opposite. Each sample gets the
 /// factory intrinsic correction at its temperature, then the mean is rotated into the depth frame.
-pub fn estimate_gravity(samples: &[ImuSample], calibration: &AccelerometerCalibration) -> Result<GravityEstimate, DeviceError> {
+pub fn estimate_gravity(
+    samples: &[ImuSample],
+    calibration: &AccelerometerCalibration,
+) -> Result<GravityEstimate, DeviceError> {
     if samples.len() < MIN_GRAVITY_SAMPLES {
         return Err(DeviceError::Imu(format!(
             "need at least {MIN_GRAVITY_SAMPLES} accelerometer samples to estimate gravity, got {}",
@@ -264,7 +293,12 @@ pub fn estimate_gravity(samples: &[ImuSample], calibration: &AccelerometerCalibr
     let mean: [f64; 3] = core::array::from_fn(|i| corrected.iter().map(|v| v[i]).sum::<f64>() / n);
     let magnitudes: Vec<f64> = corrected.iter().map(|&v| norm(v)).collect();
     let magnitude = magnitudes.iter().sum::<f64>() / n;
-    let spread = (magnitudes.iter().map(|m| (m - magnitude).powi(2)).sum::<f64>() / n).sqrt();
+    let spread = (magnitudes
+        .iter()
+        .map(|m| (m - magnitude).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     let mean_norm = norm(mean);
     if !mean_norm.is_finite() || mean_norm < 1.0 {
         return Err(DeviceError::Imu(format!(
@@ -281,7 +315,11 @@ pub fn estimate_gravity(samples: &[ImuSample], calibration: &AccelerometerCalibr
         magnitude_m_s2: magnitude,
         magnitude_std_m_s2: spread,
         sample_count: samples.len(),
-        temperature_c: samples.iter().map(|s| f64::from(s.temperature_c)).sum::<f64>() / n,
+        temperature_c: samples
+            .iter()
+            .map(|s| f64::from(s.temperature_c))
+            .sum::<f64>()
+            / n,
         tilt_deg: g[1].clamp(-1.0, 1.0).acos().to_degrees(),
         pitch_up_deg: (-g[2]).clamp(-1.0, 1.0).asin().to_degrees(),
         roll_right_down_deg: g[0].atan2(g[1]).to_degrees(),

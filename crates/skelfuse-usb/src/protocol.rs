@@ -6,7 +6,7 @@
 
 pub mod imu;
 
-pub use imu::{ImuPacket, ImuSample, RawImuSample, ImuSensorHeader, IMU_MAX_PACKET_LEN};
+pub use imu::{ImuPacket, ImuSample, ImuSensorHeader, RawImuSample, IMU_MAX_PACKET_LEN};
 
 use crate::error::ProtocolError;
 
@@ -125,7 +125,11 @@ impl<'a> LeReader<'a> {
 }
 
 fn length_error(what: &'static str, expected: impl ToString, got: usize) -> ProtocolError {
-    ProtocolError::Length { what, expected: expected.to_string(), got }
+    ProtocolError::Length {
+        what,
+        expected: expected.to_string(),
+        got,
+    }
 }
 
 /// A command packet: the 20-byte header plus up to 128 bytes of command parameters.
@@ -152,7 +156,13 @@ impl CommandPacket {
             ));
         }
         let mut bytes = Vec::with_capacity(COMMAND_HEADER_LEN + self.data.len());
-        for field in [COMMAND_PACKET_TYPE, self.transaction_id, self.payload_size, self.command, 0] {
+        for field in [
+            COMMAND_PACKET_TYPE,
+            self.transaction_id,
+            self.payload_size,
+            self.command,
+            0,
+        ] {
             bytes.extend_from_slice(&field.to_le_bytes());
         }
         bytes.extend_from_slice(&self.data);
@@ -163,13 +173,22 @@ impl CommandPacket {
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         let max = COMMAND_HEADER_LEN + MAX_COMMAND_DATA_LEN;
         if bytes.len() < COMMAND_HEADER_LEN || bytes.len() > max {
-            return Err(length_error("command packet", format!("{COMMAND_HEADER_LEN}..={max}"), bytes.len()));
+            return Err(length_error(
+                "command packet",
+                format!("{COMMAND_HEADER_LEN}..={max}"),
+                bytes.len(),
+            ));
         }
         let mut r = LeReader::new(bytes);
         let header = [r.u32(), r.u32(), r.u32(), r.u32(), r.u32()];
-        let [Some(packet_type), Some(transaction_id), Some(payload_size), Some(command), Some(reserved)] = header
+        let [Some(packet_type), Some(transaction_id), Some(payload_size), Some(command), Some(reserved)] =
+            header
         else {
-            return Err(length_error("command packet", COMMAND_HEADER_LEN, bytes.len()));
+            return Err(length_error(
+                "command packet",
+                COMMAND_HEADER_LEN,
+                bytes.len(),
+            ));
         };
         if packet_type != COMMAND_PACKET_TYPE {
             return Err(ProtocolError::PacketType {
@@ -185,7 +204,12 @@ impl CommandPacket {
             });
         }
         let data = bytes.get(COMMAND_HEADER_LEN..).unwrap_or_default().to_vec();
-        Ok(CommandPacket { transaction_id, payload_size, command, data })
+        Ok(CommandPacket {
+            transaction_id,
+            payload_size,
+            command,
+            data,
+        })
     }
 }
 
@@ -215,7 +239,8 @@ impl Response {
             return Err(length_error("response packet", RESPONSE_LEN, bytes.len()));
         }
         let mut r = LeReader::new(bytes);
-        let (Some(packet_type), Some(transaction_id), Some(status)) = (r.u32(), r.u32(), r.u32()) else {
+        let (Some(packet_type), Some(transaction_id), Some(status)) = (r.u32(), r.u32(), r.u32())
+        else {
             return Err(length_error("response packet", RESPONSE_LEN, bytes.len()));
         };
         if packet_type != RESPONSE_PACKET_TYPE {
@@ -225,7 +250,10 @@ impl Response {
                 got: packet_type,
             });
         }
-        Ok(Response { transaction_id, status })
+        Ok(Response {
+            transaction_id,
+            status,
+        })
     }
 
     /// Accept the response to `request` exactly as libk4a does: length 16, right type, the same
@@ -290,10 +318,18 @@ impl FirmwareVersions {
     /// Parse the 18-byte block returned by COMPONENT_VERSION_GET.
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         if bytes.len() != FIRMWARE_VERSIONS_LEN {
-            return Err(length_error("firmware version block", FIRMWARE_VERSIONS_LEN, bytes.len()));
+            return Err(length_error(
+                "firmware version block",
+                FIRMWARE_VERSIONS_LEN,
+                bytes.len(),
+            ));
         }
         fn component(r: &mut LeReader<'_>) -> Option<ComponentVersion> {
-            Some(ComponentVersion { major: r.u8()?, minor: r.u8()?, build: r.u16()? })
+            Some(ComponentVersion {
+                major: r.u8()?,
+                minor: r.u8()?,
+                build: r.u16()?,
+            })
         }
         let mut r = LeReader::new(bytes);
         // Struct fields are evaluated in the order written, which is the byte order.
@@ -308,7 +344,9 @@ impl FirmwareVersions {
                 signature_type: r.u8()?,
             })
         })();
-        parsed.ok_or_else(|| length_error("firmware version block", FIRMWARE_VERSIONS_LEN, bytes.len()))
+        parsed.ok_or_else(|| {
+            length_error("firmware version block", FIRMWARE_VERSIONS_LEN, bytes.len())
+        })
     }
 
     /// The 18 bytes a device sends.
@@ -352,14 +390,21 @@ impl FirmwareVersions {
 /// non-printable or high-bit character before it is an error (as in libk4a).
 pub fn decode_serial(bytes: &[u8]) -> Result<String, ProtocolError> {
     let text = bytes.split(|&b| b == 0).next().unwrap_or_default();
-    if let Some((i, &b)) = text.iter().enumerate().find(|(_, &b)| !(0x20..0x7F).contains(&b)) {
+    if let Some((i, &b)) = text
+        .iter()
+        .enumerate()
+        .find(|(_, &b)| !(0x20..0x7F).contains(&b))
+    {
         return Err(ProtocolError::Value {
             what: "serial number",
             detail: format!("byte {i} is 0x{b:02X}, not a printable ASCII character"),
         });
     }
     if text.is_empty() {
-        return Err(ProtocolError::Value { what: "serial number", detail: "empty".into() });
+        return Err(ProtocolError::Value {
+            what: "serial number",
+            detail: "empty".into(),
+        });
     }
     Ok(text.iter().map(|&b| char::from(b)).collect())
 }
@@ -398,7 +443,10 @@ impl SyncJacks {
         let [state] = bytes else {
             return Err(length_error("sync jack state", 1, bytes.len()));
         };
-        Ok(SyncJacks { sync_in_connected: state & 0b01 != 0, sync_out_connected: state & 0b10 != 0 })
+        Ok(SyncJacks {
+            sync_in_connected: state & 0b01 != 0,
+            sync_out_connected: state & 0b10 != 0,
+        })
     }
 
     /// The state byte a device sends.
@@ -449,11 +497,17 @@ impl SyncConfig {
         let depth_ticks = ticks_from_us(i64::from(self.depth_delay_off_color_us));
         let sub_ticks = u32::try_from(sub_ticks).map_err(|_| ProtocolError::Value {
             what: "subordinate_delay_off_master_us",
-            detail: format!("{} µs does not fit the u32 tick field", self.subordinate_delay_off_master_us),
+            detail: format!(
+                "{} µs does not fit the u32 tick field",
+                self.subordinate_delay_off_master_us
+            ),
         })?;
         let depth_ticks = i32::try_from(depth_ticks).map_err(|_| ProtocolError::Value {
             what: "depth_delay_off_color_us",
-            detail: format!("{} µs does not fit the i32 tick field", self.depth_delay_off_color_us),
+            detail: format!(
+                "{} µs does not fit the i32 tick field",
+                self.depth_delay_off_color_us
+            ),
         })?;
         let mut out = [0u8; SYNC_CONFIG_LEN];
         out[0..4].copy_from_slice(&(self.mode as u32).to_le_bytes());
@@ -481,11 +535,20 @@ impl SyncConfigTicks {
     /// Parse the 13 packed bytes.
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         if bytes.len() != SYNC_CONFIG_LEN {
-            return Err(length_error("sync configuration", SYNC_CONFIG_LEN, bytes.len()));
+            return Err(length_error(
+                "sync configuration",
+                SYNC_CONFIG_LEN,
+                bytes.len(),
+            ));
         }
         let mut r = LeReader::new(bytes);
-        let (Some(mode), Some(sub), Some(depth), Some(led)) = (r.u32(), r.u32(), r.i32(), r.u8()) else {
-            return Err(length_error("sync configuration", SYNC_CONFIG_LEN, bytes.len()));
+        let (Some(mode), Some(sub), Some(depth), Some(led)) = (r.u32(), r.u32(), r.i32(), r.u8())
+        else {
+            return Err(length_error(
+                "sync configuration",
+                SYNC_CONFIG_LEN,
+                bytes.len(),
+            ));
         };
         let mode = match mode {
             0 => WiredSyncMode::Standalone,
@@ -494,7 +557,9 @@ impl SyncConfigTicks {
             other => {
                 return Err(ProtocolError::Value {
                     what: "sync configuration mode",
-                    detail: format!("expected 0 (standalone), 1 (master) or 2 (subordinate), got {other}"),
+                    detail: format!(
+                        "expected 0 (standalone), 1 (master) or 2 (subordinate), got {other}"
+                    ),
                 })
             }
         };
@@ -518,7 +583,8 @@ pub const CONTAINER_ID_CAPABILITY: u8 = 0x04;
 /// `Ok(None)` when the BOS has no container-id capability.
 pub fn container_id_from_bos(bos: &[u8]) -> Result<Option<[u8; 16]>, ProtocolError> {
     let mut r = LeReader::new(bos);
-    let (Some(header_len), Some(kind), Some(total_len), Some(_num_caps)) = (r.u8(), r.u8(), r.u16(), r.u8())
+    let (Some(header_len), Some(kind), Some(total_len), Some(_num_caps)) =
+        (r.u8(), r.u8(), r.u16(), r.u8())
     else {
         return Err(length_error("BOS descriptor", "at least 5", bos.len()));
     };
@@ -536,7 +602,9 @@ pub fn container_id_from_bos(bos: &[u8]) -> Result<Option<[u8; 16]>, ProtocolErr
         if cap_len < 3 || offset + cap_len > end {
             return Err(ProtocolError::Value {
                 what: "BOS device capability",
-                detail: format!("length {cap_len} at offset {offset} runs past the descriptor's {end} bytes"),
+                detail: format!(
+                    "length {cap_len} at offset {offset} runs past the descriptor's {end} bytes"
+                ),
             });
         }
         let cap = &bos[offset..offset + cap_len];
@@ -554,4 +622,5 @@ pub fn container_id_from_bos(bos: &[u8]) -> Result<Option<[u8; 16]>, ProtocolErr
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests;

@@ -7,8 +7,8 @@ mod fake;
 mod libusb;
 
 pub use fake::{FakeFault, FakeMcu, FakeTransport, Transfer};
-pub use libusb::RusbTransport;
 pub(crate) use libusb::libusb_error;
+pub use libusb::RusbTransport;
 
 use std::time::Duration;
 
@@ -18,9 +18,19 @@ use crate::error::TransportError;
 /// thread, hence `Send + Sync` and `&self` methods (libusb allows concurrent transfers).
 pub trait Transport: Send + Sync {
     /// Send `data` on an OUT endpoint; returns the bytes sent.
-    fn write_bulk(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize, TransportError>;
+    fn write_bulk(
+        &self,
+        endpoint: u8,
+        data: &[u8],
+        timeout: Duration,
+    ) -> Result<usize, TransportError>;
     /// Receive into `buf` from an IN endpoint; returns the bytes received.
-    fn read_bulk(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize, TransportError>;
+    fn read_bulk(
+        &self,
+        endpoint: u8,
+        buf: &mut [u8],
+        timeout: Duration,
+    ) -> Result<usize, TransportError>;
 }
 
 /// Interface and endpoint addresses of one MCU (KINECT.md §5.3). Bit 0x80 set = device→host.
@@ -37,8 +47,16 @@ pub struct McuEndpoints {
 }
 
 /// The depth MCU (PID 0x097C).
-pub const DEPTH_MCU_ENDPOINTS: McuEndpoints =
-    McuEndpoints { interface: 0, command_out: 0x02, command_in: 0x81, stream_in: 0x83 };
+pub const DEPTH_MCU_ENDPOINTS: McuEndpoints = McuEndpoints {
+    interface: 0,
+    command_out: 0x02,
+    command_in: 0x81,
+    stream_in: 0x83,
+};
 /// The colour MCU / IMU (PID 0x097D).
-pub const COLOR_MCU_ENDPOINTS: McuEndpoints =
-    McuEndpoints { interface: 2, command_out: 0x04, command_in: 0x83, stream_in: 0x82 };
+pub const COLOR_MCU_ENDPOINTS: McuEndpoints = McuEndpoints {
+    interface: 2,
+    command_out: 0x04,
+    command_in: 0x83,
+    stream_in: 0x82,
+};

@@ -12,10 +12,13 @@ pub const IMU_SAMPLE_LEN: usize = 14;
 /// Most samples of one sensor in a packet (`IMU_MAX_*_COUNT_IN_PAYLOAD`).
 pub const IMU_MAX_SAMPLES_PER_SENSOR: usize = 8;
 /// Largest packet: 28 + 8·14 + 8·14 (`IMU_MAX_PAYLOAD_SIZE`).
-pub const IMU_MAX_PACKET_LEN: usize = IMU_METADATA_LEN + 2 * IMU_MAX_SAMPLES_PER_SENSOR * IMU_SAMPLE_LEN;
+pub const IMU_MAX_PACKET_LEN: usize =
+    IMU_METADATA_LEN + 2 * IMU_MAX_SAMPLES_PER_SENSOR * IMU_SAMPLE_LEN;
 /// Standard gravity as libk4a converts it, m/s² per g.
 pub const LIBK4A_GRAVITY_M_S2: f32 = 9.81;
-/// π exactly as libk4a spells it in the gyro conversion.
+/// π exactly as libk4a spells it in the gyro conversion (3.141592f, not f32::consts::PI), so that
+/// our rad/s match libk4a's to the last bit.
+#[allow(clippy::approx_constant)]
 const LIBK4A_PI: f32 = 3.141592;
 
 /// One raw sample: a 90 kHz timestamp and three signed counts.
@@ -71,7 +74,14 @@ pub struct ImuSample {
 }
 
 fn read_samples(r: &mut LeReader<'_>, count: usize) -> Option<Vec<RawImuSample>> {
-    (0..count).map(|_| Some(RawImuSample { pts: r.u64()?, xyz: [r.i16()?, r.i16()?, r.i16()?] })).collect()
+    (0..count)
+        .map(|_| {
+            Some(RawImuSample {
+                pts: r.u64()?,
+                xyz: [r.i16()?, r.i16()?, r.i16()?],
+            })
+        })
+        .collect()
 }
 
 fn checked_count(what: &'static str, count: u32) -> Result<usize, ProtocolError> {
@@ -89,19 +99,43 @@ impl ImuPacket {
     /// may be padded); too few bytes, or more than 8 samples of a sensor, are errors.
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         if bytes.len() < IMU_METADATA_LEN {
-            return Err(length_error("IMU packet", format!("at least {IMU_METADATA_LEN}"), bytes.len()));
+            return Err(length_error(
+                "IMU packet",
+                format!("at least {IMU_METADATA_LEN}"),
+                bytes.len(),
+            ));
         }
         let mut r = LeReader::new(bytes);
         let meta = (|| {
-            Some((r.u32()?, r.u16()?, r.i16()?, r.u16()?, r.u32()?, r.u32()?, r.u16()?, r.u32()?, r.u32()?))
+            Some((
+                r.u32()?,
+                r.u16()?,
+                r.i16()?,
+                r.u16()?,
+                r.u32()?,
+                r.u32()?,
+                r.u16()?,
+                r.u32()?,
+                r.u32()?,
+            ))
         })();
-        let Some((t_rate, t_sens, t_raw, g_sens, g_rate, g_count, a_sens, a_rate, a_count)) = meta else {
-            return Err(length_error("IMU packet", format!("at least {IMU_METADATA_LEN}"), bytes.len()));
+        let Some((t_rate, t_sens, t_raw, g_sens, g_rate, g_count, a_sens, a_rate, a_count)) = meta
+        else {
+            return Err(length_error(
+                "IMU packet",
+                format!("at least {IMU_METADATA_LEN}"),
+                bytes.len(),
+            ));
         };
         let g_count = checked_count("IMU packet gyro.sample_count", g_count)?;
         let a_count = checked_count("IMU packet accel.sample_count", a_count)?;
         let needed = IMU_METADATA_LEN + (g_count + a_count) * IMU_SAMPLE_LEN;
-        let samples = (|| Some((read_samples(&mut r, g_count)?, read_samples(&mut r, a_count)?)))();
+        let samples = (|| {
+            Some((
+                read_samples(&mut r, g_count)?,
+                read_samples(&mut r, a_count)?,
+            ))
+        })();
         let Some((gyro_samples, accel_samples)) = samples else {
             return Err(length_error(
                 "IMU packet",
@@ -113,8 +147,14 @@ impl ImuPacket {
             temperature_reporting_rate_us: t_rate,
             temperature_sensitivity: t_sens,
             temperature_raw: t_raw,
-            gyro: ImuSensorHeader { sensitivity: g_sens, sample_rate_us: g_rate },
-            accel: ImuSensorHeader { sensitivity: a_sens, sample_rate_us: a_rate },
+            gyro: ImuSensorHeader {
+                sensitivity: g_sens,
+                sample_rate_us: g_rate,
+            },
+            accel: ImuSensorHeader {
+                sensitivity: a_sens,
+                sample_rate_us: a_rate,
+            },
             gyro_samples,
             accel_samples,
         })
@@ -124,8 +164,14 @@ impl ImuPacket {
     pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
         let g_count = self.gyro_samples.len();
         let a_count = self.accel_samples.len();
-        checked_count("IMU packet gyro samples", u32::try_from(g_count).unwrap_or(u32::MAX))?;
-        checked_count("IMU packet accel samples", u32::try_from(a_count).unwrap_or(u32::MAX))?;
+        checked_count(
+            "IMU packet gyro samples",
+            u32::try_from(g_count).unwrap_or(u32::MAX),
+        )?;
+        checked_count(
+            "IMU packet accel samples",
+            u32::try_from(a_count).unwrap_or(u32::MAX),
+        )?;
         let mut out = Vec::with_capacity(IMU_METADATA_LEN + (g_count + a_count) * IMU_SAMPLE_LEN);
         out.extend_from_slice(&self.temperature_reporting_rate_us.to_le_bytes());
         out.extend_from_slice(&self.temperature_sensitivity.to_le_bytes());

@@ -6,7 +6,12 @@ use proptest::prelude::*;
 
 #[test]
 fn serial_read_command_matches_the_documented_header() {
-    let packet = CommandPacket { transaction_id: 0, payload_size: 255, command: depth_command::READ_PRODUCT_SN, data: vec![] };
+    let packet = CommandPacket {
+        transaction_id: 0,
+        payload_size: 255,
+        command: depth_command::READ_PRODUCT_SN,
+        data: vec![],
+    };
     let expected: Vec<u8> = vec![
         0x09, 0x20, 0x02, 0x06, // packet_type 0x06022009
         0x00, 0x00, 0x00, 0x00, // transaction id 0
@@ -20,46 +25,101 @@ fn serial_read_command_matches_the_documented_header() {
 
 #[test]
 fn command_data_follows_the_header_and_is_bounded() {
-    let packet = CommandPacket { transaction_id: 7, payload_size: 0, command: depth_command::NV_DATA_GET, data: 2u32.to_le_bytes().to_vec() };
+    let packet = CommandPacket {
+        transaction_id: 7,
+        payload_size: 0,
+        command: depth_command::NV_DATA_GET,
+        data: 2u32.to_le_bytes().to_vec(),
+    };
     let bytes = packet.encode().unwrap();
     assert_eq!(bytes.len(), 24);
     assert_eq!(&bytes[20..], &[2, 0, 0, 0]);
-    let too_long = CommandPacket { data: vec![0; 129], ..packet.clone() };
-    assert!(matches!(too_long.encode(), Err(ProtocolError::Length { .. })));
+    let too_long = CommandPacket {
+        data: vec![0; 129],
+        ..packet.clone()
+    };
+    assert!(matches!(
+        too_long.encode(),
+        Err(ProtocolError::Length { .. })
+    ));
     let mut bad_type = bytes.clone();
     bad_type[0] = 0;
-    assert!(matches!(CommandPacket::decode(&bad_type), Err(ProtocolError::PacketType { .. })));
+    assert!(matches!(
+        CommandPacket::decode(&bad_type),
+        Err(ProtocolError::PacketType { .. })
+    ));
     let mut bad_reserved = bytes;
     bad_reserved[16] = 1;
-    assert!(matches!(CommandPacket::decode(&bad_reserved), Err(ProtocolError::Value { .. })));
+    assert!(matches!(
+        CommandPacket::decode(&bad_reserved),
+        Err(ProtocolError::Value { .. })
+    ));
     assert!(CommandPacket::decode(&[0; 19]).is_err());
 }
 
 #[test]
 fn response_is_checked_like_libk4a() {
-    let request = CommandPacket { transaction_id: 5, payload_size: 1, command: color_command::GET_JACK_STATE, data: vec![] };
+    let request = CommandPacket {
+        transaction_id: 5,
+        payload_size: 1,
+        command: color_command::GET_JACK_STATE,
+        data: vec![],
+    };
     let ok = [0x00, 0xE0, 0x6F, 0x0A, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
-    assert_eq!(Response::decode(&ok).unwrap(), Response { transaction_id: 5, status: 0 });
-    assert_eq!(Response { transaction_id: 5, status: 0 }.encode(), ok);
+    assert_eq!(
+        Response::decode(&ok).unwrap(),
+        Response {
+            transaction_id: 5,
+            status: 0
+        }
+    );
+    assert_eq!(
+        Response {
+            transaction_id: 5,
+            status: 0
+        }
+        .encode(),
+        ok
+    );
     Response::check(&ok, &request).unwrap();
 
-    assert!(matches!(Response::check(&ok[..15], &request), Err(ProtocolError::Length { got: 15, .. })));
+    assert!(matches!(
+        Response::check(&ok[..15], &request),
+        Err(ProtocolError::Length { got: 15, .. })
+    ));
     let mut long = ok.to_vec();
     long.push(0);
-    assert!(matches!(Response::check(&long, &request), Err(ProtocolError::Length { got: 17, .. })));
+    assert!(matches!(
+        Response::check(&long, &request),
+        Err(ProtocolError::Length { got: 17, .. })
+    ));
     let mut wrong_id = ok;
     wrong_id[4] = 6;
     assert!(matches!(
         Response::check(&wrong_id, &request),
-        Err(ProtocolError::TransactionId { expected: 5, got: 6, .. })
+        Err(ProtocolError::TransactionId {
+            expected: 5,
+            got: 6,
+            ..
+        })
     ));
     let mut wrong_type = ok;
     wrong_type[3] = 0x0B;
-    assert!(matches!(Response::check(&wrong_type, &request), Err(ProtocolError::PacketType { .. })));
+    assert!(matches!(
+        Response::check(&wrong_type, &request),
+        Err(ProtocolError::PacketType { .. })
+    ));
     let mut busy = ok;
     busy[8] = 0x07;
     let err = Response::check(&busy, &request).unwrap_err();
-    assert!(matches!(err, ProtocolError::FirmwareStatus { status: 7, name: "COMMAND_BUSY", .. }));
+    assert!(matches!(
+        err,
+        ProtocolError::FirmwareStatus {
+            status: 7,
+            name: "COMMAND_BUSY",
+            ..
+        }
+    ));
     assert!(err.to_string().contains("0x80000006"), "{err}");
 }
 
@@ -85,8 +145,14 @@ fn firmware_versions_decode_the_packed_block() {
     assert_eq!(v.rgb.to_string(), "1.6.110");
     assert_eq!(v.depth.to_string(), "1.6.80");
     assert_eq!(v.audio.to_string(), "1.6.14");
-    assert_eq!((v.depth_sensor_cfg_major, v.depth_sensor_cfg_minor), (5006, 27));
-    assert_eq!((v.build_config_name().as_str(), v.signature_name().as_str()), ("release", "Microsoft"));
+    assert_eq!(
+        (v.depth_sensor_cfg_major, v.depth_sensor_cfg_minor),
+        (5006, 27)
+    );
+    assert_eq!(
+        (v.build_config_name().as_str(), v.signature_name().as_str()),
+        ("release", "Microsoft")
+    );
     assert_eq!(v.encode(), bytes);
     assert!(FirmwareVersions::decode(&bytes[..17]).is_err());
     assert!(FirmwareVersions::decode(&[0; 19]).is_err());
@@ -94,7 +160,10 @@ fn firmware_versions_decode_the_packed_block() {
 
 #[test]
 fn serial_stops_at_nul_and_rejects_non_printable() {
-    assert_eq!(decode_serial(b"000583592412\0\0\xFFjunk").unwrap(), "000583592412");
+    assert_eq!(
+        decode_serial(b"000583592412\0\0\xFFjunk").unwrap(),
+        "000583592412"
+    );
     assert_eq!(decode_serial(b"001514394512").unwrap(), "001514394512");
     assert!(decode_serial(b"0005\x8035").is_err());
     assert!(decode_serial(b"0005\n35").is_err());
@@ -104,8 +173,14 @@ fn serial_stops_at_nul_and_rejects_non_printable() {
 
 #[test]
 fn calibration_text_is_json_up_to_nul() {
-    assert_eq!(decode_calibration_text(b"{\"a\":1}\0\0").unwrap(), "{\"a\":1}");
-    assert_eq!(decode_calibration_text("\u{feff} {}\n".as_bytes()).unwrap(), "{}");
+    assert_eq!(
+        decode_calibration_text(b"{\"a\":1}\0\0").unwrap(),
+        "{\"a\":1}"
+    );
+    assert_eq!(
+        decode_calibration_text("\u{feff} {}\n".as_bytes()).unwrap(),
+        "{}"
+    );
     assert!(decode_calibration_text(b"\xFF\xFE{").is_err());
     assert!(decode_calibration_text(b"not json").is_err());
     assert!(decode_calibration_text(b"").is_err());
@@ -113,12 +188,29 @@ fn calibration_text_is_json_up_to_nul() {
 
 #[test]
 fn jack_state_bits() {
-    let cases = [(0u8, false, false), (1, true, false), (2, false, true), (3, true, true), (0xFC, false, false)];
+    let cases = [
+        (0u8, false, false),
+        (1, true, false),
+        (2, false, true),
+        (3, true, true),
+        (0xFC, false, false),
+    ];
     for (byte, sync_in, sync_out) in cases {
         let jacks = SyncJacks::decode(&[byte]).unwrap();
-        assert_eq!((jacks.sync_in_connected, jacks.sync_out_connected), (sync_in, sync_out), "byte {byte:#x}");
+        assert_eq!(
+            (jacks.sync_in_connected, jacks.sync_out_connected),
+            (sync_in, sync_out),
+            "byte {byte:#x}"
+        );
     }
-    assert_eq!(SyncJacks { sync_in_connected: true, sync_out_connected: true }.encode(), 3);
+    assert_eq!(
+        SyncJacks {
+            sync_in_connected: true,
+            sync_out_connected: true
+        }
+        .encode(),
+        3
+    );
     assert!(SyncJacks::decode(&[]).is_err());
     assert!(SyncJacks::decode(&[1, 0]).is_err());
 }
@@ -136,7 +228,13 @@ fn sync_config_quantises_delays_to_90khz_ticks() {
     assert_eq!(bytes, [1, 0, 0, 0, 14, 0, 0, 0, 0xF9, 0xFF, 0xFF, 0xFF, 1]);
     let ticks = SyncConfigTicks::decode(&bytes).unwrap();
     assert_eq!(ticks.mode, WiredSyncMode::Master);
-    assert_eq!((ticks.subordinate_delay_off_master_ticks, ticks.depth_delay_off_color_ticks), (14, -7));
+    assert_eq!(
+        (
+            ticks.subordinate_delay_off_master_ticks,
+            ticks.depth_delay_off_color_ticks
+        ),
+        (14, -7)
+    );
     assert!(ticks.privacy_led);
     let mut bad_mode = bytes;
     bad_mode[0] = 3;
@@ -148,7 +246,10 @@ fn sync_config_quantises_delays_to_90khz_ticks() {
 fn timestamps_convert_from_90khz() {
     assert_eq!(us_from_ticks(90_000), 1_000_000);
     assert_eq!(us_from_ticks(1), 11);
-    assert_eq!(us_from_ticks(u64::MAX), (u128::from(u64::MAX) * 100 / 9) as u64);
+    assert_eq!(
+        us_from_ticks(u64::MAX),
+        (u128::from(u64::MAX) * 100 / 9) as u64
+    );
     assert_eq!(ticks_from_us(80), 7);
 }
 
@@ -177,18 +278,41 @@ fn imu_packet_gyro_comes_before_accel() {
     let bytes = imu_bytes(&[(90_000, [100, -100, 0])], &[(90_009, [0, 0, -4096])]);
     assert_eq!(bytes.len(), 28 + 2 * 14);
     let packet = ImuPacket::decode(&bytes).unwrap();
-    assert_eq!(packet.gyro_samples, vec![RawImuSample { pts: 90_000, xyz: [100, -100, 0] }]);
-    assert_eq!(packet.accel_samples, vec![RawImuSample { pts: 90_009, xyz: [0, 0, -4096] }]);
+    assert_eq!(
+        packet.gyro_samples,
+        vec![RawImuSample {
+            pts: 90_000,
+            xyz: [100, -100, 0]
+        }]
+    );
+    assert_eq!(
+        packet.accel_samples,
+        vec![RawImuSample {
+            pts: 90_009,
+            xyz: [0, 0, -4096]
+        }]
+    );
     assert_eq!(packet.encode().unwrap(), bytes);
     let samples = packet.samples();
     assert_eq!(samples.len(), 1);
     let s = samples[0];
     assert!((s.temperature_c - 25.0).abs() < 1e-6);
-    assert_eq!((s.gyro_timestamp_us, s.accel_timestamp_us), (1_000_000, 1_000_100));
+    assert_eq!(
+        (s.gyro_timestamp_us, s.accel_timestamp_us),
+        (1_000_000, 1_000_100)
+    );
     // -4096 × 244 µg × 9.81 / 1e6 = -9.8044 m/s².
-    assert!((s.accel_m_s2[2] + 9.804_4).abs() < 1e-3, "{:?}", s.accel_m_s2);
+    assert!(
+        (s.accel_m_s2[2] + 9.804_4).abs() < 1e-3,
+        "{:?}",
+        s.accel_m_s2
+    );
     // 100 × 35000 µdps = 3.5 dps = 0.061087 rad/s.
-    assert!((s.gyro_rad_s[0] - 0.061_087).abs() < 1e-5, "{:?}", s.gyro_rad_s);
+    assert!(
+        (s.gyro_rad_s[0] - 0.061_087).abs() < 1e-5,
+        "{:?}",
+        s.gyro_rad_s
+    );
 }
 
 #[test]
@@ -201,7 +325,10 @@ fn full_imu_packet_is_252_bytes_and_pairs_to_the_shorter_count() {
     assert_eq!(full.len(), IMU_MAX_PACKET_LEN);
     let mut padded = full.clone();
     padded.extend_from_slice(&[0xAA; 4]);
-    assert_eq!(ImuPacket::decode(&padded).unwrap(), ImuPacket::decode(&full).unwrap());
+    assert_eq!(
+        ImuPacket::decode(&padded).unwrap(),
+        ImuPacket::decode(&full).unwrap()
+    );
 }
 
 #[test]
@@ -209,7 +336,10 @@ fn malformed_imu_packets_are_errors() {
     assert!(ImuPacket::decode(&[0; 27]).is_err());
     let mut nine = imu_bytes(&[], &[]);
     nine[14..18].copy_from_slice(&9u32.to_le_bytes());
-    assert!(matches!(ImuPacket::decode(&nine), Err(ProtocolError::Value { .. })));
+    assert!(matches!(
+        ImuPacket::decode(&nine),
+        Err(ProtocolError::Value { .. })
+    ));
     let truncated = imu_bytes(&[(1, [1, 2, 3])], &[(1, [1, 2, 3])]);
     let err = ImuPacket::decode(&truncated[..truncated.len() - 1]).unwrap_err();
     assert!(err.to_string().contains("56 for 1 gyro + 1 accel"), "{err}");
@@ -217,7 +347,13 @@ fn malformed_imu_packets_are_errors() {
 
 fn bos_with(caps: &[Vec<u8>]) -> Vec<u8> {
     let total: usize = 5 + caps.iter().map(Vec::len).sum::<usize>();
-    let mut b = vec![5, BOS_DESCRIPTOR_TYPE, total as u8, (total >> 8) as u8, caps.len() as u8];
+    let mut b = vec![
+        5,
+        BOS_DESCRIPTOR_TYPE,
+        total as u8,
+        (total >> 8) as u8,
+        caps.len() as u8,
+    ];
     for c in caps {
         b.extend_from_slice(c);
     }
@@ -230,9 +366,15 @@ fn container_id_is_found_among_capabilities() {
     let mut container = vec![20, 0x10, 0x04, 0x00];
     let id: [u8; 16] = core::array::from_fn(|i| 0xA0 + i as u8);
     container.extend_from_slice(&id);
-    assert_eq!(container_id_from_bos(&bos_with(&[usb2_ext.clone(), container])).unwrap(), Some(id));
-    assert_eq!(container_id_from_bos(&bos_with(&[usb2_ext.clone()])).unwrap(), None);
-    let mut bad = bos_with(&[usb2_ext.clone()]);
+    assert_eq!(
+        container_id_from_bos(&bos_with(&[usb2_ext.clone(), container])).unwrap(),
+        Some(id)
+    );
+    assert_eq!(
+        container_id_from_bos(&bos_with(std::slice::from_ref(&usb2_ext))).unwrap(),
+        None
+    );
+    let mut bad = bos_with(std::slice::from_ref(&usb2_ext));
     bad[5] = 40; // capability longer than the descriptor
     assert!(container_id_from_bos(&bad).is_err());
     let short_container = vec![10, 0x10, 0x04, 0, 1, 2, 3, 4, 5, 6];

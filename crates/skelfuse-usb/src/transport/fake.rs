@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use super::{McuEndpoints, Transport, COLOR_MCU_ENDPOINTS, DEPTH_MCU_ENDPOINTS};
 use crate::error::TransportError;
-use crate::protocol::{color_command, depth_command, CommandPacket, FirmwareVersions, Response, SyncJacks};
+use crate::protocol::{
+    color_command, depth_command, CommandPacket, FirmwareVersions, Response, SyncJacks,
+};
 
 /// Longest the fake's stream endpoint blocks when it has nothing to deliver, so that a reader
 /// thread polling it stays cheap without making tests wait.
@@ -63,8 +65,15 @@ enum Reply {
 #[derive(Debug)]
 enum Pending {
     Idle,
-    ReadData { data: Vec<u8>, capacity: usize, response: Response },
-    WriteData { remaining: usize, response: Response },
+    ReadData {
+        data: Vec<u8>,
+        capacity: usize,
+        response: Response,
+    },
+    WriteData {
+        remaining: usize,
+        response: Response,
+    },
     Response(Response),
 }
 
@@ -104,7 +113,10 @@ impl FakeTransport {
             streaming: false,
             unplugged: false,
         };
-        FakeTransport { endpoints, state: Mutex::new(state) }
+        FakeTransport {
+            endpoints,
+            state: Mutex::new(state),
+        }
     }
 
     /// A depth MCU that answers the serial number, firmware versions and calibration reads.
@@ -113,8 +125,14 @@ impl FakeTransport {
         let mut serial_bytes = serial.as_bytes().to_vec();
         serial_bytes.push(0);
         fake.set_read_reply(depth_command::READ_PRODUCT_SN, serial_bytes);
-        fake.set_read_reply(depth_command::COMPONENT_VERSION_GET, versions.encode().to_vec());
-        fake.set_read_reply(depth_command::READ_CALIBRATION_DATA, calibration_json.as_bytes().to_vec());
+        fake.set_read_reply(
+            depth_command::COMPONENT_VERSION_GET,
+            versions.encode().to_vec(),
+        );
+        fake.set_read_reply(
+            depth_command::READ_CALIBRATION_DATA,
+            calibration_json.as_bytes().to_vec(),
+        );
         fake.set_ack(depth_command::RESET);
         fake
     }
@@ -123,7 +141,12 @@ impl FakeTransport {
     pub fn color_mcu(jacks: SyncJacks) -> Self {
         let fake = FakeTransport::empty(FakeMcu::Color);
         fake.set_read_reply(color_command::GET_JACK_STATE, vec![jacks.encode()]);
-        for command in [color_command::SET_SYS_CFG, color_command::IMU_STREAM_START, color_command::IMU_STREAM_STOP, color_command::RESET] {
+        for command in [
+            color_command::SET_SYS_CFG,
+            color_command::IMU_STREAM_START,
+            color_command::IMU_STREAM_STOP,
+            color_command::RESET,
+        ] {
             fake.set_ack(command);
         }
         fake
@@ -131,7 +154,9 @@ impl FakeTransport {
 
     fn state(&self) -> MutexGuard<'_, FakeState> {
         // A test thread that panicked while holding the lock leaves a usable state behind.
-        self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.state
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// Answer `command` with `data` as its read data phase.
@@ -175,6 +200,11 @@ impl FakeTransport {
         self.state().streaming
     }
 
+    /// Unplug the fake now: every later transfer fails with NoDevice.
+    pub fn unplug(&self) {
+        self.state().unplugged = true;
+    }
+
     /// Stream packets not yet delivered.
     pub fn stream_backlog(&self) -> usize {
         self.state().stream.len()
@@ -185,7 +215,10 @@ impl FakeState {
     fn accept_command(&mut self, packet: CommandPacket) {
         let fault = self.faults.pop_front();
         self.active_fault = fault;
-        let mut response = Response { transaction_id: packet.transaction_id, status: 0 };
+        let mut response = Response {
+            transaction_id: packet.transaction_id,
+            status: 0,
+        };
         match (self.replies.get(&packet.command), fault) {
             (_, Some(FakeFault::Status(status))) => response.status = status,
             (None, _) => response.status = STATUS_NOT_IMPLEMENTED,
@@ -202,21 +235,37 @@ impl FakeState {
             }
         }
         let capacity = usize::try_from(packet.payload_size).unwrap_or(usize::MAX);
+        // A failed or unknown read still gets an (empty) data phase before its status, so the
+        // host's three-phase sequence stays in step [inference: real firmware not observed].
         self.pending = match self.replies.get(&packet.command) {
-            Some(Reply::Data(data)) if capacity > 0 && response.status == 0 => {
-                Pending::ReadData { data: data.clone(), capacity, response }
-            }
-            Some(Reply::Data(_)) if capacity > 0 => {
-                Pending::ReadData { data: Vec::new(), capacity, response }
-            }
-            Some(Reply::Ack) if capacity > 0 => Pending::WriteData { remaining: capacity, response },
+            Some(Reply::Ack) if capacity > 0 => Pending::WriteData {
+                remaining: capacity,
+                response,
+            },
+            Some(Reply::Data(data)) if capacity > 0 && response.status == 0 => Pending::ReadData {
+                data: data.clone(),
+                capacity,
+                response,
+            },
+            _ if capacity > 0 => Pending::ReadData {
+                data: Vec::new(),
+                capacity,
+                response,
+            },
             _ => Pending::Response(response),
         };
     }
 
-    fn response_bytes(&mut self, response: Response, endpoint: u8) -> Result<Vec<u8>, TransportError> {
+    fn response_bytes(
+        &mut self,
+        response: Response,
+        endpoint: u8,
+    ) -> Result<Vec<u8>, TransportError> {
         match self.active_fault.take() {
-            Some(FakeFault::Timeout) => Err(TransportError::Timeout { endpoint, timeout: Duration::from_millis(2000) }),
+            Some(FakeFault::Timeout) => Err(TransportError::Timeout {
+                endpoint,
+                timeout: Duration::from_millis(2000),
+            }),
             Some(FakeFault::ShortResponse) => Ok(response.encode()[..15].to_vec()),
             _ => Ok(response.encode().to_vec()),
         }
@@ -230,7 +279,12 @@ fn deliver(buf: &mut [u8], bytes: &[u8]) -> usize {
 }
 
 impl Transport for FakeTransport {
-    fn write_bulk(&self, endpoint: u8, data: &[u8], timeout: Duration) -> Result<usize, TransportError> {
+    fn write_bulk(
+        &self,
+        endpoint: u8,
+        data: &[u8],
+        timeout: Duration,
+    ) -> Result<usize, TransportError> {
         let mut state = self.state();
         if state.unplugged || state.faults.front() == Some(&FakeFault::Unplug) {
             state.unplugged = true;
@@ -239,12 +293,24 @@ impl Transport for FakeTransport {
         if endpoint != self.endpoints.command_out {
             return Err(TransportError::Pipe { endpoint });
         }
-        state.log.push(Transfer { endpoint, bytes: data.to_vec() });
+        state.log.push(Transfer {
+            endpoint,
+            bytes: data.to_vec(),
+        });
         match std::mem::replace(&mut state.pending, Pending::Idle) {
-            Pending::WriteData { remaining, response } => {
+            Pending::WriteData {
+                remaining,
+                response,
+            } => {
                 let left = remaining.saturating_sub(data.len());
-                state.pending =
-                    if left == 0 { Pending::Response(response) } else { Pending::WriteData { remaining: left, response } };
+                state.pending = if left == 0 {
+                    Pending::Response(response)
+                } else {
+                    Pending::WriteData {
+                        remaining: left,
+                        response,
+                    }
+                };
                 Ok(data.len())
             }
             Pending::Idle => match CommandPacket::decode(data) {
@@ -263,17 +329,29 @@ impl Transport for FakeTransport {
         }
     }
 
-    fn read_bulk(&self, endpoint: u8, buf: &mut [u8], timeout: Duration) -> Result<usize, TransportError> {
+    fn read_bulk(
+        &self,
+        endpoint: u8,
+        buf: &mut [u8],
+        timeout: Duration,
+    ) -> Result<usize, TransportError> {
         let mut state = self.state();
         if state.unplugged {
             return Err(TransportError::NoDevice);
         }
         if endpoint == self.endpoints.stream_in && endpoint != self.endpoints.command_in {
-            let packet = if state.streaming { state.stream.pop_front() } else { None };
+            let packet = if state.streaming {
+                state.stream.pop_front()
+            } else {
+                None
+            };
             return match packet {
                 Some(bytes) => {
                     let n = deliver(buf, &bytes);
-                    state.log.push(Transfer { endpoint, bytes: bytes[..n].to_vec() });
+                    state.log.push(Transfer {
+                        endpoint,
+                        bytes: bytes[..n].to_vec(),
+                    });
                     Ok(n)
                 }
                 None => {
@@ -287,7 +365,11 @@ impl Transport for FakeTransport {
             return Err(TransportError::Pipe { endpoint });
         }
         let bytes = match std::mem::replace(&mut state.pending, Pending::Idle) {
-            Pending::ReadData { data, capacity, response } => {
+            Pending::ReadData {
+                data,
+                capacity,
+                response,
+            } => {
                 state.pending = Pending::Response(response);
                 data[..data.len().min(capacity)].to_vec()
             }
@@ -299,7 +381,10 @@ impl Transport for FakeTransport {
         };
         let n = deliver(buf, &bytes);
         if n < bytes.len() {
-            return Err(TransportError::Overflow { endpoint, buffer_len: buf.len() });
+            return Err(TransportError::Overflow {
+                endpoint,
+                buffer_len: buf.len(),
+            });
         }
         state.log.push(Transfer { endpoint, bytes });
         Ok(n)
