@@ -22,6 +22,8 @@ from . import errors
 from ._core import (
     KINECT_V2_25,
     K4ABT_32,
+    FusedFrame,
+    Fuser,
     FusionModel,
     Topology,
     denormalize,
@@ -42,7 +44,6 @@ from .errors import (
     TopologyError,
     WireError,
 )
-from .fuser import FusedFrame, Fuser
 from .rig import Rig
 
 __version__ = importlib.import_module("._core", __name__).__version__

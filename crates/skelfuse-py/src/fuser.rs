@@ -1,0 +1,270 @@
+//! `skelfuse.Fuser` and `skelfuse.FusedFrame`: the per-frame pipeline from Python.
+
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use skelfuse_core::normalize::BoneLengthConfig;
+use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, Method, RigidTransform, RobustConfig, Topology};
+
+use crate::arrays::{contiguous, readonly};
+use crate::errors::{error, Kind, ResultExt};
+use crate::model::PyFusionModel;
+use crate::topology::{topology_or_default, PyTopology};
+
+/// One fused skeleton: ``positions`` float32[J,3] world mm (NaN where no camera saw the joint),
+/// ``confidence`` float32[J] (highest level among the views that carried it), ``normalized``
+/// float32[J,3] (the fused skeleton in the normalised space, root at the origin).
+#[pyclass(name = "FusedFrame", module = "skelfuse._core", frozen)]
+pub struct PyFusedFrame {
+    #[pyo3(get)]
+    positions: Py<PyArray2<f32>>,
+    #[pyo3(get)]
+    confidence: Py<PyArray1<f32>>,
+    #[pyo3(get)]
+    normalized: Py<PyArray2<f32>>,
+}
+
+#[pymethods]
+impl PyFusedFrame {
+    fn __repr__(&self) -> String {
+        "FusedFrame(positions=float32[J,3] world mm, confidence=float32[J], normalized=float32[J,3])".into()
+    }
+}
+
+/// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
+///
+/// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
+/// inlier_distance_mm=100.0, bone_window=128)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
+/// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
+/// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``.
+#[pyclass(name = "Fuser", module = "skelfuse._core")]
+pub struct PyFuser {
+    inner: Fuser,
+    frame: FusedFrame,
+}
+
+/// Read `rig.world_from_camera` and `rig.camera_ids`.
+pub fn rig_arg(rig: &Bound<'_, PyAny>) -> PyResult<(Vec<u32>, Vec<RigidTransform>)> {
+    let w = rig.getattr("world_from_camera").map_err(|_| error(Kind::Rig, "rig: expected a skelfuse.Rig (an object with world_from_camera and camera_ids)"))?;
+    let w: PyReadonlyArray3<'_, f64> = w
+        .extract()
+        .map_err(|_| error(Kind::Rig, "rig.world_from_camera: expected a float64 array of shape (K, 4, 4)"))?;
+    let shape = w.shape().to_vec();
+    if shape[1..] != [4, 4] || shape[0] == 0 {
+        return Err(error(Kind::Rig, format!("rig.world_from_camera: expected shape (K, 4, 4) with K >= 1, got {shape:?}")));
+    }
+    let ids: Vec<u32> = rig
+        .getattr("camera_ids")
+        .and_then(|i| i.extract())
+        .map_err(|_| error(Kind::Rig, "rig.camera_ids: expected a list of K integers in 0..2^32"))?;
+    if ids.len() != shape[0] {
+        return Err(error(Kind::Rig, format!("rig: {} camera ids for {} transforms", ids.len(), shape[0])));
+    }
+    let a = w.as_array();
+    let mut transforms = Vec::with_capacity(shape[0]);
+    for k in 0..shape[0] {
+        let mut flat = [0.0f64; 16];
+        for (i, v) in a.slice(numpy::ndarray::s![k, .., ..]).iter().enumerate() {
+            flat[i] = *v;
+        }
+        transforms.push(RigidTransform::from_row_major(&flat).map_err(|e| error(Kind::Rig, format!("rig.world_from_camera[{k}]: {e}")))?);
+    }
+    Ok((ids, transforms))
+}
+
+fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_distance_mm: f32) -> PyResult<Method> {
+    if let Ok(model) = method.cast::<PyFusionModel>() {
+        return Ok(Method::Mlp(Box::new(model.get().inner.clone())));
+    }
+    let name: String = method
+        .extract()
+        .map_err(|_| error(Kind::Value, "method: expected \"mean\", \"confidence\", \"robust\" or a FusionModel"))?;
+    let w = ConfidenceWeights { per_level: weights.unwrap_or(ConfidenceWeights::default().per_level) };
+    if w.per_level.iter().any(|v| !v.is_finite() || *v < 0.0) {
+        return Err(error(Kind::Value, format!("weights: expected 4 finite values >= 0 (NONE, LOW, MEDIUM, HIGH), got {:?}", w.per_level)));
+    }
+    if !(inlier_distance_mm.is_finite() && inlier_distance_mm > 0.0) {
+        return Err(error(Kind::Value, format!("inlier_distance_mm: expected a distance > 0 mm, got {inlier_distance_mm}")));
+    }
+    match name.as_str() {
+        "mean" => Ok(Method::Hand(HandFuser::Mean)),
+        "confidence" => Ok(Method::Hand(HandFuser::Confidence(w))),
+        "robust" => Ok(Method::Hand(HandFuser::Robust(RobustConfig { weights: w, inlier_distance_mm, ..RobustConfig::default() }))),
+        other => Err(error(Kind::Value, format!("method: expected \"mean\", \"confidence\", \"robust\" or a FusionModel, got {other:?}"))),
+    }
+}
+
+impl PyFuser {
+    fn dims(&self) -> (usize, usize) {
+        (self.inner.camera_ids().len(), self.inner.topology().num_joints())
+    }
+
+    /// Borrow positions [lead.., K, J, 3] f32 and confidence [lead.., K, J] u8, checking both shapes.
+    fn inputs<'py>(
+        &self,
+        positions: &Bound<'py, PyAny>,
+        confidence: &Bound<'py, PyAny>,
+        lead: usize,
+    ) -> PyResult<(PyReadonlyArrayDyn<'py, f32>, PyReadonlyArrayDyn<'py, u8>, usize)> {
+        let (k, j) = self.dims();
+        let p = readonly::<f32>(positions, "positions", "float32")?;
+        let c = readonly::<u8>(confidence, "confidence", "uint8")?;
+        let axes = if lead == 1 { "(T, K, J, 3)" } else { "(K, J, 3)" };
+        let (ps, cs) = (p.shape().to_vec(), c.shape().to_vec());
+        let ok = ps.len() == 3 + lead && ps[lead..] == [k, j, 3];
+        if !ok {
+            return Err(error(
+                Kind::Shape,
+                format!("positions: expected shape {axes} = {}({k}, {j}, 3) for a {k}-camera rig and topology {}, got {ps:?}",
+                    if lead == 1 { "(T, " } else { "(" }.trim_end_matches('('), self.inner.topology().name()),
+            ));
+        }
+        let frames = if lead == 1 { ps[0] } else { 1 };
+        let want_c: Vec<usize> = ps[..ps.len() - 1].to_vec();
+        if cs != want_c {
+            return Err(error(Kind::Shape, format!("confidence: expected shape {want_c:?} to match positions, got {cs:?}")));
+        }
+        Ok((p, c, frames))
+    }
+}
+
+#[pymethods]
+impl PyFuser {
+    #[new]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, bone_window=128))]
+    fn new(
+        rig: &Bound<'_, PyAny>,
+        method: Option<&Bound<'_, PyAny>>,
+        topology: Option<PyRef<'_, PyTopology>>,
+        weights: Option<[f32; 4]>,
+        inlier_distance_mm: f32,
+        bone_window: usize,
+    ) -> PyResult<Self> {
+        let (ids, transforms) = rig_arg(rig)?;
+        let method = match method {
+            Some(m) => method_arg(m, weights, inlier_distance_mm)?,
+            None => Method::Hand(HandFuser::Confidence(ConfidenceWeights { per_level: weights.unwrap_or(ConfidenceWeights::default().per_level) })),
+        };
+        let topology: Topology = topology_or_default(topology);
+        let j = topology.num_joints();
+        let config = BoneLengthConfig { window: bone_window.max(1), ..BoneLengthConfig::default() };
+        let inner = Fuser::new(topology, ids, &transforms, method, config).py()?;
+        Ok(Self { inner, frame: FusedFrame::new(j) })
+    }
+
+    /// Fuse one frame: ``positions`` float32[K,J,3] (each camera's depth frame, mm), ``confidence``
+    /// uint8[K,J] (0 NONE … 3 HIGH; NaN positions are allowed only where NONE) → :class:`FusedFrame`.
+    fn fuse<'py>(&mut self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<PyFusedFrame> {
+        let (p, c, _) = self.inputs(positions, confidence, 0)?;
+        let (pp, cc) = (contiguous(&p), contiguous(&c));
+        self.inner.fuse(&pp, &cc, &mut self.frame).py()?;
+        let j = self.dims().1;
+        Ok(PyFusedFrame {
+            positions: PyArray1::from_slice(py, &self.frame.positions).reshape([j, 3])?.unbind(),
+            confidence: PyArray1::from_slice(py, &self.frame.confidence).unbind(),
+            normalized: PyArray1::from_slice(py, &self.frame.normalized).reshape([j, 3])?.unbind(),
+        })
+    }
+
+    /// Fuse T frames in order: ``positions`` float32[T,K,J,3], ``confidence`` uint8[T,K,J] →
+    /// float32[T,J,3] world mm; with ``with_confidence=True`` a tuple (positions, confidence float32[T,J],
+    /// normalized float32[T,J,3]). Releases the GIL.
+    #[pyo3(signature = (positions, confidence, *, with_confidence=false))]
+    fn fuse_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+        confidence: &Bound<'py, PyAny>,
+        with_confidence: bool,
+    ) -> PyResult<Py<PyAny>> {
+        let (p, c, t) = self.inputs(positions, confidence, 1)?;
+        let (pp, cc) = (contiguous(&p), contiguous(&c));
+        let j = self.dims().1;
+        let mut op = vec![0.0f32; t * j * 3];
+        let mut oc = vec![0.0f32; t * j];
+        let mut on = vec![0.0f32; t * j * 3];
+        let inner = &mut self.inner;
+        py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc, &mut on)).py()?;
+        let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
+        if !with_confidence {
+            return Ok(positions.into_any().unbind());
+        }
+        let conf = PyArray1::from_vec(py, oc).reshape([t, j])?;
+        let norm = PyArray1::from_vec(py, on).reshape([t, j, 3])?;
+        Ok((positions, conf, norm).into_pyobject(py)?.into_any().unbind())
+    }
+
+    /// The network's input for T frames, float32[T, n] (layout ``views_normalized_xyzc_v1``), from the
+    /// same code as live fusion. Does not change the bone-length estimate.
+    fn features<'py>(&mut self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (p, c, t) = self.inputs(positions, confidence, 1)?;
+        let (pp, cc) = (contiguous(&p), contiguous(&c));
+        let (k, j) = self.dims();
+        let n = features::input_width(k, j);
+        let mut out = vec![0.0f32; t * n];
+        let inner = &mut self.inner;
+        py.detach(|| inner.features(t, &pp, &cc, &mut out)).py()?;
+        PyArray1::from_vec(py, out).reshape([t, n])
+    }
+
+    /// Forget the user's bone lengths (a new person).
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// float32[J]: the current estimate of the user's bone lengths (mm).
+    #[getter]
+    fn bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, self.inner.bone_lengths_mm())
+    }
+    /// float32[J]: bone lengths of the normalised space (mm).
+    #[getter]
+    fn reference_bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, self.inner.reference_bone_lengths_mm())
+    }
+    /// ``"mean"``, ``"confidence"``, ``"robust"`` or ``"mlp"``.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method().name()
+    }
+    /// Camera ids in rig order.
+    #[getter]
+    fn camera_ids(&self) -> Vec<u32> {
+        self.inner.camera_ids().to_vec()
+    }
+    /// The topology.
+    #[getter]
+    fn topology(&self) -> PyTopology {
+        PyTopology { inner: self.inner.topology().clone() }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Fuser(method={:?}, cameras={:?}, topology={})", self.inner.method().name(), self.inner.camera_ids(), self.inner.topology().name())
+    }
+}
+
+/// The network's input for a matched sequence, float32[T, n]: ``rig``, ``positions``
+/// float32[T,K,J,3], ``confidence`` uint8[T,K,J], the normalised space's bone lengths float32[J]
+/// (default: the topology's reference).
+#[pyfunction]
+#[pyo3(signature = (rig, positions, confidence, reference_bone_lengths_mm=None, topology=None))]
+pub fn mlp_features<'py>(
+    py: Python<'py>,
+    rig: &Bound<'py, PyAny>,
+    positions: &Bound<'py, PyAny>,
+    confidence: &Bound<'py, PyAny>,
+    reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
+    topology: Option<PyRef<'py, PyTopology>>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let (ids, transforms) = rig_arg(rig)?;
+    let mut t = topology_or_default(topology);
+    if let Some(r) = reference_bone_lengths_mm {
+        let lengths = crate::geometry::bone_lengths_arg(r, t.num_joints(), &t)?;
+        let fixed: Vec<f32> = lengths.iter().enumerate().map(|(i, &l)| if i == t.root() { 0.0 } else { l }).collect();
+        t = Topology::new(t.name(), t.names().to_vec(), t.parents().to_vec(), fixed).py()?;
+    }
+    let j = t.num_joints();
+    let inner = Fuser::new(t, ids, &transforms, Method::Hand(HandFuser::Mean), BoneLengthConfig::default()).py()?;
+    let mut f = PyFuser { inner, frame: FusedFrame::new(j) };
+    f.features(py, positions, confidence)
+}

@@ -1,0 +1,30 @@
+//! The `skelfuse._core` extension: conversion, validation, GIL release and error mapping around
+//! `skelfuse-core`. No algorithms live here.
+
+mod arrays;
+mod errors;
+mod fuser;
+mod geometry;
+mod matching;
+mod model;
+mod topology;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<topology::PyTopology>()?;
+    m.add("K4ABT_32", topology::PyTopology { inner: skelfuse_core::Topology::k4abt_32() })?;
+    m.add("KINECT_V2_25", topology::PyTopology { inner: skelfuse_core::Topology::kinect_v2_25() })?;
+    m.add_function(wrap_pyfunction!(geometry::transform_points, m)?)?;
+    m.add_function(wrap_pyfunction!(geometry::normalize, m)?)?;
+    m.add_function(wrap_pyfunction!(geometry::denormalize, m)?)?;
+    m.add_function(wrap_pyfunction!(geometry::estimate_bone_lengths, m)?)?;
+    m.add_class::<model::PyFusionModel>()?;
+    m.add_class::<fuser::PyFuser>()?;
+    m.add_class::<fuser::PyFusedFrame>()?;
+    m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
+    matching::register(m)?;
+    Ok(())
+}

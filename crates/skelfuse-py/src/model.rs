@@ -1,0 +1,199 @@
+//! `skelfuse.FusionModel`: the BP network and its safetensors file.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use skelfuse_core::mlp::Dense;
+use skelfuse_core::model::ModelParts;
+use skelfuse_core::{features, FusionModel};
+
+use crate::arrays::{contiguous, readonly};
+use crate::errors::{error, Kind, ResultExt};
+use crate::topology::{topology_or_default, PyTopology};
+
+/// A trained fusion network (paper Eq. 4–6: sigmoid hidden layers, linear output) with the metadata
+/// that ties it to a rig and topology.
+///
+/// Load with ``FusionModel.load(path)``; the trainer builds one with ``FusionModel.from_arrays``.
+#[pyclass(name = "FusionModel", module = "skelfuse._core", frozen, skip_from_py_object)]
+#[derive(Clone)]
+pub struct PyFusionModel {
+    /// The core model.
+    pub inner: FusionModel,
+}
+
+fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<Vec<f32>> {
+    let a: PyReadonlyArrayDyn<'_, f32> = readonly(obj, what, "float32")?;
+    if a.ndim() != 1 || len.is_some_and(|l| a.shape()[0] != l) {
+        let want = len.map_or("a 1-D array".to_string(), |l| format!("shape ({l},)"));
+        return Err(error(Kind::Shape, format!("{what}: expected {want}, got shape {:?}", a.shape())));
+    }
+    Ok(contiguous(&a).into_owned())
+}
+
+#[pymethods]
+impl PyFusionModel {
+    /// Read a model file; ``ModelError`` naming the file if it is missing, corrupt or of another version.
+    #[staticmethod]
+    fn load(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
+        let bytes = std::fs::read(&path).map_err(|e| error(Kind::Model, format!("{}: cannot read model file: {e}", path.display())))?;
+        let inner = py
+            .detach(|| FusionModel::from_bytes(&bytes))
+            .map_err(|e| error(Kind::Model, format!("{}: {e}", path.display())))?;
+        Ok(Self { inner })
+    }
+
+    /// Write the model file (safetensors), atomically.
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let bytes = self.inner.to_bytes().py()?;
+        let tmp = path.with_extension("safetensors.tmp");
+        std::fs::write(&tmp, bytes)
+            .and_then(|_| std::fs::rename(&tmp, &path))
+            .map_err(|e| error(Kind::Model, format!("{}: cannot write model file: {e}", path.display())))
+    }
+
+    /// Build a model from arrays: ``weights`` list of float32[out_i, in_i] (input layer first),
+    /// ``biases`` list of float32[out_i], standardisation vectors float32[n] / float32[m], the
+    /// normalised space's bone lengths float32[J] (default: the topology's reference), the rig's
+    /// ``camera_ids`` (order matters) and ``training`` (free JSON text).
+    #[staticmethod]
+    #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
+                        topology=None, reference_bone_lengths_mm=None, training="{}"))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_arrays(
+        weights: Vec<Bound<'_, PyAny>>,
+        biases: Vec<Bound<'_, PyAny>>,
+        input_mean: &Bound<'_, PyAny>,
+        input_std: &Bound<'_, PyAny>,
+        output_mean: &Bound<'_, PyAny>,
+        output_std: &Bound<'_, PyAny>,
+        camera_ids: Vec<u32>,
+        topology: Option<PyRef<'_, PyTopology>>,
+        reference_bone_lengths_mm: Option<&Bound<'_, PyAny>>,
+        training: &str,
+    ) -> PyResult<Self> {
+        let t = topology_or_default(topology);
+        if weights.len() != biases.len() || weights.is_empty() {
+            return Err(error(Kind::Shape, format!("expected as many biases as weights (at least one), got {} and {}", weights.len(), biases.len())));
+        }
+        let mut layers = Vec::new();
+        for (i, (w, b)) in weights.iter().zip(&biases).enumerate() {
+            let wa: PyReadonlyArrayDyn<'_, f32> = readonly(w, &format!("weights[{i}]"), "float32")?;
+            if wa.ndim() != 2 {
+                return Err(error(Kind::Shape, format!("weights[{i}]: expected shape (out, in), got {:?}", wa.shape())));
+            }
+            let (outputs, inputs) = (wa.shape()[0], wa.shape()[1]);
+            let bias = f32_vec(b, &format!("biases[{i}]"), Some(outputs))?;
+            layers.push(Dense { weight: contiguous(&wa).into_owned(), bias, inputs, outputs });
+        }
+        let reference = match reference_bone_lengths_mm {
+            Some(r) => f32_vec(r, "reference_bone_lengths_mm", Some(t.num_joints()))?,
+            None => t.reference_bone_lengths_mm().to_vec(),
+        };
+        let parts = ModelParts {
+            layers,
+            input_mean: f32_vec(input_mean, "input_mean", None)?,
+            input_std: f32_vec(input_std, "input_std", None)?,
+            output_mean: f32_vec(output_mean, "output_mean", None)?,
+            output_std: f32_vec(output_std, "output_std", None)?,
+            reference_bone_lengths_mm: reference,
+            topology: t.name().to_string(),
+            joints: t.num_joints(),
+            camera_ids,
+            training: training.to_string(),
+        };
+        Ok(Self { inner: FusionModel::from_parts(parts).py()? })
+    }
+
+    /// Run the network alone on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout,
+    /// not standardised) → float32[B, m], the fused normalised skeletons (mm) flattened.
+    fn forward<'py>(&self, py: Python<'py>, features: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
+        let (n, m) = (self.inner.network().inputs(), self.inner.network().outputs());
+        if x.ndim() != 2 || x.shape()[1] != n {
+            return Err(error(Kind::Shape, format!("features: expected shape (B, {n}), got {:?}", x.shape())));
+        }
+        let b = x.shape()[0];
+        let input = contiguous(&x);
+        let mut out = vec![0.0f32; b * m];
+        py.detach(|| self.inner.network().forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]));
+        PyArray1::from_vec(py, out).reshape([b, m])
+    }
+
+    /// Camera ids of the rig the model was trained for (rig order).
+    #[getter]
+    fn camera_ids(&self) -> Vec<u32> {
+        self.inner.parts().camera_ids.clone()
+    }
+    /// Topology name.
+    #[getter]
+    fn topology(&self) -> String {
+        self.inner.parts().topology.clone()
+    }
+    /// Widths of the hidden layers.
+    #[getter]
+    fn hidden(&self) -> Vec<usize> {
+        let l = &self.inner.parts().layers;
+        l[..l.len() - 1].iter().map(|d| d.outputs).collect()
+    }
+    /// Input width n.
+    #[getter]
+    fn num_inputs(&self) -> usize {
+        self.inner.network().inputs()
+    }
+    /// Output width m.
+    #[getter]
+    fn num_outputs(&self) -> usize {
+        self.inner.network().outputs()
+    }
+    /// Multiply-adds of one forward pass.
+    #[getter]
+    fn multiply_adds(&self) -> usize {
+        self.inner.network().multiply_adds()
+    }
+    /// The feature layout name.
+    #[getter]
+    fn feature_layout(&self) -> &'static str {
+        features::LAYOUT
+    }
+    /// Free JSON text describing the training.
+    #[getter]
+    fn training(&self) -> String {
+        self.inner.parts().training.clone()
+    }
+    /// List of float32[out, in] weights as stored (standardisation not folded).
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyArray2<f32>>>> {
+        self.inner.parts().layers.iter().map(|l| PyArray1::from_slice(py, &l.weight).reshape([l.outputs, l.inputs])).collect()
+    }
+    /// List of float32[out] biases as stored.
+    fn biases<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyArray1<f32>>> {
+        self.inner.parts().layers.iter().map(|l| PyArray1::from_slice(py, &l.bias)).collect()
+    }
+    /// The standardisation vectors: (input_mean, input_std, output_mean, output_std).
+    #[allow(clippy::type_complexity)]
+    fn standardisation<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let p = self.inner.parts();
+        (
+            PyArray1::from_slice(py, &p.input_mean),
+            PyArray1::from_slice(py, &p.input_std),
+            PyArray1::from_slice(py, &p.output_mean),
+            PyArray1::from_slice(py, &p.output_std),
+        )
+    }
+    /// float32[J]: bone lengths (mm) of the model's normalised space.
+    #[getter]
+    fn reference_bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, &self.inner.parts().reference_bone_lengths_mm)
+    }
+
+    fn __repr__(&self) -> String {
+        let p = self.inner.parts();
+        format!(
+            "FusionModel({} -> {:?} -> {}, topology={}, cameras={:?})",
+            self.inner.network().inputs(),
+            self.hidden(),
+            self.inner.network().outputs(),
+            p.topology,
+            p.camera_ids
+        )
+    }
+}
