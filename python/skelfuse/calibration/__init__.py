@@ -15,6 +15,7 @@ Units are millimetres, camera frames the K4A depth frame (+x right, +y down, +z 
 from __future__ import annotations
 
 from .board import CharucoBoard, Chessboard, Detection, detect
+from .chessboard import CameraReport, ChessboardCalibration, calibrate_chessboard, load_image_sets
 from .diagnostics import CalibrationWarning
 from .drift import CameraDrift, DriftReport, check_drift
 from .factory import CameraIntrinsics, FactoryCalibration, load_factory_calibration
@@ -23,6 +24,10 @@ from .stereo import IntrinsicsResult, StereoResult, calibrate_intrinsics, stereo
 
 __all__ = [
     "CalibrationWarning",
+    "CameraReport",
+    "ChessboardCalibration",
+    "calibrate_chessboard",
+    "load_image_sets",
     "CameraDrift",
     "DriftReport",
     "check_drift",

@@ -199,16 +199,23 @@ def _detect_chessboard(grey: np.ndarray, board: Chessboard, detector: str) -> De
     elif detector == "classic":
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(grey, board.pattern_size, flags=flags)
-        if found:
-            half = (SUBPIX_HALF_WINDOW_PX, SUBPIX_HALF_WINDOW_PX)
-            corners = cv2.cornerSubPix(grey, corners, half, (-1, -1), _SUBPIX_CRITERIA)
     else:
         raise CalibrationError(f"detector: expected 'sb' or 'classic', got {detector!r}")
     if not found or corners is None or len(corners) != board.num_corners:
         return Detection(size, rejected=f"board {board.cols}x{board.rows} not found (or only partly visible)")
+    # Both detectors gain from cornerSubPix (SB: 0.07 -> 0.05 px on synthetic boards); the window
+    # must stay inside one square, so it shrinks with the corner spacing.
+    half = _subpix_half_window(corners.reshape(-1, 2), board)
+    corners = cv2.cornerSubPix(grey, corners.astype(np.float32), (half, half), (-1, -1), _SUBPIX_CRITERIA)
     pts = corners.reshape(-1, 2).astype(np.float64)
     pts, ids = canonical_order(pts, board)
     return Detection(size, ids, pts, board.object_points()[ids])
+
+
+def _subpix_half_window(points: np.ndarray, board: Chessboard) -> int:
+    grid = points.reshape(board.rows, board.cols, 2)
+    spacing = min(np.linalg.norm(np.diff(grid, axis=1), axis=2).min(), np.linalg.norm(np.diff(grid, axis=0), axis=2).min())
+    return int(max(2, min(SUBPIX_HALF_WINDOW_PX, spacing * 0.4)))
 
 
 def canonical_order(image_points: np.ndarray, board: Chessboard) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,158 @@
+"""Bundle adjustment of camera and board poses over the reprojection error (Levenberg–Marquardt).
+
+Unknowns: ``camera_from_world`` of every camera but the reference (fixed, it defines the world) and
+``world_from_board`` of every board pose (frame). Intrinsics stay fixed (factory or pre-calibrated).
+Each observation is one camera seeing the board in one frame; its residuals are the pixel offsets
+of the projected board corners (``cv2.projectPoints``, full lens model) from the detected ones.
+Poses are updated by left-multiplied increments ``T ← exp(δ) T`` with δ = (rotation vector,
+translation mm); the Jacobian of each observation (2N × 12) is taken by central differences and
+accumulated straight into the normal equations, so memory grows with the number of poses only.
+A Huber weight per corner keeps a few bad corners from pulling the solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .factory import CameraIntrinsics
+from .geometry import make_transform, rotation_from_rotvec
+
+#: Huber threshold per corner, px: detections are good to ~0.1 px, a corner off by more is suspect.
+HUBER_PX = 1.0
+MAX_ITERATIONS = 30
+#: Stop when the relative cost decrease falls below this.
+RELATIVE_TOLERANCE = 1e-10
+#: Central-difference steps: radians and millimetres.
+STEP_RAD, STEP_MM = 1e-6, 1e-4
+
+
+@dataclass
+class Observation:
+    """Camera ``camera`` saw board pose ``frame``: object_points float64[N,3] mm → image_points float64[N,2] px."""
+
+    camera: int
+    frame: int
+    object_points: np.ndarray
+    image_points: np.ndarray
+
+
+@dataclass
+class BundleResult:
+    camera_from_world: np.ndarray  # float64[K,4,4]
+    world_from_board: np.ndarray  # float64[F,4,4]
+    residuals_px: list[np.ndarray]  # per observation, float64[N,2]
+    iterations: int
+
+
+def bundle_adjust(
+    observations: list[Observation],
+    intrinsics: list[CameraIntrinsics],
+    camera_from_world: np.ndarray,
+    world_from_board: np.ndarray,
+    fixed_camera: int,
+    max_iterations: int = MAX_ITERATIONS,
+) -> BundleResult:
+    """Refine all poses; returns the refined copies and the final per-observation residuals."""
+    cams, boards = camera_from_world.copy(), world_from_board.copy()
+    k_count = len(cams)
+    cam_slot = {k: i for i, k in enumerate(k for k in range(k_count) if k != fixed_camera)}
+    n_params = 6 * (len(cam_slot) + len(boards))
+    cost = _cost(observations, intrinsics, cams, boards)
+    lam = 1e-3
+    it = 0
+    for it in range(1, max_iterations + 1):
+        h, g = _normal_equations(observations, intrinsics, cams, boards, cam_slot, n_params)
+        improved = False
+        for _ in range(10):
+            a = h + lam * np.diag(np.diag(h) + 1e-9)
+            delta = np.linalg.solve(a, -g)
+            new_cams, new_boards = _apply(delta, cams, boards, cam_slot)
+            new_cost = _cost(observations, intrinsics, new_cams, new_boards)
+            if new_cost < cost:
+                improved = True
+                decrease = (cost - new_cost) / max(cost, 1e-30)
+                cams, boards, cost = new_cams, new_boards, new_cost
+                lam = max(lam / 10, 1e-12)
+                break
+            lam *= 10
+        if not improved or decrease < RELATIVE_TOLERANCE:
+            break
+    residuals = [_residual(o, intrinsics[o.camera], cams[o.camera] @ boards[o.frame]) for o in observations]
+    return BundleResult(cams, boards, residuals, it)
+
+
+def project(intrinsics: CameraIntrinsics, camera_from_board: np.ndarray, object_points: np.ndarray) -> np.ndarray:
+    """float64[N,2] px: board points seen by a camera (full lens model)."""
+    rvec, _ = cv2.Rodrigues(camera_from_board[:3, :3])
+    pts, _ = cv2.projectPoints(object_points, rvec, camera_from_board[:3, 3], intrinsics.camera_matrix, intrinsics.dist_coeffs)
+    return pts.reshape(-1, 2)
+
+
+def _residual(o: Observation, intr: CameraIntrinsics, camera_from_board: np.ndarray) -> np.ndarray:
+    return project(intr, camera_from_board, o.object_points) - o.image_points
+
+
+def _huber_weights(r: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(r, axis=1)
+    return np.where(n <= HUBER_PX, 1.0, HUBER_PX / np.maximum(n, 1e-12))
+
+
+def _cost(obs: list[Observation], intr: list[CameraIntrinsics], cams: np.ndarray, boards: np.ndarray) -> float:
+    total = 0.0
+    for o in obs:
+        r = _residual(o, intr[o.camera], cams[o.camera] @ boards[o.frame])
+        n = np.linalg.norm(r, axis=1)
+        total += float(np.sum(np.where(n <= HUBER_PX, n**2, 2 * HUBER_PX * n - HUBER_PX**2)))
+    return total
+
+
+def _increment(delta6: np.ndarray) -> np.ndarray:
+    return make_transform(rotation_from_rotvec(delta6[:3]), delta6[3:])
+
+
+def _normal_equations(obs, intr, cams, boards, cam_slot, n_params):
+    h = np.zeros((n_params, n_params))
+    g = np.zeros(n_params)
+    board_base = 6 * len(cam_slot)
+    steps = np.array([STEP_RAD] * 3 + [STEP_MM] * 3)
+    for o in obs:
+        c, b = cams[o.camera], boards[o.frame]
+        r0 = _residual(o, intr[o.camera], c @ b)
+        w = np.repeat(_huber_weights(r0), 2)
+        blocks, cols = [], []
+        if o.camera in cam_slot:
+            blocks.append(_jacobian(o, intr[o.camera], lambda d: _increment(d) @ c @ b, steps))
+            cols.append(6 * cam_slot[o.camera])
+        blocks.append(_jacobian(o, intr[o.camera], lambda d: c @ _increment(d) @ b, steps))
+        cols.append(board_base + 6 * o.frame)
+        j = np.concatenate(blocks, axis=1)
+        idx = np.concatenate([np.arange(s, s + 6) for s in cols])
+        jw = j * w[:, None]
+        h[np.ix_(idx, idx)] += jw.T @ j
+        g[idx] += jw.T @ r0.reshape(-1)
+    return h, g
+
+
+def _jacobian(o: Observation, intr: CameraIntrinsics, pose_of, steps: np.ndarray) -> np.ndarray:
+    cols = []
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = steps[i]
+        plus = project(intr, pose_of(d), o.object_points)
+        minus = project(intr, pose_of(-d), o.object_points)
+        cols.append(((plus - minus) / (2 * steps[i])).reshape(-1))
+    return np.stack(cols, axis=1)
+
+
+def _apply(delta: np.ndarray, cams: np.ndarray, boards: np.ndarray, cam_slot: dict[int, int]):
+    new_cams, new_boards = cams.copy(), boards.copy()
+    for k, s in cam_slot.items():
+        new_cams[k] = _increment(delta[6 * s : 6 * s + 6]) @ cams[k]
+    base = 6 * len(cam_slot)
+    for f in range(len(boards)):
+        # board increments act in the world frame, as the Jacobian was taken: c @ exp(d) @ b
+        new_boards[f] = _increment(delta[base + 6 * f : base + 6 * f + 6]) @ boards[f]
+    return new_cams, new_boards
