@@ -2,6 +2,7 @@
 //! `skelfuse-core`. No algorithms live here.
 
 mod arrays;
+mod devices;
 mod errors;
 mod fuser;
 mod geometry;
@@ -26,5 +27,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<fuser::PyFusedFrame>()?;
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
     matching::register(m)?;
+    devices::register(m)?;
     Ok(())
 }
