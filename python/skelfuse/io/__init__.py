@@ -11,8 +11,12 @@
 
 from __future__ import annotations
 
+from .bvh import BvhClip, read_bvh
+from .bvh_k4abt import RIG_MAPS, K4abtMotion, RigMap, bvh_to_k4abt
 from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
 from .matching import DEFAULT_TOLERANCE_US, match_frames
+from .ntu import read_ntu_skeleton
+from .offline_json import read_offline_json, write_offline_json
 from .recording import Recording, main_person
 from .session_file import (
     FusedTrack,
@@ -28,6 +32,15 @@ __all__ = [
     "main_person",
     "read_k4abt_csv",
     "write_k4abt_csv",
+    "read_offline_json",
+    "write_offline_json",
+    "read_ntu_skeleton",
+    "read_bvh",
+    "BvhClip",
+    "bvh_to_k4abt",
+    "K4abtMotion",
+    "RigMap",
+    "RIG_MAPS",
     "match_frames",
     "DEFAULT_TOLERANCE_US",
     "SessionWriter",
