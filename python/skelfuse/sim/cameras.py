@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import InputValueError, RigError
 from ..rig import CameraInfo, Rig, look_at
 from .scene import Stage
-from .skeleton import rot_x, rot_y
+from .skeleton import rot_x
 
 FLOOR_Y_MM = 0.0
 
@@ -47,6 +47,8 @@ DEFAULT_DEPTH_MODE = "NFOV_UNBINNED"
 
 #: Default placement of named rigs: distance to the stage centre, lens height, height looked at (mm).
 RING_RADIUS_MM, CAMERA_HEIGHT_MM, TARGET_HEIGHT_MM = 2500.0, 1000.0, 900.0
+#: Where the person stands in front of a lone camera of a user rig, and the farthest place considered (mm).
+SINGLE_CAMERA_DISTANCE_MM, SINGLE_CAMERA_MAX_DISTANCE_MM = 2000.0, 8000.0
 #: Subordinate depth captures are offset by 160 µs each (KINECT.md §4.3).
 DEPTH_OFFSET_US = 160
 
@@ -156,12 +158,21 @@ def sim_metadata(modes: list[DepthMode], stage: Stage, label: str) -> dict[str, 
             "stage_yaw_rad": stage.yaw_rad, "floor_y_mm": FLOOR_Y_MM}
 
 
-def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE) -> tuple[list[DepthMode], Stage]:
+def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE, stage_mm: tuple[float, ...] | None = None) -> tuple[list[DepthMode], Stage]:
     """Depth modes and stage of any rig: from its ``metadata["sim"]``, else derived from the poses.
 
-    For a rig not made here the stage centre is the floor point closest to all optical axes (the
-    place the cameras look at) and the person faces the cameras' mean position.
+    For a rig not made here the stage centre is below the point closest to all optical axes (the
+    place the cameras look at; for one camera, where its axis passes the body's centre height) and
+    the person faces the cameras' mean position. ``stage_mm`` — world (x, z) or (x, y, z) — puts the
+    person elsewhere, still facing the cameras.
     """
+    if stage_mm is not None:
+        modes, _ = rig_setup(rig, depth_mode_name)
+        xz = np.asarray(stage_mm, dtype=np.float64)
+        if xz.shape not in ((2,), (3,)) or not np.all(np.isfinite(xz)):
+            raise InputValueError(f"stage_mm: expected finite (x, z) or (x, y, z) in mm, got {stage_mm!r}")
+        origin = (float(xz[0]), FLOOR_Y_MM, float(xz[-1]))
+        return modes, _stage_facing_cameras(origin, rig.world_from_camera)
     meta = rig.metadata.get("sim") if isinstance(rig.metadata, dict) else None
     if meta:
         try:
@@ -179,7 +190,10 @@ def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE) -> tuple[list
 def _looked_at_floor_point(world_from_camera: np.ndarray) -> tuple[float, float, float]:
     centres, axes = world_from_camera[:, :3, 3], world_from_camera[:, :3, 2]
     if len(centres) == 1:
-        p = centres[0] + 2000.0 * axes[0]
+        # where the optical axis passes the body's centre height, else 2 m ahead
+        c, d = centres[0], axes[0]
+        along = (FLOOR_Y_MM - TARGET_HEIGHT_MM - c[1]) / d[1] if abs(d[1]) > 1e-6 else -1.0
+        p = c + (along if 0 < along < SINGLE_CAMERA_MAX_DISTANCE_MM else SINGLE_CAMERA_DISTANCE_MM) * d
     else:
         # least-squares point nearest to all optical axes
         a = np.zeros((3, 3))
@@ -203,7 +217,3 @@ def in_view(joints_in_camera_mm: np.ndarray, mode: DepthMode) -> np.ndarray:
     zs = np.maximum(z, 1e-9)
     return ok & (np.degrees(np.abs(np.arctan2(x, zs))) <= mode.fov_h_deg / 2) & (np.degrees(np.abs(np.arctan2(y, zs))) <= mode.fov_v_deg / 2)
 
-
-def rotation_about_vertical(yaw_rad: float) -> np.ndarray:
-    """float64[3,3] rotation about the world's vertical axis (y)."""
-    return rot_y(np.float64(yaw_rad))

@@ -175,7 +175,6 @@ def squat(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
         ch[f"hip_flex_{s}"] = thigh + tilt
         ch[f"knee_flex_{s}"] = thigh + shank
         ch[f"ankle_flex_{s}"] = shank
-        ch[f"hip_abd_{s}"] = deg(8) * depth
         ch[f"shoulder_flex_{s}"] = deg(15) * depth
         ch[f"shoulder_abd_{s}"] = deg(10) + deg(5) * depth
         ch[f"elbow_flex_{s}"] = deg(12) + deg(20) * depth

@@ -117,6 +117,8 @@ def match_nearest(timestamps_a_us: np.ndarray, timestamps_b_us: np.ndarray, max_
     offset = np.abs(a - bs[pick])
     ia = np.nonzero(offset <= max_offset_us)[0]
     ib = order[pick[ia]]
+    if len(ia) == 0:
+        return ia, ib
     # keep the closest a for each b
     keep = np.ones(len(ia), dtype=bool)
     by_b = np.lexsort((offset[ia], ib))

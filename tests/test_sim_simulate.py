@@ -1,0 +1,94 @@
+"""``sf.sim.simulate``: the session it returns, determinism, rigs, and bad arguments."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import skelfuse as sf
+from skelfuse.session import Session
+from skelfuse.sim.skeleton import J
+
+MEDIUM = 2
+
+
+def test_session_shapes_and_dtypes():
+    s = sf.sim.simulate(rig="paper3", motion="walk", seconds=2.0, fps=30, seed=0)
+    assert isinstance(s, Session)
+    assert s.positions.shape == (60, 3, 32, 3) and s.positions.dtype == np.float32
+    assert s.confidence.shape == (60, 3, 32) and s.confidence.dtype == np.uint8
+    assert s.timestamps_us.shape == (60, 3) and s.timestamps_us.dtype == np.int64
+    assert s.truth.shape == (60, 32, 3) and s.truth.dtype == np.float32
+    assert s.body_ids.shape == (60, 3)
+    assert s.rig.num_cameras == 3 and s.topology.name == sf.K4ABT_32.name
+    assert set(np.unique(s.confidence)) <= {0, 1, 2}
+    assert np.all(np.isfinite(s.positions))
+    assert s.metadata["motion"] == "walk" and s.metadata["seed"] == 0
+
+
+def test_positions_are_in_the_camera_frames():
+    """MEDIUM joints mapped back to the world with the rig land on the truth (tracker noise only)."""
+    s = sf.sim.simulate("paper3", "arms", seconds=4.0, seed=1)
+    for k in range(3):
+        world = sf.transform_points(s.rig.world_from_camera[k], np.ascontiguousarray(s.positions[:, k]))
+        medium = s.confidence[:, k] == MEDIUM
+        err = np.linalg.norm(world - s.truth, axis=-1)[medium]
+        assert np.median(err) < 30, (k, np.median(err))
+        # the camera looks at the person: depth (+z) between 1 and 4 m
+        z = s.positions[:, k, J["PELVIS"], 2][s.confidence[:, k, J["PELVIS"]] == MEDIUM]
+        assert np.all((z > 1000) & (z < 4000))
+
+
+def test_world_is_y_down_with_the_floor_at_zero():
+    s = sf.sim.simulate("paper3", "squat", seconds=3.0, seed=0)
+    assert s.truth[..., 1].max() <= 1e-3
+    assert np.all(s.truth[:, J["HEAD"], 1] < s.truth[:, J["PELVIS"], 1])  # the head is above (smaller y)
+    assert s.rig.world_frame == "floor" and sf.sim.FLOOR_Y_MM == 0.0
+
+
+def test_same_seed_same_session_other_seed_other_session():
+    a = sf.sim.simulate("ring:3", "walk,squat", seconds=4.0, seed=7, sync="unsynchronised")
+    b = sf.sim.simulate("ring:3", "walk,squat", seconds=4.0, seed=7, sync="unsynchronised")
+    c = sf.sim.simulate("ring:3", "walk,squat", seconds=4.0, seed=8, sync="unsynchronised")
+    for name in ("positions", "confidence", "timestamps_us", "truth", "body_ids"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert not np.array_equal(a.positions, c.positions)
+
+
+def test_motion_lists_and_strings_are_the_same():
+    a = sf.sim.simulate("single", ["squat", "arms"], seconds=3.0, seed=0)
+    b = sf.sim.simulate("single", "squat, arms", seconds=3.0, seed=0)
+    np.testing.assert_array_equal(a.truth, b.truth)
+
+
+def test_any_rig_works_and_the_person_stands_where_asked():
+    rig = sf.Rig(np.stack([sf.rig.look_at([2000, -1200, 0], [0, -900, 0]), sf.rig.look_at([-2000, -1200, 0], [0, -900, 0])]))
+    s = sf.sim.simulate(rig, "idle", seconds=1.0, seed=0)
+    np.testing.assert_allclose(s.truth[0, J["PELVIS"], [0, 2]], [0, 0], atol=40)
+    moved = sf.sim.simulate(rig, "idle", seconds=1.0, seed=0, stage_mm=(300.0, -200.0))
+    np.testing.assert_allclose(moved.truth[0, J["PELVIS"], [0, 2]], [300, -200], atol=40)
+    assert sf.sim.make_rig("dual_real").num_cameras == 2
+
+
+def test_fps_changes_the_tick_rate():
+    s = sf.sim.simulate("single", "walk", seconds=2.0, fps=15, seed=0)
+    assert s.num_frames == 30
+    np.testing.assert_allclose(np.diff(s.timestamps_us[:, 0]), 66667, atol=12)
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"motion": "breakdance"}, sf.InputValueError, "unknown"),
+        ({"motion": ""}, sf.InputValueError, "at least one"),
+        ({"rig": 3}, sf.RigError, "rig"),
+        ({"rig": "ring:99"}, sf.InputValueError, "1..10"),
+        ({"seconds": 0.01}, sf.InputValueError, "seconds"),
+        ({"fps": 0}, sf.InputValueError, "fps"),
+        ({"height_mm": 300}, sf.InputValueError, "height"),
+        ({"stage_mm": (1.0, float("nan"))}, sf.InputValueError, "stage_mm"),
+    ],
+)
+def test_bad_arguments_get_clear_errors(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        sf.sim.simulate(**{"seconds": 1.0, **kwargs})
