@@ -15,6 +15,7 @@ import sys
 COMMANDS: list[tuple[str, str]] = [
     ("demo", "simulate a 3-camera rig, fuse it with every method and report errors and speed"),
     ("simulate", "simulate K Azure Kinects tracking one person (with ground truth) and write the session"),
+    ("devices", "list Azure Kinect / Femto cameras, check sync cables, save factory calibration, read IMU tilt"),
 ]
 
 
