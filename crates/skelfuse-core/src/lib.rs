@@ -33,6 +33,7 @@ pub mod model;
 pub mod normalize;
 pub mod topology;
 pub mod transform;
+pub mod wire;
 
 pub use fuser::{FuseError, FusedFrame, Fuser, Method};
 pub use fusion::{ConfidenceWeights, HandFuser, RobustConfig};

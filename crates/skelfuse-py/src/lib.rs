@@ -9,6 +9,7 @@ mod geometry;
 mod matching;
 mod model;
 mod topology;
+mod wire;
 
 use pyo3::prelude::*;
 
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
     matching::register(m)?;
     devices::register(m)?;
+    wire::register(m)?;
     Ok(())
 }
