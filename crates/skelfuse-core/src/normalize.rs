@@ -108,47 +108,87 @@ pub fn median(values: &mut [f32]) -> Option<f32> {
 /// Settings of the running bone-length estimate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoneLengthConfig {
-    /// How many recent observations per bone the median is taken over. 128 ≈ 1.4 s of 3 cameras at
-    /// 30 fps: long enough to out-vote a burst of mis-tracked frames, short enough to follow a new user.
-    pub window: usize,
-    /// Recompute the medians after this many new observations of a bone (until a bone has this many
-    /// observations it is recomputed on every frame, so a new user gets their own lengths from the
-    /// first frame). 32 keeps the amortised cost per frame well under a microsecond.
-    pub refresh_every: usize,
+    /// Histogram bin width (mm). The estimate is the mean of the observations in the median's bin,
+    /// so it is within one bin of the exact median (and exact when the observations agree); 1 mm is
+    /// well below the tracker's noise (≈ 10 mm).
+    pub bin_mm: f32,
+    /// Longest bone the histogram resolves (mm); longer observations count in the top bin. 1024 mm
+    /// is over twice the longest human bone (the femur, ≈ 500 mm).
+    pub max_mm: f32,
 }
 
 impl Default for BoneLengthConfig {
     fn default() -> Self {
-        Self { window: 128, refresh_every: 32 }
+        Self { bin_mm: 1.0, max_mm: 1024.0 }
     }
 }
 
-/// A running median of each bone's observed length (the user's own bone lengths, DESIGN §4 step 5).
+/// The running median of each bone's observed length since the last reset: the user's own bone
+/// lengths (DESIGN §4 step 5). Each bone keeps a histogram and a pointer to its median bin, so an
+/// observation costs O(1) and the estimate settles instead of wandering as frames go by.
 #[derive(Debug, Clone)]
 pub struct BoneLengthEstimator {
     config: BoneLengthConfig,
-    /// Per joint (bone ending at it): ring buffer of recent observations.
-    history: Vec<Vec<f32>>,
-    next: Vec<usize>,
-    seen: Vec<u64>,
-    since_refresh: Vec<usize>,
+    bins: usize,
+    /// Per joint (bone ending at it).
+    medians: Vec<RunningMedian>,
     current_mm: Vec<f32>,
-    scratch: Vec<f32>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct RunningMedian {
+    histogram: Vec<u32>,
+    /// Sum of the observations in each bin (mm).
+    sums: Vec<f64>,
+    count: u64,
+    /// Index of the bin holding the lower median, and how many samples lie in bins below it.
+    bin: usize,
+    below: u64,
+}
+
+impl RunningMedian {
+    fn push(&mut self, b: usize, value_mm: f32) {
+        if self.histogram.is_empty() {
+            return;
+        }
+        if self.count == 0 {
+            self.bin = b;
+        }
+        self.histogram[b] += 1;
+        self.sums[b] += f64::from(value_mm);
+        self.count += 1;
+        if b < self.bin {
+            self.below += 1;
+        }
+        // Move the pointer until `below <= rank < below + histogram[bin]` holds again.
+        let rank = (self.count - 1) / 2;
+        while rank < self.below {
+            self.bin -= 1;
+            self.below -= u64::from(self.histogram[self.bin]);
+        }
+        while rank >= self.below + u64::from(self.histogram[self.bin]) {
+            self.below += u64::from(self.histogram[self.bin]);
+            self.bin += 1;
+        }
+    }
+
+    /// The median in mm: the mean of the observations in the median's bin.
+    fn value_mm(&self) -> f32 {
+        (self.sums[self.bin] / f64::from(self.histogram[self.bin])) as f32
+    }
 }
 
 impl BoneLengthEstimator {
     /// Start from `initial_mm` (`[J]`, used until a bone is observed).
     pub fn new(initial_mm: &[f32], config: BoneLengthConfig) -> Self {
-        let j = initial_mm.len();
-        let window = config.window.max(1);
+        let bin_mm = if config.bin_mm.is_finite() && config.bin_mm > 0.0 { config.bin_mm } else { BoneLengthConfig::default().bin_mm };
+        let max_mm = if config.max_mm.is_finite() && config.max_mm > bin_mm { config.max_mm } else { BoneLengthConfig::default().max_mm };
+        let bins = (max_mm / bin_mm).ceil() as usize;
         Self {
-            config: BoneLengthConfig { window, refresh_every: config.refresh_every.max(1) },
-            history: vec![Vec::with_capacity(window); j],
-            next: vec![0; j],
-            seen: vec![0; j],
-            since_refresh: vec![0; j],
+            config: BoneLengthConfig { bin_mm, max_mm },
+            bins,
+            medians: vec![RunningMedian::default(); initial_mm.len()],
             current_mm: initial_mm.to_vec(),
-            scratch: Vec::with_capacity(window),
         }
     }
 
@@ -169,39 +209,19 @@ impl BoneLengthEstimator {
                 if conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL {
                     let l = bone_length(&positions[k * j * 3..(k + 1) * j * 3], p, c);
                     if l.is_finite() && l > DEGENERATE_BONE_MM {
-                        self.push(c, l);
+                        let m = &mut self.medians[c];
+                        if m.histogram.is_empty() {
+                            m.histogram = vec![0; self.bins];
+                            m.sums = vec![0.0; self.bins];
+                        }
+                        m.push(((l / self.config.bin_mm) as usize).min(self.bins - 1), l);
                         added = true;
                     }
                 }
             }
             if added {
-                self.maybe_refresh(c);
+                self.current_mm[c] = self.medians[c].value_mm();
             }
-        }
-    }
-
-    fn push(&mut self, c: usize, l: f32) {
-        let h = &mut self.history[c];
-        if h.len() < self.config.window {
-            h.push(l);
-        } else {
-            h[self.next[c]] = l;
-        }
-        self.next[c] = (self.next[c] + 1) % self.config.window;
-        self.seen[c] += 1;
-        self.since_refresh[c] += 1;
-    }
-
-    fn maybe_refresh(&mut self, c: usize) {
-        // While a bone has few observations, every new frame refreshes it (cheap: few samples).
-        let early = self.seen[c] <= self.config.refresh_every as u64;
-        if early || self.since_refresh[c] >= self.config.refresh_every {
-            self.scratch.clear();
-            self.scratch.extend_from_slice(&self.history[c]);
-            if let Some(m) = median(&mut self.scratch) {
-                self.current_mm[c] = m;
-            }
-            self.since_refresh[c] = 0;
         }
     }
 }
@@ -277,7 +297,8 @@ mod tests {
     #[test]
     fn running_estimate_follows_the_median() {
         let t = Topology::kinect_v2_25();
-        let mut e = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig { window: 16, refresh_every: 4 });
+        let mut e = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
+        assert_eq!(e.lengths_mm()[1], 300.0);
         let mut p = vec![0.0f32; 75];
         let c = vec![2u8; 25];
         for (i, y) in [250.0, 251.0, 900.0, 249.0, 250.0, 252.0, 248.0, 250.0].iter().enumerate() {
@@ -286,5 +307,23 @@ mod tests {
             if i == 0 { assert_eq!(e.lengths_mm()[1], 250.0); }
         }
         assert!((e.lengths_mm()[1] - 250.0).abs() <= 1.0, "{}", e.lengths_mm()[1]);
+    }
+
+    proptest! {
+        #[test]
+        fn running_median_matches_exact_median(samples in prop::collection::vec(1.0f32..1000.0, 1..200)) {
+            let t = Topology::new("pair", vec!["a".into(), "b".into()], vec![-1, 0], vec![0.0, 100.0]).unwrap();
+            let mut e = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
+            let mut seen = Vec::new();
+            for &l in &samples {
+                e.observe(&t, &[0.0, 0.0, 0.0, l, 0.0, 0.0], &[2, 2]);
+                seen.push(l);
+                let mut sorted = seen.clone();
+                sorted.sort_by(f32::total_cmp);
+                let lower = sorted[(sorted.len() - 1) / 2];
+                // Within one bin of the exact lower median.
+                prop_assert!((e.lengths_mm()[1] - lower).abs() <= 1.0 + 1e-3, "{} vs {lower}", e.lengths_mm()[1]);
+            }
+        }
     }
 }

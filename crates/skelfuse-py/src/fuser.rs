@@ -33,10 +33,12 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=100.0, bone_window=128)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=100.0)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
-/// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``.
+/// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``. The user's bone
+/// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
+/// since construction or the last :meth:`reset`.
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -131,14 +133,13 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, bone_window=128))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0))]
     fn new(
         rig: &Bound<'_, PyAny>,
         method: Option<&Bound<'_, PyAny>>,
         topology: Option<PyRef<'_, PyTopology>>,
         weights: Option<[f32; 4]>,
         inlier_distance_mm: f32,
-        bone_window: usize,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
@@ -147,8 +148,7 @@ impl PyFuser {
         };
         let topology: Topology = topology_or_default(topology);
         let j = topology.num_joints();
-        let config = BoneLengthConfig { window: bone_window.max(1), ..BoneLengthConfig::default() };
-        let inner = Fuser::new(topology, ids, &transforms, method, config).py()?;
+        let inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
         Ok(Self { inner, frame: FusedFrame::new(j) })
     }
 

@@ -1,0 +1,35 @@
+# One task runner: the README's commands and CI are these targets.
+PYTHON ?= python3
+PYTEST_ARGS ?= -q
+
+.PHONY: help install test test-rust test-python bench bench-rust bench-python demo fuzz clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
+
+install:  ## build the Rust extension (release) and install skelfuse editable, with the test tools
+	$(PYTHON) -m pip install -e ".[test]"
+
+test: install test-rust test-python  ## run every test: Rust (cargo test) and Python (pytest)
+
+test-rust:  ## cargo test for the whole workspace
+	cargo test --workspace
+
+test-python:  ## pytest (exit code 5, "no tests collected", is an error here too)
+	$(PYTHON) -m pytest $(PYTEST_ARGS)
+
+bench: bench-rust bench-python  ## every benchmark, side by side with its references
+
+bench-rust:  ## criterion benches of each pipeline stage
+	cargo bench -p skelfuse-core --bench pipeline
+
+bench-python:  ## fuse() against NumPy and onnxruntime, with the FLOP bound
+	$(PYTHON) -m pip install -q -e ".[bench]"
+	$(PYTHON) benches/bench_fuse.py
+
+demo:  ## the main job, no camera needed
+	skelfuse demo
+
+clean:
+	cargo clean
+	rm -rf python/skelfuse/_core*.so .pytest_cache

@@ -1,0 +1,247 @@
+"""sf.Fuser and sf.FusionModel from Python: reconstruction, invariances, the MLP against NumPy,
+the model file, every error case at the boundary, and fusion of the real dual-camera recording."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import skelfuse as sf
+from reference import kabsch, random_rig, skeleton, views_from_world
+
+METHODS = ["mean", "confidence", "robust"]
+
+
+def scene(seed: int, k: int = 3):
+    rng = np.random.default_rng(seed)
+    rig = sf.Rig(random_rig(rng, k))
+    world = skeleton(rng, sf.K4ABT_32.parents)
+    return rng, rig, world, views_from_world(world, rig.world_from_camera)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_consistent_views_reconstruct_the_skeleton(method):
+    _, rig, world, views = scene(1)
+    fuser = sf.Fuser(rig, method)
+    frame = fuser.fuse(views, np.full((3, 32), 2, np.uint8))
+    assert frame.positions.shape == (32, 3) and frame.positions.dtype == np.float32
+    np.testing.assert_allclose(frame.positions, world, atol=0.05)
+    np.testing.assert_array_equal(frame.confidence, 2.0)
+    batch = fuser.fuse_batch(np.stack([views] * 4), np.full((4, 3, 32), 2, np.uint8))
+    assert batch.shape == (4, 32, 3)
+    np.testing.assert_allclose(batch, np.broadcast_to(world, (4, 32, 3)), atol=0.05)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), method=st.sampled_from(METHODS), perm=st.permutations([0, 1, 2, 3]))
+def test_camera_order_does_not_change_hand_made_fusers(seed, method, perm):
+    rng, rig, world, views = scene(seed, k=4)
+    views = views + rng.normal(scale=20.0, size=views.shape).astype(np.float32)
+    conf = rng.integers(0, 3, size=(4, 32)).astype(np.uint8)
+    a = sf.Fuser(rig, method).fuse(views, conf)
+    rig2 = sf.Rig(rig.world_from_camera[list(perm)])
+    b = sf.Fuser(rig2, method).fuse(views[list(perm)], conf[list(perm)])
+    np.testing.assert_allclose(a.positions, b.positions, atol=0.05)
+    np.testing.assert_array_equal(a.confidence, b.confidence)
+
+
+def test_occluded_view_pulls_confidence_and_robust_less_than_mean():
+    rng, rig, world, views = scene(7)
+    conf = np.full((3, 32), 2, np.uint8)
+    views = views.copy()
+    # Camera 2 sees the left arm LOW and 250 mm off, as a tracker predicting an occluded arm does.
+    left_arm = [6, 7, 8, 9, 10]
+    cam2_world_offset = np.array([250.0, 0, 0])
+    inv = np.linalg.inv(rig.world_from_camera[2])
+    views[2, left_arm] += (inv[:3, :3] @ cam2_world_offset).astype(np.float32)
+    conf[2, left_arm] = 1
+    errors = {}
+    for m in METHODS:
+        p = sf.Fuser(rig, m).fuse(views, conf).positions
+        errors[m] = float(np.linalg.norm(p[left_arm] - world[left_arm], axis=-1).mean())
+    assert errors["robust"] < errors["confidence"] < errors["mean"], errors
+
+
+def test_nan_allowed_only_where_none_and_nobody_means_nan():
+    _, rig, world, views = scene(2)
+    fuser = sf.Fuser(rig)
+    conf = np.full((3, 32), 2, np.uint8)
+    views = views.copy()
+    views[1, 9] = np.nan
+    with pytest.raises(sf.InputValueError, match=r"camera 1 .*HANDTIP_LEFT"):
+        fuser.fuse(views, conf)
+    conf[1, 9] = 0
+    frame = fuser.fuse(views, conf)
+    np.testing.assert_allclose(frame.positions, world, atol=0.05)
+    conf[:, 9] = 0
+    frame = fuser.fuse(views, conf)
+    assert np.isnan(frame.positions[9]).all() and frame.confidence[9] == 0
+    assert np.isfinite(np.delete(frame.positions, 9, axis=0)).all()
+
+
+def test_bad_inputs_are_refused_with_expected_and_got():
+    _, rig, _, views = scene(3)
+    fuser = sf.Fuser(rig)
+    conf = np.full((3, 32), 2, np.uint8)
+    with pytest.raises(sf.ShapeError, match=r"\(3, 32, 3\).*3-camera.*got \[2, 32, 3\]"):
+        fuser.fuse(views[:2], conf[:2])
+    with pytest.raises(sf.ShapeError, match="float32.*float64"):
+        fuser.fuse(views.astype(np.float64), conf)
+    with pytest.raises(sf.ShapeError, match="uint8"):
+        fuser.fuse(views, conf.astype(np.int64))
+    with pytest.raises(sf.ShapeError, match="confidence"):
+        fuser.fuse(views, conf[:, :31])
+    with pytest.raises(ValueError):  # ShapeError is also a ValueError
+        fuser.fuse_batch(views, conf)
+    bad = conf.copy()
+    bad[0, 3] = 4
+    with pytest.raises(sf.InputValueError, match="above HIGH"):
+        fuser.fuse(views, bad)
+    with pytest.raises(sf.InputValueError, match="method"):
+        sf.Fuser(rig, "median")
+    with pytest.raises(sf.RigError):
+        sf.Fuser(object())
+    with pytest.raises(sf.InputValueError, match="weights"):
+        sf.Fuser(rig, "confidence", weights=(0, -1, 1, 1))
+    with pytest.raises(sf.ShapeError, match="numpy array"):
+        fuser.fuse(views.tolist(), conf)
+
+
+# ----------------------------------------------------------------------------------- the MLP
+def sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def random_model(rng, rig, hidden=(32, 16)):
+    n, m = rig.num_cameras * 32 * 4, 96
+    sizes = [n, *hidden, m]
+    weights = [(rng.normal(size=(b, a)) / np.sqrt(a)).astype(np.float32) for a, b in zip(sizes[:-1], sizes[1:])]
+    biases = [rng.normal(scale=0.1, size=b).astype(np.float32) for b in sizes[1:]]
+    std = dict(
+        input_mean=rng.normal(size=n).astype(np.float32),
+        input_std=rng.uniform(0.5, 300, size=n).astype(np.float32),
+        output_mean=rng.normal(scale=100, size=m).astype(np.float32),
+        output_std=rng.uniform(10, 200, size=m).astype(np.float32),
+    )
+    model = sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, training=json.dumps({"seed": 1}), **std)
+    return model, weights, biases, std
+
+
+def numpy_forward(x, weights, biases, std):
+    h = (x - std["input_mean"]) / std["input_std"]
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        h = h @ w.T.astype(np.float64) + b
+        if i < len(weights) - 1:
+            h = sigmoid(h)
+    return h * std["output_std"] + std["output_mean"]
+
+
+def test_rust_forward_matches_numpy_single_and_batch():
+    rng, rig, world, views = scene(5)
+    model, w, b, std = random_model(rng, rig)
+    x = sf.mlp_features(rig, np.stack([views] * 3), np.full((3, 3, 32), 2, np.uint8))
+    assert x.shape == (3, 384)
+    want = numpy_forward(x.astype(np.float64), w, b, std)
+    got = model.forward(x)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * np.abs(want).max())
+    # The fuser's MLP path gives the same normalised skeleton, one frame and batched.
+    fuser = sf.Fuser(rig, model)
+    assert fuser.method == "mlp"
+    frame = fuser.fuse(views, np.full((3, 32), 2, np.uint8))
+    np.testing.assert_allclose(frame.normalized.reshape(-1), want[0], rtol=1e-4, atol=1e-3)
+    p, c, n = fuser.fuse_batch(np.stack([views] * 3), np.full((3, 3, 32), 2, np.uint8), with_confidence=True)
+    np.testing.assert_allclose(n.reshape(3, -1), want, rtol=1e-4, atol=1e-3)
+    assert c.shape == (3, 32) and p.shape == (3, 32, 3)
+
+
+def test_features_layout_is_normalised_views_and_levels():
+    _, rig, world, views = scene(6)
+    conf = np.full((1, 3, 32), 2, np.uint8)
+    conf[0, 1, 5] = 1
+    conf[0, 2, 9] = 0
+    x = sf.mlp_features(rig, views[None], conf).reshape(3, 32, 4)
+    world_views = np.stack([sf.transform_points(m, v) for m, v in zip(rig.world_from_camera, views)])
+    normalized = sf.normalize(world_views, sf.K4ABT_32.reference_bone_lengths_mm)
+    # The fuser transforms in f32 (positions ~3 m: ulp ~2.4e-4 mm), transform_points in f64.
+    np.testing.assert_allclose(x[..., :3][conf[0] > 0], normalized[conf[0] > 0], atol=5e-3)
+    assert x[1, 5, 3] == 1 and x[0, 0, 3] == 2
+    np.testing.assert_array_equal(x[2, 9], 0)
+
+
+def test_model_file_round_trip_and_refusals(tmp_path):
+    rng, rig, _, views = scene(8)
+    model, *_ = random_model(rng, rig)
+    path = tmp_path / "model.safetensors"
+    model.save(path)
+    back = sf.FusionModel.load(path)
+    assert back.camera_ids == [0, 1, 2] and back.hidden == [32, 16] and json.loads(back.training) == {"seed": 1}
+    x = rng.normal(size=(2, 384)).astype(np.float32)
+    np.testing.assert_array_equal(back.forward(x), model.forward(x))
+    # A model for another rig is refused with both rigs named.
+    other = sf.Rig(random_rig(rng, 3), camera_ids=[0, 1, 5])
+    with pytest.raises(sf.ModelError, match=r"\[0, 1, 2\].*\[0, 1, 5\]"):
+        sf.Fuser(other, back)
+    with pytest.raises(sf.ModelError, match="3-camera.*4 cameras"):
+        sf.Fuser(sf.Rig(random_rig(rng, 4)), back)
+    with pytest.raises(sf.ModelError, match="topology"):
+        sf.Fuser(rig, back, topology=sf.KINECT_V2_25)
+    data = path.read_bytes()
+    for cut in (0, 8, len(data) // 2, len(data) - 3):
+        (tmp_path / "cut.safetensors").write_bytes(data[:cut])
+        with pytest.raises(sf.ModelError, match="cut.safetensors"):
+            sf.FusionModel.load(tmp_path / "cut.safetensors")
+    with pytest.raises(sf.ModelError, match="cannot read"):
+        sf.FusionModel.load(tmp_path / "missing.safetensors")
+    with pytest.raises(sf.ModelError, match="input_std"):
+        sf.FusionModel.from_arrays(
+            [np.zeros((96, 384), np.float32)], [np.zeros(96, np.float32)], camera_ids=[0, 1, 2],
+            input_mean=np.zeros(384, np.float32), input_std=np.zeros(384, np.float32),
+            output_mean=np.zeros(96, np.float32), output_std=np.ones(96, np.float32),
+        )
+
+
+def test_bone_length_estimate_follows_the_user():
+    _, rig, world, views = scene(9)
+    fuser = sf.Fuser(rig, "confidence")
+    fuser.fuse(views, np.full((3, 32), 2, np.uint8))
+    for par, c in sf.K4ABT_32.bones:
+        assert fuser.bone_lengths_mm[c] == pytest.approx(np.linalg.norm(world[c] - world[par]), rel=1e-4)
+    fuser.reset()
+    np.testing.assert_array_equal(fuser.bone_lengths_mm, sf.K4ABT_32.reference_bone_lengths_mm)
+
+
+# ------------------------------------------------------------------------- real recording
+def test_fuses_the_real_dual_recording(shared_data):
+    base = shared_data("azure_kinect_dual_bodytracking_csv", "bjarne_trial")
+    master = sf.io.read_k4abt_csv(base / "01_master" / "positions_3d.csv", orientations=False)
+    sub = sf.io.read_k4abt_csv(base / "01_sub" / "positions_3d.csv", orientations=False)
+    session = sf.io.match_frames([master, sub], tolerance_us=2000)
+    pos, conf = session.positions, session.confidence
+    both = (conf[:, 0] >= 2) & (conf[:, 1] >= 2)
+    # Rigid fit sub -> master on joints both see MEDIUM, trimmed once to the best 80 %.
+    src, dst = pos[:, 1][both], pos[:, 0][both]
+    m = kabsch(src, dst)
+    res = np.linalg.norm(src @ m[:3, :3].T + m[:3, 3] - dst, axis=1)
+    keep = res < np.quantile(res, 0.8)
+    m = kabsch(src[keep], dst[keep])
+    rig = sf.Rig(np.stack([np.eye(4), m]))
+    valid = np.all(session.timestamps_us >= 0, axis=1)  # ticks where both cameras delivered a frame
+    fused, fconf, _ = sf.Fuser(rig, "confidence").fuse_batch(pos[valid], conf[valid], with_confidence=True)
+    assert np.isfinite(fused).all()
+    # Bone lengths are constant after the first second (the user's own lengths, fixed by the median).
+    lengths = np.stack([np.linalg.norm(fused[:, c] - fused[:, p], axis=-1) for p, c in sf.K4ABT_32.bones], axis=1)
+    settled = lengths[60:]
+    assert np.max(np.std(settled, axis=0)) < 2.0, np.std(settled, axis=0)
+    # The fused skeleton lies between the two views: closer to each than they are to each other.
+    master_w = pos[valid][:, 0]
+    sub_w = sf.transform_points(m, pos[valid][:, 1])
+    ok = (conf[valid][:, 0] >= 2) & (conf[valid][:, 1] >= 2)
+    d_views = np.linalg.norm(master_w - sub_w, axis=-1)[ok]
+    d_master = np.linalg.norm(fused - master_w, axis=-1)[ok]
+    d_sub = np.linalg.norm(fused - sub_w, axis=-1)[ok]
+    assert np.median(d_master) < np.median(d_views) and np.median(d_sub) < np.median(d_views)
+    assert np.median(d_views) == pytest.approx(23, abs=6)  # the MANIFEST's median disagreement
