@@ -8,6 +8,7 @@ Paths, each ending in a :class:`~skelfuse.Rig`:
 * :func:`stereo_calibrate` / :func:`calibrate_intrinsics` — the classic OpenCV two-camera path;
 * :func:`calibrate_from_skeletons` — no target: robust rigid fits of the tracked people;
 * :func:`check_drift` — has a camera moved since the rig was made?
+* :func:`floor_frame` — re-express a rig floor-aligned with gravity up (feet or IMU gravity).
 
 Units are millimetres, camera frames the K4A depth frame (+x right, +y down, +z forward).
 """
@@ -21,6 +22,7 @@ from .drift import CameraDrift, DriftReport, check_drift
 from .factory import CameraIntrinsics, FactoryCalibration, load_factory_calibration
 from .skeletons import calibrate_from_skeletons
 from .stereo import IntrinsicsResult, StereoResult, calibrate_intrinsics, stereo_calibrate
+from .world import fit_floor, floor_frame
 
 __all__ = [
     "CalibrationWarning",
@@ -31,6 +33,8 @@ __all__ = [
     "CameraDrift",
     "DriftReport",
     "check_drift",
+    "fit_floor",
+    "floor_frame",
     "calibrate_from_skeletons",
     "CameraIntrinsics",
     "CharucoBoard",
