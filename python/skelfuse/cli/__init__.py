@@ -16,6 +16,8 @@ COMMANDS: list[tuple[str, str]] = [
     ("demo", "simulate a 3-camera rig, fuse it with every method and report errors and speed"),
     ("simulate", "simulate K Azure Kinects tracking one person (with ground truth) and write the session"),
     ("devices", "list Azure Kinect / Femto cameras, check sync cables, save factory calibration, read IMU tilt"),
+    ("info", "show cameras, frames, duration, bodies, confidence shares, frame rate and timestamp gaps of a file"),
+    ("convert", "convert recordings between K4ABT CSV, offline_processor JSON, NTU, BVH and .mcap sessions"),
 ]
 
 

@@ -1,0 +1,98 @@
+"""``skelfuse info``: what is in a recording or session file, at a glance."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "info",
+        help="show cameras, frames, duration, bodies, confidence shares, frame rate and timestamp gaps of a file",
+        description=(
+            "Summarise a recording: per camera the number of frames (and frames without a body), the "
+            "duration and frame rate from the device timestamps, timestamp gaps (intervals longer than "
+            "1.5x the median: dropped frames), the tracked body ids, and the share of joints at each "
+            "confidence level (NONE / LOW / MEDIUM / HIGH). Session files (.mcap) also show the rig, "
+            "fused and truth tracks, whether the file was closed, and how the cameras' frames pair up. "
+            "Reads .mcap sessions, K4ABT CSV (file or folder), offline_processor .json, NTU .skeleton and .bvh."
+        ),
+        epilog="Example: skelfuse info ../shared/data/azure_kinect_dual_bodytracking_csv/bjarne_trial/01_master",
+    )
+    p.add_argument("file", help="the file (or K4ABT CSV folder) to describe")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON instead of text")
+    p.add_argument("--plot", metavar="PNG", default=None, help="also write a plot: frame intervals and confidence over time per camera")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io.formats import detect_format, read_recordings
+    from ..io.summary import format_summary, summarize
+
+    recordings = read_recordings(args.file)
+    report = {"file": args.file, "format": detect_format(args.file), "cameras": {k: summarize(r) for k, r in recordings.items()}}
+    if report["format"] == "session":
+        report["session"] = _session_report(args.file)
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        print(f"{args.file}: {report['format']}, {len(recordings)} camera(s)")
+        for label, summary in report["cameras"].items():
+            print(format_summary(label, summary))
+        if "session" in report:
+            for key, value in report["session"].items():
+                print(f"{key:>12}  {value}")
+    if args.plot:
+        _plot(recordings, args.plot)
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _session_report(path: str) -> dict[str, object]:
+    from ..io import read_session
+
+    f = read_session(path)
+    out: dict[str, object] = {
+        "version": f.format_version,
+        "closed": "no: file was cut off, read up to byte %d" % f.bytes_used if f.truncated else "yes",
+        "rig": repr(f.rig) if f.rig is not None else "none (not calibrated)",
+        "fused": f"{len(f.fused.timestamps_us)} frames" if f.fused is not None else "none",
+        "truth": f"{len(f.truth.timestamps_us)} frames" if f.truth is not None else "none",
+        "metadata": json.dumps(f.metadata)[:200],
+    }
+    if len(f.cameras) > 1:
+        m = f.to_session().metadata["matching"]
+        out["matching"] = (
+            f"{m['ticks']} ticks ({m['complete_ticks']} with every camera) at ±{m['tolerance_us']} us; "
+            f"matched {m['matched']}, unmatched {m['unmatched']} per camera"
+        )
+    return out
+
+
+def _plot(recordings: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax_dt, ax_conf) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    t0 = min(int(r.all_frame_timestamps_us()[0]) for r in recordings.values() if len(r.all_frame_timestamps_us()))
+    for label, rec in recordings.items():
+        ts = rec.all_frame_timestamps_us()
+        ax_dt.plot((ts[1:] - t0) / 1e6, np.diff(ts) / 1000, ".", ms=3, label=f"camera {label}")
+        if rec.num_rows:
+            medium = (rec.confidence >= 2).mean(axis=1)
+            ax_conf.plot((rec.timestamps_us - t0) / 1e6, medium * 100, lw=1, label=f"camera {label}")
+    ax_dt.set_ylabel("frame interval (ms)")
+    ax_dt.set_title("timestamp gaps: points above the main line are dropped frames")
+    ax_conf.set_ylabel("joints >= MEDIUM (%)")
+    ax_conf.set_xlabel("time since first frame (s)")
+    ax_conf.set_ylim(-5, 105)
+    for ax in (ax_dt, ax_conf):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,112 @@
+"""Every file format by name: what ``skelfuse info`` and ``skelfuse convert`` use.
+
+A file is read into ``{camera label: Recording}`` (one entry for single-camera formats, one per
+camera for session files). Formats are recognised by extension, folders as K4ABT CSV folders:
+
+======================  ==========================  =============
+format                  file                        read / write
+======================  ==========================  =============
+``session``             ``*.mcap``                  read + write
+``k4abt_csv``           ``*.csv`` or a folder        read + write
+``offline_json``        ``*.json``                  read + write
+``ntu_skeleton``        ``*.skeleton``              read
+``bvh``                 ``*.bvh``                   read (mapped onto K4ABT, world frame)
+======================  ==========================  =============
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputValueError
+from .recording import Recording
+
+READABLE = ("session", "k4abt_csv", "offline_json", "ntu_skeleton", "bvh")
+WRITABLE = ("session", "k4abt_csv", "offline_json")
+_SUFFIXES = {".mcap": "session", ".csv": "k4abt_csv", ".json": "offline_json", ".skeleton": "ntu_skeleton", ".bvh": "bvh"}
+
+
+def detect_format(path: str | os.PathLike[str]) -> str:
+    """The format name of ``path`` (see the module table); :class:`InputValueError` if unknown."""
+    p = Path(path)
+    if p.is_dir() or p.suffix == "":
+        return "k4abt_csv"
+    fmt = _SUFFIXES.get(p.suffix.lower())
+    if fmt is None:
+        raise InputValueError(f"{p}: unknown file type {p.suffix!r} (known: {', '.join(sorted(_SUFFIXES))} or a CSV folder)")
+    return fmt
+
+
+def read_recordings(path: str | os.PathLike[str]) -> dict[str, Recording]:
+    """Read any supported file into ``{camera label: Recording}``."""
+    from . import bvh_to_k4abt, read_k4abt_csv, read_ntu_skeleton, read_offline_json, read_session
+
+    fmt = detect_format(path)
+    label = Path(path).stem if not Path(path).is_dir() else Path(path).name
+    if fmt == "session":
+        session = read_session(path)
+        return {str(camera_id): session.cameras[camera_id] for camera_id in session.camera_ids}
+    if fmt == "k4abt_csv":
+        return {label: read_k4abt_csv(path)}
+    if fmt == "offline_json":
+        return {label: read_offline_json(path)}
+    if fmt == "ntu_skeleton":
+        return {label: read_ntu_skeleton(path)}
+    return {label: _bvh_recording(bvh_to_k4abt(path), str(path))}
+
+
+def _bvh_recording(motion: Any, source: str) -> Recording:
+    """A K4ABT motion as a recording: every joint MEDIUM, timestamps from the frame rate, world frame."""
+    num_frames, num_joints, _ = motion.positions_mm.shape
+    return Recording(
+        timestamps_us=np.round(np.arange(num_frames) * 1e6 / motion.frame_rate_hz).astype(np.int64),
+        body_ids=np.zeros(num_frames, np.int64),
+        positions=motion.positions_mm,
+        confidence=np.full((num_frames, num_joints), 2, np.uint8),
+        metadata={"format": "bvh", "source": source, "rig": motion.rig, "frame": "y-down world, not a camera frame", "frame_rate_hz": motion.frame_rate_hz},
+    )
+
+
+def write_recordings(path: str | os.PathLike[str], recordings: dict[str, Recording], *, rig: Any = None) -> None:
+    """Write ``recordings`` to ``path`` in the format its name says.
+
+    A session takes any number of cameras (labels that are integers become the camera ids, others
+    are numbered 0..K-1 in order); the other formats hold one camera.
+    """
+    from .k4abt_csv import write_k4abt_csv
+    from .offline_json import write_offline_json
+    from .session_file import SessionWriter
+
+    fmt = detect_format(path)
+    if fmt not in WRITABLE:
+        raise InputValueError(f"{path}: cannot write format {fmt} (writable: {', '.join(WRITABLE)})")
+    if not recordings:
+        raise InputValueError(f"{path}: nothing to write")
+    if fmt == "session":
+        ids = _camera_ids(list(recordings))
+        topology = next(iter(recordings.values())).topology
+        with SessionWriter(path, rig=rig, topology=topology, metadata={"converted_from": [r.source for r in recordings.values()]}) as writer:
+            for camera_id, rec in zip(ids, recordings.values()):
+                writer.write_recording(camera_id, rec)
+        return
+    if len(recordings) != 1:
+        raise InputValueError(f"{path}: format {fmt} holds one camera, got {len(recordings)} ({', '.join(recordings)}); choose one with --camera")
+    (rec,) = recordings.values()
+    if fmt == "k4abt_csv":
+        target = Path(path)
+        if target.is_dir() or target.suffix == "":
+            target.mkdir(parents=True, exist_ok=True)
+            target = target / "positions_3d.csv"
+        write_k4abt_csv(rec, target)
+    else:
+        write_offline_json(rec, path)
+
+
+def _camera_ids(labels: list[str]) -> list[int]:
+    if all(label.isdigit() for label in labels) and len(set(labels)) == len(labels):
+        return [int(label) for label in labels]
+    return list(range(len(labels)))

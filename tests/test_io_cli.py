@@ -1,0 +1,62 @@
+"""``skelfuse info`` and ``skelfuse convert`` end to end on real files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from skelfuse.cli import convert, info
+from skelfuse.errors import InputValueError
+from skelfuse.io import read_k4abt_csv, read_offline_json, read_session
+
+DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
+
+
+def run(*argv):
+    parser = argparse.ArgumentParser(prog="skelfuse")
+    sub = parser.add_subparsers(dest="command")
+    info.register(sub)
+    convert.register(sub)
+    args = parser.parse_args([str(a) for a in argv])
+    return args.func(args)
+
+
+def test_convert_two_csv_folders_to_a_session_and_back(shared_data, tmp_path, capsys):
+    master, sub = shared_data(DUAL, "01_master"), shared_data(DUAL, "01_sub")
+    assert run("convert", master, sub, tmp_path / "s.mcap") == 0
+    f = read_session(tmp_path / "s.mcap")
+    assert f.camera_ids == [0, 1]
+    assert f.cameras[1].equals(read_k4abt_csv(sub))
+    assert run("convert", tmp_path / "s.mcap", "--camera", "1", tmp_path / "sub.json") == 0
+    assert read_offline_json(tmp_path / "sub.json").equals(f.cameras[1])
+    assert run("convert", tmp_path / "sub.json", tmp_path / "csvdir") == 0
+    back = read_k4abt_csv(tmp_path / "csvdir")
+    np.testing.assert_allclose(back.positions, f.cameras[1].positions, atol=1e-6)
+    with pytest.raises(InputValueError, match="holds one camera, got 2"):
+        run("convert", tmp_path / "s.mcap", tmp_path / "both.json")
+    with pytest.raises(InputValueError, match="cannot write format bvh"):
+        run("convert", tmp_path / "sub.json", tmp_path / "x.bvh")
+
+
+def test_info_reports_frames_gaps_and_matching(shared_data, tmp_path, capsys):
+    run("convert", shared_data(DUAL, "01_master"), shared_data(DUAL, "01_sub"), tmp_path / "s.mcap")
+    capsys.readouterr()
+    assert run("info", tmp_path / "s.mcap", "--json", "--plot", tmp_path / "info.png") == 0
+    out = capsys.readouterr().out
+    report = json.loads(out[: out.rindex("}") + 1])
+    cam0, cam1 = report["cameras"]["0"], report["cameras"]["1"]
+    assert cam0["frames"] == 862 and cam1["frames"] == 943
+    assert cam0["frame_rate_hz"] == pytest.approx(30.0, abs=0.05)
+    assert cam1["gaps"] == 1 and cam1["largest_gap_us"] > 60_000, "one dropped subordinate frame"
+    assert sum(cam0["confidence_share"].values()) == pytest.approx(1.0)
+    assert "matched [862, 862]" in report["session"]["matching"]
+    assert (tmp_path / "info.png").stat().st_size > 10_000
+
+
+def test_info_on_bvh_and_text_output(shared_data, capsys):
+    assert run("info", shared_data("mocap_bvh", "npybvh_example_cmu.bvh")) == 0
+    out = capsys.readouterr().out
+    assert "frames      75" in out and "120.00 Hz" in out
