@@ -320,3 +320,56 @@ fn calibration_errors_name_the_field() {
         "{err}"
     );
 }
+
+/// The one IMU sample of the real recording `pyk4a/recording.mkv`: k4arecorder stores each sample as
+/// {acc_timestamp_ns u64, acc xyz f32, gyro_timestamp_ns u64, gyro xyz f32}; its first timestamp is
+/// the file's K4A_START_OFFSET_NS, 336 277 000 (MANIFEST.md).
+fn recorded_accel_sample() -> Option<[f32; 3]> {
+    let path = shared_data(&["azure_kinect_calibration", "pyk4a", "recording.mkv"])?;
+    let bytes = std::fs::read(path).ok()?;
+    let stamp = 336_277_000u64.to_le_bytes();
+    let at = bytes.windows(8).position(|w| w == stamp)? + 8;
+    let f = |i: usize| f32::from_le_bytes(bytes[at + 4 * i..at + 4 * i + 4].try_into().unwrap());
+    Some([f(0), f(1), f(2)])
+}
+
+#[test]
+fn a_real_recorded_accelerometer_sample_gives_an_upright_camera() {
+    let (Some(text), Some(accel)) = (real_calibration(), recorded_accel_sample()) else {
+        return;
+    };
+    // The recorded sample is already corrected by libk4a: keep the real extrinsics, drop the intrinsics.
+    let mut calibration = AccelerometerCalibration::from_json(&text).unwrap();
+    calibration.bias_model = [[0.0; 4]; 3];
+    calibration.second_order_scaling = [[0.0; 3]; 3];
+    calibration.mixing_model = core::array::from_fn(|r| {
+        core::array::from_fn(|c| [f64::from(u8::from(r == c)), 0.0, 0.0, 0.0])
+    });
+    let samples = vec![
+        ImuSample {
+            accel_m_s2: accel,
+            temperature_c: 30.0,
+            ..ImuSample::default()
+        };
+        50
+    ];
+    let g = estimate_gravity(&samples, &calibration).unwrap();
+    // Reference: NumPy, g = -(Rᵀ·a)/|a| with R from the JSON: (-0.02181, 0.98208, -0.18721).
+    let reference = [-0.021_807, 0.982_079, -0.187_205];
+    for (got, want) in g.gravity_in_depth.iter().zip(reference) {
+        assert!(
+            (got - want).abs() < 1e-5,
+            "{:?} vs {reference:?}",
+            g.gravity_in_depth
+        );
+    }
+    assert!(
+        g.gravity_in_depth[1] > 0.95,
+        "the camera stood upright (+y of the depth frame is down)"
+    );
+    assert!(
+        (g.pitch_up_deg - 10.7897).abs() < 1e-3 && (g.roll_right_down_deg + 1.2720).abs() < 1e-3,
+        "{g:?}"
+    );
+    assert!((g.magnitude_m_s2 - 9.8711).abs() < 1e-3);
+}

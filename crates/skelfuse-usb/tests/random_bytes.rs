@@ -7,7 +7,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use skelfuse_usb::protocol::{
-    CommandPacket, FirmwareVersions, ImuPacket, ImuSensorHeader, RawImuSample, Response, SyncConfig, WiredSyncMode,
+    CommandPacket, FirmwareVersions, ImuPacket, ImuSensorHeader, RawImuSample, Response,
+    SyncConfig, WiredSyncMode,
 };
 
 /// xorshift64*: deterministic, so a failure reproduces from its iteration number.
@@ -30,14 +31,37 @@ fn seeds() -> Vec<Vec<u8>> {
         temperature_reporting_rate_us: 19_230,
         temperature_sensitivity: 1000,
         temperature_raw: 2560,
-        gyro: ImuSensorHeader { sensitivity: 35_000, sample_rate_us: 600 },
-        accel: ImuSensorHeader { sensitivity: 244, sample_rate_us: 600 },
-        gyro_samples: vec![RawImuSample { pts: 1, xyz: [1, 2, 3] }; 8],
-        accel_samples: vec![RawImuSample { pts: 2, xyz: [0, 0, -4096] }; 8],
+        gyro: ImuSensorHeader {
+            sensitivity: 35_000,
+            sample_rate_us: 600,
+        },
+        accel: ImuSensorHeader {
+            sensitivity: 244,
+            sample_rate_us: 600,
+        },
+        gyro_samples: vec![
+            RawImuSample {
+                pts: 1,
+                xyz: [1, 2, 3]
+            };
+            8
+        ],
+        accel_samples: vec![
+            RawImuSample {
+                pts: 2,
+                xyz: [0, 0, -4096]
+            };
+            8
+        ],
     };
     let mut bos = vec![5, 0x0F, 25, 0, 1, 20, 0x10, 0x04, 0];
     bos.extend_from_slice(&[0xAB; 16]);
-    let sync = SyncConfig { mode: WiredSyncMode::Master, subordinate_delay_off_master_us: 0, depth_delay_off_color_us: -80, privacy_led: true };
+    let sync = SyncConfig {
+        mode: WiredSyncMode::Master,
+        subordinate_delay_off_master_us: 0,
+        depth_delay_off_color_us: -80,
+        privacy_led: true,
+    };
     vec![
         CommandPacket { transaction_id: 3, payload_size: 255, command: 0x115, data: vec![2, 0, 0, 0] }.encode().unwrap(),
         Response { transaction_id: 3, status: 0 }.encode().to_vec(),
@@ -74,7 +98,10 @@ fn mutate(rng: &mut Rng, seed: &[u8]) -> Vec<u8> {
 
 #[test]
 fn random_and_mutated_bytes_never_panic() {
-    let iterations: usize = std::env::var("SKELFUSE_FUZZ_ITERATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(20_000);
+    let iterations: usize = std::env::var("SKELFUSE_FUZZ_ITERATIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20_000);
     let seeds = seeds();
     for seed in &seeds {
         skelfuse_usb::fuzz_all_decoders(seed);
