@@ -1,0 +1,63 @@
+"""BVH-driven simulation on the real motion-capture clips of shared/data/mocap_bvh."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import skelfuse as sf
+from skelfuse.sim import bvh as sim_bvh
+from skelfuse.sim.skeleton import PARENTS, J
+
+CLIPS = ["AV_8Walk_Meredith_HVHA_Rep1.bvh", "npybvh_example_cmu.bvh", "test_freebvh.bvh", "test_mocapbank.bvh"]
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+def test_real_clip_drives_a_valid_session(shared_data, clip):
+    path = shared_data("mocap_bvh", clip)
+    s = sf.sim.simulate("paper3", path, seconds=6.0, seed=0)
+    assert s.positions.shape == (180, 3, 32, 3) and np.all(np.isfinite(s.truth))
+    assert s.truth[..., 1].max() <= 1.0  # nobody below the floor (y down, floor at 0)
+    height = -s.truth[:, J["HEAD"], 1].min()
+    assert 1450 < height < 1900  # scaled to a 1.75 m person (HEAD is below the crown)
+    pelvis = s.truth[:, J["PELVIS"]]
+    assert np.max(np.hypot(pelvis[:, 0], pelvis[:, 2])) < 1600  # stays on the stage, in view
+    # every camera tracks the person most of the time, and the views are mostly MEDIUM overall
+    assert np.mean(s.confidence == 2) > 0.5
+    assert s.metadata["motion"].endswith(clip)
+
+
+def test_walk_clip_moves_and_placement_is_rigid(shared_data):
+    path = shared_data("mocap_bvh", "AV_8Walk_Meredith_HVHA_Rep1.bvh")
+    s = sf.sim.simulate("paper3", path, seconds=6.0, seed=0)  # shorter than the clip: no cross-fade
+    pelvis = s.truth[:, J["PELVIS"]]
+    assert np.sum(np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1)) > 2000
+    # placing the clip on the stage moves and turns it, never deforms it: bone lengths vary over
+    # time exactly as much as in the retargeted clip itself
+    clip = sf.io.bvh_to_k4abt(path).positions_mm
+    parents = np.asarray(PARENTS)
+    bones = lambda p: np.linalg.norm(p[:, 1:] - p[:, parents[1:]], axis=-1)  # noqa: E731
+    np.testing.assert_array_less(np.std(bones(s.truth), axis=0), np.std(bones(clip[: int(6.0 * 120)]), axis=0) + 1.0)
+
+
+def test_long_sessions_loop_the_clip_smoothly(shared_data):
+    path = shared_data("mocap_bvh", "test_freebvh.bvh")  # 2.3 s
+    s = sf.sim.simulate("single", path, seconds=8.0, seed=0)
+    speed = np.linalg.norm(np.diff(s.truth, axis=0), axis=-1) * 30 / 1000
+    assert speed.max() < 10.0  # the cross-fade leaves no teleport
+
+
+def test_body_frames_follow_the_hips():
+    right = np.zeros((1, 32, 3))
+    right[0, J["HIP_RIGHT"]] = [-100, 0, 0]  # the person's right at world −x: facing +z
+    right[0, J["HIP_LEFT"]] = [100, 0, 0]
+    frame = sim_bvh.body_frames(right)[0]
+    np.testing.assert_allclose(frame[:, 2], [0, 0, -1])  # forward = right × down
+    np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-12)
+
+
+def test_bad_bvh_path_is_a_recording_error(tmp_path):
+    bad = tmp_path / "broken.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    with pytest.raises(sf.RecordingError, match="broken.bvh"):
+        sf.sim.simulate("single", str(bad), seconds=1.0)
