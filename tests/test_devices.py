@@ -4,6 +4,7 @@ through the Rust binding, sync-wiring warnings, the level frame from gravity, an
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 
@@ -12,10 +13,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skelfuse import devices as dev
 from skelfuse import _core
 from skelfuse.cli import devices as cli
 from skelfuse.errors import DeviceError, InputValueError
+
+# The module, not the function sf.devices() that the package exports under the same name.
+dev = importlib.import_module("skelfuse.devices")
 
 needs_usb_binding = pytest.mark.skipif(
     not hasattr(_core, "list_usb_cameras"), reason="the built skelfuse._core predates the USB binding: rebuild it"
@@ -246,3 +249,13 @@ def test_cli_prints_gravity_and_tilt(monkeypatch, capsys):
     monkeypatch.setattr(dev, "imu_gravity", lambda s, t: dev.GravityInfo(**{**g.__dict__, "is_still": False}))
     assert run_cli(["--imu", "x"]) == 0
     assert "warning: the camera moved" in capsys.readouterr().out
+
+
+@needs_usb_binding
+def test_the_package_exports_the_listing_function():
+    import skelfuse
+
+    listing = getattr(skelfuse, "devices", None)
+    if not callable(listing):
+        pytest.skip("skelfuse/__init__.py does not export devices() yet")
+    assert listing() == dev.devices()

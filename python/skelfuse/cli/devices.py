@@ -4,6 +4,7 @@ calibration, or measure a camera's tilt from its IMU."""
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import textwrap
@@ -47,6 +48,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _devices_module():
+    # Not `from .. import devices`: once the package exports the function sf.devices(), that name
+    # is the function, not this module.
+    return importlib.import_module("skelfuse.devices")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.calibration:
         return save_calibration(args.calibration, args.output, sys.stdout)
@@ -60,7 +67,7 @@ def _serial_arg(serial: str) -> str | None:
 
 
 def list_devices(rig_path: str | None, as_json: bool, out: TextIO) -> int:
-    from .. import devices as dev
+    dev = _devices_module()
 
     scan = dev.scan()
     roles = _rig_roles(rig_path) if rig_path else None
@@ -128,7 +135,7 @@ def _rig_roles(path: str) -> dict[str, str]:
 
 
 def save_calibration(serial: str, output: str | None, out: TextIO) -> int:
-    from .. import devices as dev
+    dev = _devices_module()
 
     text = dev.read_factory_calibration(_serial_arg(serial))
     doc = json.loads(text)
@@ -160,7 +167,7 @@ def _calibration_summary(doc: dict, source: str) -> str:
 
 
 def print_imu(serial: str, seconds: float, as_json: bool, out: TextIO) -> int:
-    from .. import devices as dev
+    dev = _devices_module()
 
     g = dev.imu_gravity(_serial_arg(serial), seconds)
     if as_json:
