@@ -18,6 +18,7 @@ COMMANDS: list[tuple[str, str]] = [
     ("devices", "list Azure Kinect / Femto cameras, check sync cables, save factory calibration, read IMU tilt"),
     ("info", "show cameras, frames, duration, bodies, confidence shares, frame rate and timestamp gaps of a file"),
     ("convert", "convert recordings between K4ABT CSV, offline_processor JSON, NTU, BVH and .mcap sessions"),
+    ("calibrate", "put every camera in one world frame (chessboard, ChArUco or skeletons) and check a rig for drift"),
 ]
 
 
