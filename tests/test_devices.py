@@ -84,6 +84,27 @@ def test_rig_roles_are_checked_against_the_jacks():
     assert dev.rig_problems([kinect("x", None, None)], {"x": "subordinate"}) == []
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.integers(1, 10), st.randoms(use_true_random=False))
+def test_any_daisy_chain_in_any_order_has_no_problems(n, rnd):
+    # master -> s1 -> ... -> s(n-1): every subordinate has Sync in, all but the last Sync out.
+    chain = [kinect("m", False, n > 1)] + [kinect(f"s{i}", True, i < n - 1) for i in range(1, n)]
+    rnd.shuffle(chain)
+    assert dev.rig_problems(chain) == []
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(2, 10), st.integers(0, 9))
+def test_cutting_a_sync_in_cable_is_always_reported(n, which):
+    chain = [kinect("m", False, True)] + [kinect(f"s{i}", True, i < n - 1) for i in range(1, n)]
+    cut = 1 + which % (n - 1)
+    victim = chain[cut]
+    chain[cut] = kinect(victim.serial, False, victim.sync_out_connected)
+    problems = dev.rig_problems(chain)
+    assert problems, chain
+    assert any(victim.serial in p for p in problems)
+
+
 # --- level frame from gravity ------------------------------------------------------------------
 
 
