@@ -14,7 +14,7 @@ import importlib.util
 
 from .cameras import DEPTH_MODES, FLOOR_Y_MM, DepthMode, make_rig
 from .motion import motion_names
-from .simulate import simulate
+from .pipeline import simulate
 from .tracker import TrackerModel
 
 __all__ = ["simulate", "make_rig", "motion_names", "TrackerModel", "DepthMode", "DEPTH_MODES", "FLOOR_Y_MM"]

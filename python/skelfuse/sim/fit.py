@@ -102,7 +102,7 @@ def session_stats(session) -> stats.TwoViewStats:
 def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, ...] = DEFAULT_SETS, seconds: float = FIT_SECONDS,
                      rounds: int = FIT_ROUNDS, seed: int = 0, progress: bool = False) -> tuple[TrackerModel, dict]:
     """Fit :class:`TrackerModel` to the recording; returns (model, report with real and simulated summaries)."""
-    from .simulate import simulate
+    from .pipeline import simulate
 
     real = recording_stats(load_pairs(recording_dir, sets))
     target = real.pooled.summary
@@ -248,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
 
-    from .simulate import simulate
+    from .pipeline import simulate
     from .tracker import FIT_FILE
 
     parser = argparse.ArgumentParser(prog="python -m skelfuse.sim.fit", description=__doc__.split("\n\n")[0])
