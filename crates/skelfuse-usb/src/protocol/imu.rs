@@ -207,7 +207,7 @@ impl ImuPacket {
         raw.map(|v| f32::from(v) * scale)
     }
 
-    /// Paired, converted samples: gyro[i] with accel[i] for i < min(counts), as libk4a pairs them.
+    /// Paired, converted samples: `gyro[i]` with `accel[i]` for `i < min(counts)`, as libk4a pairs them.
     pub fn samples(&self) -> Vec<ImuSample> {
         let temperature_c = self.temperature_c();
         self.gyro_samples
