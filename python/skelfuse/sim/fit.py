@@ -42,7 +42,7 @@ DEFAULT_SETS = ("01", "02", "03")
 #: Largest |Δt| for two frames to count as the same tick (wired sync: ~1 ms apart in the recording).
 MATCH_TOLERANCE_US = 5000
 #: Simulated seconds per fit round, and rounds of the fixed-point iteration.
-FIT_SECONDS, FIT_ROUNDS = 90.0, 5
+FIT_SECONDS, FIT_ROUNDS = 150.0, 6
 #: Per-joint noise factors are only read off joints with at least this many MEDIUM–MEDIUM samples.
 MIN_JOINT_SAMPLES = 200
 
