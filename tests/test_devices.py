@@ -139,6 +139,56 @@ def test_level_from_camera_rejects_bad_gravity(bad):
         dev.level_from_camera(bad)
 
 
+def _rig_in_a_level_world() -> np.ndarray:
+    from skelfuse.rig import look_at
+
+    # Three cameras 1.2 m high around a person at the origin of a level world (+y down, floor y = 0).
+    eyes = [(2500.0, -1200.0, 0.0), (-1250.0, -1200.0, 2165.0), (-1250.0, -900.0, -2165.0)]
+    return np.stack([look_at(eye, (0.0, -900.0, 0.0)) for eye in eyes])
+
+
+def _gravity_seen_by(world_from_camera: np.ndarray) -> dict[int, np.ndarray]:
+    return {k: w[:3, :3].T @ np.array([0.0, 1.0, 0.0]) for k, w in enumerate(world_from_camera)}
+
+
+def _rotation(axis, degrees) -> np.ndarray:
+    import cv2
+
+    return cv2.Rodrigues(np.radians(degrees) * np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis))[0]
+
+
+def test_levelling_a_tilted_world_recovers_the_level_one():
+    level_w = _rig_in_a_level_world()
+    gravity = _gravity_seen_by(level_w)
+    # The same rig in a world frame tilted 20° (as a chessboard on a wall would give), heading kept.
+    tilt = np.eye(4)
+    tilt[:3, :3] = _rotation([1.0, 0.0, 0.3], 20.0)
+    tilted_w = np.einsum("ij,kjl->kil", tilt, level_w)
+    g_world, spread = dev.gravity_in_world(tilted_w, gravity)
+    assert spread < 1e-9
+    np.testing.assert_allclose(g_world, tilt[:3, :3] @ [0.0, 1.0, 0.0], atol=1e-12)
+    out = dev.level_world_from_camera(tilted_w, {1: gravity[1]})
+    for k in range(3):
+        np.testing.assert_allclose(out[k][:3, :3] @ gravity[k], [0.0, 1.0, 0.0], atol=1e-9)
+        # Relative poses are untouched (only the world frame moved).
+        np.testing.assert_allclose(np.linalg.inv(out[0]) @ out[k], np.linalg.inv(tilted_w[0]) @ tilted_w[k], atol=1e-9)
+    # The heights come back (the levelled world differs from the original by a turn about +y only):
+    # 1200, 1200 and 900 mm above the floor.
+    np.testing.assert_allclose(-out[:, 1, 3], [1200.0, 1200.0, 900.0], atol=1e-6)
+
+
+def test_disagreeing_imus_are_measured():
+    w = _rig_in_a_level_world()
+    gravity = _gravity_seen_by(w)
+    gravity[2] = _rotation([0.0, 0.0, 1.0], 2.0) @ gravity[2]
+    _g, spread = dev.gravity_in_world(w, gravity)
+    assert 1.0 < spread < 2.0  # the mean sits between the three readings
+    with pytest.raises(InputValueError, match="camera index 3"):
+        dev.gravity_in_world(w, {3: [0.0, 1.0, 0.0]})
+    with pytest.raises(InputValueError, match="at least one camera"):
+        dev.level_world_from_camera(w, {})
+
+
 # --- value objects -------------------------------------------------------------------------------
 
 

@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -210,6 +210,51 @@ def level_from_camera(gravity_in_camera: Sequence[float] | np.ndarray) -> np.nda
     return np.stack([x, y, z])
 
 
+def gravity_in_world(
+    world_from_camera: np.ndarray, gravity_in_camera: Mapping[int, Sequence[float] | np.ndarray]
+) -> tuple[np.ndarray, float]:
+    """Gravity in a rig's world frame from one or more cameras' IMU readings.
+
+    ``world_from_camera`` is float64[K,4,4] (mm); ``gravity_in_camera`` maps a camera *index* (0..K-1)
+    to its gravity in that camera's depth frame (:attr:`GravityInfo.gravity_in_depth`). Returns the
+    mean unit vector in the world frame and the largest angle, in degrees, between any camera's
+    gravity and that mean: more than a degree or two means the rig's rotations (or an IMU reading
+    taken while a camera moved) are off.
+    """
+    w = np.asarray(world_from_camera, dtype=np.float64)
+    if w.ndim != 3 or w.shape[1:] != (4, 4):
+        raise InputValueError(f"world_from_camera: expected shape (K, 4, 4), got {w.shape}")
+    if not gravity_in_camera:
+        raise InputValueError("gravity_in_camera: give the gravity of at least one camera")
+    in_world = []
+    for index, g in gravity_in_camera.items():
+        if not 0 <= int(index) < w.shape[0]:
+            raise InputValueError(f"gravity_in_camera: camera index {index} is not in 0..{w.shape[0] - 1}")
+        level_from_camera(g)  # validates the vector
+        g = np.asarray(g, dtype=np.float64)
+        in_world.append(w[int(index), :3, :3] @ (g / np.linalg.norm(g)))
+    mean = np.mean(in_world, axis=0)
+    mean /= np.linalg.norm(mean)
+    spread = max(math.degrees(math.acos(float(np.clip(v @ mean, -1.0, 1.0)))) for v in in_world)
+    return mean, spread
+
+
+def level_world_from_camera(
+    world_from_camera: np.ndarray, gravity_in_camera: Mapping[int, Sequence[float] | np.ndarray]
+) -> np.ndarray:
+    """float64[K,4,4]: the rig re-expressed in a floor-aligned world frame.
+
+    The new world keeps the old origin and the old world's heading (+z projected onto the floor), and
+    its +y points along gravity (down, like an upright K4A camera's +y). Gravity comes from the IMU of
+    one or more cameras (see :func:`gravity_in_world`). Only the rotation is fixed: the floor's
+    height is not known from an IMU.
+    """
+    g_world, _spread = gravity_in_world(world_from_camera, gravity_in_camera)
+    level = np.eye(4)
+    level[:3, :3] = level_from_camera(g_world)
+    return np.einsum("ij,kjl->kil", level, np.asarray(world_from_camera, dtype=np.float64))
+
+
 def rig_problems(cameras: Iterable[DeviceInfo], rig_roles: dict[str, str] | None = None) -> list[str]:
     """Warnings about the sync wiring of ``cameras`` (KINECT.md §4.1, §4.4).
 
@@ -265,6 +310,8 @@ __all__ = [
     "save_factory_calibration",
     "imu_gravity",
     "level_from_camera",
+    "gravity_in_world",
+    "level_world_from_camera",
     "rig_problems",
     "fake_device",
 ]
