@@ -99,9 +99,8 @@ def format_camera(number: int, c) -> str:
     if c.firmware:
         lines.append(f"      firmware: {c.firmware}")
     if c.sync_role is not None:
-        jack = lambda on: "cable" if on else "empty"  # noqa: E731
         lines.append(
-            f"      sync in: {jack(c.sync_in_connected)}, sync out: {jack(c.sync_out_connected)}"
+            f"      sync in: {_jack(c.sync_in_connected)}, sync out: {_jack(c.sync_out_connected)}"
             f"  -> can run as {_role_text(c)}"
         )
     if c.location:
@@ -109,6 +108,10 @@ def format_camera(number: int, c) -> str:
     if c.note:
         lines.append(f"      note: {c.note}")
     return "\n".join(lines)
+
+
+def _jack(connected: bool | None) -> str:
+    return "cable" if connected else "empty"
 
 
 def _role_text(c) -> str:
