@@ -261,3 +261,22 @@ def _rt_metres(rt: Any, where: str, rot_key: str, trans_key: str) -> np.ndarray:
     if np.max(np.abs(r.T @ r - np.eye(3))) > 1e-4:
         raise CalibrationError(f"{where}.{rot_key} is not a rotation matrix")
     return make_transform(r, t_m * 1000.0)
+
+
+def load_registration_blob(path: str | os.PathLike[str]) -> np.ndarray:
+    """``a_from_b`` (float64[4,4], mm, colour frames) from an Azure Kinect SDK ``register.py`` blob.
+
+    The blob (examples/calibration_registration) lists camera A (identity Rt) then camera B, whose
+    Rt maps B's colour-camera coordinates into A's (x_A = R x_B + t, t in metres).
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            cams = json.load(f)["CalibrationInformation"]["Cameras"]
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: registration blob not found") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise CalibrationError(f"{path}: not a registration blob (CalibrationInformation.Cameras): {e}") from None
+    if not isinstance(cams, list) or len(cams) != 2:
+        raise CalibrationError(f"{path}: expected 2 cameras (A, B), got {len(cams) if isinstance(cams, list) else cams!r}")
+    return _rt_metres(cams[1].get("Rt"), f"{path}: Cameras[1].Rt", "Rotation", "Translation")

@@ -24,6 +24,8 @@ RANSAC_ITERATIONS = 200
 #: Trimmed iterations stop when the pose changes less than this (degrees, mm).
 CONVERGED_DEG, CONVERGED_MM = 1e-4, 1e-3
 MAX_TRIM_ITERATIONS = 50
+#: Re-gating rounds of robust_fit (the gate settles in 2-3 on real data).
+MAX_GATE_ITERATIONS = 10
 #: Three points closer than this to a line (smallest singular value, mm) make a useless RANSAC sample.
 MIN_SAMPLE_SPREAD_MM = 50.0
 
@@ -85,10 +87,26 @@ def trimmed_kabsch(
     return RobustFit(m, r, r <= np.quantile(r, keep))
 
 
-def robust_fit(source: np.ndarray, target: np.ndarray, groups: np.ndarray | None = None, seed: int = 0) -> RobustFit:
-    """RANSAC start, then trimmed Kabsch: ``target ≈ T · source`` for float[N,3] mm correspondences."""
-    start = ransac_kabsch(source, target, groups, seed=seed)
-    return trimmed_kabsch(source, target, start)
+def robust_fit(
+    source: np.ndarray, target: np.ndarray, groups: np.ndarray | None = None, seed: int = 0,
+    threshold_mm: float = RANSAC_THRESHOLD_MM,
+) -> RobustFit:
+    """RANSAC start, then trimmed Kabsch: ``target ≈ T · source`` for float[N,3] mm correspondences.
+
+    The trimmed stage only sees correspondences within ``threshold_mm`` of the current fit (gross
+    outliers can be far more than the trimmed 15 %), re-gated until the gate no longer changes.
+    Residuals and inliers are reported for every correspondence.
+    """
+    m = ransac_kabsch(source, target, groups, threshold_mm=threshold_mm, seed=seed)
+    gate = np.zeros(len(source), dtype=bool)
+    for _ in range(MAX_GATE_ITERATIONS):
+        new_gate = np.linalg.norm(apply(m, source) - target, axis=1) < threshold_mm
+        if new_gate.sum() < 3 or np.array_equal(new_gate, gate):
+            break
+        gate = new_gate
+        m = trimmed_kabsch(source[gate], target[gate], m).target_from_source
+    r = np.linalg.norm(apply(m, source) - target, axis=1)
+    return RobustFit(m, r, gate & (r <= np.quantile(r[gate], TRIM_KEEP)) if gate.any() else gate)
 
 
 def _sample(rng: np.random.Generator, n: int, groups: np.ndarray | None) -> np.ndarray:
