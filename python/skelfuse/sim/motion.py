@@ -168,7 +168,7 @@ def squat(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
     """Bodyweight squats, ~2.4 s each: hips back, trunk leaning, knees over the toes, heels down."""
     idx, phase = cycles(t_s, 2.4, rng)
     depth = envelope(phase, 0.42, 0.08, 0.42) * rep_amplitude(idx, rng)
-    thigh, shank = deg(88) * depth, deg(35) * depth
+    thigh, shank = deg(75) * depth, deg(31) * depth
     tilt = deg(20) * depth
     ch: Channels = {"pelvis_tilt": tilt, "trunk_flex": deg(20) * depth, "neck_flex": -deg(25) * depth}
     for s, _ in SIDES:
