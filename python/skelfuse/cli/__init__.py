@@ -19,6 +19,8 @@ COMMANDS: list[tuple[str, str]] = [
     ("info", "show cameras, frames, duration, bodies, confidence shares, frame rate and timestamp gaps of a file"),
     ("convert", "convert recordings between K4ABT CSV, offline_processor JSON, NTU, BVH and .mcap sessions"),
     ("calibrate", "put every camera in one world frame (chessboard, ChArUco or skeletons) and check a rig for drift"),
+    ("train", "train the fusion network (the paper's BP network) on simulated or recorded sessions"),
+    ("evaluate", "measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter) against the truth"),
 ]
 
 

@@ -1,0 +1,18 @@
+"""Evaluation: every fuser against the truth (simulated sessions) and on real recordings.
+
+``sf.evaluation.evaluate(model_or_None, session)`` → dict of metrics per method;
+``real_data_test(session, model)`` → errors against hidden MEDIUM observations;
+``write_report(result, out_dir, ...)`` → JSON, Markdown and plots. See ``docs/learning.md``.
+"""
+
+from __future__ import annotations
+
+from .evaluate import HAND_METHODS, evaluate, fused, merge, predictions, session_fps, single_view
+from .filters import OneEuro, one_euro
+from .metrics import bone_length_error, jitter, joint_errors, joint_groups, mirror_index, occlusion_masks, sequence_metrics, swap_rate
+from .realdata import hidden_cases, real_data_test
+from .report import markdown_table, real_data_markdown, write_report
+
+__all__ = ["evaluate", "predictions", "fused", "single_view", "merge", "session_fps", "HAND_METHODS", "OneEuro", "one_euro",
+           "sequence_metrics", "joint_errors", "joint_groups", "mirror_index", "occlusion_masks", "bone_length_error", "jitter",
+           "swap_rate", "real_data_test", "hidden_cases", "write_report", "markdown_table", "real_data_markdown"]

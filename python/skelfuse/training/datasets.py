@@ -1,0 +1,160 @@
+"""Training sets for the BP network: features from the Rust pipeline, targets, and a mask.
+
+The features are :func:`skelfuse.mlp_features` — the same Rust code (transform → fix mirrored
+views → normalise → ``views_normalized_xyzc_v1``) that live fusion runs — never a Python copy.
+Targets live in the same normalised space (reference bone lengths, root at the origin), flattened
+to ``[T, J*3]``:
+
+* ``truth``: the simulator's (or a reference system's) world skeleton, normalised;
+* ``mean``: the paper's target, the ``mean`` fuser's fused normalised skeleton;
+* ``consensus``: self-supervised — per joint, the mean of the MEDIUM views where at least
+  ``min_views`` of them agree within ``agree_mm``; joints without consensus are masked out.
+
+For ``mean`` and ``consensus`` the targets are computed on the *clean* inputs and occlusion is
+injected into the inputs afterwards (:mod:`.augment`), so the network learns to recover what the
+views agreed on from views that do not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import _core
+from ..errors import InputValueError, ShapeError
+from .augment import MEDIUM, OcclusionAugment, occlude
+
+TARGETS = ("truth", "mean", "consensus")
+#: Largest distance (mm, normalised space) of a MEDIUM view from the views' mean for ``consensus``.
+CONSENSUS_AGREE_MM = 60.0
+
+
+@dataclass
+class Dataset:
+    """``features`` float32[N, n], ``targets`` float32[N, m] (0 where masked), ``mask`` float32[N, m]
+    of 0/1 (1 = this output has a target), plus what the model file needs to know."""
+
+    features: np.ndarray
+    targets: np.ndarray
+    mask: np.ndarray
+    camera_ids: list[int]
+    topology: object
+    reference_bone_lengths_mm: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def subset(self, index: np.ndarray) -> "Dataset":
+        return Dataset(self.features[index], self.targets[index], self.mask[index], self.camera_ids, self.topology,
+                       self.reference_bone_lengths_mm, dict(self.info))
+
+    @staticmethod
+    def concatenate(parts: list["Dataset"]) -> "Dataset":
+        if not parts:
+            raise InputValueError("no data: expected at least one session with frames")
+        first = parts[0]
+        for i, p in enumerate(parts[1:], 1):
+            if p.camera_ids != first.camera_ids or p.features.shape[1] != first.features.shape[1]:
+                raise InputValueError(f"session {i}: cameras {p.camera_ids} ({p.features.shape[1]} features) do not match "
+                                      f"session 0's {first.camera_ids} ({first.features.shape[1]}); train one model per rig")
+        return Dataset(np.concatenate([p.features for p in parts]), np.concatenate([p.targets for p in parts]),
+                       np.concatenate([p.mask for p in parts]), first.camera_ids, first.topology, first.reference_bone_lengths_mm,
+                       {"frames": int(sum(len(p) for p in parts))})
+
+
+def topology_of(session):
+    return session.topology if session.topology is not None else _core.K4ABT_32
+
+
+def with_reference(topology, reference_bone_lengths_mm: np.ndarray | None):
+    """``topology`` with other reference bone lengths (the normalised space), or itself."""
+    if reference_bone_lengths_mm is None:
+        return topology
+    ref = np.asarray(reference_bone_lengths_mm, np.float32)
+    if ref.shape != (topology.num_joints,):
+        raise ShapeError(f"reference_bone_lengths_mm: expected shape ({topology.num_joints},), got {ref.shape}")
+    return _core.Topology(topology.name, list(topology.names), np.asarray(topology.parents).tolist(), ref)
+
+
+def session_targets(session, target: str, topology) -> tuple[np.ndarray, np.ndarray]:
+    """float32[T, J*3] targets (0 where masked) and float32[T, J*3] mask for one clean session."""
+    ref = np.asarray(topology.reference_bone_lengths_mm, np.float32)
+    if target == "truth":
+        if session.truth is None:
+            raise InputValueError("target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'")
+        y = _core.normalize(np.ascontiguousarray(session.truth, np.float32), ref)
+    elif target == "mean":
+        fuser = _core.Fuser(session.rig, "mean", topology=topology)
+        _, level, y = fuser.fuse_batch(session.positions, session.confidence, with_confidence=True)
+        y = np.where((level > 0)[..., None], y, np.nan)
+    elif target == "consensus":
+        y = consensus_targets(session, topology)
+    else:
+        raise InputValueError(f"target: expected one of {TARGETS}, got {target!r}")
+    t_count = len(y)
+    y = y.reshape(t_count, -1).astype(np.float32)
+    mask = np.isfinite(y)
+    return np.where(mask, y, 0.0).astype(np.float32), mask.astype(np.float32)
+
+
+def consensus_targets(session, topology, agree_mm: float = CONSENSUS_AGREE_MM, min_views: int = 2) -> np.ndarray:
+    """float32[T, J, 3]: per joint, the mean of the MEDIUM views' normalised positions where at least
+    ``min_views`` views are MEDIUM and each lies within ``agree_mm`` of their mean; NaN elsewhere."""
+    feats = features_of(session, topology)
+    t_count, k_count, j_count = session.confidence.shape
+    views = feats.reshape(t_count, k_count, j_count, 4)
+    xyz, level = views[..., :3], views[..., 3]
+    medium = level >= MEDIUM
+    count = medium.sum(axis=1)
+    mean = np.where(medium[..., None], xyz, 0.0).sum(axis=1) / np.maximum(count, 1)[..., None]
+    spread = np.linalg.norm(xyz - mean[:, None], axis=-1)
+    agree = np.all(~medium | (spread <= agree_mm), axis=1) & (count >= min_views)
+    return np.where(agree[..., None], mean, np.nan).astype(np.float32)
+
+
+def features_of(session, topology) -> np.ndarray:
+    """float32[T, K*J*4]: the network's input for a session (Rust, same code as live fusion)."""
+    return _core.mlp_features(session.rig, np.ascontiguousarray(session.positions, np.float32),
+                              np.ascontiguousarray(session.confidence, np.uint8),
+                              np.asarray(topology.reference_bone_lengths_mm, np.float32), topology)
+
+
+def from_session(session, target: str = "truth", *, reference_bone_lengths_mm=None, augment: OcclusionAugment | None = None,
+                 copies: int = 1, keep_clean: bool = True, rng: np.random.Generator | None = None) -> Dataset:
+    """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
+    occluded copies when ``augment`` is given. Frames with no target at all are dropped."""
+    if session.rig is None:
+        raise InputValueError("session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig")
+    topology = with_reference(topology_of(session), reference_bone_lengths_mm)
+    targets, mask = session_targets(session, target, topology)
+    rng = rng or np.random.default_rng(0)
+    feats, ys, ms = [], [], []
+    if keep_clean or augment is None:
+        feats.append(features_of(session, topology))
+        ys.append(targets)
+        ms.append(mask)
+    if augment is not None:
+        from ..session import Session
+
+        for _ in range(copies):
+            pos, conf = occlude(session.positions, session.confidence, topology, augment, rng)
+            hidden = Session(positions=pos, confidence=conf, timestamps_us=session.timestamps_us, rig=session.rig, topology=session.topology)
+            feats.append(features_of(hidden, topology))
+            ys.append(targets)
+            ms.append(mask)
+    x, y, m = np.concatenate(feats), np.concatenate(ys), np.concatenate(ms)
+    keep = m.sum(axis=1) > 0
+    return Dataset(x[keep], y[keep], m[keep], [int(c) for c in session.rig.camera_ids], topology,
+                   np.asarray(topology.reference_bone_lengths_mm, np.float32), {"frames": int(keep.sum()), "target": target})
+
+
+def split_session(session, val_fraction: float):
+    """(train, validation) sessions: the last ``val_fraction`` of the frames is held out as one block,
+    so neighbouring (near-identical) frames do not end up on both sides."""
+    t_count = session.num_frames
+    cut = int(round(t_count * (1.0 - val_fraction)))
+    if not 0 < cut < t_count:
+        raise InputValueError(f"val_fraction {val_fraction}: a session of {t_count} frames cannot be split into train and validation")
+    return session.slice(0, cut), session.slice(cut, t_count)

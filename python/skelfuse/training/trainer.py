@@ -1,0 +1,237 @@
+"""Train the BP fusion network (paper §II-C) in NumPy and write the model the Rust core loads.
+
+``train(sessions, target="truth", hidden=(128, 128, 128), seed=0, ...)`` → :class:`skelfuse.FusionModel`.
+The network is the paper's: sigmoid hidden layers, a linear output, masked MSE (Eq. 10) on the
+standardised targets, back-propagation; a held-out validation block per session; training stops
+at ``max_epochs``, when the training loss reaches ``converge_loss``, or when the validation loss
+has not improved for ``patience`` epochs (the best epoch's weights are kept). The training
+history (per epoch: train/validation loss, validation RMSE in mm, seconds) is stored in the model
+file's ``training`` JSON.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .. import _core
+from ..errors import InputValueError
+from .augment import OcclusionAugment
+from .datasets import TARGETS, Dataset, from_session, split_session
+from .network import Network, make_optimizer
+
+#: Standard deviations below this (a constant feature, e.g. the root, always 0) are set to 1.
+MIN_STD = 1e-6
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run; stored in the model file."""
+
+    #: Hidden layer widths (the paper's Table I: three hidden layers).
+    hidden: tuple[int, ...] = (128, 128, 128)
+    #: ``"adam"`` (default: reaches the paper's validation error within a minute on 100k frames)
+    #: or ``"sgd"`` (the paper's plain SGD; use ``lr=0.01``, it needs many more epochs).
+    optimizer: str = "adam"
+    #: Learning rate (0.01 is the paper's for SGD; 1e-3 is Adam's usual).
+    lr: float = 1e-3
+    #: Momentum for SGD (0 = the paper's plain SGD).
+    momentum: float = 0.0
+    #: Mini-batch size (rows per gradient step).
+    batch_size: int = 256
+    #: L2 weight decay on the weights (not the biases), added to the gradient.
+    weight_decay: float = 0.0
+    #: Upper limit on epochs.
+    max_epochs: int = 60
+    #: Stop when the validation loss has not improved by ``min_delta`` (relative) for this many epochs.
+    patience: int = 6
+    min_delta: float = 1e-3
+    #: Stop when the training loss (standardised MSE) falls below this.
+    converge_loss: float = 0.0
+    #: Share of each session's frames held out (the last block) for validation.
+    val_fraction: float = 0.2
+    #: Occlusion augmentation of the inputs (None = none) and how many occluded copies per frame.
+    augment: OcclusionAugment | None = field(default_factory=OcclusionAugment)
+    augment_copies: int = 1
+    seed: int = 0
+    #: BLAS threads while training: 1, because these small matrices gain nothing from more and a
+    #: busy 2-core machine makes OpenBLAS's threads 5–20× slower (measured in benches/bench_training.py).
+    blas_threads: int | None = 1
+
+    def validate(self) -> None:
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise InputValueError(f"hidden: expected one or more layer widths >= 1, got {self.hidden}")
+        for name in ("batch_size", "max_epochs", "patience"):
+            if int(getattr(self, name)) < 1:
+                raise InputValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise InputValueError(f"val_fraction: expected a share in (0, 1), got {self.val_fraction}")
+        if self.weight_decay < 0 or self.momentum < 0 or self.augment_copies < 0:
+            raise InputValueError("weight_decay, momentum and augment_copies must be >= 0")
+        make_optimizer(self.optimizer, self.lr, self.momentum)
+
+
+@dataclass
+class Standardisation:
+    """``input_mean``/``input_std`` float32[n], ``output_mean``/``output_std`` float32[m]."""
+
+    input_mean: np.ndarray
+    input_std: np.ndarray
+    output_mean: np.ndarray
+    output_std: np.ndarray
+
+    @classmethod
+    def of(cls, data: Dataset) -> "Standardisation":
+        x = data.features.astype(np.float64)
+        in_mean, in_std = x.mean(axis=0), x.std(axis=0)
+        m = data.mask.astype(np.float64)
+        count = np.maximum(m.sum(axis=0), 1.0)
+        out_mean = (data.targets * m).sum(axis=0) / count
+        out_std = np.sqrt((((data.targets - out_mean) * m) ** 2).sum(axis=0) / count)
+        fix = lambda s: np.where(s < MIN_STD, 1.0, s).astype(np.float32)  # noqa: E731
+        return cls(in_mean.astype(np.float32), fix(in_std), out_mean.astype(np.float32), fix(out_std))
+
+    def inputs(self, features: np.ndarray) -> np.ndarray:
+        return ((features - self.input_mean) / self.input_std).astype(np.float32)
+
+    def outputs(self, targets: np.ndarray) -> np.ndarray:
+        return ((targets - self.output_mean) / self.output_std).astype(np.float32)
+
+
+def train(sessions, target: str = "truth", hidden=(128, 128, 128), seed: int = 0, *, progress: bool = True,
+          reference_bone_lengths_mm=None, **options) -> "_core.FusionModel":
+    """Train the fusion network on ``sessions`` (simulated or recorded, one rig) → :class:`~skelfuse.FusionModel`.
+
+    target: ``"truth"`` | ``"mean"`` | ``"consensus"`` (see :mod:`.datasets`). ``options`` are the
+    fields of :class:`TrainConfig` (``optimizer``, ``lr``, ``batch_size``, ``weight_decay``,
+    ``max_epochs``, ``patience``, ``val_fraction``, ``augment``, ``augment_copies``, ...).
+    """
+    config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
+    config.validate()
+    train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
+    with blas_threads(config.blas_threads):
+        net, stats, history = fit(train_set, val_set, config, progress=progress)
+    return to_model(net, stats, train_set, training_record(config, target, train_set, val_set, history))
+
+
+@contextlib.contextmanager
+def blas_threads(count: int | None):
+    """Limit BLAS threads (threadpoolctl, when installed) for the duration of a block."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    if count is None:
+        yield
+        return
+    with threadpool_limits(limits=count, user_api="blas"):
+        yield
+
+
+def build_datasets(sessions, target: str, config: TrainConfig, reference_bone_lengths_mm=None) -> tuple[Dataset, Dataset]:
+    """(train, validation) datasets: each session split in time, both halves occluded alike."""
+    if target not in TARGETS:
+        raise InputValueError(f"target: expected one of {TARGETS}, got {target!r}")
+    sessions = [sessions] if hasattr(sessions, "positions") else list(sessions)
+    if not sessions:
+        raise InputValueError("sessions: expected at least one session")
+    rng = np.random.default_rng(config.seed)
+    train_parts, val_parts = [], []
+    for s in sessions:
+        a, b = split_session(s, config.val_fraction)
+        for part, out in ((a, train_parts), (b, val_parts)):
+            out.append(from_session(part, target, reference_bone_lengths_mm=reference_bone_lengths_mm, augment=config.augment,
+                                    copies=config.augment_copies, rng=rng))
+    return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
+
+
+def fit(train_set: Dataset, val_set: Dataset, config: TrainConfig, *, progress: bool = True) -> tuple[Network, Standardisation, list[dict]]:
+    """Train a network on standardised data; returns the best epoch's network, the standardisation
+    and the history (one dict per epoch)."""
+    from tqdm.auto import tqdm
+
+    stats = Standardisation.of(train_set)
+    x, y, m = stats.inputs(train_set.features), stats.outputs(train_set.targets), train_set.mask
+    xv, yv, mv = stats.inputs(val_set.features), stats.outputs(val_set.targets), val_set.mask
+    rng = np.random.default_rng(config.seed)
+    net = Network.initialised([x.shape[1], *config.hidden, y.shape[1]], rng)
+    opt = make_optimizer(config.optimizer, config.lr, config.momentum)
+    best, best_loss, wait, history = net.copy(), np.inf, 0, []
+    bar = tqdm(range(config.max_epochs), desc="training", unit="epoch", disable=not progress, leave=False)
+    for epoch in bar:
+        start = time.perf_counter()
+        train_loss = run_epoch(net, opt, x, y, m, config, rng)
+        val_loss = net.loss(xv, yv, mv)
+        record = {"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss,
+                  "val_rmse_mm": rmse_mm(net, xv, val_set, stats), "seconds": time.perf_counter() - start}
+        history.append(record)
+        bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}", rmse_mm=f"{record['val_rmse_mm']:.1f}")
+        if not np.isfinite(train_loss):
+            raise InputValueError(f"training diverged at epoch {epoch + 1} (loss {train_loss}); lower lr (now {config.lr})")
+        if val_loss < best_loss * (1.0 - config.min_delta):
+            best, best_loss, wait = net.copy(), val_loss, 0
+        else:
+            wait += 1
+        if wait >= config.patience:
+            record["stop"] = f"validation loss did not improve for {config.patience} epochs"
+            break
+        if train_loss <= config.converge_loss:
+            record["stop"] = f"training loss reached the convergence limit {config.converge_loss}"
+            break
+    bar.close()
+    return best, stats, history
+
+
+def run_epoch(net: Network, opt, x, y, m, config: TrainConfig, rng: np.random.Generator) -> float:
+    """One pass over the shuffled training set; returns the mean mini-batch loss."""
+    order = rng.permutation(len(x))
+    params = net.weights + net.biases
+    total, batches = 0.0, 0
+    for start in range(0, len(x), config.batch_size):
+        idx = order[start:start + config.batch_size]
+        loss, gw, gb = net.loss_and_gradients(x[idx], y[idx], m[idx])
+        if config.weight_decay:
+            gw = [g + config.weight_decay * w for g, w in zip(gw, net.weights)]
+        opt.step(params, gw + gb)
+        total += loss
+        batches += 1
+    return total / max(batches, 1)
+
+
+def rmse_mm(net: Network, x_standardised: np.ndarray, data: Dataset, stats: Standardisation) -> float:
+    """Root mean squared error per coordinate in mm (normalised space) over the masked outputs."""
+    pred = net.forward(x_standardised) * stats.output_std + stats.output_mean
+    diff = (pred - data.targets) * data.mask
+    return float(np.sqrt((diff ** 2).sum() / max(data.mask.sum(), 1.0)))
+
+
+def training_record(config: TrainConfig, target: str, train_set: Dataset, val_set: Dataset, history: list[dict]) -> str:
+    """The ``training`` JSON of the model file."""
+    cfg = asdict(config)
+    cfg["hidden"] = list(config.hidden)
+    best = min(history, key=lambda r: r["val_loss"]) if history else None
+    return json.dumps({"target": target, "config": cfg, "train_frames": len(train_set), "val_frames": len(val_set),
+                       "best_epoch": best["epoch"] if best else None, "best_val_loss": best["val_loss"] if best else None,
+                       "best_val_rmse_mm": best["val_rmse_mm"] if best else None, "history": history})
+
+
+def to_model(net: Network, stats: Standardisation, data: Dataset, training: str) -> "_core.FusionModel":
+    """The :class:`~skelfuse.FusionModel` (Rust) for a trained network."""
+    return _core.FusionModel.from_arrays(
+        weights=[np.ascontiguousarray(w) for w in net.weights], biases=[np.ascontiguousarray(b) for b in net.biases],
+        input_mean=stats.input_mean, input_std=stats.input_std, output_mean=stats.output_mean, output_std=stats.output_std,
+        camera_ids=list(data.camera_ids), topology=data.topology, reference_bone_lengths_mm=data.reference_bone_lengths_mm,
+        training=training)
+
+
+def history_of(model) -> list[dict]:
+    """The per-epoch training history stored in a model's ``training`` JSON ([] if none)."""
+    try:
+        return list(json.loads(model.training).get("history", []))
+    except (ValueError, AttributeError):
+        return []

@@ -1,0 +1,179 @@
+"""Tests of the NumPy trainer: gradients, the Rust forward pass, the model file, a scikit-learn golden."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import skelfuse as sf
+from skelfuse.training import Dataset, Network, TrainConfig, fit, to_model
+from skelfuse.training.network import POINT_DIM, Adam, Sgd, make_optimizer
+from skelfuse.training.trainer import Standardisation
+
+
+def small_problem(n: int = 24, m: int = 6, rows: int = 600, seed: int = 0):
+    """A smooth nonlinear regression y = f(x) + noise, with a mask that hides some outputs."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(rows, n)).astype(np.float32)
+    w = rng.normal(size=(n, m)) / np.sqrt(n)
+    y = (np.tanh(x @ w) * 40.0 + 5.0 * np.sin(x[:, :m]) + rng.normal(0, 1.0, (rows, m))).astype(np.float32)
+    mask = (rng.random((rows, m)) > 0.1).astype(np.float32)
+    return x, y, mask
+
+
+def as_dataset(x, y, mask) -> Dataset:
+    return Dataset(x, y * mask, mask, [0], sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm))
+
+
+def numeric_gradient(net: Network, x, y, mask, layer: int, i: int, j: int, eps: float = 1e-3) -> float:
+    w = net.weights[layer]
+    old = float(w[i, j])
+    w[i, j] = old + eps
+    up = net.loss_and_gradients(x, y, mask)[0]
+    w[i, j] = old - eps
+    down = net.loss_and_gradients(x, y, mask)[0]
+    w[i, j] = old
+    return (up - down) / (2 * eps)
+
+
+def test_backprop_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    net = Network.initialised([5, 7, 6, 3], rng)
+    net.weights = [w.astype(np.float64) for w in net.weights]
+    net.biases = [b.astype(np.float64) for b in net.biases]
+    x = rng.normal(size=(9, 5))
+    y = rng.normal(size=(9, 3))
+    mask = (rng.random((9, 3)) > 0.3).astype(np.float64)
+    _, gw, _ = net.loss_and_gradients(x, y, mask)
+    for layer in range(3):
+        for i, j in [(0, 0), (1, 2), (2, 1)]:
+            assert gw[layer][i, j] == pytest.approx(numeric_gradient(net, x, y, mask, layer, i, j), rel=1e-4, abs=1e-7)
+
+
+def test_masked_outputs_do_not_count():
+    rng = np.random.default_rng(2)
+    net = Network.initialised([4, 5, 2], rng)
+    x = rng.normal(size=(10, 4)).astype(np.float32)
+    y = rng.normal(size=(10, 2)).astype(np.float32)
+    mask = np.ones_like(y)
+    mask[:, 1] = 0
+    y_other = y.copy()
+    y_other[:, 1] = 1e6  # a wild value where the mask is 0 changes nothing
+    a = net.loss_and_gradients(x, y, mask)
+    b = net.loss_and_gradients(x, y_other, mask)
+    assert a[0] == pytest.approx(b[0])
+    assert all(np.allclose(p, q) for p, q in zip(a[1], b[1]))
+
+
+# Plain SGD as the paper runs it (one sample per step, lr 0.01) sits on the sigmoid plateau for
+# ~20 epochs before it drops (why Adam is the default): more epochs and a looser bar.
+@pytest.mark.parametrize("optimizer,lr,batch,epochs,ratio", [("adam", 1e-3, 32, 25, 0.6), ("sgd", 0.01, 1, 30, 0.7)])
+def test_training_lowers_the_validation_loss(optimizer, lr, batch, epochs, ratio):
+    x, y, mask = small_problem()
+    train, val = as_dataset(x[:500], y[:500], mask[:500]), as_dataset(x[500:], y[500:], mask[500:])
+    config = TrainConfig(hidden=(32, 32, 32), optimizer=optimizer, lr=lr, batch_size=batch, max_epochs=epochs, patience=epochs, augment=None)
+    net, stats, history = fit(train, val, config, progress=False)
+    assert history[-1]["val_loss"] < ratio * history[0]["val_loss"]
+    assert all(np.isfinite(h["val_rmse_mm"]) for h in history)
+
+
+def test_early_stopping_keeps_the_best_epoch():
+    x, y, mask = small_problem(rows=300)
+    train, val = as_dataset(x[:60], y[:60], mask[:60]), as_dataset(x[60:], y[60:], mask[60:])
+    config = TrainConfig(hidden=(64, 64, 64), lr=1e-2, batch_size=8, max_epochs=80, patience=3, augment=None)
+    net, stats, history = fit(train, val, config, progress=False)
+    assert "stop" in history[-1] and len(history) < 80  # 60 rows overfit quickly: validation stops improving
+    best = min(h["val_loss"] for h in history)
+    assert net.loss(stats.inputs(val.features), stats.outputs(val.targets), val.mask) == pytest.approx(best, rel=1e-5)
+
+
+def test_rust_forward_equals_numpy_forward():
+    """The model file folds the standardisation into the layers; the Rust pass must reproduce NumPy's."""
+    x, y, mask = small_problem(n=2 * 32 * 4, m=96, rows=200)
+    data = as_dataset(x, y, mask)
+    stats = Standardisation.of(data)
+    net = Network.initialised([x.shape[1], 128, 128, 128, 96], np.random.default_rng(3))
+    model = to_model(net, stats, Dataset(x, y, mask, [0, 1], sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)), "{}")
+    ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean
+    rust = model.forward(x)
+    scale = np.abs(ours).max()
+    assert np.abs(rust - ours).max() <= 1e-5 * scale
+
+
+def test_model_file_round_trip_keeps_weights_and_history(tmp_path):
+    session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
+    model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
+    path = tmp_path / "m.safetensors"
+    model.save(path)
+    loaded = sf.FusionModel.load(path)
+    assert loaded.hidden == [16, 16, 16] and loaded.camera_ids == list(session.rig.camera_ids)
+    record = json.loads(loaded.training)
+    assert record["target"] == "truth" and len(record["history"]) == 2 and record["config"]["optimizer"] == "adam"
+    feats = sf.mlp_features(session.rig, session.positions, session.confidence)
+    np.testing.assert_allclose(loaded.forward(feats), model.forward(feats), rtol=0, atol=1e-4)
+    fused = sf.Fuser(session.rig, loaded).fuse_batch(session.positions, session.confidence)
+    assert fused.shape == (session.num_frames, 32, 3)
+
+
+def test_trained_network_beats_confidence_on_its_own_rig():
+    """A short real training run on simulated walking: the network must learn something real."""
+    train = [sf.sim.simulate("paper3", m, seconds=30, seed=20 + i) for i, m in enumerate(["walk", "turn", "arms"])]
+    model = sf.training.train(train, target="truth", seed=0, progress=False, max_epochs=12, hidden=(64, 64, 64))
+    test = sf.sim.simulate("paper3", "walk", seconds=10, seed=77)
+    result = sf.evaluation.evaluate(model, test, cameras=False)
+    assert result["methods"]["mlp"]["mpjpe_mm"] < result["methods"]["confidence"]["mpjpe_mm"]
+
+
+def test_sklearn_mlp_is_not_much_better_than_ours():
+    """Golden reference: scikit-learn's MLPRegressor, same architecture (logistic, 3 hidden layers), same
+    data and standardisation, Adam; its validation loss must not beat ours by more than 10 %."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPRegressor
+
+    x, y, _ = small_problem(n=32, m=8, rows=1500, seed=4)
+    mask = np.ones_like(y)
+    train, val = as_dataset(x[:1200], y[:1200], mask[:1200]), as_dataset(x[1200:], y[1200:], mask[1200:])
+    config = TrainConfig(hidden=(32, 32, 32), optimizer="adam", lr=1e-3, batch_size=64, max_epochs=60, patience=60, augment=None)
+    net, stats, history = fit(train, val, config, progress=False)
+    ours = min(h["val_loss"] for h in history)
+    ref = MLPRegressor(hidden_layer_sizes=(32, 32, 32), activation="logistic", solver="adam", learning_rate_init=1e-3, batch_size=64,
+                       max_iter=60, alpha=0.0, random_state=0, early_stopping=False, n_iter_no_change=60, tol=0)
+    with pytest.warns(ConvergenceWarning):
+        ref.fit(stats.inputs(train.features), stats.outputs(train.targets))
+    # Our loss is Eq. 10's per-point squared error: 3 × the per-coordinate MSE scikit-learn minimises.
+    theirs = POINT_DIM * float(((ref.predict(stats.inputs(val.features)) - stats.outputs(val.targets)) ** 2).mean())
+    assert theirs >= 0.9 * ours, f"scikit-learn {theirs:.4f} vs ours {ours:.4f}"
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(sf.InputValueError, match="optimizer"):
+        make_optimizer("rmsprop", 0.01)
+    with pytest.raises(sf.InputValueError, match="lr"):
+        make_optimizer("sgd", -1.0)
+    with pytest.raises(sf.InputValueError, match="hidden"):
+        TrainConfig(hidden=()).validate()
+    with pytest.raises(sf.InputValueError, match="val_fraction"):
+        TrainConfig(val_fraction=1.5).validate()
+    session = sf.sim.simulate("paper3", "idle", seconds=2, seed=0)
+    with pytest.raises(sf.InputValueError, match="target"):
+        sf.training.train([session], target="median", progress=False)
+    session.truth = None
+    with pytest.raises(sf.InputValueError, match="no truth"):
+        sf.training.train([session], target="truth", progress=False)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 5), st.integers(0, 1000))
+def test_optimisers_step_downhill_on_a_quadratic(rows, cols, seed):
+    rng = np.random.default_rng(seed)
+    target = rng.normal(size=(rows, cols)).astype(np.float32)
+    for opt in (Sgd(0.1), Sgd(0.05, momentum=0.9), Adam(0.05)):
+        p = np.zeros((rows, cols), np.float32)
+        start = float(((p - target) ** 2).sum())
+        for _ in range(30):
+            opt.step([p], [2 * (p - target)])
+        assert float(((p - target) ** 2).sum()) < start
