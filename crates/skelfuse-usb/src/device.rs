@@ -3,6 +3,7 @@
 //! [`Camera::from_transports`] runs on any [`Transport`] (the tests use the fake one);
 //! [`Camera::open`] finds and opens a real camera over USB.
 
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -166,6 +167,8 @@ fn is_permanent(e: &DeviceError) -> bool {
 pub struct ColorMcu {
     channel: Arc<CommandChannel>,
     config: DeviceConfig,
+    /// Set while an IMU stream of this MCU runs.
+    imu_active: Arc<AtomicBool>,
 }
 
 impl ColorMcu {
@@ -180,6 +183,7 @@ impl ColorMcu {
         ColorMcu {
             channel: Arc::new(channel),
             config,
+            imu_active: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -200,9 +204,10 @@ impl ColorMcu {
         self.channel.execute(color_command::SET_SYS_CFG, &bytes)
     }
 
-    /// Start the IMU stream on a reader thread.
+    /// Start the IMU stream on a reader thread (one at a time: a second start while one runs is
+    /// an error).
     pub fn start_imu(&self) -> Result<ImuStream, DeviceError> {
-        ImuStream::start(Arc::clone(&self.channel), self.config.imu)
+        ImuStream::start_exclusive(Arc::clone(&self.channel), self.config.imu, &self.imu_active)
     }
 }
 

@@ -109,18 +109,61 @@ fn reader_loop(channel: &CommandChannel, shared: &Shared, read_timeout: Duration
     shared.finish(None);
 }
 
+/// Marks one colour MCU's IMU as streaming while alive: two reader threads on one endpoint
+/// would split the packets between them.
+struct StreamSlot(Arc<AtomicBool>);
+
+impl StreamSlot {
+    fn claim(flag: &Arc<AtomicBool>) -> Option<Self> {
+        let claimed = flag.compare_exchange(false, true, Ordering::AcqRel, Ordering::Acquire);
+        claimed.ok().map(|_| StreamSlot(Arc::clone(flag)))
+    }
+}
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        self.0.store(false, Ordering::Release);
+    }
+}
+
 /// A running IMU stream; stopped by [`ImuStream::stop`] or when dropped.
 pub struct ImuStream {
     channel: Arc<CommandChannel>,
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
+    /// Released after the stream has stopped (fields drop after `Drop::drop`).
+    _slot: Option<StreamSlot>,
 }
 
 impl ImuStream {
-    /// Send IMU_STREAM_START on `channel` (a colour MCU) and start the reader thread.
+    /// Send IMU_STREAM_START on `channel` (a colour MCU) and start the reader thread. The caller
+    /// makes sure no other stream reads this MCU ([`crate::ColorMcu::start_imu`] does).
     pub fn start(
         channel: Arc<CommandChannel>,
         config: ImuStreamConfig,
+    ) -> Result<Self, DeviceError> {
+        Self::start_with_slot(channel, config, None)
+    }
+
+    /// Like [`ImuStream::start`], refusing to start while `active` marks another stream running.
+    pub(crate) fn start_exclusive(
+        channel: Arc<CommandChannel>,
+        config: ImuStreamConfig,
+        active: &Arc<AtomicBool>,
+    ) -> Result<Self, DeviceError> {
+        let slot = StreamSlot::claim(active).ok_or_else(|| {
+            DeviceError::Imu(format!(
+                "{}: an IMU stream is already running: stop it first",
+                channel.name()
+            ))
+        })?;
+        Self::start_with_slot(channel, config, Some(slot))
+    }
+
+    fn start_with_slot(
+        channel: Arc<CommandChannel>,
+        config: ImuStreamConfig,
+        slot: Option<StreamSlot>,
     ) -> Result<Self, DeviceError> {
         channel.execute(color_command::IMU_STREAM_START, &[])?;
         let shared = Arc::new(Shared {
@@ -138,6 +181,7 @@ impl ImuStream {
                 channel,
                 shared,
                 thread: Some(thread),
+                _slot: slot,
             }),
             Err(e) => {
                 // Leave the device as it was; the spawn error is the one worth reporting.

@@ -373,3 +373,22 @@ fn a_real_recorded_accelerometer_sample_gives_an_upright_camera() {
     );
     assert!((g.magnitude_m_s2 - 9.8711).abs() < 1e-3);
 }
+
+#[test]
+fn only_one_stream_per_camera_at_a_time() {
+    let fake = FakeCamera::new("{}", quiet());
+    let camera = fake.open(fast_config()).unwrap();
+    let first = camera.start_imu().unwrap();
+    let err = camera.start_imu().err().unwrap();
+    assert!(err.to_string().contains("already running"), "{err}");
+    first.stop().unwrap();
+    let again = camera.start_imu().unwrap();
+    drop(again);
+    let starts = fake
+        .color
+        .commands()
+        .iter()
+        .filter(|c| c.command == color_command::IMU_STREAM_START)
+        .count();
+    assert_eq!(starts, 2, "the refused start sent nothing");
+}
