@@ -113,8 +113,8 @@ def _set_cell(lines, line, column, value):
 @pytest.mark.parametrize(
     "edit,message",
     [
-        (lambda ls: _set_cell(ls, 2, 5, "1;2"), r"positions_3d.csv:3: expected 130 ';'-separated fields \(as in the header\), got 131"),
-        (lambda ls: _set_cell(ls, 3, 129, "abc"), r"positions_3d.csv:4: column 'EAR_RIGHT \(z\)': 'abc' is not a number"),
+        (lambda ls: _set_cell(ls, 2, 5, "1;2"), r"positions_3d.csv: line 3: expected 130 fields, got 131"),
+        (lambda ls: _set_cell(ls, 3, 129, "abc"), r'positions_3d.csv: line 4, column 130: "abc" is not a number'),
         (lambda ls: ls.__setitem__(0, ls[0].replace("NOSE (x)", "NOZE (x)")), r":1: unknown joint name 'NOZE'"),
         (lambda ls: ls.__setitem__(0, ls[0].replace("timestamp", "time")), r":1: column 1 'time' is neither"),
         (lambda ls: _set_cell(ls, 3, 0, "1000"), r":4: timestamp 1000 us is earlier than the previous row's 34333 us"),
@@ -145,3 +145,26 @@ def test_missing_file_and_folder(tmp_path):
         read_k4abt_csv(tmp_path / "nope.csv")
     with pytest.raises(RecordingError, match="positions_3d.csv: no such file"):
         read_k4abt_csv(tmp_path)
+
+
+def test_rust_parser_equals_numpy_reference(shared_data):
+    """Golden: the core's parser gives bit-identical values to NumPy's loadtxt on a real file."""
+    from skelfuse import _core
+    from skelfuse.io.k4abt_csv import _parse_numeric_rows_numpy
+
+    if not hasattr(_core, "parse_delimited_f64"):
+        pytest.skip("extension built without the Rust CSV parser")
+    raw = shared_data(DUAL, "02_sub", "orientations_3d.csv").read_bytes()
+    body = raw[raw.index(b"\n") + 1 :]
+    ours, lines = _core.parse_delimited_f64(body, ";", 130, 2, "x")
+    ref, ref_lines = _parse_numeric_rows_numpy(body, 130, 2, "x")
+    np.testing.assert_array_equal(ours, ref)
+    np.testing.assert_array_equal(lines, ref_lines)
+    def numpy_parse(body, _delimiter, columns, first_line, source):
+        return _parse_numeric_rows_numpy(body, columns, first_line, source)
+
+    for parse in (_core.parse_delimited_f64, numpy_parse):
+        with pytest.raises(RecordingError, match=r'f.csv: line 4, column 2: "x" is not a number'):
+            parse(b"1;2\n\n3;x\n", ";", 2, 2, "f.csv")
+        with pytest.raises(RecordingError, match=r"f.csv: line 3: expected 2 fields, got 3"):
+            parse(b"1;2\n3;4;5\n", ";", 2, 2, "f.csv")

@@ -2,6 +2,7 @@
 //! `skelfuse-core`. No algorithms live here.
 
 mod arrays;
+mod delimited;
 mod devices;
 mod errors;
 mod fuser;
@@ -28,6 +29,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<fuser::PyFusedFrame>()?;
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
     matching::register(m)?;
+    delimited::register(m)?;
     devices::register(m)?;
     wire::register(m)?;
     Ok(())

@@ -6,9 +6,8 @@ row, one row per body per frame. Columns ``timestamp`` (device µs), ``body_idx`
 file beside it has the same two leading columns and ``NAME (w);NAME (x);NAME (y);NAME (z)``.
 Columns may come in any order; every joint of the topology must be present exactly once.
 
-Parsing is vectorised: the rows are checked for their field count, then NumPy's C tokenizer
-(``np.loadtxt``) converts them in one call;
-only when that fails is the file walked line by line to name the bad line and column.
+Numbers are parsed in one call by the Rust core's strict parser (``skelfuse_core::delimited``),
+or NumPy's ``loadtxt`` with an extension built before it; both name the bad line and column.
 """
 
 from __future__ import annotations
@@ -100,40 +99,55 @@ def _read_orientations(
 def _read_table(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     """Header names, float64[N, C] cells, and the 1-based line number of every row."""
     raw = path.read_bytes()
-    text_lines = raw.replace(b"\r\n", b"\n").split(b"\n")
-    if not text_lines or not text_lines[0].strip():
+    end = raw.find(b"\n")
+    first = raw if end < 0 else raw[:end]
+    if not first.strip():
         raise RecordingError(f"{path}:1: empty file, expected a header row")
     try:
-        header = [h.strip() for h in text_lines[0].decode("utf-8-sig").split(";")]
+        header = [h.strip() for h in first.decode("utf-8-sig").split(";")]
     except UnicodeDecodeError as e:
         raise RecordingError(f"{path}:1: header is not UTF-8 text (byte {e.start})") from None
-    body = [(i + 2, ln) for i, ln in enumerate(text_lines[1:]) if ln.strip()]
-    line_numbers = np.array([n for n, _ in body], dtype=np.int64)
-    ncols = len(header)
-    for n, ln in body:
-        if ln.count(DELIMITER) + 1 != ncols:
-            raise RecordingError(
-                f"{path}:{n}: expected {ncols} ';'-separated fields (as in the header), got {ln.count(DELIMITER) + 1}"
-            )
-    if not body:
-        return header, np.zeros((0, ncols)), line_numbers
+    body = b"" if end < 0 else raw[end + 1 :]
+    return header, *parse_numeric_rows(body, len(header), first_line=2, source=str(path))
+
+
+def parse_numeric_rows(body: bytes, columns: int, first_line: int, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """float64[N, columns] and int64[N] line numbers of ``;``-separated numeric lines (blank lines skipped).
+
+    Uses the Rust parser of the core (``skelfuse_core::delimited``, ~5x NumPy's loadtxt) when the
+    extension has it, else NumPy; both raise the same :class:`RecordingError` (line, column).
+    """
+    from .. import _core
+
+    if hasattr(_core, "parse_delimited_f64"):
+        return _core.parse_delimited_f64(body, ";", columns, first_line, source)
+    return _parse_numeric_rows_numpy(body, columns, first_line, source)
+
+
+def _parse_numeric_rows_numpy(body: bytes, columns: int, first_line: int, source: str) -> tuple[np.ndarray, np.ndarray]:
+    numbered = [(first_line + i, ln.rstrip(b"\r")) for i, ln in enumerate(body.split(b"\n")) if ln.strip()]
+    for n, ln in numbered:
+        if ln.count(DELIMITER) + 1 != columns:
+            raise RecordingError(f"{source}: line {n}: expected {columns} fields, got {ln.count(DELIMITER) + 1}")
+    lines = np.array([n for n, _ in numbered], dtype=np.int64)
+    if not numbered:
+        return np.zeros((0, columns)), lines
     try:
-        # NumPy's C tokenizer: about 2x pandas.read_csv, 5x faster than converting split tokens.
-        cells = np.loadtxt(io.BytesIO(b"\n".join(ln for _, ln in body)), delimiter=";", comments=None, ndmin=2)
+        cells = np.loadtxt(io.BytesIO(b"\n".join(ln for _, ln in numbered)), delimiter=";", comments=None, ndmin=2)
     except ValueError:
-        _raise_bad_cell(path, body, header)
-    return header, cells.reshape(len(body), ncols), line_numbers
+        _raise_bad_cell(numbered, source)
+    return cells.reshape(len(numbered), columns), lines
 
 
-def _raise_bad_cell(path: Path, body: Sequence[tuple[int, bytes]], header: Sequence[str]) -> None:
-    for n, ln in body:
+def _raise_bad_cell(numbered: Sequence[tuple[int, bytes]], source: str) -> None:
+    for n, ln in numbered:
         for col, token in enumerate(ln.split(DELIMITER)):
             try:
                 float(token)
             except ValueError:
-                shown = token.decode("utf-8", "replace").strip()[:40]
-                raise RecordingError(f"{path}:{n}: column {header[col]!r}: {shown!r} is not a number") from None
-    raise RecordingError(f"{path}: unparseable numbers")  # unreachable: NumPy and float() agree
+                shown = token[:40].decode("utf-8", "replace").strip()
+                raise RecordingError(f'{source}: line {n}, column {col + 1}: "{shown}" is not a number') from None
+    raise RecordingError(f"{source}: unparseable numbers")  # unreachable: NumPy and float() agree
 
 
 def _joint_columns(header: Sequence[str], fields: Sequence[str], path: Path) -> tuple[Any, np.ndarray]:
