@@ -5,7 +5,7 @@ reports: confidence NONE (out of view/range, no body, a dropped frame, or a hand
 the SDK's habit, see below), LOW (occluded: the pose is predicted) or MEDIUM (observed); MEDIUM
 positions with noise that grows with distance and is smoothed over time (AR(1)); LOW positions as
 the tracker predicts them — the limb held at its last seen offset from its parent, relaxing towards
-a rest pose and off by a per-occlusion error, not white noise; left/right swaps when the person
+a rest pose, off by a per-occlusion error and drifting, not white noise; left/right swaps when the person
 faces away; body-id changes.
 
 The parameters live in :class:`TrackerModel`; the fitted values (``tracker_fit.json``) come from
@@ -52,8 +52,10 @@ class TrackerModel:
     occluder_radius_scale: float = 1.0
     #: σ per axis of the per-occlusion placement error of LOW joints (mm). Fitted: one-view-LOW disagreement.
     low_error_mm: float = 40.0
-    #: Time constant (s) with which a held LOW limb relaxes to the rest pose.
+    #: Time constant (s) with which a held LOW limb relaxes to the rest pose (assumed).
     low_relax_s: float = 1.0
+    #: Random-walk drift of a LOW prediction, σ per axis after one second (mm; assumed).
+    low_drift_mm_per_sqrt_s: float = 15.0
     #: Share of frames an extremity joint flickers to LOW without a geometric cause. Fitted: LOW share.
     low_flicker_share: float = 0.003
     #: Mean length of a flicker (frames at 30 fps). Fitted: run lengths of LOW in the recording.
@@ -248,10 +250,12 @@ def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_off
         age_s = (t_idx - last_seen) / fps
         relax = np.exp(-age_s / model.low_relax_s)[..., None]
         offset = rest_offset[:, :, j] + (held - rest_offset[:, :, j]) * relax
-        # one placement error per occlusion run, faded in over the first frames
+        # one placement error per occlusion run, faded in over the first frames, plus a drift
         run_error = rng.standard_normal(conf.shape[:2] + (3,)) * model.low_error_mm
         error = run_error[np.maximum(last_seen, 0), k_idx] * np.minimum(1.0, age_s * fps / 3.0)[..., None]
-        out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error, out[:, :, j])
+        walk = np.cumsum(rng.standard_normal(conf.shape[:2] + (3,)) * model.low_drift_mm_per_sqrt_s / np.sqrt(fps), axis=0)
+        drift = walk - walk[np.maximum(last_seen, 0), k_idx]
+        out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error + drift, out[:, :, j])
     return out
 
 
