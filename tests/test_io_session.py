@@ -182,3 +182,16 @@ def test_recording_with_other_topology_is_refused(tmp_path):
     with SessionWriter(tmp_path / "v2.mcap", topology=v2) as w:
         w.write_recording(0, rec)
     assert read_session(tmp_path / "v2.mcap").topology.name == v2.name
+
+
+def test_rig_depth_delays_are_the_default_offsets(tmp_path):
+    from skelfuse.rig import CameraInfo
+
+    rig = sf.Rig(np.stack([np.eye(4)] * 2), camera_ids=[0, 1], cameras=[CameraInfo(), CameraInfo(depth_delay_us=5_000)])
+    with SessionWriter(tmp_path / "d.mcap", rig=rig) as w:
+        for t in range(4):
+            w.write_camera_frame(0, 100_000 + t * 33_333, np.zeros((J, 3)), np.full(J, 2))
+            w.write_camera_frame(1, 105_000 + t * 33_333, np.zeros((J, 3)), np.full(J, 2))
+    f = read_session(tmp_path / "d.mcap")
+    assert f.to_session().metadata["matching"]["complete_ticks"] == 4
+    assert f.to_session(offsets_us=[0, 0]).metadata["matching"]["complete_ticks"] == 0

@@ -155,8 +155,7 @@ def main_person(recording: Recording) -> Recording:
         out.metadata["main_person"] = sorted(recording.body_id_counts())
         return out
     ids, inverse, counts = np.unique(recording.body_ids, return_inverse=True, return_counts=True)
-    root_depth = recording.positions[:, 0, 2].astype(np.float64)
-    median_depth = np.array([np.nanmedian(root_depth[inverse == i]) if np.any(np.isfinite(root_depth[inverse == i])) else np.inf for i in range(len(ids))])
+    median_depth = np.array([_median_root_depth_mm(recording.positions[inverse == i]) for i in range(len(ids))])
     # Rank: most frames first, then closest; rank 0 is the best body.
     order = np.lexsort((median_depth, -counts))
     rank_of_id = np.empty(len(ids), np.int64)
@@ -172,3 +171,10 @@ def main_person(recording: Recording) -> Recording:
     kept_ids = out.body_id_counts()
     out.metadata["main_person"] = sorted(kept_ids, key=lambda i: -kept_ids[i])
     return out
+
+
+def _median_root_depth_mm(positions: np.ndarray) -> float:
+    """Median z of the root joint over the rows given (inf when it is never finite)."""
+    z = positions[:, 0, 2].astype(np.float64)
+    z = z[np.isfinite(z)]
+    return float(np.median(z)) if z.size else float("inf")
