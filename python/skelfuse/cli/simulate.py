@@ -9,7 +9,7 @@ SUFFIXES = (".mcap", ".npz")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ..sim.cameras import DEFAULT_DEPTH_MODE, DEPTH_MODES
+    from ..sim.cameras import CAMERA_HEIGHT_MM, DEFAULT_DEPTH_MODE, DEPTH_MODES, RING_RADIUS_MM
     from ..sim.motion import motion_names
 
     p = subparsers.add_parser(
@@ -37,6 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="wired: shared time base, 160 µs depth offsets; unsynchronised: per-camera clock offset and drift")
     p.add_argument("--height-mm", type=float, default=1750.0, help="the person's body height (mm)")
     p.add_argument("--depth-mode", choices=sorted(DEPTH_MODES), default=DEFAULT_DEPTH_MODE, help="depth mode of named rigs")
+    p.add_argument("--radius-mm", type=float, default=RING_RADIUS_MM, help="named rigs: distance of the cameras from the person")
+    p.add_argument("--camera-height-mm", type=float, default=CAMERA_HEIGHT_MM, help="named rigs: lens height above the floor")
+    p.add_argument("--tilt-deg", type=float, default=None,
+                   help="named rigs: pitch every camera down by this angle (default: aim at the body's centre)")
     p.add_argument("--tracker", default=None, help="tracker model JSON (default: the one fitted to the real recording)")
     p.add_argument("-o", "--output", required=True, help="output file: .mcap (the session format) or .npz (plain arrays)")
     p.add_argument("--plot", default=None, help="also write a PNG: the rig from above and each camera's confidence over time")
@@ -48,13 +52,17 @@ def run(args: argparse.Namespace) -> int:
 
     from ..errors import InputValueError
     from ..rig import Rig
-    from ..sim import simulate
+    from ..sim import make_rig, simulate
     from ..sim.tracker import TrackerModel
 
     suffix = os.path.splitext(args.output)[1].lower()
     if suffix not in SUFFIXES:
         raise InputValueError(f"--output {args.output}: expected a file ending in {' or '.join(SUFFIXES)}")
-    rig = Rig.load(args.rig) if args.rig.lower().endswith(".json") else args.rig
+    if args.rig.lower().endswith(".json"):
+        rig = Rig.load(args.rig)
+    else:
+        rig = make_rig(args.rig, depth_mode_name=args.depth_mode, radius_mm=args.radius_mm,
+                       camera_height_mm=args.camera_height_mm, tilt_down_deg=args.tilt_deg)
     tracker = TrackerModel.load(args.tracker) if args.tracker else None
     steps = ["simulate", "write"] + (["plot"] if args.plot else [])
     with tqdm(total=len(steps), desc="skelfuse simulate", unit="step") as bar:

@@ -74,7 +74,7 @@ def depth_mode(name: str) -> DepthMode:
 
 
 def make_rig(name: str, *, depth_mode_name: str = DEFAULT_DEPTH_MODE, radius_mm: float = RING_RADIUS_MM,
-             camera_height_mm: float = CAMERA_HEIGHT_MM) -> Rig:
+             camera_height_mm: float = CAMERA_HEIGHT_MM, tilt_down_deg: float | None = None) -> Rig:
     """A simulated rig by name: ``paper3``, ``ring:N``, ``dual_real`` or ``single``.
 
     * ``paper3`` — the paper's three Kinects (Fig. 3, a schematic only: its text states no distances,
@@ -83,8 +83,11 @@ def make_rig(name: str, *, depth_mode_name: str = DEFAULT_DEPTH_MODE, radius_mm:
       body part is seen by at least one camera, as the paper claims.
     * ``ring:N`` — N cameras evenly spaced on that circle, the first in front of the person.
     * ``dual_real`` — the geometry of the real dual recording: master and subordinate ~48° and
-      ~1.3 m apart, the subject ~2 m in front of both (constants above).
+      ~1.3 m apart, the subject ~2 m in front of both (constants above; the other options do not apply).
     * ``single`` — one camera in front.
+
+    ``tilt_down_deg`` pitches every camera down by that angle (negative: up) instead of aiming it at
+    the body's centre.
     """
     mode = depth_mode(depth_mode_name)
     key = name.strip().lower()
@@ -103,16 +106,26 @@ def make_rig(name: str, *, depth_mode_name: str = DEFAULT_DEPTH_MODE, radius_mm:
             raise InputValueError(f"rig {name!r}: N must be 1..10 (the sync chain's limit), got {n}")
     else:
         raise InputValueError(f"rig {name!r}: expected paper3, ring:N, dual_real, single, or an sf.Rig")
-    return ring_rig(n, mode, radius_mm, camera_height_mm, label=key)
+    if not (radius_mm > 0 and 0 < camera_height_mm < 4000):
+        raise InputValueError(f"rig {name!r}: expected radius_mm > 0 and camera_height_mm in (0, 4000), got {radius_mm}, {camera_height_mm}")
+    if tilt_down_deg is not None and not -80 <= tilt_down_deg <= 80:
+        raise InputValueError(f"rig {name!r}: tilt_down_deg must be within ±80°, got {tilt_down_deg}")
+    return ring_rig(n, mode, radius_mm, camera_height_mm, label=key, tilt_down_deg=tilt_down_deg)
 
 
-def ring_rig(n: int, mode: DepthMode, radius_mm: float, camera_height_mm: float, label: str) -> Rig:
-    """N cameras on a circle around the stage centre (world origin), all looking at the body's centre."""
-    target = np.array([0.0, FLOOR_Y_MM - TARGET_HEIGHT_MM, 0.0])
+def ring_rig(n: int, mode: DepthMode, radius_mm: float, camera_height_mm: float, label: str, tilt_down_deg: float | None = None) -> Rig:
+    """N cameras on a circle around the stage centre (world origin), looking at the body's centre or tilted."""
+    centre = np.array([0.0, FLOOR_Y_MM - TARGET_HEIGHT_MM, 0.0])
     poses = []
     for k in range(n):
         azimuth = 2 * np.pi * k / n  # camera 0 in front: at +z of the stage
         eye = np.array([radius_mm * np.sin(azimuth), FLOOR_Y_MM - camera_height_mm, radius_mm * np.cos(azimuth)])
+        if tilt_down_deg is None:
+            target = centre
+        else:
+            inwards = -np.array([np.sin(azimuth), 0.0, np.cos(azimuth)])
+            tilt = np.radians(tilt_down_deg)
+            target = eye + np.cos(tilt) * inwards + np.array([0.0, np.sin(tilt), 0.0])  # y down: +y is down
         poses.append(look_at(eye, target))
     stage = Stage((0.0, FLOOR_Y_MM, 0.0), 0.0)
     return _sim_rig(np.stack(poses), [mode] * n, stage, label)
