@@ -40,6 +40,10 @@ def main() -> int:
     if not DUAL.exists():
         print(f"real data not found: {DUAL}", file=sys.stderr)
         return 1
+    from skelfuse import _core
+
+    parser_name = "Rust core (skelfuse_core::delimited)" if hasattr(_core, "parse_delimited_f64") else "NumPy loadtxt fallback (extension built before the Rust parser)"
+    print(f"CSV number parser: {parser_name}")
     rows = []
     for set_id in ("01", "02", "03"):
         folders = [DUAL / f"{set_id}_master", DUAL / f"{set_id}_sub"]

@@ -157,7 +157,9 @@ def test_bad_parameters_are_clear_errors():
 
 
 def test_streaming_matcher_from_python():
-    m = _core.StreamingMatcher(2, tolerance_us=2_000, deadline_us=50_000)
+    from skelfuse.io import streaming_matcher
+
+    m = streaming_matcher(2, tolerance_us=2_000, deadline_us=50_000)
     m.push(0, 0, "a0")
     assert m.pop_tick() is None
     m.push(1, 900, {"frame": 0})

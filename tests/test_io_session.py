@@ -7,6 +7,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import skelfuse as sf
 from skelfuse.errors import InputValueError, RecordingError, ShapeError
@@ -195,3 +197,30 @@ def test_rig_depth_delays_are_the_default_offsets(tmp_path):
     f = read_session(tmp_path / "d.mcap")
     assert f.to_session().metadata["matching"]["complete_ticks"] == 4
     assert f.to_session(offsets_us=[0, 0]).metadata["matching"]["complete_ticks"] == 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    bodies=st.lists(st.integers(0, 3), min_size=1, max_size=8),
+    with_orientations=st.booleans(),
+    seed=st.integers(0, 10_000),
+)
+def test_any_recording_round_trips_through_a_session(tmp_path_factory, bodies, with_orientations, seed):
+    rng = np.random.default_rng(seed)
+    ts = np.concatenate([[t * 33_333] * b for t, b in enumerate(bodies)]).astype(np.int64)
+    n = len(ts)
+    rec = Recording(
+        timestamps_us=ts,
+        body_ids=rng.integers(0, 2**40, n),
+        positions=rng.normal(0, 1000, (n, J, 3)).astype(np.float32),
+        confidence=rng.integers(0, 4, (n, J)).astype(np.uint8),
+        orientations=rng.normal(0, 1, (n, J, 4)).astype(np.float32) if with_orientations and n else None,
+        empty_timestamps_us=np.array([t * 33_333 for t, b in enumerate(bodies) if b == 0], np.int64),
+    )
+    path = tmp_path_factory.mktemp("rt") / "r.mcap"
+    with SessionWriter(path) as w:
+        w.write_recording(7, rec)
+    f = read_session(path)
+    got = f.cameras[7]
+    assert got.equals(rec) or (n == 0 and got.num_rows == 0)
+    assert f.frame_info[7].shape[0] == len(bodies)

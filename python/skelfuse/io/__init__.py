@@ -4,9 +4,10 @@
 * Readers: :func:`read_k4abt_csv` (Body Tracking SDK CSV export), :func:`read_offline_json` /
   :func:`write_offline_json` (the SDK's offline_processor), :func:`read_ntu_skeleton` (NTU RGB+D,
   Kinect v2), :func:`read_bvh` + :func:`bvh_to_k4abt` (motion capture → K4ABT joints).
-* :func:`match_frames` — pair K recordings' frames by timestamp into a :class:`~skelfuse.session.Session`.
+* :func:`match_frames` — pair K recordings' frames by timestamp into a :class:`~skelfuse.session.Session`;
+  :func:`streaming_matcher` — the same matcher fed frame by frame (live server).
 * :class:`SessionWriter` / :func:`read_session` — the MCAP session format (``docs/session-format.md``).
-* :func:`read_any` / :func:`write_any` — by file name, for ``skelfuse convert``.
+* :mod:`skelfuse.io.formats` — any format by file name (``read_recordings``, ``write_recordings``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 from .bvh import BvhClip, read_bvh
 from .bvh_k4abt import RIG_MAPS, K4abtMotion, RigMap, bvh_to_k4abt
 from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
-from .matching import DEFAULT_TOLERANCE_US, match_frames
+from .matching import DEFAULT_TOLERANCE_US, match_frames, streaming_matcher
 from .ntu import read_ntu_skeleton
 from .offline_json import read_offline_json, write_offline_json
 from .recording import Recording, main_person
@@ -42,6 +43,7 @@ __all__ = [
     "RigMap",
     "RIG_MAPS",
     "match_frames",
+    "streaming_matcher",
     "DEFAULT_TOLERANCE_US",
     "SessionWriter",
     "SessionFile",

@@ -17,6 +17,22 @@ from .recording import Recording, main_person
 #: Default pairing tolerance: wired-sync Azure Kinects deliver within ~1 ms (real set 01: all within 2 ms).
 DEFAULT_TOLERANCE_US = 2_000
 
+def streaming_matcher(num_cameras: int, tolerance_us: int = DEFAULT_TOLERANCE_US, **options: Any) -> Any:
+    """The live server's incremental matcher (``skelfuse._core.StreamingMatcher``, Rust).
+
+    ``push(camera_index, timestamp_us, item)`` each frame as it arrives (any Python object as
+    item); ``pop_tick(now_us=None)`` returns ``(tick_time_us, [None | (timestamp_us, item)] * K)``
+    once every camera delivered or moved past the tick, or once data (or ``now_us``)
+    ``deadline_us`` (default 50 ms) newer than the tick arrived; ``flush()`` at the end;
+    ``counts`` has the per-camera matched/unmatched/dropped/overflowed/rejected counters.
+    Options: ``offsets_us``, ``reference``, ``min_cameras``, ``deadline_us``, ``max_pending``.
+    """
+    from .. import _core
+
+    return _core.StreamingMatcher(num_cameras, tolerance_us=tolerance_us, **options)
+
+
+
 
 def match_frames(
     recordings: Sequence[Recording],
