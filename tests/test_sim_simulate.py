@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import skelfuse as sf
 from skelfuse.session import Session
@@ -92,3 +94,25 @@ def test_fps_changes_the_tick_rate():
 def test_bad_arguments_get_clear_errors(kwargs, error, match):
     with pytest.raises(error, match=match):
         sf.sim.simulate(**{"seconds": 1.0, **kwargs})
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.sampled_from(["single", "dual_real", "paper3", "ring:4"]),
+    st.lists(st.sampled_from(sf.sim.motion_names()), min_size=1, max_size=3),
+    st.integers(0, 2**31 - 1),
+    st.sampled_from(["wired", "unsynchronised"]),
+    st.sampled_from([15, 30]),
+)
+def test_any_configuration_gives_a_consistent_session(rig, motions, seed, sync, fps):
+    s = sf.sim.simulate(rig, motions, seconds=1.5, fps=fps, seed=seed, sync=sync)
+    assert set(np.unique(s.confidence)) <= {0, 1, 2}
+    assert np.all(np.isfinite(s.positions)) and np.all(np.isfinite(s.truth))
+    assert s.truth[..., 1].max() <= 1e-3
+    no_body = s.body_ids < 0
+    np.testing.assert_array_equal(no_body, np.all(s.confidence == 0, axis=-1))
+    dropped = s.timestamps_us < 0
+    assert np.all(no_body[dropped])
+    for k in range(s.num_cameras):
+        ts = s.timestamps_us[~dropped[:, k], k]
+        assert np.all(np.diff(ts) > 0)  # device time runs forwards

@@ -101,6 +101,7 @@ def test_named_rigs():
     angle = np.degrees(np.arccos((np.trace(rel[:3, :3]) - 1) / 2))
     assert angle == pytest.approx(48, abs=1.5)
     assert np.linalg.norm(rel[:3, 3]) == pytest.approx(1320, abs=30)
+    assert dual.cameras[1].depth_delay_us == 967  # as measured between the recording's cameras
 
 
 @pytest.mark.parametrize("name", ["ring:0", "ring:x", "hexagon", "ring:11"])

@@ -63,6 +63,8 @@ DUAL_MASTER_FROM_SUB_TRANSLATION_MM = np.array([1218.0, -5.0, 510.0])
 DUAL_MASTER_PITCH_DOWN_DEG = 8.0
 DUAL_MASTER_HEIGHT_MM = 1000.0
 DUAL_SUBJECT_PELVIS_IN_MASTER_MM = np.array([-94.0, -189.0, 1948.0])
+#: Median subordinate − master device timestamp of matched frames in the recording (µs).
+DUAL_SUB_DELAY_US = 967
 
 
 def depth_mode(name: str) -> DepthMode:
@@ -143,7 +145,9 @@ def _dual_real_rig(mode: DepthMode) -> Rig:
     pelvis = world_from_master[:3, :3] @ DUAL_SUBJECT_PELVIS_IN_MASTER_MM + world_from_master[:3, 3]
     poses = np.stack([world_from_master, world_from_master @ master_from_sub])
     stage = _stage_facing_cameras((pelvis[0], FLOOR_Y_MM, pelvis[2]), poses)
-    return _sim_rig(poses, [mode, mode], stage, "dual_real")
+    rig = _sim_rig(poses, [mode, mode], stage, "dual_real")
+    rig.cameras[1].depth_delay_us = DUAL_SUB_DELAY_US
+    return rig
 
 
 def _stage_facing_cameras(origin_mm: tuple[float, float, float], world_from_camera: np.ndarray) -> Stage:
