@@ -60,3 +60,15 @@ def test_info_on_bvh_and_text_output(shared_data, capsys):
     assert run("info", shared_data("mocap_bvh", "npybvh_example_cmu.bvh")) == 0
     out = capsys.readouterr().out
     assert "frames      75" in out and "120.00 Hz" in out
+
+
+def test_read_any_by_file_name(shared_data, tmp_path):
+    from skelfuse.io import read_any
+
+    rec = read_any(shared_data(DUAL, "01_sub"))
+    assert rec.num_rows == 943
+    run("convert", shared_data(DUAL, "01_master"), shared_data(DUAL, "01_sub"), tmp_path / "s.mcap")
+    with pytest.raises(InputValueError, match="holds 2 cameras"):
+        read_any(tmp_path / "s.mcap")
+    with pytest.raises(InputValueError, match=r"unknown file type '.txt'"):
+        read_any(tmp_path / "notes.txt")

@@ -7,13 +7,14 @@
 * :func:`match_frames` — pair K recordings' frames by timestamp into a :class:`~skelfuse.session.Session`;
   :func:`streaming_matcher` — the same matcher fed frame by frame (live server).
 * :class:`SessionWriter` / :func:`read_session` — the MCAP session format (``docs/session-format.md``).
-* :mod:`skelfuse.io.formats` — any format by file name (``read_recordings``, ``write_recordings``).
+* :func:`read_any` / :func:`read_recordings` / :func:`write_recordings` — any format by file name.
 """
 
 from __future__ import annotations
 
 from .bvh import BvhClip, read_bvh
 from .bvh_k4abt import RIG_MAPS, K4abtMotion, RigMap, bvh_to_k4abt
+from .formats import detect_format, read_any, read_recordings, write_recordings
 from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
 from .matching import DEFAULT_TOLERANCE_US, match_frames, streaming_matcher
 from .ntu import read_ntu_skeleton
@@ -33,6 +34,10 @@ __all__ = [
     "main_person",
     "read_k4abt_csv",
     "write_k4abt_csv",
+    "read_any",
+    "read_recordings",
+    "write_recordings",
+    "detect_format",
     "read_offline_json",
     "write_offline_json",
     "read_ntu_skeleton",

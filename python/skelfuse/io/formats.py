@@ -59,6 +59,14 @@ def read_recordings(path: str | os.PathLike[str]) -> dict[str, Recording]:
     return {label: _bvh_recording(bvh_to_k4abt(path), str(path))}
 
 
+def read_any(path: str | os.PathLike[str]) -> Recording:
+    """The one camera's :class:`Recording` of any supported file; a session must hold one camera."""
+    recordings = read_recordings(path)
+    if len(recordings) != 1:
+        raise InputValueError(f"{path}: holds {len(recordings)} cameras ({', '.join(recordings)}); use read_recordings or read_session")
+    return next(iter(recordings.values()))
+
+
 def _bvh_recording(motion: Any, source: str) -> Recording:
     """A K4ABT motion as a recording: every joint MEDIUM, timestamps from the frame rate, world frame."""
     num_frames, num_joints, _ = motion.positions_mm.shape
