@@ -168,3 +168,12 @@ def test_rust_parser_equals_numpy_reference(shared_data):
             parse(b"1;2\n\n3;x\n", ";", 2, 2, "f.csv")
         with pytest.raises(RecordingError, match=r"f.csv: line 3: expected 2 fields, got 3"):
             parse(b"1;2\n3;4;5\n", ";", 2, 2, "f.csv")
+
+
+def test_file_cut_mid_row_names_the_last_line(tmp_path):
+    _rec, path = _small(tmp_path, rows=3)
+    (tmp_path / "orientations_3d.csv").unlink()
+    text = path.read_text()
+    path.write_text(text[: len(text) - 200])  # power loss while the exporter was writing row 3
+    with pytest.raises(RecordingError, match=r"positions_3d.csv: line 4: expected 130 fields, got \d+"):
+        read_k4abt_csv(path)

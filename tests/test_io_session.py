@@ -224,3 +224,29 @@ def test_any_recording_round_trips_through_a_session(tmp_path_factory, bodies, w
     got = f.cameras[7]
     assert got.equals(rec) or (n == 0 and got.num_rows == 0)
     assert f.frame_info[7].shape[0] == len(bodies)
+
+
+def test_chunked_compressed_mcap_from_another_writer_is_read(tmp_path):
+    """A file written by a plain MCAP writer (zstd chunks, as a Rust recorder might) reads the same."""
+    import json as _json
+
+    from mcap.writer import CompressionType, Writer
+
+    from skelfuse.io import _framecodec as codec
+
+    path = tmp_path / "chunked.mcap"
+    rng = np.random.default_rng(2)
+    frames = [codec.CameraFrame(4, i, 1_000 + i * 33_333, -1, np.array([9]), rng.normal(0, 1, (1, J, 3)).astype(np.float32), np.full((1, J), 2, np.uint8), None) for i in range(50)]
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.ZSTD)
+        w.start(profile="skelfuse", library="other")
+        topo = {"name": sf.K4ABT_32.name, "names": list(sf.K4ABT_32.names), "parents": [int(p) for p in sf.K4ABT_32.parents]}
+        w.add_metadata("skelfuse.session", {"format_version": "1", "topology": _json.dumps(topo), "rig": "null", "metadata": "{}"})
+        schema = w.register_schema(codec.CAMERA_FRAME_ENCODING, "skelfuse-binary", b"")
+        channel = w.register_channel("/camera/4/skeletons", codec.CAMERA_FRAME_ENCODING, schema)
+        for fr in frames:
+            w.add_message(channel, fr.timestamp_us * 1000, codec.encode_camera_frame(fr), fr.timestamp_us * 1000)
+        w.finish()
+    f = read_session(path)
+    assert not f.truncated and f.cameras[4].num_rows == 50
+    np.testing.assert_array_equal(f.cameras[4].positions[7], frames[7].positions[0])

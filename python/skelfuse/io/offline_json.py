@@ -185,7 +185,9 @@ def write_offline_json(
     """Write ``recording`` in the offline_processor layout (4-space indent, keys sorted as the SDK's
     nlohmann::json writes them). ``frame_id`` counts the frames written. NaN coordinates become
     ``null`` (JSON has no NaN) and read back as NaN. Orientations missing from the recording are
-    written as the identity quaternion (1, 0, 0, 0)."""
+    written as the identity quaternion (1, 0, 0, 0). ``bone_list`` is the topology's (parent,
+    child) bones; the SDK sample's list differs for the face and the spine order (KINECT.md §1.1),
+    and no reader uses it."""
     names = list(recording.topology.names)
     all_ts = recording.all_frame_timestamps_us()
     starts = {int(t): i for i, t in reversed(list(enumerate(recording.timestamps_us.tolist())))}
