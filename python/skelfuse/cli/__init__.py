@@ -21,6 +21,8 @@ COMMANDS: list[tuple[str, str]] = [
     ("calibrate", "put every camera in one world frame (chessboard, ChArUco or skeletons) and check a rig for drift"),
     ("train", "train the fusion network (the paper's BP network) on simulated or recorded sessions"),
     ("evaluate", "measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter) against the truth"),
+    ("capture", "run a capture node: send one camera's skeletons (live, simulated or replayed) to a fusion server"),
+    ("serve", "run the fusion server: fuse the capture nodes' skeletons live and publish them"),
 ]
 
 

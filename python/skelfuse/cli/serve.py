@@ -1,0 +1,71 @@
+"""``skelfuse serve``: the fusion server — match, associate, fuse, filter, publish, record."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "serve",
+        help="run the fusion server: fuse the capture nodes' skeletons live and publish them",
+        description=(
+            "Receive capture nodes' frames (ZeroMQ PULL), decode and validate them (malformed frames are "
+            "counted and dropped, unknown cameras refused), align clocks, group the cameras' frames into ticks "
+            "(a tick is fused when every camera arrived or the deadline passed), associate bodies into people "
+            "with persistent ids, fuse each person, filter (One-Euro) and publish fused skeletons (ZeroMQ PUB, "
+            "read them with skelfuse.net.Subscriber). A status line shows per-camera fps, frame age, drops and "
+            "clock offset, the fused fps and the latency p50/p99. Binds loopback only unless a token is given."
+        ),
+        epilog=(
+            "Examples:\n"
+            "  skelfuse serve --rig paper3\n"
+            "  skelfuse serve --rig rig.json --model model.safetensors --record session.mcap\n"
+            "  SKELFUSE_TOKEN=... skelfuse serve --rig rig.json --bind tcp://0.0.0.0:5555 --sync unsynchronised"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--rig", required=True, help="rig JSON file, or a simulator rig name (paper3, ring:N, dual_real, single)")
+    p.add_argument("--bind", default="tcp://127.0.0.1:5555", help="ingest endpoint capture nodes connect to (default %(default)s)")
+    p.add_argument("--publish", default="tcp://127.0.0.1:5556", help="endpoint fused frames are published on (default %(default)s)")
+    p.add_argument("--model", default=None, help="fusion model (.safetensors) made by skelfuse train; default: --method")
+    p.add_argument("--method", default="robust", choices=("mean", "confidence", "robust"), help="hand-made fuser when no --model (default %(default)s)")
+    p.add_argument("--record", default=None, help="record raw camera frames and the fused output to this session file (.mcap)")
+    p.add_argument("--sync", default="wired", choices=("wired", "unsynchronised"),
+                   help="wired: cameras share the device clock (daisy chain); unsynchronised: estimate each node's clock offset and drift")
+    p.add_argument("--fps", type=float, default=30.0, help="camera frame rate (default %(default)s)")
+    p.add_argument("--deadline-ms", type=float, default=None, help="fuse a tick with the views it has after this long (default: one frame period)")
+    p.add_argument("--no-filter", action="store_true", help="publish unfiltered fused skeletons (no One-Euro)")
+    p.add_argument("--token", default=None, help="shared token capture nodes must present (default: $SKELFUSE_TOKEN); required off loopback")
+    p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    p.add_argument("--status-json", default=None, help="also write the status as JSON to this file every second")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from ..net import FusionServer, ServerConfig, auth, resolve_rig
+
+    rig = resolve_rig(args.rig)
+    method = args.method
+    if args.model:
+        from .. import FusionModel
+
+        method = FusionModel.load(args.model)
+    config = ServerConfig(
+        fps=args.fps,
+        sync=args.sync,
+        deadline_us=None if args.deadline_ms is None else int(args.deadline_ms * 1000),
+        method=method,
+        token=auth.resolve_token(args.token),
+        record=args.record,
+        filter=None if args.no_filter else ServerConfig().filter,
+    )
+    server = FusionServer(rig, args.bind, args.publish, config)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    server.run(seconds=args.seconds, stop=stop, status_json=args.status_json, status_line=not args.quiet)
+    return 0

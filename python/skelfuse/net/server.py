@@ -1,0 +1,402 @@
+"""The fusion server: PULL camera frames, match them in time, fuse each person, PUBlish.
+
+The loop, step by step (one :meth:`FusionServer.step` per wake-up):
+
+1. **ingest** (own thread): receive from the PULL socket into a bounded queue; when it is full the
+   oldest frame is dropped and counted, so memory stays bounded however fast frames come;
+2. **accept**: check the token tag, decode and validate in Rust (malformed: counted, dropped), refuse
+   cameras not in the rig, count sequence gaps, update the node's clock estimate, and push the
+   frame into the streaming frame matcher (:class:`skelfuse._core.StreamingMatcher`) on the common
+   time base — the rig's device clock for wired sync, the server clock (through each node's
+   offset/drift estimate) otherwise; record the raw frame;
+3. **match**: pop every tick that is complete, or whose latency deadline (default one frame period)
+   has passed on the server clock: a stalled or dead node delays fusion by at most the deadline;
+4. **fuse**: associate bodies across views into people, fuse each person with its own fuser
+   (views it lacks are NONE rows), filter (One-Euro), publish and record.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zmq
+
+from .. import _core
+from ..errors import InputValueError, RecordingError, WireError
+from . import auth
+from .association import AssociationConfig, Observation, PersonTracker
+from .clock import ClockConfig, ClockEstimator
+from .filters import OneEuroConfig, OneEuroFilter
+from .published import TOPIC, FusedMessage, encode_fused
+from .status import ServerStats
+
+
+@dataclass
+class ServerConfig:
+    """How the server runs. Times in microseconds unless named otherwise."""
+
+    #: Nominal camera rate (fps); sets the default deadline.
+    fps: float = 30.0
+    #: ``wired``: cameras share a device time base (daisy chain); ``unsynchronised``: per-node clocks.
+    sync: str = "wired"
+    #: Emit a tick with the views that arrived once its anchor is this old (default one frame period).
+    deadline_us: int | None = None
+    #: Largest spread within one tick (default 2 ms wired, a third of a frame period unsynchronised,
+    #: where offset estimates carry network jitter).
+    tolerance_us: int | None = None
+    #: Fusion method name or a FusionModel.
+    method: Any = "robust"
+    #: Frames buffered between the socket and the loop (drop-oldest beyond it). 2 s at 8 × 30 fps.
+    queue_frames: int = 512
+    #: Frames per camera the matcher holds before dropping the oldest (a stalled camera's backlog).
+    max_pending: int = 64
+    #: Shared token (bytes) required from capture nodes, or None.
+    token: bytes | None = None
+    #: Session file to record raw frames and the fused output to, or None.
+    record: str | None = None
+    filter: OneEuroConfig | None = field(default_factory=OneEuroConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
+    #: Longest sleep between wake-ups when nothing arrives (s): bounds how late a deadline tick is.
+    idle_wait_s: float = 0.001
+
+    def resolved(self) -> "ServerConfig":
+        """A copy with the defaults that depend on ``fps`` and ``sync`` filled in (and checked)."""
+        if self.sync not in ("wired", "unsynchronised"):
+            raise InputValueError(f"sync: expected 'wired' or 'unsynchronised', got {self.sync!r}")
+        if not 1 <= self.fps <= 240:
+            raise InputValueError(f"fps: expected 1..240, got {self.fps}")
+        period_us = int(round(1e6 / self.fps))
+        tolerance = self.tolerance_us if self.tolerance_us is not None else (2_000 if self.sync == "wired" else period_us // 3)
+        deadline = self.deadline_us if self.deadline_us is not None else period_us
+        if deadline < tolerance:
+            raise InputValueError(f"deadline ({deadline} us) must be at least the tolerance ({tolerance} us)")
+        from dataclasses import replace
+
+        return replace(self, tolerance_us=tolerance, deadline_us=deadline)
+
+
+def now_us() -> int:
+    """Server clock: Unix time in µs."""
+    return time.time_ns() // 1000
+
+
+class _Ingest(threading.Thread):
+    """Receive messages into a bounded deque (drop-oldest, counted)."""
+
+    def __init__(self, socket: zmq.Socket, maxlen: int, wake: threading.Event) -> None:
+        super().__init__(name="skelfuse-ingest", daemon=True)
+        self.socket, self.wake = socket, wake
+        self.queue: deque[tuple[list[bytes], int]] = deque()
+        self.maxlen = maxlen
+        self.dropped = 0
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        poller = zmq.Poller()
+        poller.register(self.socket, zmq.POLLIN)
+        while not self.stop.is_set():
+            if not poller.poll(50):
+                continue
+            while True:
+                try:
+                    parts = self.socket.recv_multipart(flags=zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                except zmq.ZMQError:
+                    return  # socket closed at shutdown
+                with self.lock:
+                    if len(self.queue) >= self.maxlen:
+                        self.queue.popleft()
+                        self.dropped += 1
+                    self.queue.append((parts, now_us()))
+            self.wake.set()
+
+    def take_all(self) -> list[tuple[list[bytes], int]]:
+        with self.lock:
+            items = list(self.queue)
+            self.queue.clear()
+        return items
+
+
+@dataclass
+class _Track:
+    """Per-person state on the server: its fuser and its filter."""
+
+    fuser: Any
+    filter: OneEuroFilter | None
+
+
+class FusionServer:
+    """Serve fused skeletons of ``rig``'s cameras; see the module doc.
+
+    bind: PULL endpoint capture nodes connect to; publish: PUB endpoint subscribers connect to.
+    Both must be loopback unless ``config.token`` is set.
+    """
+
+    def __init__(self, rig: Any, bind: str, publish: str, config: ServerConfig | None = None, *, context: zmq.Context | None = None) -> None:
+        self.rig = rig
+        self.config = (config or ServerConfig()).resolved()
+        for endpoint in (bind, publish):
+            auth.check_bind_allowed(endpoint, self.config.token)
+        self.topology = _core.K4ABT_32
+        self.num_joints = len(self.topology.names)
+        self.stats = ServerStats(list(rig.camera_ids))
+        self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
+        self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
+        self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
+        self.matcher = _core.StreamingMatcher(
+            rig.num_cameras,
+            tolerance_us=self.config.tolerance_us,
+            deadline_us=self.config.deadline_us,
+            max_pending=self.config.max_pending,
+        )
+        self.tracker = PersonTracker(self.topology, self.config.association)
+        self._tracks: dict[int, _Track] = {}
+        self._context = context or zmq.Context.instance()
+        self._pull = self._context.socket(zmq.PULL)
+        self._pull.setsockopt(zmq.RCVHWM, self.config.queue_frames)
+        self._pull.setsockopt(zmq.LINGER, 0)
+        self._pull.bind(bind)
+        self._pub = self._context.socket(zmq.PUB)
+        self._pub.setsockopt(zmq.SNDHWM, 1000)
+        self._pub.setsockopt(zmq.LINGER, 0)
+        self._pub.bind(publish)
+        self._wake = threading.Event()
+        self._ingest = _Ingest(self._pull, self.config.queue_frames, self._wake)
+        self._writer = self._open_writer()
+        self._closed = False
+
+    # ------------------------------------------------------------------ running
+    def run(self, seconds: float | None = None, stop: threading.Event | None = None, status_every_s: float = 1.0, status_json: str | None = None, status_line: bool = False) -> ServerStats:
+        """Serve until ``seconds`` pass or ``stop`` is set; returns the stats (the server is then closed)."""
+        stop = stop or threading.Event()
+        end_s = None if seconds is None else time.time() + seconds
+        next_status = time.time() + status_every_s
+        self._ingest.start()
+        try:
+            while not stop.is_set() and (end_s is None or time.time() < end_s):
+                self._wake.wait(self.config.idle_wait_s)
+                self._wake.clear()
+                self.step()
+                if time.time() >= next_status:
+                    next_status += status_every_s
+                    self._report(status_json, status_line)
+        finally:
+            self._report(status_json, status_line)
+            if status_line:
+                print(flush=True)
+            self.close()
+        return self.stats
+
+    def step(self) -> int:
+        """Accept everything that arrived, then fuse every decided tick; returns the ticks fused."""
+        for parts, arrival_us in self._ingest.take_all():
+            self._accept(parts, arrival_us)
+        self.stats.ingest_dropped = self._ingest.dropped
+        done = 0
+        reference_now = self._matcher_now_us()
+        while (tick := self.matcher.pop_tick(now_us=reference_now)) is not None:
+            self._fuse_tick(*tick)
+            done += 1
+        counts = self.matcher.counts
+        self.stats.overflowed = list(counts["overflowed"])
+        self.stats.deadline_ticks = counts["deadline_ticks"]
+        return done
+
+    def close(self) -> None:
+        """Stop the ingest thread, close sockets and the session file."""
+        if self._closed:
+            return
+        self._closed = True
+        self._ingest.stop.set()
+        if self._ingest.is_alive():
+            self._ingest.join(timeout=1.0)
+        self._pull.close(linger=0)
+        self._pub.close(linger=0)
+        if self._writer is not None:
+            self._writer.close()
+
+    # ------------------------------------------------------------------ accept
+    def _accept(self, parts: list[bytes], arrival_us: int) -> None:
+        frame_bytes = self._authenticated(parts)
+        if frame_bytes is None:
+            return
+        try:
+            frame = _core.decode_wire_frame(frame_bytes)
+        except WireError:
+            self.stats.malformed += 1
+            return
+        k = self._index.get(frame["camera_id"])
+        if k is None or frame["num_joints"] != self.num_joints:
+            self.stats.unknown_camera += 1
+            return
+        cam = self.stats.cameras[frame["camera_id"]]
+        self._count_sequence(cam, frame["sequence"])
+        clock = self._clocks[k]
+        clock.update(frame["device_timestamp_us"], arrival_us)
+        cam.offset_ms, cam.drift_ppm, cam.clock_jumps = clock.offset_us / 1000, clock.drift_ppm, clock.jumps
+        t_us = self._matcher_time_us(k, frame["device_timestamp_us"])
+        last = self._last_matcher_us[k]
+        if last is not None and t_us <= last:
+            cam.rejected += 1  # the clock went back (a jump, a duplicate): this frame cannot be placed
+            return
+        self.matcher.push(k, t_us, (frame, arrival_us))
+        self._last_matcher_us[k] = t_us
+        cam.frames += 1
+        cam.last_arrival_s = arrival_us / 1e6
+        cam.rate.tick(arrival_us / 1e6)
+        self._record_camera_frame(frame)
+
+    def _authenticated(self, parts: list[bytes]) -> bytes | None:
+        token = self.config.token
+        if token is None:
+            if len(parts) == 1:
+                return parts[0]
+        elif len(parts) == 2 and auth.verify(token, parts[0], parts[1]):
+            return parts[0]
+        self.stats.auth_failed += 1
+        return None
+
+    @staticmethod
+    def _count_sequence(cam: Any, sequence: int) -> None:
+        if cam.last_sequence is not None:
+            if sequence > cam.last_sequence:
+                cam.lost += sequence - cam.last_sequence - 1
+            else:
+                cam.restarts += 1  # numbering started over
+        cam.last_sequence = sequence
+
+    def _matcher_time_us(self, k: int, device_us: int) -> int:
+        """The frame's time on the matcher's base: the device clock (wired) or the server clock."""
+        if self.config.sync == "wired":
+            return int(device_us)
+        return self._clocks[k].to_server_us(device_us)
+
+    def _matcher_now_us(self) -> int | None:
+        """The server's 'now' on the matcher's time base, for deadlines; None before any frame."""
+        server_now = now_us()
+        if self.config.sync == "unsynchronised":
+            return server_now
+        ready = [c for c in self._clocks if c.ready]
+        return ready[0].to_device_us(server_now) if ready else None
+
+    # ------------------------------------------------------------------ fuse
+    def _fuse_tick(self, time_us: int, frames: list[Any]) -> None:
+        self.stats.ticks += 1
+        present = [(k, f[1][0], f[1][1]) for k, f in enumerate(frames) if f is not None]
+        observations = self._observations(present)
+        t_s = time_us / 1e6
+        assignments = self.tracker.associate(t_s, observations)
+        decoded = {k: frame for k, frame, _ in present}
+        send_us = min(frame["host_timestamp_us"] for _, frame, _ in present)
+        last_arrival_us = max(arrival for _, _, arrival in present)
+        complete = len(present) == self.rig.num_cameras
+        recorded = False
+        for a in sorted(assignments, key=lambda a: a.person_id):
+            track = self._track(a.person_id)
+            positions = np.zeros((self.rig.num_cameras, self.num_joints, 3), np.float32)
+            confidence = np.zeros((self.rig.num_cameras, self.num_joints), np.uint8)
+            for k, body in a.views.items():
+                positions[k] = decoded[k]["positions"][body]
+                confidence[k] = decoded[k]["confidence"][body]
+            fused = track.fuser.fuse(positions, confidence)
+            self.tracker.observe_fused(a.person_id, t_s, fused.positions)
+            if not a.confirmed:
+                continue
+            out = fused.positions if track.filter is None else track.filter(fused.positions, t_s)
+            if track.filter is not None:
+                self.stats.filter_lag_ms = track.filter.last_lag_s * 1000
+            publish_us = now_us()
+            msg = FusedMessage(time_us, a.person_id, out, fused.confidence, len(a.views), publish_us, send_us)
+            self._pub.send_multipart([TOPIC, encode_fused(msg)], copy=False)
+            self._count_published(publish_us, send_us, last_arrival_us if complete else None)
+            if not recorded:  # the session format has one fused track: the lowest person id
+                self._record_fused(time_us, out, fused.confidence, len(a.views))
+                recorded = True
+        self.stats.people = sum(1 for a in assignments if a.confirmed)
+        self.stats.reidentified = self.tracker.reidentified
+        self._forget_tracks()
+
+    def _observations(self, present: list[tuple[int, dict[str, Any], int]]) -> list[Observation]:
+        out = []
+        for k, frame, _ in present:
+            if len(frame["body_ids"]) == 0:
+                continue
+            world = _core.transform_points(self.rig.world_from_camera[k], frame["positions"])
+            for b in range(len(frame["body_ids"])):
+                out.append(Observation(k, b, world[b], frame["confidence"][b]))
+        return out
+
+    def _track(self, person_id: int) -> _Track:
+        track = self._tracks.get(person_id)
+        if track is None:
+            fuser = _core.Fuser(self.rig, self.config.method)
+            track = _Track(fuser, None if self.config.filter is None else OneEuroFilter(self.config.filter))
+            self._tracks[person_id] = track
+        return track
+
+    def _forget_tracks(self) -> None:
+        known = set(self.tracker.active) | set(self.tracker.lost)
+        for pid in [pid for pid in self._tracks if pid not in known]:
+            del self._tracks[pid]
+
+    def _count_published(self, publish_us: int, send_us: int, last_arrival_us: int | None) -> None:
+        self.stats.fused += 1
+        self.stats.fused_rate.tick(publish_us / 1e6)
+        self.stats.latency_ms.append((publish_us - send_us) / 1000)
+        if last_arrival_us is not None:
+            self.stats.server_ms.append((publish_us - last_arrival_us) / 1000)
+
+    # ------------------------------------------------------------------ record
+    def _open_writer(self) -> Any:
+        if self.config.record is None:
+            return None
+        from ..io import SessionWriter
+
+        meta = {"source": "skelfuse serve", "sync": self.config.sync, "fps": self.config.fps, "fused_time_base": "device" if self.config.sync == "wired" else "server_unix_us"}
+        return SessionWriter(self.config.record, rig=self.rig, topology=self.topology, metadata=meta)
+
+    def _record_camera_frame(self, frame: dict[str, Any]) -> None:
+        if self._writer is None:
+            return
+        try:
+            self._writer.write_camera_frame(
+                frame["camera_id"],
+                frame["device_timestamp_us"],
+                frame["positions"],
+                frame["confidence"],
+                frame["body_ids"].astype(np.int64),
+                frame["orientations"],
+                host_timestamp_ns=frame["host_timestamp_us"] * 1000,
+                sequence=frame["sequence"],
+            )
+        except (InputValueError, RecordingError):
+            self.stats.record_errors += 1  # e.g. a node's device clock went back: not recordable in order
+
+    def _record_fused(self, time_us: int, positions: np.ndarray, confidence: np.ndarray, num_cameras: int) -> None:
+        if self._writer is None:
+            return
+        try:
+            self._writer.write_fused(time_us, np.nan_to_num(positions), confidence, num_cameras)
+        except (InputValueError, RecordingError):
+            self.stats.record_errors += 1
+
+    # ------------------------------------------------------------------ status
+    def _report(self, status_json: str | None, status_line: bool) -> None:
+        now_s = time.time()
+        if status_line:
+            print("\r" + self.stats.line(now_s) + "   ", end="", flush=True)
+        if status_json:
+            tmp = f"{status_json}.tmp"
+            with open(tmp, "w") as f:
+                json.dump(self.stats.as_dict(now_s), f, allow_nan=True)
+            os.replace(tmp, status_json)

@@ -1,0 +1,240 @@
+"""Where a capture node's frames come from: the simulator, a file, or a live Azure Kinect.
+
+A source is an iterator of :class:`SourceFrame`: the frame's bodies in the camera's depth frame and
+the wall-clock time (Unix seconds) at which it should be sent, so that replayed and simulated
+frames arrive at their real pace. Live sources yield ``send_at_s = None`` (send at once).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import numpy as np
+
+from ..errors import DeviceError, InputValueError, RecordingError
+
+#: World offset (mm, +x) between simulated people, so that two people stand side by side.
+PERSON_SPACING_MM = 900.0
+#: Height difference (mm) between simulated people, so that bone lengths tell them apart.
+PERSON_HEIGHT_STEP_MM = -120.0
+
+
+@dataclass
+class SourceFrame:
+    """One camera frame: device_timestamp_us, body_ids uint32[B], positions float32[B,J,3] mm (camera
+    depth frame, finite), confidence uint8[B,J], orientations float32[B,J,4] or None, and the Unix
+    time to send it at (None = now)."""
+
+    device_timestamp_us: int
+    body_ids: np.ndarray
+    positions: np.ndarray
+    confidence: np.ndarray
+    orientations: np.ndarray | None
+    send_at_s: float | None
+
+
+def sanitize(positions: np.ndarray, confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joints without a finite position become (0, 0, 0) with confidence NONE (the wire refuses NaN)."""
+    positions = np.asarray(positions, np.float32)
+    confidence = np.asarray(confidence, np.uint8).copy()
+    bad = ~np.isfinite(positions).all(axis=-1)
+    confidence[bad] = 0
+    return np.where(bad[..., None], np.float32(0), positions).astype(np.float32), confidence
+
+
+# ---------------------------------------------------------------------------- simulator
+class SimScene:
+    """The simulated people every node of a rig sees, aligned to the wall clock.
+
+    Nodes started with the same rig, motion, seed, fps and people simulate the same ``seconds`` of
+    motion and show frame ``n % T`` at wall time ``n / fps`` (n counted from the Unix epoch), so they
+    agree on what happens when, wherever and whenever each is started, and a restarted node picks up
+    where the others are. The motion plays forward then backward (ping-pong), so the people never
+    jump from the end of the simulated motion back to its start. Person p has seed ``seed + p``, stands ``p × 900 mm`` to the side and is
+    ``p × 120 mm`` shorter. (People do not occlude each other in this simulation.)
+    """
+
+    def __init__(self, rig: str, motion: str = "walk", seed: int = 0, fps: float = 30.0, people: int = 1, seconds: float = 20.0) -> None:
+        from ..sim import simulate
+
+        if not 1 <= people <= 4:
+            raise InputValueError(f"people: expected 1..4 simulated people, got {people}")
+        self.fps = float(fps)
+        self.period_us = int(round(1e6 / fps))
+        self.sessions = [
+            simulate(rig, motion, seconds=seconds, fps=fps, seed=seed + p, height_mm=1750.0 + p * PERSON_HEIGHT_STEP_MM)
+            for p in range(people)
+        ]
+        self.rig = self.sessions[0].rig
+        self.num_frames = self.sessions[0].num_frames
+        self.offsets_mm = [np.array([p * PERSON_SPACING_MM, 0.0, 0.0]) for p in range(people)]
+        # Subordinate capture delay of each camera at each frame (µs after the master's).
+        ts = self.sessions[0].timestamps_us
+        master = np.where(ts[:, :1] >= 0, ts[:, :1], 0)
+        self.delay_us = np.where(ts >= 0, ts - master, 0)
+
+    def frame_index(self, device_timestamp_us: int) -> int:
+        """The wall-clock frame number n of a device timestamp."""
+        return int(device_timestamp_us // self.period_us)
+
+    def sim_index(self, n: int) -> int:
+        """Index into the simulated frames of wall frame n (ping-pong over 0..T-1)."""
+        cycle = 2 * self.num_frames - 2
+        i = n % cycle
+        return i if i < self.num_frames else cycle - i
+
+    def truth_in_world(self, n: int) -> np.ndarray:
+        """float32[P,J,3]: every person's true joints (world mm) at wall frame n."""
+        i = self.sim_index(n)
+        return np.stack([s.truth[i] + off for s, off in zip(self.sessions, self.offsets_mm)]).astype(np.float32)
+
+    def camera_frame(self, camera_index: int, n: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(device_timestamp_us, body_ids, positions[B,J,3], confidence[B,J]) of camera k at frame n, or None if dropped."""
+        i = self.sim_index(n)
+        k = camera_index
+        if self.sessions[0].timestamps_us[i, k] < 0:
+            return None
+        world_from_camera = self.rig.world_from_camera[k]
+        camera_from_world = self.rig.camera_from_world()[k]
+        ids, bodies, levels = [], [], []
+        for p, (s, off) in enumerate(zip(self.sessions, self.offsets_mm)):
+            conf = s.confidence[i, k]
+            if (s.body_ids is not None and s.body_ids[i, k] < 0) or not conf.any():
+                continue
+            pos = s.positions[i, k].astype(np.float64)
+            if p:  # move person p in the world, then back into this camera's frame
+                world = pos @ world_from_camera[:3, :3].T + world_from_camera[:3, 3] + off
+                pos = world @ camera_from_world[:3, :3].T + camera_from_world[:3, 3]
+            ids.append(p + 1)
+            bodies.append(pos)
+            levels.append(conf)
+        j = self.sessions[0].positions.shape[2]
+        positions = np.array(bodies, np.float32).reshape(-1, j, 3)
+        confidence = np.array(levels, np.uint8).reshape(-1, j)
+        positions, confidence = sanitize(positions, confidence)
+        return n * self.period_us + int(self.delay_us[i, k]), np.array(ids, np.uint32), positions, confidence
+
+
+def sim_source(scene: SimScene, camera_index: int, *, clock_offset_us: int = 0, clock_drift_ppm: float = 0.0, start_s: float | None = None) -> Iterator[SourceFrame]:
+    """Frames of camera ``camera_index`` in real time from the next frame on (forever).
+
+    ``clock_offset_us`` / ``clock_drift_ppm`` make this node's device clock disagree with the others
+    (an unsynchronised rig): device time = true time + offset + drift · true time since start.
+    """
+    start_s = time.time() if start_s is None else start_s
+    n = int(start_s * 1e6 // scene.period_us) + 1
+    while True:
+        frame = scene.camera_frame(camera_index, n)
+        if frame is not None:
+            true_us, ids, positions, confidence = frame
+            drift_us = int(clock_drift_ppm * 1e-6 * (true_us - start_s * 1e6))
+            yield SourceFrame(true_us + clock_offset_us + drift_us, ids, positions, confidence, None, true_us / 1e6)
+        n += 1
+
+
+# ---------------------------------------------------------------------------- replay
+def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float = 1.0, start_s: float | None = None, loop: bool = False) -> Iterator[SourceFrame]:
+    """Frames of camera ``camera_id`` from a session file (``.mcap``) or a one-camera recording.
+
+    Paced at the recorded rate divided by ``speed`` (0 = as fast as possible) from ``start_s`` (Unix
+    seconds; default now): give every node of a replayed rig the same ``start_s`` so that frames of
+    the same instant are sent together. ``loop`` replays forever (timestamps keep increasing).
+    """
+    recording = _load_recording(os.fspath(path), camera_id)
+    frames = _frames_of(recording)
+    if not frames:
+        raise RecordingError(f"{path}: camera {camera_id} has no frames")
+    if speed < 0:
+        raise InputValueError(f"speed: expected >= 0 (0 = as fast as possible), got {speed}")
+    start_s = time.time() if start_s is None else start_s
+    t0 = frames[0][0]
+    span_us = frames[-1][0] - t0 + _frame_period_us(frames)
+    repeat = 0
+    while True:
+        shift = repeat * span_us
+        for timestamp_us, rows in frames:
+            positions, confidence = sanitize(recording.positions[rows], recording.confidence[rows])
+            orientations = None if recording.orientations is None else np.nan_to_num(recording.orientations[rows]).astype(np.float32)
+            send_at = None if speed == 0 else start_s + (timestamp_us + shift - t0) / 1e6 / speed
+            ids = recording.body_ids[rows].astype(np.int64) % (2**32)
+            yield SourceFrame(timestamp_us + shift, ids.astype(np.uint32), positions, confidence, orientations, send_at)
+        if not loop:
+            return
+        repeat += 1
+
+
+def _load_recording(path: str, camera_id: int) -> Any:
+    if not os.path.exists(path):
+        raise RecordingError(f"{path}: no such file")
+    if path.endswith(".mcap"):
+        from ..io import read_session
+
+        session = read_session(path)
+        if camera_id not in session.cameras:
+            raise RecordingError(f"{path}: no camera {camera_id} in this session (cameras {sorted(session.cameras)})")
+        return session.cameras[camera_id]
+    from .. import io as sfio
+
+    reader = getattr(sfio, "read_any", None)
+    if reader is not None:
+        return reader(path)
+    return sfio.read_k4abt_csv(path)
+
+
+def _frames_of(recording: Any) -> list[tuple[int, np.ndarray]]:
+    """(timestamp_us, row indices) per frame, empty frames included, in time order."""
+    ts = recording.timestamps_us
+    frames: dict[int, list[int]] = {}
+    for row, t in enumerate(ts.tolist()):
+        frames.setdefault(t, []).append(row)
+    for t in recording.empty_timestamps_us.tolist():
+        frames.setdefault(t, [])
+    return [(t, np.array(rows, np.int64)) for t, rows in sorted(frames.items())]
+
+
+def _frame_period_us(frames: list[tuple[int, np.ndarray]]) -> int:
+    if len(frames) < 2:
+        return 33_333
+    return int(np.median(np.diff([t for t, _ in frames])))
+
+
+# ---------------------------------------------------------------------------- Azure Kinect
+K4A_INSTALL_HINT = (
+    "the k4a source needs the Azure Kinect Sensor SDK and Body Tracking SDK (Microsoft's installers; "
+    "on Linux the k4a-tools and libk4abt packages) and their Python bindings: pip install pykinect-azure"
+)
+
+
+def k4a_source(device_index: int = 0) -> Iterator[SourceFrame]:  # pragma: no cover - needs a camera
+    """Live body frames of Azure Kinect ``device_index`` through pykinect-azure (NFOV unbinned, 30 fps).
+
+    Raises :class:`~skelfuse.DeviceError` saying what to install when the SDK or bindings are missing.
+    """
+    try:
+        import pykinect_azure as pykinect  # type: ignore[import-not-found]
+    except ImportError:
+        raise DeviceError(K4A_INSTALL_HINT) from None
+    return _k4a_frames(pykinect, device_index)
+
+
+def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:
+    try:
+        pykinect.initialize_libraries(track_body=True)
+        config = pykinect.default_configuration
+        config.depth_mode = pykinect.K4A_DEPTH_MODE_NFOV_UNBINNED
+        device = pykinect.start_device(device_index=device_index, config=config)
+        tracker = pykinect.start_body_tracker()
+    except Exception as e:  # the SDK raises plain Exceptions when a library or device is missing
+        raise DeviceError(f"Azure Kinect {device_index}: could not start the camera and body tracker ({e}); {K4A_INSTALL_HINT}") from None
+    while True:
+        device.update()
+        body_frame = tracker.update()
+        bodies = [body_frame.get_body(i).numpy() for i in range(body_frame.get_num_bodies())]
+        ids = [body_frame.get_body_id(i) for i in range(body_frame.get_num_bodies())]
+        # pykinect's body array per joint: x, y, z (mm), qw, qx, qy, qz, confidence level.
+        arr = np.array(bodies, np.float32).reshape(len(bodies), -1, 8)
+        positions, confidence = sanitize(arr[..., :3], arr[..., 7].astype(np.uint8))
+        yield SourceFrame(int(body_frame.get_device_timestamp_usec()), np.array(ids, np.uint32), positions, confidence, np.ascontiguousarray(arr[..., 3:7]), None)
