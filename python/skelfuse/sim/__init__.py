@@ -10,6 +10,7 @@ See ``docs/simulator.md``.
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 
 from .cameras import DEPTH_MODES, FLOOR_Y_MM, DepthMode, make_rig
@@ -19,8 +20,14 @@ from .tracker import TrackerModel
 
 __all__ = ["simulate", "make_rig", "motion_names", "TrackerModel", "DepthMode", "DEPTH_MODES", "FLOOR_Y_MM"]
 
-# sim/chessboard.py belongs to the calibration work (rendered chessboard images); expose it when present.
-if importlib.util.find_spec(f"{__name__}.chessboard") is not None:
-    from . import chessboard  # noqa: F401
-
+# sim/chessboard.py belongs to the calibration work (rendered chessboard images, OpenCV); it is
+# imported on first use, and only if it exists.
+_HAS_CHESSBOARD = importlib.util.find_spec(f"{__name__}.chessboard") is not None
+if _HAS_CHESSBOARD:
     __all__.append("chessboard")
+
+
+def __getattr__(name: str):
+    if name == "chessboard" and _HAS_CHESSBOARD:
+        return importlib.import_module(f"{__name__}.chessboard")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
