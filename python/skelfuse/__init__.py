@@ -44,6 +44,7 @@ from .errors import (
     TopologyError,
     WireError,
 )
+from .devices import devices
 from .rig import Rig
 
 __version__ = importlib.import_module("._core", __name__).__version__
@@ -70,6 +71,7 @@ __all__ = [
     "estimate_bone_lengths",
     "mlp_features",
     "Rig",
+    "devices",
     "Fuser",
     "FusedFrame",
     "FusionModel",

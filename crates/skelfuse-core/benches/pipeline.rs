@@ -1,1 +1,151 @@
-fn main() {}
+//! Criterion benches of each pipeline stage on a 3-camera rig with K4ABT's 32 joints:
+//! transform, normalise, bone-length update, each hand-made fuser, the MLP for 1 and 1024 frames,
+//! and the whole `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use nalgebra::{Rotation3, Vector3};
+use skelfuse_core::mlp::Dense;
+use skelfuse_core::model::ModelParts;
+use skelfuse_core::normalize::{normalize_into, BoneLengthConfig, BoneLengthEstimator};
+use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, FusionModel, HandFuser, Method, RigidTransform, RobustConfig, Topology};
+
+const K: usize = 3;
+const HIDDEN: usize = 128;
+
+fn rig() -> Vec<RigidTransform> {
+    (0..K)
+        .map(|i| {
+            let a = i as f64 * 2.0 * std::f64::consts::PI / K as f64;
+            RigidTransform {
+                rotation: *Rotation3::from_axis_angle(&Vector3::y_axis(), a).matrix(),
+                translation_mm: Vector3::new(2500.0 * a.sin(), 0.0, 2500.0 * (1.0 - a.cos())),
+            }
+        })
+        .collect()
+}
+
+/// K views of one skeleton, a little noise per view so the fusers have work to do.
+fn views(t: &Topology) -> (Vec<f32>, Vec<u8>) {
+    let j = t.num_joints();
+    let mut world = vec![0.0f32; j * 3];
+    for &(a, b) in t.bones() {
+        let d = [((b * 7) % 5) as f32 - 2.0, -1.0 - (b % 3) as f32, ((b * 3) % 4) as f32 - 1.5];
+        for i in 0..3 {
+            world[3 * b + i] = world[3 * a + i] + 45.0 * d[i];
+        }
+    }
+    let mut out = Vec::with_capacity(K * j * 3);
+    for (k, tf) in rig().iter().enumerate() {
+        let mut v: Vec<f32> = world.iter().enumerate().map(|(i, p)| p + ((i * 31 + k * 17) % 13) as f32 - 6.0).collect();
+        tf.inverse().apply_in_place(&mut v);
+        out.extend(v);
+    }
+    let conf = (0..K * j).map(|i| if i % 11 == 0 { 1 } else { 2 }).collect();
+    (out, conf)
+}
+
+fn model(t: &Topology) -> FusionModel {
+    let (n, m) = (features::input_width(K, t.num_joints()), features::output_width(t.num_joints()));
+    let sizes = [n, HIDDEN, HIDDEN, HIDDEN, m];
+    let layers = sizes
+        .windows(2)
+        .enumerate()
+        .map(|(l, w)| Dense {
+            weight: (0..w[0] * w[1]).map(|i| (((i * 7 + l) % 17) as f32 - 8.0) / (8.0 * (w[0] as f32).sqrt())).collect(),
+            bias: vec![0.01; w[1]],
+            inputs: w[0],
+            outputs: w[1],
+        })
+        .collect();
+    let parts = ModelParts {
+        layers,
+        input_mean: vec![0.0; n],
+        input_std: vec![100.0; n],
+        output_mean: vec![0.0; m],
+        output_std: vec![100.0; m],
+        reference_bone_lengths_mm: t.reference_bone_lengths_mm().to_vec(),
+        topology: t.name().into(),
+        joints: t.num_joints(),
+        camera_ids: (0..K as u32).collect(),
+        training: "{}".into(),
+    };
+    match FusionModel::from_parts(parts) {
+        Ok(m) => m,
+        Err(e) => unreachable!("bench model is valid: {e}"),
+    }
+}
+
+fn methods(t: &Topology) -> Vec<Method> {
+    vec![
+        Method::Hand(HandFuser::Mean),
+        Method::Hand(HandFuser::Confidence(ConfidenceWeights::default())),
+        Method::Hand(HandFuser::Robust(RobustConfig::default())),
+        Method::Mlp(Box::new(model(t))),
+    ]
+}
+
+fn stages(c: &mut Criterion) {
+    let t = Topology::k4abt_32();
+    let j = t.num_joints();
+    let (views, conf) = views(&t);
+    let tf = rig()[1].to_f32();
+    let mut g = c.benchmark_group("stage");
+    let mut out = vec![0.0f32; K * j * 3];
+    g.bench_function("transform K views", |b| {
+        b.iter(|| {
+            for k in 0..K {
+                tf.apply_slice(black_box(&views[k * j * 3..(k + 1) * j * 3]), &mut out[k * j * 3..(k + 1) * j * 3]);
+            }
+        })
+    });
+    g.bench_function("normalise K views", |b| {
+        b.iter(|| {
+            for k in 0..K {
+                normalize_into(&t, black_box(&views[k * j * 3..(k + 1) * j * 3]), t.reference_bone_lengths_mm(), &mut out[k * j * 3..(k + 1) * j * 3]);
+            }
+        })
+    });
+    let mut est = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
+    g.bench_function("bone lengths update", |b| b.iter(|| est.observe(&t, black_box(&views), black_box(&conf))));
+    let mut fused = vec![0.0f32; j * 3];
+    let mut fc = vec![0.0f32; j];
+    for m in methods(&t) {
+        if let Method::Hand(h) = m {
+            g.bench_function(BenchmarkId::new("fuser", m.name()), |b| b.iter(|| h.fuse(K, j, black_box(&views), black_box(&conf), &mut fused, &mut fc)));
+        }
+    }
+    g.finish();
+
+    let mlp_model = model(&t);
+    let net = mlp_model.network();
+    let n = net.inputs();
+    let mut g = c.benchmark_group("mlp 384-128-128-128-96");
+    let x1: Vec<f32> = (0..n).map(|i| (i % 19) as f32 * 10.0).collect();
+    let mut scratch = [Vec::new(), Vec::new()];
+    let mut y = vec![0.0f32; 1024 * net.outputs()];
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("1 frame", |b| b.iter(|| net.forward(black_box(&x1), &mut y, &mut scratch)));
+    let x: Vec<f32> = (0..1024 * n).map(|i| (i % 23) as f32 * 10.0).collect();
+    g.throughput(Throughput::Elements(1024));
+    g.bench_function("1024 frames", |b| b.iter(|| net.forward_batch(black_box(&x), 1024, &mut y, &mut scratch)));
+    g.finish();
+
+    let mut g = c.benchmark_group("Fuser::fuse (whole pipeline, 1 frame)");
+    for m in methods(&t) {
+        let name = m.name();
+        let mut f = match Fuser::new(t.clone(), (0..K as u32).collect(), &rig(), m, BoneLengthConfig::default()) {
+            Ok(f) => f,
+            Err(e) => unreachable!("bench fuser is valid: {e}"),
+        };
+        let mut frame = FusedFrame::new(j);
+        g.bench_function(name, |b| b.iter(|| f.fuse(black_box(&views), black_box(&conf), &mut frame)));
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = stages
+}
+criterion_main!(benches);

@@ -115,11 +115,17 @@ pub struct BoneLengthConfig {
     /// Longest bone the histogram resolves (mm); longer observations count in the top bin. 1024 mm
     /// is over twice the longest human bone (the femur, ≈ 500 mm).
     pub max_mm: f32,
+    /// Once every bone has this many observations its median has settled (the median of 512
+    /// samples moves by well under a bin per new sample), and only one frame in `settled_stride`
+    /// is observed: it saves most of the estimate's per-frame cost.
+    pub settle_after: u64,
+    /// See `settle_after`; 4 still adds 7 observations per second per view at 30 fps.
+    pub settled_stride: u64,
 }
 
 impl Default for BoneLengthConfig {
     fn default() -> Self {
-        Self { bin_mm: 1.0, max_mm: 1024.0 }
+        Self { bin_mm: 1.0, max_mm: 1024.0, settle_after: 512, settled_stride: 4 }
     }
 }
 
@@ -133,6 +139,9 @@ pub struct BoneLengthEstimator {
     /// Per joint (bone ending at it).
     medians: Vec<RunningMedian>,
     current_mm: Vec<f32>,
+    /// Frames offered to `observe`, and whether every bone has settled.
+    frames: u64,
+    settled: bool,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -185,10 +194,12 @@ impl BoneLengthEstimator {
         let max_mm = if config.max_mm.is_finite() && config.max_mm > bin_mm { config.max_mm } else { BoneLengthConfig::default().max_mm };
         let bins = (max_mm / bin_mm).ceil() as usize;
         Self {
-            config: BoneLengthConfig { bin_mm, max_mm },
+            config: BoneLengthConfig { bin_mm, max_mm, settle_after: config.settle_after, settled_stride: config.settled_stride.max(1) },
             bins,
             medians: vec![RunningMedian::default(); initial_mm.len()],
             current_mm: initial_mm.to_vec(),
+            frames: 0,
+            settled: false,
         }
     }
 
@@ -200,6 +211,10 @@ impl BoneLengthEstimator {
     /// Feed the observed bones of K views of one frame: `positions` `[K*J*3]` (any frame: lengths are
     /// frame-independent), `confidence` `[K*J]`.
     pub fn observe(&mut self, topology: &Topology, positions: &[f32], confidence: &[u8]) {
+        self.frames += 1;
+        if self.settled && self.frames % self.config.settled_stride != 0 {
+            return;
+        }
         let j = topology.num_joints();
         let views = confidence.len() / j;
         for &(p, c) in topology.bones() {
@@ -222,6 +237,10 @@ impl BoneLengthEstimator {
             if added {
                 self.current_mm[c] = self.medians[c].value_mm();
             }
+        }
+        if !self.settled && self.frames % 64 == 0 {
+            let after = self.config.settle_after;
+            self.settled = topology.bones().iter().all(|&(_, c)| self.medians[c].count >= after);
         }
     }
 }

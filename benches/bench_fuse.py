@@ -1,0 +1,226 @@
+"""Side-by-side benchmark of the whole fusion pipeline, in one process.
+
+    python benches/bench_fuse.py [--frames 3000] [--batch 1024]
+
+Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128→96 (f32, one thread):
+
+* ``Fuser.fuse()`` (one frame) and ``Fuser.fuse_batch()`` (1024 frames): transform → normalise →
+  MLP → denormalise, from Python;
+* the same pipeline written in NumPy (vectorised: bone vectors at once, the tree as a path matrix);
+* onnxruntime running the MLP alone (one intra-op thread);
+* the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
+  measured here with NumPy's BLAS on large matrices.
+
+It prints µs/frame and the ratios; absolute times on a shared machine drift, ratios much less.
+Nothing here is asserted: this is a measurement, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import skelfuse as sf
+
+K, J = 3, 32
+HIDDEN = (128, 128, 128)
+
+
+def random_model(rng, rig):
+    n, m = K * J * 4, J * 3
+    sizes = [n, *HIDDEN, m]
+    weights = [(rng.normal(size=(b, a)) / np.sqrt(a)).astype(np.float32) for a, b in zip(sizes[:-1], sizes[1:])]
+    biases = [rng.normal(scale=0.1, size=b).astype(np.float32) for b in sizes[1:]]
+    std = dict(
+        input_mean=np.zeros(n, np.float32), input_std=np.full(n, 200.0, np.float32),
+        output_mean=np.zeros(m, np.float32), output_std=np.full(m, 200.0, np.float32),
+    )
+    return sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, **std), weights, biases, std
+
+
+class NumpyPipeline:
+    """The same pipeline in NumPy, written as a careful NumPy user would (no Python loop per joint)."""
+
+    def __init__(self, rig, weights, biases, std, topology=sf.K4ABT_32):
+        self.r = rig.world_from_camera[:, :3, :3].astype(np.float32)
+        self.t = rig.world_from_camera[:, :3, 3].astype(np.float32)
+        self.parents = topology.parents
+        self.children = topology.bones[:, 1]
+        self.bone_parents = topology.bones[:, 0]
+        # path[j, b] = 1 when bone b lies on the path root → j: N = path @ bone_vectors.
+        path = np.zeros((J, len(self.children)), np.float32)
+        for b, c in enumerate(self.children):
+            path[c] = path[self.parents[c]]
+            path[c, b] = 1.0
+        self.path = path
+        self.reference = topology.reference_bone_lengths_mm[self.children][:, None]
+        # Standardisation folded into the first and last layers, as the Rust loader does.
+        w = [x.astype(np.float32) for x in weights]
+        b = [x.astype(np.float32) for x in biases]
+        w0 = w[0] / std["input_std"]
+        b[0] = b[0] - w0 @ std["input_mean"]
+        w[0] = w0
+        w[-1] = w[-1] * std["output_std"][:, None]
+        b[-1] = b[-1] * std["output_std"] + std["output_mean"]
+        self.wt = [x.T.copy() for x in w]
+        self.b = b
+        self.level_weights = np.array([0.0, 0.25, 0.6, 1.0], np.float32)
+
+    def __call__(self, positions, confidence, bone_lengths):
+        """positions float32[B,K,J,3], confidence uint8[B,K,J] -> float32[B,J,3] world."""
+        world = np.einsum("kij,bknj->bkni", self.r, positions) + self.t[None, :, None, :]
+        d = world[:, :, self.children] - world[:, :, self.bone_parents]
+        unit = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        normalized = np.einsum("jb,skbx->skjx", self.path, unit * self.reference)
+        x = np.concatenate([normalized, confidence[..., None].astype(np.float32)], axis=-1).reshape(len(positions), -1)
+        h = x
+        for i, (wt, b) in enumerate(zip(self.wt, self.b)):
+            h = h @ wt + b
+            if i < len(self.wt) - 1:
+                h = 1.0 / (1.0 + np.exp(-h))
+        fused = h.reshape(-1, J, 3)
+        fd = fused[:, self.children] - fused[:, self.bone_parents]
+        fu = fd / np.linalg.norm(fd, axis=-1, keepdims=True) * bone_lengths[self.children][:, None]
+        w = self.level_weights[confidence[:, :, 0]]
+        root = (w[..., None] * world[:, :, 0]).sum(1) / w.sum(1)[:, None]
+        return np.einsum("jb,sbx->sjx", self.path, fu) + root[:, None, :]
+
+
+def onnx_session(weights, biases):
+    import onnx
+    import onnxruntime as ort
+    from onnx import TensorProto, helper, numpy_helper
+
+    nodes, inits, prev = [], [], "x"
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        inits += [numpy_helper.from_array(w, f"w{i}"), numpy_helper.from_array(b, f"b{i}")]
+        nodes.append(helper.make_node("Gemm", [prev, f"w{i}", f"b{i}"], [f"g{i}"], transB=1))
+        prev = f"g{i}"
+        if i < len(weights) - 1:
+            nodes.append(helper.make_node("Sigmoid", [prev], [f"s{i}"]))
+            prev = f"s{i}"
+    graph = helper.make_graph(
+        nodes, "mlp", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None, weights[0].shape[1]])],
+        [helper.make_tensor_value_info(prev, TensorProto.FLOAT, [None, weights[-1].shape[0]])], inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    return ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+
+
+def p50_us(fn, repeats):
+    for _ in range(min(200, repeats)):
+        fn()
+    ticks = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter_ns()
+        fn()
+        ticks[i] = time.perf_counter_ns() - t0
+    return float(np.median(ticks) / 1e3), float(np.quantile(ticks, 0.99) / 1e3)
+
+
+def best_us(fn, repeats=7):
+    fn()
+    return min(_timed(fn) for _ in range(repeats))
+
+
+def _timed(fn):
+    t0 = time.perf_counter_ns()
+    fn()
+    return (time.perf_counter_ns() - t0) / 1e3
+
+
+def matmul_rate_macs_per_s():
+    """Single-thread f32 GEMM rate of this machine (NumPy's BLAS, best of several sizes)."""
+    rng = np.random.default_rng(0)
+    best = 0.0
+    for m, k, n in [(1024, 384, 128), (1024, 1024, 1024), (2048, 512, 512)]:
+        a = rng.normal(size=(m, k)).astype(np.float32)
+        b = rng.normal(size=(k, n)).astype(np.float32)
+        us = best_us(lambda: a @ b, repeats=5)
+        best = max(best, m * k * n / (us * 1e-6))
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=3000, help="single-frame calls timed (default 3000)")
+    ap.add_argument("--batch", type=int, default=1024, help="batch size (default 1024)")
+    args = ap.parse_args()
+
+    try:
+        from threadpoolctl import threadpool_info, threadpool_limits
+    except ImportError:  # pragma: no cover
+        raise SystemExit("pip install '.[bench]' first (threadpoolctl, onnxruntime, onnx)")
+    limits = threadpool_limits(1)
+    blas = ", ".join(f"{i['internal_api']} {i.get('architecture', '')}".strip() for i in threadpool_info())
+
+    session = sf.sim.simulate(rig="paper3", motion=["walk", "reach", "hands_behind_back"], seconds=max(40.0, args.batch / 30 + 1), fps=30, seed=0)
+    rig = session.rig
+    # The simulator's truth seen by each camera with 10 mm noise, the simulator's levels with NONE
+    # raised to LOW: the NumPy pipeline has no NONE handling, and both must do the same work.
+    camera_from_world = rig.camera_from_world()
+    pos = np.stack([sf.transform_points(m, session.truth) for m in camera_from_world], axis=1)
+    pos += np.random.default_rng(1).normal(scale=10.0, size=pos.shape).astype(np.float32)
+    conf = np.maximum(session.confidence, 1)
+    rng = np.random.default_rng(0)
+    model, weights, biases, std = random_model(rng, rig)
+    fuser = sf.Fuser(rig, model)
+    fuser.fuse_batch(pos, conf)  # settle the bone lengths
+    lengths = fuser.bone_lengths_mm
+    npipe = NumpyPipeline(rig, weights, biases, std)
+    B = min(args.batch, len(pos))
+
+    ours_batch = fuser.fuse_batch(pos[:B], conf[:B])
+    np_batch = npipe(pos[:B], conf[:B], lengths)
+    agree = float(np.nanmax(np.abs(ours_batch - np_batch)))
+
+    i = iter(range(10**9))
+    n_frames = len(pos)
+    ours1 = p50_us(lambda: fuser.fuse(pos[next(i) % n_frames], conf[next(i) % n_frames]), args.frames)
+    np1 = p50_us(lambda: npipe(pos[:1], conf[:1], lengths), args.frames)
+    oursB = best_us(lambda: fuser.fuse_batch(pos[:B], conf[:B])) / B
+    npB = best_us(lambda: npipe(pos[:B], conf[:B], lengths)) / B
+    features = fuser.features(pos[:B], conf[:B])
+    mlpB = best_us(lambda: model.forward(features)) / B
+    mlp1 = p50_us(lambda: model.forward(features[:1]), args.frames)
+
+    try:
+        # The same network as ours: standardisation folded into the first and last layers.
+        ort_sess = onnx_session([wt.T.copy() for wt in npipe.wt], npipe.b)
+        x1, xB = features[:1], features[:B]
+        ort1 = p50_us(lambda: ort_sess.run(None, {"x": x1}), args.frames)
+        ortB = best_us(lambda: ort_sess.run(None, {"x": xB})) / B
+    except ImportError:
+        ort1, ortB = (float("nan"), float("nan")), float("nan")
+
+    rate = matmul_rate_macs_per_s()
+    macs = model.multiply_adds
+    bound_us = macs / rate * 1e6
+
+    print(f"skelfuse fusion benchmark: K={K}, J={J}, MLP {model.num_inputs}→{'→'.join(map(str, model.hidden))}→{model.num_outputs} "
+          f"({macs} multiply-adds), f32, 1 thread; BLAS: {blas}; cpu count {os.cpu_count()}")
+    print(f"single-thread f32 matmul rate (NumPy BLAS): {rate / 1e9:.1f} GMAC/s → FLOP bound {bound_us:.2f} µs/frame")
+    print(f"skelfuse vs NumPy pipeline, max |difference| over {B} frames: {agree:.3f} mm")
+    print()
+    print("| what | batch 1: p50 µs (p99) | batch %d: µs/frame |" % B)
+    print("|---|---:|---:|")
+    print(f"| skelfuse fuse() whole pipeline | {ours1[0]:.2f} ({ours1[1]:.1f}) | {oursB:.3f} |")
+    print(f"| NumPy, same pipeline | {np1[0]:.2f} ({np1[1]:.1f}) | {npB:.3f} |")
+    print(f"| skelfuse MLP alone (FusionModel.forward) | {mlp1[0]:.2f} ({mlp1[1]:.1f}) | {mlpB:.3f} |")
+    print(f"| onnxruntime, MLP alone | {ort1[0]:.2f} ({ort1[1]:.1f}) | {ortB:.3f} |")
+    print(f"| FLOP bound (MLP) | {bound_us:.2f} | {bound_us:.3f} |")
+    print()
+    print(f"ratios: NumPy/skelfuse batch 1 = {np1[0] / ours1[0]:.1f}x, batch {B} = {npB / oursB:.1f}x; "
+          f"onnxruntime MLP / skelfuse whole pipeline batch 1 = {ort1[0] / ours1[0]:.2f}x; "
+          f"skelfuse batch {B} / FLOP bound = {oursB / bound_us:.2f}x (MLP alone {mlpB / bound_us:.2f}x)")
+
+
+if __name__ == "__main__":
+    main()
