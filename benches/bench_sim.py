@@ -51,7 +51,7 @@ def bench_steps(seconds: float, repeats: int) -> None:
     t_s = np.arange(int(seconds * FPS)) / FPS
     rng = lambda: np.random.default_rng(0)  # noqa: E731
     body = sim_module.body_motion("walk,squat,hands_behind_back", t_s, stage, 1750.0, rng())
-    capture, _ = timing.capture_schedule(len(t_s), FPS, [0, 160, 320], "wired", rng())
+    capture, _, _ = timing.capture_schedule(len(t_s), FPS, [0, 160, 320], "wired", rng())
     obs = sim_module.observation_inputs(body, rig, modes, capture, FPS, 1750.0, model)
     steps = {
         "motion + forward kinematics": lambda: sim_module.body_motion("walk,squat,hands_behind_back", t_s, stage, 1750.0, rng()),

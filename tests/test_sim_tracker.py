@@ -109,7 +109,7 @@ def test_wired_timestamps_share_a_time_base_with_160us_depth_offsets():
 
 
 def test_unsynchronised_timestamps_have_offsets_and_drift():
-    capture, ts = timing.capture_schedule(9000, 30.0, [0, 0, 0], "unsynchronised", np.random.default_rng(5))
+    capture, ts, _ = timing.capture_schedule(9000, 30.0, [0, 0, 0], "unsynchronised", np.random.default_rng(5))
     phase = capture - capture[:, :1]
     assert np.all(np.abs(phase) <= 1 / 60 + 1e-9)  # nearest frame: within half a period
     assert np.ptp(phase[:, 1]) > 1e-5 or np.ptp(phase[:, 2]) > 1e-5  # drift moves the phase
@@ -136,3 +136,17 @@ def test_model_round_trips_through_json(tmp_path):
     model = tracker.TrackerModel.fitted()
     model.save(tmp_path / "m.json", {"note": "test"})
     assert tracker.TrackerModel.load(tmp_path / "m.json") == model
+
+
+def test_clock_metadata_predicts_the_device_timestamps():
+    for sync in ("wired", "unsynchronised"):
+        s = simulate("ring:3", "idle", seconds=20.0, seed=4, sync=sync)
+        clocks = s.metadata["clocks"]
+        tick_us = np.arange(s.num_frames) * 1e6 / 30
+        for k in range(3):
+            predicted = clocks["device_offset_us"][k] + clocks["device_rate"][k] * (tick_us - clocks["phase_us"][k])
+            present = s.timestamps_us[:, k] >= 0
+            # wired: the tick plus the depth delay; unsynchronised: the nearest frame, within half a
+            # period; both quantised to 90 kHz ticks (11.1 µs)
+            bound = 320 + 12 if sync == "wired" else 1e6 / 60 * 1.001 + 12
+            assert np.max(np.abs(s.timestamps_us[present, k] - predicted[present])) <= bound

@@ -47,7 +47,8 @@ def simulate(
 
     Returns a :class:`~skelfuse.session.Session` with positions float32[T,K,32,3] (camera depth
     frames, mm), confidence uint8[T,K,32], timestamps_us int64[T,K], truth float32[T,32,3] (world
-    mm, at the master's capture times), body_ids int64[T,K] and the rig.
+    mm, at the master's capture times), body_ids int64[T,K] and the rig; ``metadata["clocks"]`` holds
+    each camera's true clock (see :func:`skelfuse.sim.timing.capture_schedule`).
     """
     from ..session import MISSING_TIMESTAMP_US, Session
 
@@ -64,7 +65,7 @@ def simulate(
     t_s = np.arange(t_count) / fps
     body = body_motion(motion, t_s, stage, height_mm, motion_rng)
     delays = [int(c.depth_delay_us) for c in the_rig.cameras]
-    capture_s, timestamps_us = timing.capture_schedule(t_count, fps, delays, sync, timing_rng)
+    capture_s, timestamps_us, clocks = timing.capture_schedule(t_count, fps, delays, sync, timing_rng)
     obs = observation_inputs(body, the_rig, modes, capture_s, fps, height_mm, model)
     out = observe(obs, model, fps, tracker_rng)
     timestamps_us = np.where(out.dropped, MISSING_TIMESTAMP_US, timestamps_us)
@@ -86,6 +87,7 @@ def simulate(
             "height_mm": height_mm,
             "depth_modes": [m.name for m in modes],
             "swapped_share": float(out.swapped.mean()),
+            "clocks": clocks,
         },
     )
 

@@ -33,10 +33,12 @@ def device_timestamp_us(device_time_s: np.ndarray) -> np.ndarray:
     return ticks * 100 // 9
 
 
-def capture_schedule(t_count: int, fps: float, depth_delay_us: list[int], sync: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """(capture times float64[T,K] in simulation seconds, device timestamps int64[T,K] µs).
+def capture_schedule(t_count: int, fps: float, depth_delay_us: list[int], sync: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[str, list[float]]]:
+    """(capture times float64[T,K] in simulation seconds, device timestamps int64[T,K] µs, clocks).
 
-    Simulation time 0 is the master's first tick; the truth is sampled at ``n / fps``.
+    Simulation time 0 is the master's first tick; the truth is sampled at ``n / fps``. ``clocks``
+    holds per camera ``device_offset_us``, ``device_rate`` and ``phase_us`` with
+    device time = offset + rate · (simulation time − phase) — the ground truth for clock estimation.
     """
     k_count = len(depth_delay_us)
     n = np.arange(t_count, dtype=np.float64)[:, None]
@@ -44,12 +46,17 @@ def capture_schedule(t_count: int, fps: float, depth_delay_us: list[int], sync: 
     if sync == "wired":
         capture = n * period + np.asarray(depth_delay_us, dtype=np.float64)[None, :] * 1e-6
         start = rng.uniform(*WIRED_START_S)
-        return capture, device_timestamp_us(start + capture)
+        clocks = _clocks(np.full(k_count, start), np.ones(k_count), np.zeros(k_count))
+        return capture, device_timestamp_us(start + capture), clocks
     if sync in ("unsynchronised", "unsynchronized", "none"):
         phase = np.r_[0.0, rng.uniform(0, period, k_count - 1)]
         rate = np.r_[1.0, 1 + DRIFT_PPM_SIGMA * 1e-6 * rng.standard_normal(k_count - 1)]
         offset = rng.uniform(0, CLOCK_OFFSET_MAX_S, k_count)
         frame = np.round((n * period - phase) * rate / period)
         capture = frame * period / rate + phase
-        return capture, device_timestamp_us(offset + frame * period)
+        return capture, device_timestamp_us(offset + frame * period), _clocks(offset, rate, phase)
     raise InputValueError(f"sync {sync!r}: expected one of {SYNC_MODES}")
+
+
+def _clocks(offset_s: np.ndarray, rate: np.ndarray, phase_s: np.ndarray) -> dict[str, list[float]]:
+    return {"device_offset_us": (offset_s * 1e6).tolist(), "device_rate": rate.tolist(), "phase_us": (phase_s * 1e6).tolist()}
