@@ -42,7 +42,11 @@ def main() -> int:
         return 1
     from skelfuse import _core
 
-    parser_name = "Rust core (skelfuse_core::delimited)" if hasattr(_core, "parse_delimited_f64") else "NumPy loadtxt fallback (extension built before the Rust parser)"
+    parser_name = (
+        "Rust core (skelfuse_core::delimited)"
+        if hasattr(_core, "parse_delimited_f64")
+        else "NumPy loadtxt fallback (extension built before the Rust parser)"
+    )
     print(f"CSV number parser: {parser_name}")
     rows = []
     for set_id in ("01", "02", "03"):
@@ -63,7 +67,9 @@ def main() -> int:
             write_s = best_of(args.repeat, write)
             read_s = best_of(args.repeat, lambda: read_session(path))
         rows.append((set_id, size_mb, ours, theirs, match, write_s, read_s))
-    print(f"{'set':>4} {'MB':>5} {'skelfuse read':>14} {'pandas read_csv':>16} {'ratio':>6} {'match':>8} {'mcap write':>11} {'mcap read':>10}")
+    print(
+        f"{'set':>4} {'MB':>5} {'skelfuse read':>14} {'pandas read_csv':>16} {'ratio':>6} {'match':>8} {'mcap write':>11} {'mcap read':>10}"
+    )
     for set_id, mb, ours, theirs, match, write_s, read_s in rows:
         print(
             f"{set_id:>4} {mb:5.1f} {ours * 1e3:11.1f} ms {theirs * 1e3:13.1f} ms {ours / theirs:6.2f} "
@@ -71,8 +77,10 @@ def main() -> int:
         )
     total_ours = sum(r[2] for r in rows)
     total_pd = sum(r[3] for r in rows)
-    print(f"all three sets: skelfuse {total_ours * 1e3:.0f} ms vs pandas {total_pd * 1e3:.0f} ms (x{total_ours / total_pd:.2f}); "
-          f"matching {sum(r[4] for r in rows) * 1e3:.1f} ms")
+    print(
+        f"all three sets: skelfuse {total_ours * 1e3:.0f} ms vs pandas {total_pd * 1e3:.0f} ms (x{total_ours / total_pd:.2f}); "
+        f"matching {sum(r[4] for r in rows) * 1e3:.1f} ms"
+    )
     return 0
 
 

@@ -103,7 +103,10 @@ def test_real_clips_map_onto_k4abt(shared_data, name):
 def test_bad_bvh_names_the_line(tmp_path):
     cases = {
         "truncated-motion": (TINY.rsplit("\n", 2)[0] + "\n", r":28: Frames: says 2, the MOTION section has 1 lines"),
-        "bad-channel": (TINY.replace("Zrotation Xrotation Yrotation\n  JOINT", "Zrotation Xrotation Wrotation\n  JOINT"), r":5: unknown channel 'Wrotation'"),
+        "bad-channel": (
+            TINY.replace("Zrotation Xrotation Yrotation\n  JOINT", "Zrotation Xrotation Wrotation\n  JOINT"),
+            r":5: unknown channel 'Wrotation'",
+        ),
         "short-row": (TINY.replace("-15 25 35", "-15 25"), r":28: motion frame 0: expected 12 channel values, got 11"),
         "bad-number": (TINY.replace("OFFSET 3 0 0", "OFFSET 3 zero 0"), r":17: OFFSET y: 'zero' is not a number"),
         "cut-hierarchy": (TINY[:120], r"file ends where"),

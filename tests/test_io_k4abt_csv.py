@@ -12,7 +12,14 @@ from skelfuse.io import Recording, read_k4abt_csv, write_k4abt_csv
 DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
 
 # (folder, frames) from MANIFEST.md: set 01 862/943, set 02 1071/1055, set 03 1049/1072.
-REAL_SETS = [("01_master", 862), ("01_sub", 943), ("02_master", 1071), ("02_sub", 1055), ("03_master", 1049), ("03_sub", 1072)]
+REAL_SETS = [
+    ("01_master", 862),
+    ("01_sub", 943),
+    ("02_master", 1071),
+    ("02_sub", 1055),
+    ("03_master", 1049),
+    ("03_sub", 1072),
+]
 
 
 @pytest.mark.parametrize("folder,frames", REAL_SETS)
@@ -122,7 +129,16 @@ def _set_cell(lines, line, column, value):
         (lambda ls: _set_cell(ls, 2, 0, "1000.5"), r":3: timestamp 1000.5 is not an integer"),
         (lambda ls: ls.clear(), r":1: empty file"),
     ],
-    ids=["extra-field", "not-a-number", "unknown-joint", "missing-timestamp", "time-goes-back", "bad-confidence", "fractional-timestamp", "empty"],
+    ids=[
+        "extra-field",
+        "not-a-number",
+        "unknown-joint",
+        "missing-timestamp",
+        "time-goes-back",
+        "bad-confidence",
+        "fractional-timestamp",
+        "empty",
+    ],
 )
 def test_bad_input_names_file_and_line(tmp_path, edit, message):
     path = _corrupt(tmp_path, edit)
@@ -160,6 +176,7 @@ def test_rust_parser_equals_numpy_reference(shared_data):
     ref, ref_lines = _parse_numeric_rows_numpy(body, 130, 2, "x")
     np.testing.assert_array_equal(ours, ref)
     np.testing.assert_array_equal(lines, ref_lines)
+
     def numpy_parse(body, _delimiter, columns, first_line, source):
         return _parse_numeric_rows_numpy(body, columns, first_line, source)
 

@@ -55,11 +55,13 @@ def test_reads_bodies_and_converts_to_k4a_axes_in_mm(tmp_path):
 
 def _rotate(q, v):
     w, x, y, z = q
-    r = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     return r @ v
 
 
@@ -69,10 +71,22 @@ def test_bad_files_name_the_line(tmp_path):
     _write_ntu(path, [[(1, _joints(rng))]])
     lines = path.read_text().splitlines()
     variants = {
-        "joint-count": (lambda ls: ls.__setitem__(3, "24"), r"bad.skeleton:4: frame 0 body 0: 24 joints, Kinect v2 has 25"),
-        "short-joint": (lambda ls: ls.__setitem__(6, " ".join(ls[6].split()[:11])), r"bad.skeleton:7: frame 0 body 0 joint 2: expected 12 values, got 11"),
-        "not-number": (lambda ls: ls.__setitem__(5, ls[5].replace(ls[5].split()[0], "x1", 1)), r"bad.skeleton:6: 'x1' is not a number"),
-        "truncated": (lambda ls: ls.__delitem__(slice(20, None)), r"file ends where frame 0 body 0 joint 16 was expected"),
+        "joint-count": (
+            lambda ls: ls.__setitem__(3, "24"),
+            r"bad.skeleton:4: frame 0 body 0: 24 joints, Kinect v2 has 25",
+        ),
+        "short-joint": (
+            lambda ls: ls.__setitem__(6, " ".join(ls[6].split()[:11])),
+            r"bad.skeleton:7: frame 0 body 0 joint 2: expected 12 values, got 11",
+        ),
+        "not-number": (
+            lambda ls: ls.__setitem__(5, ls[5].replace(ls[5].split()[0], "x1", 1)),
+            r"bad.skeleton:6: 'x1' is not a number",
+        ),
+        "truncated": (
+            lambda ls: ls.__delitem__(slice(20, None)),
+            r"file ends where frame 0 body 0 joint 16 was expected",
+        ),
         "frame-count": (lambda ls: ls.__setitem__(0, "two"), r"bad.skeleton:1: frame count: 'two' is not an integer"),
         "extra": (lambda ls: ls.append("1"), r"bad.skeleton:30: unexpected data after the 1 frames"),
         "state": (lambda ls: ls.__setitem__(4, ls[4].rsplit(" ", 1)[0] + " 5"), r"trackingState must be 0, 1 or 2"),

@@ -51,7 +51,11 @@ def test_sdk_layout_without_confidence_is_filled(tmp_path):
     assert len(doc["bone_list"]) == J - 1
     frame0 = doc["frames"][0]
     assert sorted(frame0) == ["bodies", "frame_id", "num_bodies", "timestamp_usec"]
-    assert frame0["num_bodies"] == 2 and sorted(frame0["bodies"][0]) == ["body_id", "joint_orientations", "joint_positions"]
+    assert frame0["num_bodies"] == 2 and sorted(frame0["bodies"][0]) == [
+        "body_id",
+        "joint_orientations",
+        "joint_positions",
+    ]
     assert doc["frames"][-1]["bodies"] == [], "frames without bodies are kept"
     assert doc["frames"][1]["bodies"][0]["joint_positions"][5] == [None, None, None], "NaN -> null"
     back = read_offline_json(tmp_path / "sdk.json")
@@ -86,12 +90,27 @@ def _edit(tmp_path, change):
 @pytest.mark.parametrize(
     "change,message",
     [
-        (lambda d: d["frames"][1]["bodies"][0]["joint_positions"].pop(), r"frames\[1\]\.bodies\[0\]\.joint_positions: expected 32 entries of 3 numbers, got shape \(31, 3\)"),
-        (lambda d: d["frames"][2].__setitem__("timestamp_usec", 5), r"frames\[2\]\.timestamp_usec: 5 is not after the previous frame's 33343"),
+        (
+            lambda d: d["frames"][1]["bodies"][0]["joint_positions"].pop(),
+            r"frames\[1\]\.bodies\[0\]\.joint_positions: expected 32 entries of 3 numbers, got shape \(31, 3\)",
+        ),
+        (
+            lambda d: d["frames"][2].__setitem__("timestamp_usec", 5),
+            r"frames\[2\]\.timestamp_usec: 5 is not after the previous frame's 33343",
+        ),
         (lambda d: d["frames"][0].__setitem__("num_bodies", 3), r"frames\[0\]: num_bodies is 3 but 'bodies' has 2"),
-        (lambda d: d["joint_names"].__setitem__(4, "COLLARBONE_LEFT"), r"joint_names: unknown joint name 'COLLARBONE_LEFT'"),
-        (lambda d: d["frames"][0]["bodies"][1].pop("body_id"), r"frames\[0\]\.bodies\[1\]\.body_id: expected an integer, got None"),
-        (lambda d: d["frames"][0]["bodies"][0]["joint_orientations"][0].__setitem__(0, "w"), r"joint_orientations: expected 32 entries of 4 numbers"),
+        (
+            lambda d: d["joint_names"].__setitem__(4, "COLLARBONE_LEFT"),
+            r"joint_names: unknown joint name 'COLLARBONE_LEFT'",
+        ),
+        (
+            lambda d: d["frames"][0]["bodies"][1].pop("body_id"),
+            r"frames\[0\]\.bodies\[1\]\.body_id: expected an integer, got None",
+        ),
+        (
+            lambda d: d["frames"][0]["bodies"][0]["joint_orientations"][0].__setitem__(0, "w"),
+            r"joint_orientations: expected 32 entries of 4 numbers",
+        ),
         (lambda d: d.__setitem__("frames", {}), r"'frames' must be a list, got dict"),
     ],
     ids=["short-joints", "time-back", "num-bodies", "unknown-joint", "no-body-id", "not-a-number", "frames-not-list"],

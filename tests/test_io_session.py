@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import warnings
 
 import numpy as np
@@ -38,8 +37,12 @@ def _small_session(path, rig=None):
         for t in range(3):
             ts = 1_000 + t * 33_333
             bodies = 2 if t == 1 else 1
-            w.write_camera_frame(10, ts, rng.normal(0, 500, (bodies, J, 3)), rng.integers(0, 3, (bodies, J)), body_ids=[1, 4][:bodies])
-            w.write_camera_frame(11, ts + 900, rng.normal(0, 500, (J, 3)), rng.integers(0, 3, J), orientations=rng.normal(0, 1, (J, 4)))
+            w.write_camera_frame(
+                10, ts, rng.normal(0, 500, (bodies, J, 3)), rng.integers(0, 3, (bodies, J)), body_ids=[1, 4][:bodies]
+            )
+            w.write_camera_frame(
+                11, ts + 900, rng.normal(0, 500, (J, 3)), rng.integers(0, 3, J), orientations=rng.normal(0, 1, (J, 4))
+            )
             w.write_fused(ts, rng.normal(0, 500, (J, 3)), np.full(J, 1.5), num_cameras_used=2)
             w.write_fused(ts, rng.normal(0, 500, (J, 3)), np.full(J, 2.0), truth=True)
         w.write_camera_frame(10, 200_000, np.zeros((0, J, 3)), np.zeros((0, J)))
@@ -128,7 +131,9 @@ def test_truncation_at_every_record_boundary_and_inside_records(tmp_path):
 def test_writer_refuses_bad_frames(tmp_path):
     with SessionWriter(tmp_path / "w.mcap") as w:
         w.write_camera_frame(0, 100, np.zeros((J, 3)), np.zeros(J))
-        with pytest.raises(InputValueError, match=r"/camera/0/skeletons: timestamp 100 us is not after the previous 100 us"):
+        with pytest.raises(
+            InputValueError, match=r"/camera/0/skeletons: timestamp 100 us is not after the previous 100 us"
+        ):
             w.write_camera_frame(0, 100, np.zeros((J, 3)), np.zeros(J))
         with pytest.raises(ShapeError, match=r"positions must have shape \(1, 32, 3\)"):
             w.write_camera_frame(0, 200, np.zeros((1, 25, 3)), np.zeros((1, 25)))
@@ -153,7 +158,7 @@ def test_not_a_session_and_unknown_version(tmp_path):
     future = tmp_path / "future.mcap"
     _small_session(future)
     data = bytearray(future.read_bytes())
-    at = data.index(b'format_version') + len("format_version") + 4
+    at = data.index(b"format_version") + len("format_version") + 4
     assert data[at : at + 1] == b"1"
     data[at : at + 1] = b"9"
     future.write_bytes(bytes(data))
@@ -236,12 +241,30 @@ def test_chunked_compressed_mcap_from_another_writer_is_read(tmp_path):
 
     path = tmp_path / "chunked.mcap"
     rng = np.random.default_rng(2)
-    frames = [codec.CameraFrame(4, i, 1_000 + i * 33_333, -1, np.array([9]), rng.normal(0, 1, (1, J, 3)).astype(np.float32), np.full((1, J), 2, np.uint8), None) for i in range(50)]
+    frames = [
+        codec.CameraFrame(
+            4,
+            i,
+            1_000 + i * 33_333,
+            -1,
+            np.array([9]),
+            rng.normal(0, 1, (1, J, 3)).astype(np.float32),
+            np.full((1, J), 2, np.uint8),
+            None,
+        )
+        for i in range(50)
+    ]
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=4096, compression=CompressionType.ZSTD)
         w.start(profile="skelfuse", library="other")
-        topo = {"name": sf.K4ABT_32.name, "names": list(sf.K4ABT_32.names), "parents": [int(p) for p in sf.K4ABT_32.parents]}
-        w.add_metadata("skelfuse.session", {"format_version": "1", "topology": _json.dumps(topo), "rig": "null", "metadata": "{}"})
+        topo = {
+            "name": sf.K4ABT_32.name,
+            "names": list(sf.K4ABT_32.names),
+            "parents": [int(p) for p in sf.K4ABT_32.parents],
+        }
+        w.add_metadata(
+            "skelfuse.session", {"format_version": "1", "topology": _json.dumps(topo), "rig": "null", "metadata": "{}"}
+        )
         schema = w.register_schema(codec.CAMERA_FRAME_ENCODING, "skelfuse-binary", b"")
         channel = w.register_channel("/camera/4/skeletons", codec.CAMERA_FRAME_ENCODING, schema)
         for fr in frames:

@@ -22,7 +22,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("file", help="the file (or K4ABT CSV folder) to describe")
     p.add_argument("--json", action="store_true", help="print the summary as JSON instead of text")
-    p.add_argument("--plot", metavar="PNG", default=None, help="also write a plot: frame intervals and confidence over time per camera")
+    p.add_argument(
+        "--plot",
+        metavar="PNG",
+        default=None,
+        help="also write a plot: frame intervals and confidence over time per camera",
+    )
     p.set_defaults(func=run)
 
 
@@ -31,7 +36,11 @@ def run(args: argparse.Namespace) -> int:
     from ..io.summary import format_summary, summarize
 
     recordings = read_recordings(args.file)
-    report = {"file": args.file, "format": detect_format(args.file), "cameras": {k: summarize(r) for k, r in recordings.items()}}
+    report = {
+        "file": args.file,
+        "format": detect_format(args.file),
+        "cameras": {k: summarize(r) for k, r in recordings.items()},
+    }
     if report["format"] == "session":
         report["session"] = _session_report(args.file)
     if args.json:

@@ -99,7 +99,9 @@ def encode_camera_frame(frame: CameraFrame) -> bytes:
 def decode_camera_frame(payload: bytes, where: str) -> CameraFrame:
     """Parse a v1 camera frame; :class:`RecordingError` naming ``where`` if it is malformed."""
     if len(payload) < _CAMERA_HEADER.size:
-        raise RecordingError(f"{where}: camera frame of {len(payload)} bytes, shorter than its {_CAMERA_HEADER.size}-byte header")
+        raise RecordingError(
+            f"{where}: camera frame of {len(payload)} bytes, shorter than its {_CAMERA_HEADER.size}-byte header"
+        )
     camera_id, sequence, timestamp_us, host_ns, num_joints, num_bodies, flags = _CAMERA_HEADER.unpack_from(payload)
     if flags & ~FLAG_ORIENTATIONS:
         raise RecordingError(f"{where}: unknown flags 0x{flags:02x} in camera frame")
@@ -134,11 +136,15 @@ def encode_fused_frame(frame: FusedFrame) -> bytes:
 def decode_fused_frame(payload: bytes, where: str) -> FusedFrame:
     """Parse a v1 fused frame; :class:`RecordingError` naming ``where`` if it is malformed."""
     if len(payload) < _FUSED_HEADER.size:
-        raise RecordingError(f"{where}: fused frame of {len(payload)} bytes, shorter than its {_FUSED_HEADER.size}-byte header")
+        raise RecordingError(
+            f"{where}: fused frame of {len(payload)} bytes, shorter than its {_FUSED_HEADER.size}-byte header"
+        )
     timestamp_us, num_joints, used = _FUSED_HEADER.unpack_from(payload)
     expected = _FUSED_HEADER.size + num_joints * 16
     if not 0 < num_joints <= MAX_JOINTS or len(payload) != expected:
-        raise RecordingError(f"{where}: fused frame of {num_joints} joints must be {expected} bytes, got {len(payload)}")
+        raise RecordingError(
+            f"{where}: fused frame of {num_joints} joints must be {expected} bytes, got {len(payload)}"
+        )
     values = np.frombuffer(payload, "<f4", offset=_FUSED_HEADER.size)
     return FusedFrame(
         timestamp_us=timestamp_us,

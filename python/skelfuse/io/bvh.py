@@ -88,7 +88,9 @@ class BvhClip:
         return positions
 
 
-def _local_transform(channels: tuple[str, ...], values: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _local_transform(
+    channels: tuple[str, ...], values: np.ndarray, offset: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     num_frames = values.shape[0]
     rotation = np.broadcast_to(np.eye(3), (num_frames, 3, 3)).copy()
     translation = np.broadcast_to(offset, (num_frames, 3)).copy()
@@ -175,7 +177,15 @@ class _Parser:
         if not frame_time > 0:
             raise self.fail(f"Frame Time must be > 0 s, got {frame_time}")
         motion = self.motion(num_frames)
-        return BvhClip(str(self.path), self.names, np.asarray(self.parents, np.int64), np.asarray(self.offsets), self.channels, frame_time, motion)
+        return BvhClip(
+            str(self.path),
+            self.names,
+            np.asarray(self.parents, np.int64),
+            np.asarray(self.offsets),
+            self.channels,
+            frame_time,
+            motion,
+        )
 
     def joint(self, parent: int) -> None:
         line, name = self.next("joint name")
@@ -231,7 +241,9 @@ class _Parser:
         first_line = self.tokens[self.pos][0] if self.pos < len(self.tokens) else len(self.lines) + 1
         rows = [(n + 1, ln.split()) for n, ln in enumerate(self.lines) if n + 1 >= first_line and ln.strip()]
         if len(rows) != num_frames:
-            raise self.fail(f"Frames: says {num_frames}, the MOTION section has {len(rows)} lines (truncated?)", first_line)
+            raise self.fail(
+                f"Frames: says {num_frames}, the MOTION section has {len(rows)} lines (truncated?)", first_line
+            )
         for i, (line, row) in enumerate(rows):
             if len(row) != num_channels:
                 raise self.fail(f"motion frame {i}: expected {num_channels} channel values, got {len(row)}", line)

@@ -71,7 +71,9 @@ def _side_rules(template: dict[str, Rule]) -> dict[str, Rule]:
     out = {}
     for k4, rule in template.items():
         for side, prefix in (("LEFT", "Left"), ("RIGHT", "Right")):
-            out[k4.replace("*", side)] = tuple(r.replace("*", side).replace("#", prefix) if isinstance(r, str) else r for r in rule)
+            out[k4.replace("*", side)] = tuple(
+                r.replace("*", side).replace("#", prefix) if isinstance(r, str) else r for r in rule
+            )
     return out
 
 
@@ -83,49 +85,95 @@ _CLAVICLES = _side_rules({"CLAVICLE_*": ("lerp", "NECK", "SHOULDER_*", 0.2)})
 RIG_MAPS: list[RigMap] = [
     RigMap(
         "cmu",
-        _sides({
-            "PELVIS": "Hips", "SPINE_NAVEL": "Spine", "SPINE_CHEST": "Spine1", "NECK": "Neck1",
-            "SHOULDER_*": "*Arm", "ELBOW_*": "*ForeArm", "WRIST_*": "*Hand",
-            "HANDTIP_*": "*HandIndex1" + END_SUFFIX, "THUMB_*": "%Thumb" + END_SUFFIX,
-            "HIP_*": "*UpLeg", "KNEE_*": "*Leg", "ANKLE_*": "*Foot", "FOOT_*": "*ToeBase",
-        }),
+        _sides(
+            {
+                "PELVIS": "Hips",
+                "SPINE_NAVEL": "Spine",
+                "SPINE_CHEST": "Spine1",
+                "NECK": "Neck1",
+                "SHOULDER_*": "*Arm",
+                "ELBOW_*": "*ForeArm",
+                "WRIST_*": "*Hand",
+                "HANDTIP_*": "*HandIndex1" + END_SUFFIX,
+                "THUMB_*": "%Thumb" + END_SUFFIX,
+                "HIP_*": "*UpLeg",
+                "KNEE_*": "*Leg",
+                "ANKLE_*": "*Foot",
+                "FOOT_*": "*ToeBase",
+            }
+        ),
         # CMU's FingerBase sits on the wrist: put the hand half way to the finger tip.
         {**_HEAD_CENTRE, **_CLAVICLES, **_side_rules({"HAND_*": ("lerp", "WRIST_*", "HANDTIP_*", 0.5)})},
     ),
     RigMap(
         "mixamo",
-        _sides({
-            "PELVIS": "Hips", "SPINE_NAVEL": "Spine1", "SPINE_CHEST": "Spine2", "NECK": "Neck",
-            "CLAVICLE_*": "*Shoulder", "SHOULDER_*": "*Arm", "ELBOW_*": "*ForeArm", "WRIST_*": "*Hand",
-            "HAND_*": "*HandMiddle1", "HANDTIP_*": "*HandMiddle3" + END_SUFFIX, "THUMB_*": "*HandThumb3" + END_SUFFIX,
-            "HIP_*": "*UpLeg", "KNEE_*": "*Leg", "ANKLE_*": "*Foot", "FOOT_*": "*ToeBase",
-        }),
+        _sides(
+            {
+                "PELVIS": "Hips",
+                "SPINE_NAVEL": "Spine1",
+                "SPINE_CHEST": "Spine2",
+                "NECK": "Neck",
+                "CLAVICLE_*": "*Shoulder",
+                "SHOULDER_*": "*Arm",
+                "ELBOW_*": "*ForeArm",
+                "WRIST_*": "*Hand",
+                "HAND_*": "*HandMiddle1",
+                "HANDTIP_*": "*HandMiddle3" + END_SUFFIX,
+                "THUMB_*": "*HandThumb3" + END_SUFFIX,
+                "HIP_*": "*UpLeg",
+                "KNEE_*": "*Leg",
+                "ANKLE_*": "*Foot",
+                "FOOT_*": "*ToeBase",
+            }
+        ),
         {"HEAD": ("lerp", "Head", "HeadTop_End", 0.5)},
     ),
     RigMap(
         "mocapbank",
-        _sides({
-            "PELVIS": "Hips", "SPINE_NAVEL": "Chest", "SPINE_CHEST": "Chest2", "NECK": "Neck",
-            "SHOULDER_*": "*Shoulder", "ELBOW_*": "*Elbow", "WRIST_*": "*Wrist",
-            "HANDTIP_*": "*Wrist" + END_SUFFIX, "HIP_*": "*Hip", "KNEE_*": "*Knee", "ANKLE_*": "*Ankle",
-            "FOOT_*": "*Ankle" + END_SUFFIX,
-        }),
+        _sides(
+            {
+                "PELVIS": "Hips",
+                "SPINE_NAVEL": "Chest",
+                "SPINE_CHEST": "Chest2",
+                "NECK": "Neck",
+                "SHOULDER_*": "*Shoulder",
+                "ELBOW_*": "*Elbow",
+                "WRIST_*": "*Wrist",
+                "HANDTIP_*": "*Wrist" + END_SUFFIX,
+                "HIP_*": "*Hip",
+                "KNEE_*": "*Knee",
+                "ANKLE_*": "*Ankle",
+                "FOOT_*": "*Ankle" + END_SUFFIX,
+            }
+        ),
         {
             **_HEAD_CENTRE,
             **_CLAVICLES,
-            **_side_rules({"HAND_*": ("lerp", "WRIST_*", "HANDTIP_*", 0.45), "THUMB_*": ("lerp", "WRIST_*", "HANDTIP_*", 0.6)}),
+            **_side_rules(
+                {"HAND_*": ("lerp", "WRIST_*", "HANDTIP_*", 0.45), "THUMB_*": ("lerp", "WRIST_*", "HANDTIP_*", 0.6)}
+            ),
         },
         left_hip="LeftHip",
         right_hip="RightHip",
     ),
     RigMap(
         "pymo_walk",
-        _sides({
-            "PELVIS": "Hips", "SPINE_NAVEL": "Spine", "NECK": "LeftShoulder",
-            "SHOULDER_*": "*Arm", "ELBOW_*": "*ForeArm", "WRIST_*": "*Hand",
-            "HAND_*": "*Hand_End", "THUMB_*": "*HandThumb1" + END_SUFFIX,
-            "HIP_*": "*UpLeg", "KNEE_*": "*Leg", "ANKLE_*": "*Foot", "FOOT_*": "*ToeBase",
-        }),
+        _sides(
+            {
+                "PELVIS": "Hips",
+                "SPINE_NAVEL": "Spine",
+                "NECK": "LeftShoulder",
+                "SHOULDER_*": "*Arm",
+                "ELBOW_*": "*ForeArm",
+                "WRIST_*": "*Hand",
+                "HAND_*": "*Hand_End",
+                "THUMB_*": "*HandThumb1" + END_SUFFIX,
+                "HIP_*": "*UpLeg",
+                "KNEE_*": "*Leg",
+                "ANKLE_*": "*Foot",
+                "FOOT_*": "*ToeBase",
+            }
+        ),
         # Both collar joints sit on the neck base; the Hand_End site coincides with Hand_End.
         {
             **_HEAD_CENTRE,
@@ -195,7 +243,9 @@ def bvh_to_k4abt(
     head_rotation = global_rotations[:, [_strip(n) for n in clip.names].index(rig.head)]
     basis = _rest_basis(clip, rig)
     for k4, (fwd, up, left) in FACE_OFFSETS_MM.items():
-        offset_units = (fwd * basis[0] + up * basis[1] + left * basis[2]) * (height_mm / DEFAULT_HEIGHT_MM) / mm_per_unit
+        offset_units = (
+            (fwd * basis[0] + up * basis[1] + left * basis[2]) * (height_mm / DEFAULT_HEIGHT_MM) / mm_per_unit
+        )
         points[k4] = points["HEAD"] + np.einsum("tij,j->ti", head_rotation, offset_units)
     missing = [n for n in K4ABT_32.names if n not in points]
     if missing:

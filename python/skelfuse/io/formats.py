@@ -27,7 +27,13 @@ from .recording import Recording
 
 READABLE = ("session", "k4abt_csv", "offline_json", "ntu_skeleton", "bvh")
 WRITABLE = ("session", "k4abt_csv", "offline_json")
-_SUFFIXES = {".mcap": "session", ".csv": "k4abt_csv", ".json": "offline_json", ".skeleton": "ntu_skeleton", ".bvh": "bvh"}
+_SUFFIXES = {
+    ".mcap": "session",
+    ".csv": "k4abt_csv",
+    ".json": "offline_json",
+    ".skeleton": "ntu_skeleton",
+    ".bvh": "bvh",
+}
 
 
 def detect_format(path: str | os.PathLike[str]) -> str:
@@ -37,7 +43,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         return "k4abt_csv"
     fmt = _SUFFIXES.get(p.suffix.lower())
     if fmt is None:
-        raise InputValueError(f"{p}: unknown file type {p.suffix!r} (known: {', '.join(sorted(_SUFFIXES))} or a CSV folder)")
+        raise InputValueError(
+            f"{p}: unknown file type {p.suffix!r} (known: {', '.join(sorted(_SUFFIXES))} or a CSV folder)"
+        )
     return fmt
 
 
@@ -63,7 +71,9 @@ def read_any(path: str | os.PathLike[str]) -> Recording:
     """The one camera's :class:`Recording` of any supported file; a session must hold one camera."""
     recordings = read_recordings(path)
     if len(recordings) != 1:
-        raise InputValueError(f"{path}: holds {len(recordings)} cameras ({', '.join(recordings)}); use read_recordings or read_session")
+        raise InputValueError(
+            f"{path}: holds {len(recordings)} cameras ({', '.join(recordings)}); use read_recordings or read_session"
+        )
     return next(iter(recordings.values()))
 
 
@@ -75,7 +85,13 @@ def _bvh_recording(motion: Any, source: str) -> Recording:
         body_ids=np.zeros(num_frames, np.int64),
         positions=motion.positions_mm,
         confidence=np.full((num_frames, num_joints), 2, np.uint8),
-        metadata={"format": "bvh", "source": source, "rig": motion.rig, "frame": "y-down world, not a camera frame", "frame_rate_hz": motion.frame_rate_hz},
+        metadata={
+            "format": "bvh",
+            "source": source,
+            "rig": motion.rig,
+            "frame": "y-down world, not a camera frame",
+            "frame_rate_hz": motion.frame_rate_hz,
+        },
     )
 
 
@@ -97,12 +113,16 @@ def write_recordings(path: str | os.PathLike[str], recordings: dict[str, Recordi
     if fmt == "session":
         ids = _camera_ids(list(recordings))
         topology = next(iter(recordings.values())).topology
-        with SessionWriter(path, rig=rig, topology=topology, metadata={"converted_from": [r.source for r in recordings.values()]}) as writer:
+        with SessionWriter(
+            path, rig=rig, topology=topology, metadata={"converted_from": [r.source for r in recordings.values()]}
+        ) as writer:
             for camera_id, rec in zip(ids, recordings.values()):
                 writer.write_recording(camera_id, rec)
         return
     if len(recordings) != 1:
-        raise InputValueError(f"{path}: format {fmt} holds one camera, got {len(recordings)} ({', '.join(recordings)}); choose one with --camera")
+        raise InputValueError(
+            f"{path}: format {fmt} holds one camera, got {len(recordings)} ({', '.join(recordings)}); choose one with --camera"
+        )
     (rec,) = recordings.values()
     if fmt == "k4abt_csv":
         target = Path(path)

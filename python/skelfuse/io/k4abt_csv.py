@@ -92,7 +92,10 @@ def _read_orientations(
     quats = np.full((len(rows), len(topology.names), 4), np.nan, np.float32)
     found = rows >= 0
     quats[found] = table[rows[found]][:, columns].astype(np.float32)
-    stats = {"rows_without_orientation": int(np.sum(~found)), "orientation_rows_unused": len(row_of) - int(np.sum(found))}
+    stats = {
+        "rows_without_orientation": int(np.sum(~found)),
+        "orientation_rows_unused": len(row_of) - int(np.sum(found)),
+    }
     return quats, stats
 
 
@@ -181,12 +184,16 @@ def _joint_columns(header: Sequence[str], fields: Sequence[str], path: Path) -> 
     for joint, j in zip(names, index):
         absent = [f for f in fields if f not in found[joint]]
         if absent:
-            raise RecordingError(f"{path}:1: joint {joint} lacks column(s) {', '.join(f'{joint} ({f})' for f in absent)}")
+            raise RecordingError(
+                f"{path}:1: joint {joint} lacks column(s) {', '.join(f'{joint} ({f})' for f in absent)}"
+            )
         columns[j] = [found[joint][f] for f in fields]
     return topology, columns
 
 
-def _leading_columns(header: Sequence[str], table: np.ndarray, path: Path, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _leading_columns(
+    header: Sequence[str], table: np.ndarray, path: Path, lines: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     for name in (TIMESTAMP_COLUMN, BODY_COLUMN):
         if name not in header:
             raise RecordingError(f"{path}:1: missing column {name!r}")
@@ -235,7 +242,9 @@ def write_k4abt_csv(recording: Recording, path: str | os.PathLike[str]) -> None:
         _write_table(o_path, names, ORIENTATION_FIELDS, lead, recording.orientations.astype(np.float64), int_fields=0)
 
 
-def _write_table(path: Path, names: Sequence[str], fields: Sequence[str], lead: np.ndarray, values: np.ndarray, int_fields: int) -> None:
+def _write_table(
+    path: Path, names: Sequence[str], fields: Sequence[str], lead: np.ndarray, values: np.ndarray, int_fields: int
+) -> None:
     header = [TIMESTAMP_COLUMN, BODY_COLUMN] + [f"{n} ({f})" for n in names for f in fields]
     n, j, f = values.shape
     formats = ["%d", "%d"] + (["%d"] * int_fields + ["%.6f"] * (f - int_fields)) * j

@@ -17,6 +17,7 @@ from .recording import Recording, main_person
 #: Default pairing tolerance: wired-sync Azure Kinects deliver within ~1 ms (real set 01: all within 2 ms).
 DEFAULT_TOLERANCE_US = 2_000
 
+
 def streaming_matcher(num_cameras: int, tolerance_us: int = DEFAULT_TOLERANCE_US, **options: Any) -> Any:
     """The live server's incremental matcher (``skelfuse._core.StreamingMatcher``, Rust).
 
@@ -30,8 +31,6 @@ def streaming_matcher(num_cameras: int, tolerance_us: int = DEFAULT_TOLERANCE_US
     from .. import _core
 
     return _core.StreamingMatcher(num_cameras, tolerance_us=tolerance_us, **options)
-
-
 
 
 def match_frames(
@@ -124,7 +123,9 @@ def _assemble(recordings: Sequence[Recording], indices: np.ndarray, rig: Any) ->
         present = indices[:, k] >= 0
         rows = indices[present, k]
         if rows.size and rows.max() >= r.num_rows:
-            raise RecordingError(f"match_frames: matcher returned row {rows.max()} for {r.source} with {r.num_rows} rows")
+            raise RecordingError(
+                f"match_frames: matcher returned row {rows.max()} for {r.source} with {r.num_rows} rows"
+            )
         positions[present, k] = r.positions[rows]
         confidence[present, k] = r.confidence[rows]
         timestamps[present, k] = r.timestamps_us[rows]

@@ -84,12 +84,16 @@ def read_ntu_skeleton(path: str | os.PathLike[str], *, frame_rate_hz: float = NT
             ids.append(_body_id(info[0], path, number))
             count = lines.integer(f"{where} joint count")
             if count != num_joints:
-                raise RecordingError(f"{path}:{lines.lines[lines.next - 1][0]}: {where}: {count} joints, Kinect v2 has {num_joints}")
+                raise RecordingError(
+                    f"{path}:{lines.lines[lines.next - 1][0]}: {where}: {count} joints, Kinect v2 has {num_joints}"
+                )
             rows = [lines.take(JOINT_FIELDS, f"{where} joint {j}") for j in range(num_joints)]
             joints.append(_numbers(rows, path))
             timestamps.append(ts)
     if lines.next != len(lines.lines):
-        raise RecordingError(f"{path}:{lines.lines[lines.next][0]}: unexpected data after the {num_frames} frames the header announced")
+        raise RecordingError(
+            f"{path}:{lines.lines[lines.next][0]}: unexpected data after the {num_frames} frames the header announced"
+        )
     table = np.stack(joints) if joints else np.zeros((0, num_joints, JOINT_FIELDS))
     return _recording(table, timestamps, ids, empty, path, frame_rate_hz)
 
@@ -117,7 +121,9 @@ def _numbers(rows: list[tuple[int, list[str]]], path: Path) -> np.ndarray:
         raise
 
 
-def _recording(table: np.ndarray, timestamps: list[int], ids: list[int], empty: list[int], path: Path, rate: float) -> Recording:
+def _recording(
+    table: np.ndarray, timestamps: list[int], ids: list[int], empty: list[int], path: Path, rate: float
+) -> Recording:
     from .. import KINECT_V2_25
 
     xyz_m = table[..., 0:3]
@@ -126,7 +132,9 @@ def _recording(table: np.ndarray, timestamps: list[int], ids: list[int], empty: 
     orientations = np.stack([-z, -y, x, w], axis=-1)  # q_z(180°) ⊗ (w, x, y, z)
     state = table[..., 11]
     if not np.all(np.isin(state, (0, 1, 2))):
-        raise RecordingError(f"{path}: joint trackingState must be 0, 1 or 2, found {sorted(set(np.unique(state)) - {0, 1, 2})}")
+        raise RecordingError(
+            f"{path}: joint trackingState must be 0, 1 or 2, found {sorted(set(np.unique(state)) - {0, 1, 2})}"
+        )
     return Recording(
         timestamps_us=np.asarray(timestamps, np.int64),
         body_ids=np.asarray(ids, np.int64),
@@ -134,6 +142,11 @@ def _recording(table: np.ndarray, timestamps: list[int], ids: list[int], empty: 
         confidence=state.astype(np.uint8),
         orientations=orientations,
         topology=KINECT_V2_25,
-        metadata={"format": "ntu_skeleton", "source": str(path), "frame_rate_hz": rate, "axes": "converted from Kinect v2 (x left, y up, m)"},
+        metadata={
+            "format": "ntu_skeleton",
+            "source": str(path),
+            "frame_rate_hz": rate,
+            "axes": "converted from Kinect v2 (x left, y up, m)",
+        },
         empty_timestamps_us=np.asarray(empty, np.int64),
     )

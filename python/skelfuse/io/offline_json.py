@@ -52,7 +52,9 @@ def read_offline_json(path: str | os.PathLike[str], *, fill_confidence: int = DE
         topology = topology_for_names(names, f"{path}: joint_names")
         order = np.asarray(joint_indices(names, topology, f"{path}: joint_names"))
         if len(names) != len(topology.names) or len(set(order.tolist())) != len(names):
-            raise RecordingError(f"{path}: joint_names has {len(names)} names, topology {topology.name} needs each of its {len(topology.names)} once")
+            raise RecordingError(
+                f"{path}: joint_names has {len(names)} names, topology {topology.name} needs each of its {len(topology.names)} once"
+            )
     frames = doc.get("frames")
     if not isinstance(frames, list):
         raise RecordingError(f"{path}: 'frames' must be a list, got {type(frames).__name__}")
@@ -161,8 +163,10 @@ class _Rows:
 
     def build(self, topology: Any, inverse: np.ndarray) -> Recording:
         j = self.num_joints
+
         def stack(items: list[Any], shape: tuple[int, ...]) -> np.ndarray:
             return np.stack(items)[:, inverse] if items else np.zeros((0, *shape))
+
         return Recording(
             timestamps_us=np.asarray(self.timestamps, np.int64),
             body_ids=np.asarray(self.ids, np.int64),
@@ -210,7 +214,11 @@ def write_offline_json(
 
 
 def _body_doc(recording: Recording, row: int, include_confidence: bool) -> dict[str, Any]:
-    quats = recording.orientations[row] if recording.orientations is not None else np.tile([1.0, 0, 0, 0], (len(recording.topology.names), 1))
+    quats = (
+        recording.orientations[row]
+        if recording.orientations is not None
+        else np.tile([1.0, 0, 0, 0], (len(recording.topology.names), 1))
+    )
     doc: dict[str, Any] = {
         "body_id": int(recording.body_ids[row]),
         "joint_orientations": _finite_lists(quats),
