@@ -13,7 +13,7 @@ import pytest
 
 import skelfuse as sf
 from skelfuse.calibration import CameraIntrinsics, CharucoBoard, Chessboard
-from skelfuse.calibration.chessboard import calibrate_chessboard
+from skelfuse.calibration.chessboard import calibrate_chessboard, calibrate_from_detections, detect_image_sets
 from skelfuse.calibration.geometry import invert, make_transform, rotation_angle_deg, rotation_from_rotvec
 from skelfuse.rig import look_at
 from skelfuse.sim.chessboard import render_board
@@ -80,17 +80,19 @@ def pose_errors(result, truth_world_from_depth):
 def three_cameras():
     truth = arc_rig(3)
     boards = board_poses(8, seed=1)
-    return truth, boards, as_lists(render_sets(truth, boards))
+    images = as_lists(render_sets(truth, boards))
+    return truth, boards, images, detect_image_sets(images, BOARD)  # detections cached for the module
 
 
 @pytest.mark.parametrize("k", [3, 5])
 def test_synthetic_rig_is_recovered_to_a_tenth_of_a_degree_and_a_millimetre(k, three_cameras):
     if k == 3:
-        truth, _, images = three_cameras
+        truth, _, _, dets = three_cameras
+        result = calibrate_from_detections(dets, BOARD, intrinsics={i: INTR for i in range(k)})
     else:
         truth = arc_rig(5)
         images = as_lists(render_sets(truth, board_poses(8, seed=2), seed=1))
-    result = calibrate_chessboard(images, BOARD, intrinsics={i: INTR for i in range(k)})
+        result = calibrate_chessboard(images, BOARD, intrinsics={i: INTR for i in range(k)})
     rot, trans = pose_errors(result, truth)
     assert rot <= 0.1 and trans <= 1.0, (rot, trans)
     assert result.rms_px < 0.3
@@ -99,20 +101,21 @@ def test_synthetic_rig_is_recovered_to_a_tenth_of_a_degree_and_a_millimetre(k, t
 
 
 def test_colour_to_depth_extrinsics_put_the_rig_in_depth_frames(three_cameras):
-    truth_color, _, images = three_cameras
+    truth_color, _, _, dets = three_cameras
     d_from_c = {i: DEPTH_FROM_COLOR for i in range(3)}
-    result = calibrate_chessboard(images, BOARD, intrinsics={i: INTR for i in range(3)}, depth_from_color=d_from_c,
-                                  serials={0: "000583592412"})
+    result = calibrate_from_detections(dets, BOARD, intrinsics={i: INTR for i in range(3)}, depth_from_color=d_from_c,
+                                       serials={0: "000583592412"}, sync_roles={0: "master", 1: "subordinate"})
     truth_depth = np.stack([w @ invert(DEPTH_FROM_COLOR) for w in truth_color])
     rot, trans = pose_errors(result, truth_depth)
     assert rot <= 0.1 and trans <= 1.0
     assert result.rig.cameras[0].serial == "000583592412"
+    assert [c.sync_role for c in result.rig.cameras] == ["master", "subordinate", None]
     np.testing.assert_allclose(result.rig.cameras[1].depth_from_color, DEPTH_FROM_COLOR)
 
 
 def test_board_world_frame(three_cameras):
-    truth, boards, images = three_cameras
-    result = calibrate_chessboard(images, BOARD, intrinsics={i: INTR for i in range(3)}, world="board")
+    truth, boards, _, dets = three_cameras
+    result = calibrate_from_detections(dets, BOARD, intrinsics={i: INTR for i in range(3)}, world="board")
     # world = the board of the first frame: camera k's pose is board0_from_camera
     expected = invert(boards[0]) @ truth[1]
     got = result.rig.world_from_camera[1]
@@ -163,7 +166,7 @@ def test_charuco_board_needs_no_flip_resolution():
 
 
 def test_bad_inputs(tmp_path, three_cameras):
-    _, _, images = three_cameras
+    _, _, images, _ = three_cameras
     with pytest.raises(sf.CalibrationError, match="camera 1: the board was found in none"):
         calibrate_chessboard({0: images[0][:4], 1: [np.full((600, 800), 110, np.uint8)] * 3}, BOARD, intrinsics={0: INTR, 1: INTR})
     small = [cv2.resize(i, (400, 300)) for i in images[1][:2]]
@@ -182,11 +185,20 @@ def test_bad_inputs(tmp_path, three_cameras):
 
 
 def test_folders_are_matched_by_file_name(tmp_path, three_cameras):
-    _, _, images = three_cameras
+    _, _, images, _ = three_cameras
     for k in (0, 1):
         d = tmp_path / f"cam{k}"
         d.mkdir()
-        for f, img in enumerate(images[k][:6]):
+        for f, img in enumerate(images[k][:4]):
             cv2.imwrite(str(d / f"shot_{f:02d}.png"), img)
     result = calibrate_chessboard({0: tmp_path / "cam0", 1: tmp_path / "cam1"}, BOARD, intrinsics={0: INTR, 1: INTR})
-    assert result.frame_keys == [f"shot_{f:02d}" for f in range(6)]
+    assert result.frame_keys == [f"shot_{f:02d}" for f in range(4)]
+
+
+def test_cached_detections_are_not_modified(three_cameras):
+    _, _, _, dets = three_cameras
+    before = {c: {k: d.image_points.copy() for k, d in v.items()} for c, v in dets.items()}
+    calibrate_from_detections(dets, BOARD, intrinsics={i: INTR for i in range(3)})
+    for c, v in dets.items():
+        for k, d in v.items():
+            np.testing.assert_array_equal(d.image_points, before[c][k])

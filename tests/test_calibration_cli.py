@@ -26,10 +26,13 @@ def test_help_explains_the_methods(capsys):
 def test_skeletons_then_check(shared_data, tmp_path, capsys):
     d = shared_data(DUAL, "bjarne_trial")
     rig_path = tmp_path / "rig.json"
-    assert main(["calibrate", "skeletons", str(d / "01_master"), str(d / "01_sub"), "-o", str(rig_path)]) == 0
+    argv = ["calibrate", "skeletons", str(d / "01_master"), str(d / "01_sub"), "-o", str(rig_path),
+            "--sync-role", "0=master", "--sync-role", "1=subordinate"]
+    assert main(argv) == 0
     out = capsys.readouterr().out
     assert "rotated 48.4 deg" in out and "median_mm" in out
     rig = sf.Rig.load(rig_path)
+    assert [c.sync_role for c in rig.cameras] == ["master", "subordinate"]
     assert rig.method == "skeletons" and rotation_angle_deg(rig.world_from_camera[1][:3, :3]) == pytest.approx(48.4, abs=0.5)
     assert (tmp_path / "rig.png").stat().st_size > 10_000
     # the same rig on another set of the same session: nothing moved
@@ -46,13 +49,14 @@ def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
     rng = np.random.default_rng(0)
     for k in (0, 1):
         (tmp_path / f"cam{k}").mkdir()
-    for f in range(5):
+    for f in range(4):
         tilt = cv2.Rodrigues(rng.uniform(-0.3, 0.3, 3))[0]
         wb = np.eye(4)
         wb[:3, :3] = tilt
         wb[:3, 3] = -tilt @ centre
         for k in (0, 1):
-            img = render_board(board, cal.color, invert(world_from_color[k]) @ wb, rng=rng)
+            # supersample 1 keeps this end-to-end test fast; the accuracy tests live in test_calibration_chessboard
+            img = render_board(board, cal.color, invert(world_from_color[k]) @ wb, rng=rng, supersample=1, blur_sigma_px=0.8)
             cv2.imwrite(str(tmp_path / f"cam{k}" / f"{f:03d}.png"), img)
     rig_path = tmp_path / "rig.json"
     argv = ["calibrate", "chessboard", "--board", "9x6", "--square-mm", "60", "-o", str(rig_path)]
@@ -60,14 +64,16 @@ def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
         argv += ["--camera", f"{k}={tmp_path / f'cam{k}'}", "--factory", f"{k}={factory_json}"]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "5 frames used, 0 rejected" in out
+    assert "4 frames used, 0 rejected" in out
     rig = sf.Rig.load(rig_path)
     assert rig.cameras[0].serial == "001514394512"
     np.testing.assert_allclose(rig.cameras[1].depth_from_color, cal.depth_from_color)
     truth = cal.depth_from_color @ invert(world_from_color[0]) @ world_from_color[1] @ invert(cal.depth_from_color)
     got = rig.world_from_camera[1]
-    assert rotation_angle_deg(got[:3, :3] @ truth[:3, :3].T) < 0.1
-    assert np.linalg.norm(got[:3, 3] - truth[:3, 3]) < 1.0
+    # coarse tolerance (un-antialiased renders, 4 frames): a wrong colour/depth composition is off by
+    # >= 6 deg / 30 mm (the factory extrinsics), which this still catches
+    assert rotation_angle_deg(got[:3, :3] @ truth[:3, :3].T) < 0.3
+    assert np.linalg.norm(got[:3, 3] - truth[:3, 3]) < 5.0
     assert (tmp_path / "rig.png").exists()
 
 
@@ -79,3 +85,5 @@ def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert main(["calibrate", "skeletons", str(tmp_path / "a"), "-o", "x.json"]) == 2
     assert "at least two recordings" in capsys.readouterr().err
+    assert main(["calibrate", "skeletons", str(tmp_path / "a"), str(tmp_path / "a"), "-o", "x.json", "--sync-role", "0=boss"]) == 2
+    assert "--sync-role" in capsys.readouterr().err

@@ -133,10 +133,16 @@ def test_disconnected_camera_names_it_and_says_what_to_do():
 def test_any_rigid_pose_is_recovered(rotvec, t, seed):
     rng = np.random.default_rng(seed)
     truth = np.stack([np.eye(4), make_transform(rotation_from_rotvec(rotvec), t)])
-    pos, conf = observe(walking_person(rng, 60), truth, rng, noise_mm=3)
+    pos, conf = observe(walking_person(rng, 100), truth, rng, noise_mm=3)
     rig = sf.calibration.calibrate_from_skeletons(pos, conf, max_offset_frames=0)
-    # the data is ~3 m from the camera: 0.05 deg of rotation noise moves the origin by ~3 mm
-    assert_rig_close(rig, truth, deg=0.1, mm=5.0)
+    # statistical error of the fit (4 mm noise per joint pair, ~250 mm spread): ~0.02 deg at 1 sigma;
+    # hypothesis hunts for unlucky seeds, so the bound leaves room for 5 sigma
+    assert_rig_close(rig, truth, deg=0.15, mm=10.0)
+    # where it matters, on the person (the camera origin is metres away, so tiny rotation noise moves
+    # it by millimetres): camera 1's joints land within 2 mm RMS of where the true pose puts them
+    joints = pos[:, 1].reshape(-1, 3).astype(np.float64)
+    moved = apply(rig.world_from_camera[1], joints) - apply(truth[1], joints)
+    assert np.sqrt(np.mean(np.sum(moved**2, axis=1))) < 2.5
 
 
 def test_bad_shapes_are_refused():

@@ -16,6 +16,7 @@ The pipeline, one function per step:
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,6 +96,7 @@ def calibrate_chessboard(
     intrinsics: Mapping[int, CameraIntrinsics] | None = None,
     depth_from_color: Mapping[int, np.ndarray] | None = None,
     serials: Mapping[int, str] | None = None,
+    sync_roles: Mapping[int, str] | None = None,
     world: str = "camera",
     detector: str = "sb",
     progress: bool = False,
@@ -106,12 +108,38 @@ def calibrate_chessboard(
     estimated from the images. depth_from_color: camera id → float[4,4] mm (factory), so the rig is
     in depth frames as body tracking needs; identity when missing (the rig is then in the image
     cameras' frames). world: "camera" (the first camera's depth frame) or "board" (the board in the
-    first frame the first camera saw).
+    first frame the first camera saw). serials / sync_roles go into the rig file.
     """
+    dets = detect_image_sets(image_sets, board, detector, progress)
+    return calibrate_from_detections(
+        dets, board, intrinsics=intrinsics, depth_from_color=depth_from_color, serials=serials,
+        sync_roles=sync_roles, world=world,
+    )
+
+
+def detect_image_sets(
+    image_sets: Mapping[int, str | os.PathLike[str] | Sequence[ImageLike]], board: Board, detector: str = "sb", progress: bool = False
+) -> dict[int, dict[str, Detection]]:
+    """Camera id → frame key → :class:`Detection` of every image (see :func:`load_image_sets`)."""
     sets = load_image_sets(image_sets)
-    ids = sorted(sets)
-    keys = sorted(set().union(*[set(s) for s in sets.values()]))
-    dets = {c: dict(zip(sets[c], detect_many(list(sets[c].values()), board, detector, f"camera {c}", progress))) for c in ids}
+    return {c: dict(zip(sets[c], detect_many(list(sets[c].values()), board, detector, f"camera {c}", progress))) for c in sorted(sets)}
+
+
+def calibrate_from_detections(
+    detections: Mapping[int, Mapping[str, Detection]],
+    board: Board,
+    *,
+    intrinsics: Mapping[int, CameraIntrinsics] | None = None,
+    depth_from_color: Mapping[int, np.ndarray] | None = None,
+    serials: Mapping[int, str] | None = None,
+    sync_roles: Mapping[int, str] | None = None,
+    world: str = "camera",
+) -> ChessboardCalibration:
+    """Steps 3-8 of the pipeline on detections (from :func:`detect_image_sets`; not modified)."""
+    dets = {c: {k: copy.deepcopy(d) for k, d in detections[c].items()} for c in sorted(detections)}
+    ids = sorted(dets)
+    if len(ids) < 2:
+        raise CalibrationError(f"need image sets of at least 2 cameras, got {len(ids)}")
     warns: list[str] = []
     intr = {c: _intrinsics_for(c, dets[c], (intrinsics or {}).get(c), warns) for c in ids}
     poses = {c: _view_poses(dets[c], intr[c], board) for c in ids}
@@ -119,22 +147,21 @@ def calibrate_chessboard(
     for c in ids:
         if flips[c]:
             _flip_camera(dets[c], poses[c], board)
-    k_index = {c: i for i, c in enumerate(ids)}
-    used_keys = [k for k in keys if sum(k in poses[c] for c in ids) >= 1]
     edges = _pair_edges(poses, ids)
     require_connected(
         len(ids), edges, 0, ids,
         "capture the board where camera(s) {cameras} and another camera both see it at the same moment",
     )
     color_ref_from_color = spanning_tree_poses(len(ids), edges, 0)
-    frame_keys = [k for k in used_keys if any(k in poses[c] for c in ids)]
+    frame_keys = sorted(set().union(*[set(poses[c]) for c in ids]))
     world_from_board = np.stack([_initial_board(k, poses, ids, color_ref_from_color) for k in frame_keys])
     obs = [
-        Observation(k_index[c], fi, dets[c][k].object_points, dets[c][k].image_points)
-        for fi, k in enumerate(frame_keys) for c in ids if k in poses[c]
+        Observation(i, fi, dets[c][k].object_points, dets[c][k].image_points)
+        for fi, k in enumerate(frame_keys) for i, c in enumerate(ids) if k in poses[c]
     ]
     ba = bundle_adjust(obs, [intr[c] for c in ids], np.stack([invert(m) for m in color_ref_from_color]), world_from_board, 0)
-    return _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, depth_from_color or {}, serials or {}, world, warns)
+    extras = {"depth_from_color": depth_from_color or {}, "serials": serials or {}, "sync_roles": sync_roles or {}}
+    return _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras, world, warns)
 
 
 def resolve_flips(poses: dict[int, dict[str, np.ndarray]], board: Chessboard, ids: list[int], warns: list[str]) -> dict[int, bool]:
@@ -257,7 +284,8 @@ def _initial_board(key: str, poses: dict[int, dict[str, np.ndarray]], ids: list[
     return average_transforms(np.stack(views))
 
 
-def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, depth_from_color, serials, world, warns) -> ChessboardCalibration:
+def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras, world, warns) -> ChessboardCalibration:
+    depth_from_color, serials, sync_roles = extras["depth_from_color"], extras["serials"], extras["sync_roles"]
     color_world_from_color = np.stack([invert(m) for m in ba.camera_from_world])
     d_from_c = {c: np.asarray(depth_from_color.get(c, np.eye(4)), dtype=np.float64) for c in ids}
     # world = camera 0's depth frame: depth0_from_color0 · color0_from_colork · colork_from_depthk
@@ -277,6 +305,7 @@ def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, depth_f
     rms = float(np.sqrt(np.mean(np.sum(all_r**2, axis=1))))
     infos = [
         CameraInfo(serial=serials.get(c), depth_from_color=d_from_c[c] if c in depth_from_color else None,
+                   sync_role=sync_roles.get(c),
                    residuals={"rms_px": r.rms_px, "residual_mm": r.residual_mm,
                               "frames_used": len(r.frames_used), "frames_rejected": len(r.frames_rejected)})
         for c, r in zip(ids, reports)
@@ -314,4 +343,4 @@ def _board_dict(board: Board) -> dict[str, Any]:
     return {"type": type(board).__name__, **board.__dict__}
 
 
-__all__ = ["calibrate_chessboard", "load_image_sets", "resolve_flips", "ChessboardCalibration", "CameraReport", "solve_view"]
+__all__ = ["calibrate_chessboard", "calibrate_from_detections", "detect_image_sets", "load_image_sets", "resolve_flips", "ChessboardCalibration", "CameraReport", "solve_view"]

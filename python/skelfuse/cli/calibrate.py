@@ -58,6 +58,7 @@ def _add_chessboard(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--camera", action="append", required=True, metavar="ID=DIR", help="a camera id and its image folder (repeat)")
     c.add_argument("--factory", action="append", default=[], metavar="ID=JSON",
                    help="the camera's factory calibration (device JSON or pyk4a dump): colour intrinsics, colour->depth extrinsics, serial")
+    _add_sync_role(c)
     c.add_argument("--color-resolution", default="720P", help="colour mode the images were taken in (default 720P)")
     c.add_argument("--world", choices=("camera", "board"), default="camera", help="world frame: first camera's depth frame or the board")
     c.add_argument("--detector", choices=("sb", "classic"), default="sb", help="chessboard detector (default sb: findChessboardCornersSB)")
@@ -91,6 +92,7 @@ def run_chessboard(args: argparse.Namespace) -> int:
         intrinsics={k: f.color for k, f in factory.items()},
         depth_from_color={k: f.depth_from_color for k, f in factory.items()},
         serials={k: f.serial for k, f in factory.items() if f.serial},
+        sync_roles=_sync_roles(args.sync_role),
         world=args.world, detector=args.detector, progress=True,
     )
     result.rig.save(args.output)
@@ -123,6 +125,7 @@ def _add_skeletons(sub: argparse._SubParsersAction) -> None:
     s.add_argument("-o", "--output", required=True, help="rig file to write (JSON)")
     s.add_argument("--tolerance-us", type=int, default=8_000, help="frame matching tolerance, µs (default 8000)")
     s.add_argument("--max-offset-frames", type=int, default=10, help="search time offsets up to this many frames (0: synchronised)")
+    _add_sync_role(s)
     s.add_argument("--floor", action="store_true", help="floor-aligned world frame (z up) from the feet")
     s.add_argument("--plot", help="PNG picture of the rig (default: OUTPUT with .png)")
     s.set_defaults(func=run_skeletons)
@@ -132,6 +135,7 @@ def run_skeletons(args: argparse.Namespace) -> int:
     from ..calibration import calibrate_from_skeletons, floor_frame
     from ..calibration.report import plot_rig, rig_summary
 
+    roles = _sync_roles(args.sync_role)
     session, ids = _load_session(args.inputs, args.tolerance_us)
     t, k = session.positions.shape[:2]
     print(f"matched {t} ticks of {k} cameras {ids}; fitting ...")
@@ -140,6 +144,8 @@ def run_skeletons(args: argparse.Namespace) -> int:
                                    max_offset_frames=args.max_offset_frames, frame_period_us=period_us)
     if args.floor:
         rig = floor_frame(rig, session.positions, session.confidence, topology=session.topology)
+    for cid, role in roles.items():
+        rig.cameras[rig.index_of(cid)].sync_role = role
     rig.save(args.output)
     plot = args.plot or str(Path(args.output).with_suffix(".png"))
     plot_rig(rig, plot)
@@ -175,6 +181,26 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- helpers
+SYNC_ROLES = ("master", "subordinate", "standalone")
+
+
+def _add_sync_role(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sync-role", action="append", default=[], metavar="ID=ROLE",
+                   help=f"record a camera's sync role in the rig file ({', '.join(SYNC_ROLES)}; repeat)")
+
+
+def _sync_roles(items: list[str]) -> dict[int, str]:
+    from ..errors import CalibrationError
+
+    out = {}
+    for text in items:
+        key, _, role = text.partition("=")
+        if not key.strip().isdigit() or role not in SYNC_ROLES:
+            raise CalibrationError(f"--sync-role: expected ID=ROLE with ROLE one of {', '.join(SYNC_ROLES)}, got {text!r}")
+        out[int(key)] = role
+    return out
+
+
 def _load_session(inputs: list[str], tolerance_us: int):
     from tqdm import tqdm
 
