@@ -107,7 +107,7 @@ def test_one_euro_stays_within_the_input_range(offset, cutoff, seed):
 def test_evaluate_runs_every_method_and_fusers_beat_the_worst_camera(walk):
     result = evaluate(None, walk)
     names = set(result["methods"])
-    assert names == {"camera 0", "camera 1", "camera 2", "mean", "confidence", "robust"}
+    assert names == {"camera 0", "camera 1", "camera 2", "mean", "confidence", "robust", "confidence, no mirror fix"}
     cams = [result["methods"][f"camera {k}"]["mpjpe_mm"] for k in range(3)]
     for m in ("mean", "confidence", "robust"):
         r = result["methods"][m]
@@ -115,6 +115,23 @@ def test_evaluate_runs_every_method_and_fusers_beat_the_worst_camera(walk):
         assert r["mpjpe_occluded_any_mm"] >= r["mpjpe_visible_all_mm"]  # occlusion makes it harder
         assert 0.0 <= r["swap_rate"] <= 1.0
     json.dumps(result)  # JSON-able
+
+
+def test_mirror_fix_removes_left_right_swaps_of_walking_away():
+    """The simulated tracker mirrors views that see the back; the Rust fix must undo (nearly) all."""
+    session = sf.sim.simulate("paper3", "walk", seconds=8, seed=11)
+    assert session.metadata["swapped_share"] > 0.1
+    result = evaluate(None, session, cameras=False)
+    fixed, raw = result["methods"]["confidence"], result["methods"]["confidence, no mirror fix"]
+    assert fixed["swap_rate"] <= 0.02 < raw["swap_rate"]
+    assert fixed["mpjpe_mm"] < 0.5 * raw["mpjpe_mm"]
+    fuser = sf.Fuser(session.rig, "confidence")
+    flags = []
+    for t in range(session.num_frames):
+        fuser.fuse(session.positions[t], session.confidence[t])
+        flags.append(fuser.mirrored_views)
+    share = float(np.mean(flags))
+    assert abs(share - session.metadata["swapped_share"]) < 0.1, (share, session.metadata["swapped_share"])
 
 
 def test_evaluate_refuses_sessions_without_truth(walk):

@@ -4,7 +4,8 @@
 //! running estimate of the user's bone lengths. For each frame of K views it
 //! 1. checks the input (shapes, levels ≤ 3, finite positions wherever the level is above NONE),
 //! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
-//! 3. maps every view into the world (`p_world = R_k p_camera + t_k`),
+//! 3. maps every view into the world (`p_world = R_k p_camera + t_k`) and swaps back views whose
+//!    left and right are mirrored ([`crate::mirror`]; on by default, [`Fuser::set_mirror_fix`]),
 //! 4. normalises every view on the kinematic tree with the reference bone lengths (Eq. 2–3),
 //! 5. fuses the normalised views (a hand-made fuser, or the BP network on the
 //!    [`crate::features`] layout),
@@ -15,6 +16,7 @@ use thiserror::Error;
 
 use crate::features;
 use crate::fusion::{ConfidenceWeights, HandFuser};
+use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
@@ -95,6 +97,10 @@ pub struct Fuser {
     bone_config: BoneLengthConfig,
     root_fuser: HandFuser,
     world: Vec<f32>,
+    /// `[K*J]`: the input levels after the mirrored-view fix (what every later step uses).
+    levels: Vec<u8>,
+    mirror: Option<MirrorFixer>,
+    camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
     mlp_scratch: [Vec<f32>; 2],
@@ -129,6 +135,9 @@ impl Fuser {
             bones: BoneLengthEstimator::new(&reference_mm, bone_config),
             bone_config,
             world: vec![0.0; k * j * 3],
+            levels: vec![0; k * j],
+            mirror: Some(MirrorFixer::new(&topology, k, MirrorConfig::default())),
+            camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
             mlp_scratch: [Vec::new(), Vec::new()],
@@ -161,9 +170,22 @@ impl Fuser {
     pub fn reference_bone_lengths_mm(&self) -> &[f32] {
         &self.reference_mm
     }
-    /// Forget the user's bone lengths (a new person steps in).
+    /// Forget the user's bone lengths and the mirrored-view history (a new person steps in).
     pub fn reset(&mut self) {
         self.bones = BoneLengthEstimator::new(&self.reference_mm, self.bone_config);
+        if let Some(m) = self.mirror.as_mut() {
+            m.reset();
+        }
+    }
+
+    /// Turn the mirrored-view fix on (with these costs) or off (`None`).
+    pub fn set_mirror_fix(&mut self, config: Option<MirrorConfig>) {
+        self.mirror = config.map(|c| MirrorFixer::new(&self.topology, self.camera_ids.len(), c));
+    }
+
+    /// Per view, whether the last frame's view was swapped back (all false when the fix is off).
+    pub fn mirrored_views(&self) -> Vec<bool> {
+        self.mirror.as_ref().map_or_else(|| vec![false; self.camera_ids.len()], |m| m.swapped().to_vec())
     }
 
     /// Fuse one frame: `positions` `[K*J*3]` camera-frame mm, `confidence` `[K*J]`.
@@ -172,14 +194,14 @@ impl Fuser {
         self.prepare(positions, confidence);
         let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
         match &self.method {
-            Method::Hand(h) => h.fuse(k, j, &self.normalized, confidence, &mut out.normalized, &mut out.confidence),
+            Method::Hand(h) => h.fuse(k, j, &self.normalized, &self.levels, &mut out.normalized, &mut out.confidence),
             Method::Mlp(model) => {
-                features::write_input(&self.normalized, confidence, &mut self.input);
+                features::write_input(&self.normalized, &self.levels, &mut self.input);
                 model.network().forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
-                max_levels(k, j, &self.normalized, confidence, &mut out.confidence);
+                max_levels(k, j, &self.normalized, &self.levels, &mut out.confidence);
             }
         }
-        self.finish(confidence, &out.normalized, &mut out.positions, &mut out.confidence);
+        self.finish(&out.normalized, &mut out.positions, &out.confidence);
         Ok(())
     }
 
@@ -203,8 +225,8 @@ impl Fuser {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
                 self.prepare(p, c);
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
-                h.fuse(k, j, &self.normalized, c, on, oc);
-                self.finish(c, on, &mut out_positions[t * j3..(t + 1) * j3], oc);
+                h.fuse(k, j, &self.normalized, &self.levels, on, oc);
+                self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
             }
             return Ok(());
         }
@@ -215,9 +237,9 @@ impl Fuser {
         for t in 0..frames {
             let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
             self.prepare(p, c);
-            features::write_input(&self.normalized, c, &mut inputs[t * n..(t + 1) * n]);
-            max_levels(k, j, &self.normalized, c, &mut out_confidence[t * j..(t + 1) * j]);
-            let (root, _) = self.root_fuser.fuse_joint(k, j, self.topology.root(), &self.world, c);
+            features::write_input(&self.normalized, &self.levels, &mut inputs[t * n..(t + 1) * n]);
+            max_levels(k, j, &self.normalized, &self.levels, &mut out_confidence[t * j..(t + 1) * j]);
+            let (root, _) = self.root_fuser.fuse_joint(k, j, self.topology.root(), &self.world, &self.levels);
             roots[t * 3..t * 3 + 3].copy_from_slice(&root);
             lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
         }
@@ -234,7 +256,8 @@ impl Fuser {
     }
 
     /// The network's input for T frames (`[T*n]`, the [`crate::features`] layout), computed by the same
-    /// code as live fusion; the bone-length estimate is not touched.
+    /// code as live fusion (frames in order, for the mirrored-view fix); the bone-length estimate and
+    /// the fix's history are left as they were.
     pub fn features(&mut self, frames: usize, positions: &[f32], confidence: &[u8], out: &mut [f32]) -> Result<(), FuseError> {
         self.check(frames, positions, confidence)?;
         let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
@@ -242,12 +265,15 @@ impl Fuser {
         if out.len() != frames * n {
             return Err(FuseError::Shape { what: "features".into(), expected: format!("{} values", frames * n), got: out.len().to_string() });
         }
+        let history = self.mirror.clone();
         for t in 0..frames {
             let c = &confidence[t * k * j..(t + 1) * k * j];
             self.world_views(&positions[t * k * j * 3..(t + 1) * k * j * 3]);
+            self.fix_mirrored(c);
             self.normalize_views();
-            features::write_input(&self.normalized, c, &mut out[t * n..(t + 1) * n]);
+            features::write_input(&self.normalized, &self.levels, &mut out[t * n..(t + 1) * n]);
         }
+        self.mirror = history;
         Ok(())
     }
 
@@ -296,17 +322,26 @@ impl Fuser {
         }
     }
 
+    /// Copy the levels and swap back mirrored views (in `world` and `levels`).
+    fn fix_mirrored(&mut self, confidence: &[u8]) {
+        self.levels.copy_from_slice(confidence);
+        if let Some(m) = self.mirror.as_mut() {
+            m.fix(&mut self.world, &mut self.levels, &self.camera_centres_mm);
+        }
+    }
+
     /// Steps 2–4 for one frame (already checked).
     fn prepare(&mut self, positions: &[f32], confidence: &[u8]) {
         self.bones.observe(&self.topology, positions, confidence);
         self.world_views(positions);
+        self.fix_mirrored(confidence);
         self.normalize_views();
     }
 
     /// Step 6: rebuild at the fused root with the user's bone lengths.
-    fn finish(&self, confidence: &[u8], normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
+    fn finish(&self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
         let j = self.topology.num_joints();
-        let (root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, self.topology.root(), &self.world, confidence);
+        let (root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, self.topology.root(), &self.world, &self.levels);
         denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
         mark_unseen(out_positions, out_confidence);
     }

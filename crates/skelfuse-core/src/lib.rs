@@ -29,6 +29,7 @@ pub mod features;
 pub mod fuser;
 pub mod fusion;
 pub mod matching;
+pub mod mirror;
 pub mod mlp;
 pub mod model;
 pub mod normalize;

@@ -33,12 +33,13 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=100.0)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=100.0, fix_mirrored=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
 /// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
-/// since construction or the last :meth:`reset`.
+/// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
+/// right are mirrored (the tracker seen from behind) before fusing.
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -133,13 +134,14 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, fix_mirrored=true))]
     fn new(
         rig: &Bound<'_, PyAny>,
         method: Option<&Bound<'_, PyAny>>,
         topology: Option<PyRef<'_, PyTopology>>,
         weights: Option<[f32; 4]>,
         inlier_distance_mm: f32,
+        fix_mirrored: bool,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
@@ -148,7 +150,10 @@ impl PyFuser {
         };
         let topology: Topology = topology_or_default(topology);
         let j = topology.num_joints();
-        let inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
+        let mut inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
+        if !fix_mirrored {
+            inner.set_mirror_fix(None);
+        }
         Ok(Self { inner, frame: FusedFrame::new(j) })
     }
 
@@ -207,7 +212,13 @@ impl PyFuser {
         PyArray1::from_vec(py, out).reshape([t, n])
     }
 
-    /// Forget the user's bone lengths (a new person).
+    /// list[bool]: per camera, whether its view was swapped back (left/right) in the last frame.
+    #[getter]
+    fn mirrored_views(&self) -> Vec<bool> {
+        self.inner.mirrored_views()
+    }
+
+    /// Forget the user's bone lengths and the mirrored-view history (a new person).
     fn reset(&mut self) {
         self.inner.reset();
     }

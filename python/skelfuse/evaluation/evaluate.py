@@ -2,10 +2,13 @@
 
 Methods: each single camera (its view mapped into the world, nothing fused), the hand-made fusers
 ``mean``, ``confidence`` and ``robust``, the network ``mlp`` (when a model is given) and
-``mlp+filter`` (the network's output through a One-Euro filter). Metrics: see :mod:`.metrics`.
+``mlp+filter`` (the network's output through a One-Euro filter), and — to show what the mirrored-view
+fix buys — ``confidence, no mirror fix`` and ``mlp, no mirror fix``. Metrics: see :mod:`.metrics`.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -42,7 +45,8 @@ def fused(session, method, **fuser_options) -> np.ndarray:
     return fuser.fuse_batch(np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8))
 
 
-def predictions(session, model=None, *, filter_config: OneEuro = OneEuro(), cameras: bool = True, fuser_options: dict | None = None) -> dict[str, np.ndarray]:
+def predictions(session, model=None, *, filter_config: OneEuro = OneEuro(), cameras: bool = True, fuser_options: dict | None = None,
+                without_mirror_fix: bool = True) -> dict[str, np.ndarray]:
     """Method name → float32[T, J, 3] world mm for every method evaluated."""
     if session.rig is None:
         raise InputValueError("session has no rig: evaluate needs calibrated cameras")
@@ -56,11 +60,15 @@ def predictions(session, model=None, *, filter_config: OneEuro = OneEuro(), came
     if model is not None:
         out["mlp"] = fused(session, model, **opts)
         out["mlp+filter"] = one_euro(out["mlp"], session_fps(session), filter_config)
+    if without_mirror_fix:
+        out["confidence, no mirror fix"] = fused(session, "confidence", **{**opts, "fix_mirrored": False})
+        if model is not None:
+            out["mlp, no mirror fix"] = fused(session, model, **{**opts, "fix_mirrored": False})
     return out
 
 
 def evaluate(fuser_or_model=None, session=None, *, filter_config: OneEuro = OneEuro(), cameras: bool = True,
-             return_predictions: bool = False, fuser_options: dict | None = None):
+             return_predictions: bool = False, fuser_options: dict | None = None, without_mirror_fix: bool = True):
     """Metrics of every method on ``session`` (which must have ``truth``) → dict (JSON-able).
 
     ``fuser_or_model``: a :class:`~skelfuse.FusionModel` (adds ``mlp`` and ``mlp+filter``), a path to
@@ -76,13 +84,14 @@ def evaluate(fuser_or_model=None, session=None, *, filter_config: OneEuro = OneE
         model = _core.FusionModel.load(model)
     if model is not None and not isinstance(model, _core.FusionModel):
         raise InputValueError(f"fuser_or_model: expected a FusionModel, a model path or None, got {type(model).__name__}")
-    preds = predictions(session, model, filter_config=filter_config, cameras=cameras, fuser_options=fuser_options)
+    preds = predictions(session, model, filter_config=filter_config, cameras=cameras, fuser_options=fuser_options,
+                        without_mirror_fix=without_mirror_fix)
     topology = session.topology if session.topology is not None else _core.K4ABT_32
     truth = np.asarray(session.truth, np.float32)
     result = {
         "session": {"frames": session.num_frames, "cameras": [int(c) for c in session.rig.camera_ids],
                     **{k: session.metadata[k] for k in ("source", "motion", "seed", "fps", "swapped_share") if k in session.metadata}},
-        "filter": {"one_euro": vars(filter_config) if hasattr(filter_config, "__dict__") else {}, "lag_at_rest_s": filter_config.lag_at_rest_s()},
+        "filter": {"one_euro": dataclasses.asdict(filter_config), "lag_at_rest_s": filter_config.lag_at_rest_s()},
         "methods": {name: sequence_metrics(p, truth, session.confidence, topology) for name, p in preds.items()},
     }
     return (result, preds) if return_predictions else result
