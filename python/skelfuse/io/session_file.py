@@ -120,8 +120,8 @@ class SessionFile:
 
         Cameras are in rig order; a rig with cameras missing from the file is dropped (the session
         keeps ``metadata["rig_dropped"]``). Without ``offsets_us``, the rig's per-camera
-        ``depth_delay_us`` are used when it records any. Truth, if recorded, is attached where its timestamp
-        equals a tick time.
+        ``depth_delay_us`` are used when it records any. Truth, if recorded, is attached at the ticks with a truth
+        frame within the tolerance (nearest one).
         """
         from .matching import DEFAULT_TOLERANCE_US, match_frames
 
@@ -143,16 +143,24 @@ class SessionFile:
         if self.rig is not None and rig is None:
             session.metadata["rig_dropped"] = f"rig cameras {self.rig.camera_ids} != cameras in file {ids}"
         if self.truth is not None:
-            session.truth = _truth_at(self.truth, session.metadata["matching"]["tick_times_us"])
+            session.truth = _truth_at(
+                self.truth, session.metadata["matching"]["tick_times_us"], session.metadata["matching"]["tolerance_us"]
+            )
         return session
 
 
-def _truth_at(truth: FusedTrack, tick_times_us: np.ndarray) -> np.ndarray:
+def _truth_at(truth: FusedTrack, tick_times_us: np.ndarray, tolerance_us: int) -> np.ndarray:
+    """float32[T,J,3]: the truth frame nearest each tick time, if within ``tolerance_us``; else NaN."""
     out = np.full((len(tick_times_us), truth.positions.shape[1], 3), np.nan, np.float32)
-    where = np.searchsorted(truth.timestamps_us, tick_times_us)
-    where = np.clip(where, 0, max(len(truth.timestamps_us) - 1, 0))
-    hit = (len(truth.timestamps_us) > 0) & (truth.timestamps_us[where] == tick_times_us)
-    out[hit] = truth.positions[where[hit]]
+    if len(truth.timestamps_us) == 0:
+        return out
+    right = np.clip(np.searchsorted(truth.timestamps_us, tick_times_us), 1, len(truth.timestamps_us) - 1)
+    left = right - 1 if len(truth.timestamps_us) > 1 else right * 0
+    candidates = np.stack([left, np.minimum(right, len(truth.timestamps_us) - 1)])
+    distance = np.abs(truth.timestamps_us[candidates] - tick_times_us)
+    nearest = candidates[np.argmin(distance, axis=0), np.arange(len(tick_times_us))]
+    hit = np.abs(truth.timestamps_us[nearest] - tick_times_us) <= tolerance_us
+    out[hit] = truth.positions[nearest[hit]]
     return out
 
 
