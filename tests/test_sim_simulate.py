@@ -72,6 +72,16 @@ def test_any_rig_works_and_the_person_stands_where_asked():
     assert sf.sim.make_rig("dual_real").num_cameras == 2
 
 
+def test_a_rig_whose_world_is_a_camera_frame_needs_its_floor():
+    # world = camera 0's frame, a level camera 1 m above the floor looking at the person 2.5 m away
+    rig = sf.Rig(np.stack([np.eye(4), sf.rig.look_at([2500, 0, 2500], [0, 100, 2500])]))
+    s = sf.sim.simulate(rig, "idle", seconds=1.0, floor_y_mm=1000.0)
+    assert 920 < s.truth[..., 1].max() <= 1000.0  # feet on that floor (joints sit above the soles)
+    pelvis = s.truth[0, J["PELVIS"]]
+    np.testing.assert_allclose(pelvis[[0, 2]], [0, 2500], atol=60)  # where the axes cross
+    assert np.mean(s.confidence == MEDIUM) > 0.7
+
+
 def test_fps_changes_the_tick_rate():
     s = sf.sim.simulate("single", "walk", seconds=2.0, fps=15, seed=0)
     assert s.num_frames == 30
@@ -89,6 +99,7 @@ def test_fps_changes_the_tick_rate():
         ({"fps": 0}, sf.InputValueError, "fps"),
         ({"height_mm": 300}, sf.InputValueError, "height"),
         ({"stage_mm": (1.0, float("nan"))}, sf.InputValueError, "stage_mm"),
+        ({"floor_y_mm": float("inf")}, sf.InputValueError, "floor_y_mm"),
     ],
 )
 def test_bad_arguments_get_clear_errors(kwargs, error, match):

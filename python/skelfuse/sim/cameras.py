@@ -175,21 +175,31 @@ def sim_metadata(modes: list[DepthMode], stage: Stage, label: str) -> dict[str, 
             "stage_yaw_rad": stage.yaw_rad, "floor_y_mm": FLOOR_Y_MM}
 
 
-def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE, stage_mm: tuple[float, ...] | None = None) -> tuple[list[DepthMode], Stage]:
+def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE, stage_mm: tuple[float, ...] | None = None,
+              floor_y_mm: float | None = None) -> tuple[list[DepthMode], Stage]:
     """Depth modes and stage of any rig: from its ``metadata["sim"]``, else derived from the poses.
 
     For a rig not made here the stage centre is below the point closest to all optical axes (the
     place the cameras look at; for one camera, where its axis passes the body's centre height) and
     the person faces the cameras' mean position. ``stage_mm`` — world (x, z) or (x, y, z) — puts the
-    person elsewhere, still facing the cameras.
+    person elsewhere, still facing the cameras. The world must be y-down; its floor is at
+    ``floor_y_mm`` (default ``FLOOR_Y_MM``; e.g. +1000 for a world that is a level camera's frame,
+    1 m above the floor).
     """
+    modes, stage = _rig_setup_default(rig, depth_mode_name, FLOOR_Y_MM if floor_y_mm is None else float(floor_y_mm))
+    if floor_y_mm is not None:
+        if not np.isfinite(floor_y_mm):
+            raise InputValueError(f"floor_y_mm: expected a finite height in mm, got {floor_y_mm}")
+        stage = Stage((stage.origin_mm[0], float(floor_y_mm), stage.origin_mm[2]), stage.yaw_rad)
     if stage_mm is not None:
-        modes, _ = rig_setup(rig, depth_mode_name)
         xz = np.asarray(stage_mm, dtype=np.float64)
         if xz.shape not in ((2,), (3,)) or not np.all(np.isfinite(xz)):
             raise InputValueError(f"stage_mm: expected finite (x, z) or (x, y, z) in mm, got {stage_mm!r}")
-        origin = (float(xz[0]), FLOOR_Y_MM, float(xz[-1]))
-        return modes, _stage_facing_cameras(origin, rig.world_from_camera)
+        stage = _stage_facing_cameras((float(xz[0]), stage.floor_y_mm, float(xz[-1])), rig.world_from_camera)
+    return modes, stage
+
+
+def _rig_setup_default(rig: Rig, depth_mode_name: str, floor_y_mm: float) -> tuple[list[DepthMode], Stage]:
     meta = rig.metadata.get("sim") if isinstance(rig.metadata, dict) else None
     if meta:
         try:
@@ -201,15 +211,16 @@ def rig_setup(rig: Rig, depth_mode_name: str = DEFAULT_DEPTH_MODE, stage_mm: tup
             raise RigError(f"rig metadata['sim']['depth_modes']: expected {rig.num_cameras} entries, got {len(modes)}")
         return modes, stage
     modes = [depth_mode(depth_mode_name)] * rig.num_cameras
-    return modes, _stage_facing_cameras(_looked_at_floor_point(rig.world_from_camera), rig.world_from_camera)
+    origin = _looked_at_floor_point(rig.world_from_camera, floor_y_mm)
+    return modes, _stage_facing_cameras(origin, rig.world_from_camera)
 
 
-def _looked_at_floor_point(world_from_camera: np.ndarray) -> tuple[float, float, float]:
+def _looked_at_floor_point(world_from_camera: np.ndarray, floor_y_mm: float) -> tuple[float, float, float]:
     centres, axes = world_from_camera[:, :3, 3], world_from_camera[:, :3, 2]
     if len(centres) == 1:
         # where the optical axis passes the body's centre height, else 2 m ahead
         c, d = centres[0], axes[0]
-        along = (FLOOR_Y_MM - TARGET_HEIGHT_MM - c[1]) / d[1] if abs(d[1]) > 1e-6 else -1.0
+        along = (floor_y_mm - TARGET_HEIGHT_MM - c[1]) / d[1] if abs(d[1]) > 1e-6 else -1.0
         p = c + (along if 0 < along < SINGLE_CAMERA_MAX_DISTANCE_MM else SINGLE_CAMERA_DISTANCE_MM) * d
     else:
         # least-squares point nearest to all optical axes
@@ -220,7 +231,7 @@ def _looked_at_floor_point(world_from_camera: np.ndarray) -> tuple[float, float,
             a += proj
             b += proj @ c
         p = np.linalg.lstsq(a, b, rcond=None)[0]
-    return (float(p[0]), FLOOR_Y_MM, float(p[2]))
+    return (float(p[0]), floor_y_mm, float(p[2]))
 
 
 def in_view(joints_in_camera_mm: np.ndarray, mode: DepthMode) -> np.ndarray:

@@ -35,6 +35,7 @@ def simulate(
     depth_mode: str = cameras.DEFAULT_DEPTH_MODE,
     tracker: TrackerModel | None = None,
     stage_mm: Sequence[float] | None = None,
+    floor_y_mm: float | None = None,
 ):
     """Simulate ``seconds`` of K Azure Kinects tracking one person.
 
@@ -43,7 +44,8 @@ def simulate(
     comma-separated string or list of names played in sequence with cross-fades, or a ``.bvh`` path.
     sync: ``wired`` or ``unsynchronised``. tracker: the observation model (default: fitted to the
     real dual recording). stage_mm: where the person stands, world (x, z) mm (default: where the
-    cameras look). Deterministic for a seed.
+    cameras look). floor_y_mm: the floor's y in a rig's y-down world (default 0; e.g. +1000 when the
+    world is a level camera's frame 1 m above the floor). Deterministic for a seed.
 
     Returns a :class:`~skelfuse.session.Session` with positions float32[T,K,32,3] (camera depth
     frames, mm), confidence uint8[T,K,32], timestamps_us int64[T,K], truth float32[T,32,3] (world
@@ -59,7 +61,7 @@ def simulate(
         raise InputValueError(f"seconds: need at least 2 frames at {fps} fps, got {seconds} s")
     motion_rng, timing_rng, tracker_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     the_rig = resolve_rig(rig, depth_mode)
-    modes, stage = cameras.rig_setup(the_rig, depth_mode, stage_mm)
+    modes, stage = cameras.rig_setup(the_rig, depth_mode, stage_mm, floor_y_mm)
     model = tracker or TrackerModel.fitted()
 
     t_s = np.arange(t_count) / fps
