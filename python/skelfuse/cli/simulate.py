@@ -41,6 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--camera-height-mm", type=float, default=CAMERA_HEIGHT_MM, help="named rigs: lens height above the floor")
     p.add_argument("--tilt-deg", type=float, default=None,
                    help="named rigs: pitch every camera down by this angle (default: aim at the body's centre)")
+    p.add_argument("--floor-y-mm", type=float, default=None,
+                   help="rig files: y of the floor in the rig's y-down world (default 0; e.g. 1000 when the world "
+                        "is camera 0's frame and that camera is level, 1 m above the floor)")
     p.add_argument("--tracker", default=None, help="tracker model JSON (default: the one fitted to the real recording)")
     p.add_argument("-o", "--output", required=True, help="output file: .mcap (the session format) or .npz (plain arrays)")
     p.add_argument("--plot", default=None, help="also write a PNG: the rig from above and each camera's confidence over time")
@@ -68,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=len(steps), desc="skelfuse simulate", unit="step") as bar:
         bar.set_postfix_str("simulating")
         session = simulate(rig, args.motion, seconds=args.seconds, fps=args.fps, seed=args.seed, sync=args.sync,
-                           height_mm=args.height_mm, depth_mode=args.depth_mode, tracker=tracker)
+                           height_mm=args.height_mm, depth_mode=args.depth_mode, tracker=tracker,
+                           floor_y_mm=args.floor_y_mm)
         bar.update()
         bar.set_postfix_str(f"writing {args.output}")
         write_output(session, args.output)
