@@ -273,3 +273,26 @@ def test_chunked_compressed_mcap_from_another_writer_is_read(tmp_path):
     f = read_session(path)
     assert not f.truncated and f.cameras[4].num_rows == 50
     np.testing.assert_array_equal(f.cameras[4].positions[7], frames[7].positions[0])
+
+
+def test_user_topology_round_trips_and_bad_one_is_refused(tmp_path):
+    arm = sf.Topology("arm_3", ["SHOULDER", "ELBOW", "WRIST"], [-1, 0, 1])
+    with SessionWriter(tmp_path / "arm.mcap", topology=arm) as w:
+        w.write_camera_frame(0, 10, np.ones((3, 3)), np.full(3, 2))
+    f = read_session(tmp_path / "arm.mcap")
+    assert f.topology.name == "arm_3" and list(f.topology.parents) == [-1, 0, 1]
+    assert f.cameras[0].positions.shape == (1, 3, 3)
+    data = (tmp_path / "arm.mcap").read_bytes().replace(b"[-1, 0, 1]", b"[-1, 2, 1]")  # a cycle
+    (tmp_path / "bad.mcap").write_bytes(data)
+    with pytest.raises(RecordingError, match="invalid topology 'arm_3'"):
+        read_session(tmp_path / "bad.mcap")
+
+
+def test_truth_is_taken_from_the_nearest_frame_within_tolerance():
+    from skelfuse.io.session_file import FusedTrack, _truth_at
+
+    values = np.arange(3 * J * 3, dtype=np.float32).reshape(3, J, 3)
+    truth = FusedTrack(np.array([0, 100, 200]), values, np.zeros((3, J)), np.zeros(3))
+    got = _truth_at(truth, np.array([-5, 48, 52, 210, 400]), 10)
+    np.testing.assert_array_equal(got[[0, 3]], values[[0, 2]])
+    assert np.isnan(got[[1, 2, 4]]).all()

@@ -24,15 +24,6 @@ def known_topologies() -> list[Any]:
     return [K4ABT_32, KINECT_V2_25]
 
 
-def topology_by_name(name: str, source: str = "") -> Any:
-    """The known topology called ``name`` (e.g. ``"k4abt_32"``); :class:`RecordingError` otherwise."""
-    for topology in known_topologies():
-        if topology.name == name:
-            return topology
-    names = [t.name for t in known_topologies()]
-    raise RecordingError(f"{source}: unknown topology {name!r} (known: {', '.join(names)})")
-
-
 def joint_indices(names: Sequence[str], topology: Any, source: str) -> list[int]:
     """Index in ``topology`` of every name in ``names``; unknown names raise :class:`RecordingError`."""
     index = {joint_key(n): i for i, n in enumerate(topology.names)}

@@ -28,7 +28,6 @@ from mcap.stream_reader import breakup_chunk
 from ..errors import RecordingError
 from ..session import Session
 from . import _framecodec as codec
-from ._topology import topology_by_name
 from .recording import Recording
 from .session_writer import (
     FUSED_TOPIC,
@@ -364,12 +363,21 @@ def _opcode_name(opcode: int) -> str:
 
 
 def _topology_from_doc(doc: Any, where: str) -> Any:
+    """The built-in topology of that name (names must agree), or a user topology rebuilt from the file."""
+    from .. import Topology
+    from ._topology import known_topologies
+
     if not isinstance(doc, dict) or not isinstance(doc.get("name"), str) or not isinstance(doc.get("names"), list):
         raise RecordingError(f"{where}: topology must be an object with 'name' and 'names'")
-    topology = topology_by_name(doc["name"], where)
-    if list(topology.names) != list(doc["names"]):
-        raise RecordingError(f"{where}: topology {doc['name']} joint names differ from this skelfuse's")
-    return topology
+    for topology in known_topologies():
+        if topology.name == doc["name"]:
+            if list(topology.names) != list(doc["names"]):
+                raise RecordingError(f"{where}: topology {doc['name']} joint names differ from this skelfuse's")
+            return topology
+    try:
+        return Topology(doc["name"], [str(n) for n in doc["names"]], [int(p) for p in doc.get("parents", [])])
+    except Exception as e:  # TopologyError, or a TypeError/ValueError from malformed fields
+        raise RecordingError(f"{where}: invalid topology {doc['name']!r}: {e}") from None
 
 
 def _camera_recording(
