@@ -202,3 +202,23 @@ def test_cached_detections_are_not_modified(three_cameras):
     for c, v in dets.items():
         for k, d in v.items():
             np.testing.assert_array_equal(d.image_points, before[c][k])
+
+
+def test_too_oblique_views_are_rejected_and_reported(three_cameras):
+    _, _, images, _ = three_cameras
+    centre = BOARD.object_points().mean(axis=0)
+    # the board turned 72 deg away from camera 1 (still detectable, but corners are poor)
+    camera_from_board = make_transform(rotation_from_rotvec([0, np.radians(72), 0]), [0, 0, 1500]) @ make_transform(np.eye(3), -centre)
+    oblique = render_board(BOARD, INTR, camera_from_board, rng=np.random.default_rng(0))
+    blank = np.full((INTR.height, INTR.width), 110, np.uint8)
+    sets = {0: images[0][:4] + [blank], 1: images[1][:4] + [oblique]}
+    result = calibrate_chessboard(sets, BOARD, intrinsics={0: INTR, 1: INTR})
+    assert "too oblique (72 deg" in result.cameras[1].frames_rejected["0004"]
+    assert "not found" in result.cameras[0].frames_rejected["0004"]
+    assert "0004" in result.rig.residuals["per_camera"][1]["frames_rejected"]
+
+
+def test_too_few_usable_frames(three_cameras):
+    _, _, images, _ = three_cameras
+    with pytest.raises(sf.CalibrationError, match="camera 1: only 2 usable board views of 2 .need 3."):
+        calibrate_chessboard({0: images[0][:4], 1: images[1][:2]}, BOARD, intrinsics={0: INTR, 1: INTR})

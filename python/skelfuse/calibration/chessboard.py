@@ -36,6 +36,8 @@ from .posegraph import Edge, require_connected, spanning_tree_poses
 from .stereo import MIN_VIEWS, _calibrate_from_detections
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: Fewest usable board views per camera: one view gives a pose but no check on it.
+MIN_FRAMES_PER_CAMERA = 3
 #: A flip hypothesis wins when its relative-pose spread is below this fraction of the other's.
 FLIP_DECISIVE_RATIO = 0.5
 #: Below this spread (deg) both hypotheses fit: the board never turned, the flip is undecidable.
@@ -143,6 +145,12 @@ def calibrate_from_detections(
     warns: list[str] = []
     intr = {c: _intrinsics_for(c, dets[c], (intrinsics or {}).get(c), warns) for c in ids}
     poses = {c: _view_poses(dets[c], intr[c], board) for c in ids}
+    for c in ids:
+        if len(poses[c]) < MIN_FRAMES_PER_CAMERA:
+            raise CalibrationError(
+                f"camera {c}: only {len(poses[c])} usable board views of {len(dets[c])} (need {MIN_FRAMES_PER_CAMERA}); "
+                f"capture more frames with the whole board sharp and facing the camera within {MAX_OBLIQUITY_DEG:g} deg"
+            )
     flips = resolve_flips(poses, board, ids, warns) if isinstance(board, Chessboard) else {c: False for c in ids}
     for c in ids:
         if flips[c]:
