@@ -11,6 +11,13 @@
   end to end — simulate ~100k training frames (50k frames + one occluded copy), compute the features
   in Rust, train with the defaults until early stopping; prints each stage's seconds.
 
+* with ``--goals``: the issue's goals, measured on sessions whose motions or seeds were not trained
+  on — train the default network on ~100k simulated frames (paper3 rig), evaluate every method on
+  held-out motions (walk_in_place, hands_behind_back) and on trained motions with new seeds; then the
+  real-data test on the real dual recording with a network trained for that rig (simulated on the
+  calibrated real geometry) and one trained self-supervised (``consensus``) on real sets 01+02,
+  tested on set 03. Writes ``--out`` (JSON + Markdown + plots). Takes ~10 minutes.
+
 Absolute times on a shared machine drift; ratios much less. Nothing is asserted.
 """
 
@@ -82,13 +89,129 @@ def full_run(frames: int) -> None:
           f"goal < 300 s for training: {'met' if t3 - t2 < 300 else 'NOT met'}")
 
 
+HELD_OUT_MOTIONS = ["walk_in_place", "hands_behind_back"]
+SEEN_MOTIONS = ["walk", "arms", "squat", "turn", "reach"]
+DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
+
+
+def training_sessions(rig, frames: int, motions: list[str], seed: int):
+    """Sessions of single motions and of random motion sequences totalling about ``frames`` frames."""
+    rng = np.random.default_rng(seed)
+    plan = [[m] for m in motions] + [list(rng.choice(motions, 3, replace=False)) for _ in range(len(motions))]
+    seconds = frames / 30 / len(plan)
+    return [sf.sim.simulate(rig, p, seconds=seconds, seed=seed + i) for i, p in enumerate(plan)]
+
+
+def ratio_line(name: str, merged: dict) -> str:
+    m = merged["methods"]
+    mlp, conf = m["mlp"], m["confidence"]
+    return (f"  {name:34s} mlp/confidence overall {mlp['mpjpe_mm'] / conf['mpjpe_mm']:.2f} (goal <= 0.85), "
+            f"occluded in >=1 view {mlp['mpjpe_occluded_any_mm'] / conf['mpjpe_occluded_any_mm']:.2f} (goal <= 0.7); "
+            f"mlp {mlp['mpjpe_mm']:.1f} mm vs confidence {conf['mpjpe_mm']:.1f}, robust {m['robust']['mpjpe_mm']:.1f}")
+
+
+def simulated_goals(out, frames: int) -> dict:
+    from skelfuse.evaluation import evaluate, merge, write_report
+    from skelfuse.evaluation.report import markdown_table
+
+    t0 = time.perf_counter()
+    sessions = training_sessions("paper3", int(frames / 2 / 0.8), MOTIONS, seed=10)
+    t1 = time.perf_counter()
+    model = sf.training.train(sessions, target="truth", seed=0)
+    t2 = time.perf_counter()
+    model.save(out / "model_paper3.safetensors")
+    record = __import__("json").loads(model.training)
+    print(f"trained on {record['train_frames']} frames ({len(sessions)} sessions, simulated in {t1 - t0:.0f} s): "
+          f"{t2 - t1:.0f} s including features, {len(record['history'])} epochs, best val RMSE {record['best_val_rmse_mm']:.1f} mm")
+    groups = {"held-out motions": [(m, 900 + i) for i, m in enumerate(HELD_OUT_MOTIONS)],
+              "trained motions, new seeds": [(m, 500 + i) for i, m in enumerate(SEEN_MOTIONS)]}
+    summary = {"train_seconds": t2 - t1, "train_frames": record["train_frames"], "epochs": len(record["history"])}
+    for name, specs in groups.items():
+        results, last = [], None
+        for motion, seed in specs:
+            session = sf.sim.simulate("paper3", motion, seconds=20, seed=seed)
+            r, preds = evaluate(model, session, return_predictions=True)
+            results.append(r)
+            last = (preds, session)
+        merged = merge(results)
+        folder = out / name.replace(" ", "_").replace(",", "")
+        write_report(merged, folder, preds=last[0], session=last[1], history=record["history"])
+        print(f"\n## {name}\n")
+        print(markdown_table(merged))
+        print(ratio_line(name, merged))
+        summary[name] = merged
+    return summary
+
+
+def floor_rig(real_rig):
+    """The calibrated real rig (world = master's depth frame) re-expressed in the simulator's world for
+    the real geometry (dual_real: floor at y = 0, y down), so the simulator can train a network for it."""
+    from skelfuse.rig import Rig
+
+    sim_rig = sf.sim.make_rig("dual_real")
+    world_from_master = sim_rig.world_from_camera[0]
+    return Rig(np.einsum("ab,kbc->kac", world_from_master, real_rig.world_from_camera), camera_ids=list(real_rig.camera_ids),
+               metadata={"sim": sim_rig.metadata["sim"]})
+
+
+def real_sessions(data_dir):
+    sessions = {}
+    for name in ("01", "02", "03"):
+        recs = [sf.io.read_k4abt_csv(f"{data_dir}/{DUAL}/{name}_{side}/positions_3d.csv", orientations=False) for side in ("master", "sub")]
+        sessions[name] = sf.io.match_frames(recs, tolerance_us=8_000, min_cameras=2)
+    rig = floor_rig(sf.calibration.calibrate_from_skeletons(sessions["01"].positions, sessions["01"].confidence))
+    for s in sessions.values():
+        s.rig = rig
+    return sessions, rig
+
+
+def real_goals(out, data_dir, frames: int) -> dict:
+    from skelfuse.evaluation import real_data_test
+    from skelfuse.evaluation.report import real_data_markdown
+
+    sessions, rig = real_sessions(data_dir)
+    sim_model = sf.training.train(training_sessions(rig, frames, ["squat", "arms", "reach", "idle", "walk_in_place", "hands_chest"], seed=40),
+                                  target="truth", seed=0)
+    sim_model.save(out / "model_dual_sim.safetensors")
+    consensus = sf.training.train([sessions["01"], sessions["02"]], target="consensus", seed=0, augment_copies=4)
+    consensus.save(out / "model_dual_consensus.safetensors")
+    summary = {}
+    for label, model, tests in (("network trained on the simulated real rig", sim_model, ["01", "02", "03"]),
+                                ("network trained on real sets 01+02 (consensus)", consensus, ["03"])):
+        for name in tests:
+            r = real_data_test(sessions[name], model)
+            summary[f"{label}, set {name}"] = r
+            print(f"\n### Real set {name}, {label}\n")
+            print(real_data_markdown(r))
+    return summary
+
+
+def goals(out_dir: str, frames: int) -> None:
+    import json
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"simulated": simulated_goals(out, frames)}
+    data_dir = Path(__file__).resolve().parents[2] / "shared" / "data"
+    if (data_dir / DUAL).exists():
+        summary["real"] = real_goals(out, data_dir, frames // 3)
+    (out / "goals.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    print(f"\nwrote {out / 'goals.json'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=20000, help="training frames for the per-epoch timings")
     ap.add_argument("--epochs", type=int, default=3, help="epochs timed per contender")
     ap.add_argument("--full", action="store_true", help="also the 100k-frame end-to-end run (several minutes)")
     ap.add_argument("--full-frames", type=int, default=100_000)
+    ap.add_argument("--goals", action="store_true", help="measure the issue's goals (several minutes)")
+    ap.add_argument("--out", default="goals_report", help="output folder of --goals")
     args = ap.parse_args()
+    if args.goals:
+        goals(args.out, args.full_frames)
+        return
     data = training_data(args.frames)
     stats = Standardisation.of(data)
     x, y, m = stats.inputs(data.features), stats.outputs(data.targets), data.mask
