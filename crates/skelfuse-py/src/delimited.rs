@@ -7,6 +7,9 @@ use skelfuse_core::delimited::parse_delimited;
 
 use crate::errors::{error, Kind};
 
+/// `(values float64[rows, columns], line numbers int64[rows])`.
+type ParsedTable<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>);
+
 /// parse_delimited_f64(data, delimiter, columns, first_line, source)
 ///
 /// Parse `data` (bytes: lines of `columns` numbers separated by the one-byte `delimiter`) into
@@ -20,7 +23,7 @@ fn parse_delimited_f64<'py>(
     columns: usize,
     first_line: u64,
     source: &str,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+) -> PyResult<ParsedTable<'py>> {
     let &[delimiter] = delimiter.as_bytes() else {
         return Err(error(Kind::Value, format!("delimiter must be one byte, got {delimiter:?}")));
     };

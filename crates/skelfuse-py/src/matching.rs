@@ -9,6 +9,9 @@ use skelfuse_core::matching::{match_batch, MatchConfig, MatchCounts, MatchError,
 
 use crate::errors::{error, Kind};
 
+/// `(tick_times_us int64[T], frame_indices int64[T, K], counts dict)`.
+type BatchResult<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<i64>>, Bound<'py, PyDict>);
+
 /// A bad configuration is a value error; a bad stream (timestamps out of order) is a recording error.
 fn match_error(err: &MatchError) -> PyErr {
     let kind = match err {
@@ -72,7 +75,7 @@ fn match_timestamps<'py>(
     offsets_us: Option<Vec<i64>>,
     reference: usize,
     min_cameras: usize,
-) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<i64>>, Bound<'py, PyDict>)> {
+) -> PyResult<BatchResult<'py>> {
     let streams: Vec<Vec<i64>> = timestamps_us.iter().map(|a| a.as_array().to_vec()).collect();
     let cfg = config(tolerance_us, offsets_us, reference, min_cameras, None, None);
     let result = py.detach(move || {
