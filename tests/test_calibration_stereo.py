@@ -98,3 +98,23 @@ def test_blurred_frames_are_rejected_with_a_reason(shared_data):
     blurred = cv2.GaussianBlur(img, (0, 0), 2.2)
     det = sf.calibration.detect(blurred, board)
     assert not det.ok and ("blurred" in det.rejected or "not found" in det.rejected)
+
+
+def test_known_intrinsics_are_kept_fixed(shared_data):
+    """green_screen's path: intrinsics given (here the author's), only the extrinsics are solved."""
+    folder = shared_data("chessboard_stereo_ximea_9x6")
+    fs = cv2.FileStorage(str(folder / "intrinsics.yml"), cv2.FILE_STORAGE_READ)
+    intr = [
+        sf.calibration.CameraIntrinsics(fs.getNode(k).mat(), fs.getNode(d).mat().reshape(-1)[:8], 640, 512)
+        for k, d in (("M1", "D1"), ("M2", "D2"))
+    ]
+    left, right = pairs(folder)
+    result = sf.calibration.stereo_calibrate(
+        left[::2], right[::2], board=(9, 6), square_mm=XIMEA_SQUARE_MM, left_intrinsics=intr[0], right_intrinsics=intr[1]
+    )
+    np.testing.assert_array_equal(result.left.camera_matrix, intr[0].camera_matrix)
+    np.testing.assert_allclose(result.right.dist_coeffs, intr[1].dist_coeffs)
+    ext = cv2.FileStorage(str(folder / "extrinsics.yml"), cv2.FILE_STORAGE_READ)
+    assert rotation_angle_deg(result.right_from_left[:3, :3] @ ext.getNode("R").mat().T) <= 0.2
+    assert result.baseline_mm == pytest.approx(np.linalg.norm(ext.getNode("T").mat()), rel=0.01)
+    assert result.rms_px < 0.3

@@ -147,8 +147,8 @@ def stereo_calibrate(
         flags=flags,
         criteria=_TERM,
     )
-    out_l = CameraIntrinsics(k1, d1.reshape(-1), *left[used[0]].image_size)
-    out_r = CameraIntrinsics(k2, d2.reshape(-1), *right[used[0]].image_size)
+    out_l = CameraIntrinsics(k1, _trimmed_dist(d1), *left[used[0]].image_size)
+    out_r = CameraIntrinsics(k2, _trimmed_dist(d2), *right[used[0]].image_size)
     diagnostics.emit(warnings_)
     return StereoResult(float(rms), make_transform(r, t.reshape(3)), out_l, out_r, used, rejected, warnings_)
 
@@ -165,9 +165,18 @@ def _calibrate_from_detections(dets: list[Detection], rational: bool, what: str)
         flags=flags,
         criteria=_TERM,
     )
-    intr = CameraIntrinsics(k, dist.reshape(-1), size[0], size[1])
+    intr = CameraIntrinsics(k, _trimmed_dist(dist), size[0], size[1])
     warns = diagnostics.intrinsics_warnings(intr, list(rvecs), what)
     return intr, float(rms), warns
+
+
+def _trimmed_dist(dist: np.ndarray) -> np.ndarray:
+    """OpenCV pads distortion vectors to 14 terms; drop trailing zeros beyond the rational 8 (or 5)."""
+    d = np.asarray(dist, dtype=np.float64).reshape(-1)
+    for n in (5, 8):
+        if len(d) > n and not np.any(d[n:]):
+            return d[:n].copy()
+    return d
 
 
 def _rejections(dets: list[Detection]) -> dict[int, str]:
