@@ -110,9 +110,14 @@ def test_pose_graph_connects_cameras_that_never_see_the_person_together():
     pos, conf = observe(walking_person(rng, 400), truth, rng, noise_mm=5)
     conf[:200, 3] = 0
     conf[200:, 0] = 0
-    rig = sf.calibration.calibrate_from_skeletons(pos, conf, max_offset_frames=0)
+    late = 3  # camera 3 also runs 3 ticks late: its offset must be found through cameras 1 and 2
+    pos[late:, 3] = pos[:-late, 3].copy()
+    conf[:late, 3] = 0
+    rig = sf.calibration.calibrate_from_skeletons(pos, conf, max_offset_frames=5)
     pairs = {(p["a"], p["b"]) for p in rig.residuals["pairs"]}
     assert (0, 3) not in pairs and (0, 1) in pairs
+    assert rig.residuals["time_offset_frames"]["3"] == pytest.approx(late, abs=0.3)
+    assert all(abs(rig.residuals["time_offset_frames"][k]) < 0.3 for k in ("1", "2"))
     assert_rig_close(rig, truth, deg=0.1, mm=3.0)
 
 

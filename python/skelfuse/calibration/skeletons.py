@@ -93,11 +93,7 @@ def calibrate_from_skeletons(
         raise InputValueError(f"reference: expected a camera index in 0..{k_count - 1}, got {reference}")
     mirror = mirror_permutation(topology, j_count)
 
-    lags = np.zeros(k_count)
-    if max_offset_frames > 0:
-        for k in range(k_count):
-            if k != reference:
-                lags[k] = estimate_lag(pos[:, reference], valid[:, reference], pos[:, k], valid[:, k], max_offset_frames)
+    lags = estimate_lags(pos, valid, reference, max_offset_frames) if max_offset_frames > 0 else np.zeros(k_count)
     pos, valid = _shift_cameras(pos, valid, np.round(lags).astype(int))
 
     pairs, edges = [], []
@@ -139,6 +135,27 @@ def mirror_permutation(topology: Any, num_joints: int) -> np.ndarray | None:
             if left in n:
                 perm[i] = index.get(n.replace(left, right), i)
     return perm
+
+
+def estimate_lags(pos: np.ndarray, valid: np.ndarray, reference: int, max_lag: int) -> np.ndarray:
+    """float64[K]: every camera's lag (ticks) relative to ``reference``, chained like the pose graph.
+
+    Cameras are added one at a time, each measured against the already-timed camera it shares the
+    most MEDIUM joints with, so a camera that never sees the person together with the reference is
+    still timed through another. Cameras that share nothing get 0.
+    """
+    k_count = valid.shape[1]
+    lags = np.zeros(k_count)
+    timed = {reference}
+    shared = np.einsum("tkj,tlj->kl", valid.astype(np.int64), valid.astype(np.int64))
+    while len(timed) < k_count:
+        best = max(((shared[a, b], a, b) for a in timed for b in range(k_count) if b not in timed), default=None)
+        if best is None or best[0] < MIN_PAIR_CORRESPONDENCES:
+            break
+        _, parent, k = best
+        lags[k] = lags[parent] + estimate_lag(pos[:, parent], valid[:, parent], pos[:, k], valid[:, k], max_lag)
+        timed.add(k)
+    return lags
 
 
 def estimate_lag(
