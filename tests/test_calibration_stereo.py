@@ -118,3 +118,13 @@ def test_known_intrinsics_are_kept_fixed(shared_data):
     assert rotation_angle_deg(result.right_from_left[:3, :3] @ ext.getNode("R").mat().T) <= 0.2
     assert result.baseline_mm == pytest.approx(np.linalg.norm(ext.getNode("T").mat()), rel=0.01)
     assert result.rms_px < 0.3
+
+
+@pytest.mark.parametrize("turn", ["none", "half_turn", "mirror", "mirror_half_turn"])
+def test_canonical_order_is_right_handed_and_left_to_right(turn):
+    board = sf.calibration.Chessboard(5, 4, 10.0)
+    grid = np.stack(np.meshgrid(np.arange(5) * 30.0 + 100, np.arange(4) * 30.0 + 50), axis=-1)  # [rows, cols, 2]
+    labelled = {"none": grid, "half_turn": grid[::-1, ::-1], "mirror": grid[::-1, :], "mirror_half_turn": grid[:, ::-1]}[turn]
+    pts, ids = sf.calibration.board.canonical_order(labelled.reshape(-1, 2), board)
+    np.testing.assert_array_equal(pts, grid.reshape(-1, 2))
+    np.testing.assert_array_equal(ids, np.arange(20))

@@ -219,19 +219,25 @@ def _subpix_half_window(points: np.ndarray, board: Chessboard) -> int:
 
 
 def canonical_order(image_points: np.ndarray, board: Chessboard) -> tuple[np.ndarray, np.ndarray]:
-    """Chessboard corners re-ordered so the first row runs left→right in the image.
+    """Chessboard corners re-ordered so rows run left→right and columns top→bottom in the image.
 
     A chessboard looks the same after a 180° turn, and the detectors may return either order. This
-    makes the order repeatable within one camera; between cameras that face each other the right
-    relation is found later from the poses (:func:`skelfuse.calibration.chessboard.resolve_flips`).
-    Returns (points float64[N,2], ids int[N]) with ids the board corner index of each point.
+    makes the order repeatable within one camera; between cameras that face each other or hang
+    upside down the right relation is found later from the poses
+    (:func:`skelfuse.calibration.chessboard.resolve_flips`). A printed board is only ever seen from
+    its front, so a labelling whose columns run the other way round (a mirror image) is wrong and is
+    turned into the right-handed one. Returns (points float64[N,2], ids int[N]).
     """
     ids = np.arange(board.num_corners)
-    row_dir = image_points[board.cols - 1] - image_points[0]
+    grid = image_points.reshape(board.rows, board.cols, 2)
+    row_dir = grid[0, -1] - grid[0, 0]
     if row_dir[0] < 0 or (row_dir[0] == 0 and row_dir[1] < 0):
-        # Reading the list backwards is the same grid turned by 180 degrees.
-        return image_points[::-1].copy(), ids
-    return image_points, ids
+        grid = grid[::-1, ::-1]  # the same grid turned by 180 degrees
+        row_dir = -row_dir
+    col_dir = grid[-1, 0] - grid[0, 0]
+    if row_dir[0] * col_dir[1] - row_dir[1] * col_dir[0] < 0:
+        grid = grid[::-1, :]  # mirrored labelling: columns must run "down" from the rows (image y down)
+    return grid.reshape(-1, 2).copy(), ids
 
 
 def _detect_charuco(grey: np.ndarray, board: CharucoBoard) -> Detection:
