@@ -16,10 +16,17 @@ Units are millimetres, camera frames the K4A depth frame (+x right, +y down, +z 
 from __future__ import annotations
 
 from .board import CharucoBoard, Chessboard, Detection, detect
-from .chessboard import CameraReport, ChessboardCalibration, calibrate_chessboard, load_image_sets
+from .chessboard import (
+    CameraReport,
+    ChessboardCalibration,
+    calibrate_chessboard,
+    calibrate_from_detections,
+    detect_image_sets,
+    load_image_sets,
+)
 from .diagnostics import CalibrationWarning
 from .drift import CameraDrift, DriftReport, check_drift
-from .factory import CameraIntrinsics, FactoryCalibration, load_factory_calibration
+from .factory import CameraIntrinsics, FactoryCalibration, load_factory_calibration, load_registration_blob
 from .skeletons import calibrate_from_skeletons
 from .stereo import IntrinsicsResult, StereoResult, calibrate_intrinsics, stereo_calibrate
 from .world import fit_floor, floor_frame
@@ -29,6 +36,8 @@ __all__ = [
     "CameraReport",
     "ChessboardCalibration",
     "calibrate_chessboard",
+    "calibrate_from_detections",
+    "detect_image_sets",
     "load_image_sets",
     "CameraDrift",
     "DriftReport",
@@ -46,5 +55,6 @@ __all__ = [
     "calibrate_intrinsics",
     "detect",
     "load_factory_calibration",
+    "load_registration_blob",
     "stereo_calibrate",
 ]
