@@ -1,9 +1,10 @@
 //! The BP network's forward pass (paper Eq. 4–6): sigmoid hidden layers, a linear output layer, f32.
 //!
-//! One frame runs through a hand-written matrix–vector kernel (selected at run time: AVX2+FMA where
-//! the CPU has it, portable code otherwise); batches run through faer's matrix products. Both use the
-//! same vectorisable sigmoid, accurate to about 2e-7 relative, so they agree with a NumPy reference
-//! to well under 1e-5.
+//! One frame runs through a hand-written matrix–vector kernel over the transposed weights (each input
+//! adds `x_i · W[:, i]` to a block of outputs held in registers: no horizontal sums), selected at run
+//! time: AVX-512, AVX2+FMA, or portable code. Batches run through faer's matrix products. Both use
+//! the same vectorisable sigmoid, accurate to about 2e-7 relative, so they agree with a NumPy
+//! reference to well under 1e-5.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -26,10 +27,13 @@ pub struct Dense {
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<Dense>,
+    /// Per layer, the weights transposed: `[inputs, outputs]` row-major, for the one-frame kernel.
+    transposed: Vec<Vec<f32>>,
     kernel: MatVecKernel,
 }
 
-type MatVecKernel = fn(&Dense, &[f32], &mut [f32]);
+/// `y = W x + b` for one frame, given the layer and its transposed weights.
+type MatVecKernel = fn(&Dense, &[f32], &[f32], &mut [f32]);
 
 impl PartialEq for Mlp {
     fn eq(&self, other: &Self) -> bool {
@@ -41,7 +45,19 @@ impl Mlp {
     /// Build from layers whose widths chain (`layers[i].outputs == layers[i+1].inputs`); the caller
     /// (the model loader) has checked the shapes.
     pub fn new(layers: Vec<Dense>) -> Self {
-        Self { layers, kernel: select_kernel() }
+        let transposed = layers
+            .iter()
+            .map(|l| {
+                let mut t = vec![0.0f32; l.weight.len()];
+                for o in 0..l.outputs {
+                    for i in 0..l.inputs {
+                        t[i * l.outputs + o] = l.weight[o * l.inputs + i];
+                    }
+                }
+                t
+            })
+            .collect();
+        Self { layers, transposed, kernel: select_kernel() }
     }
 
     /// The layers, input first.
@@ -81,8 +97,8 @@ impl Mlp {
         a[..input.len()].copy_from_slice(input);
         let (mut cur, mut next) = (a, b);
         let last = self.layers.len().saturating_sub(1);
-        for (i, layer) in self.layers.iter().enumerate() {
-            (self.kernel)(layer, &cur[..layer.inputs], &mut next[..layer.outputs]);
+        for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+            (self.kernel)(layer, wt, &cur[..layer.inputs], &mut next[..layer.outputs]);
             if i < last {
                 sigmoid_in_place(&mut next[..layer.outputs]);
             }
@@ -127,6 +143,9 @@ impl Mlp {
 fn select_kernel() -> MatVecKernel {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return matvec_avx512_entry;
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             return matvec_avx2_entry;
         }
@@ -135,57 +154,82 @@ fn select_kernel() -> MatVecKernel {
 }
 
 #[cfg(target_arch = "x86_64")]
-fn matvec_avx2_entry(layer: &Dense, x: &[f32], y: &mut [f32]) {
+fn matvec_avx512_entry(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
+    // SAFETY: chosen by `select_kernel` only after the CPU reported AVX-512F (which includes FMA).
+    unsafe { matvec_avx512(layer, wt, x, y) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn matvec_avx512(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
+    // 128 outputs = 8 zmm accumulators.
+    matvec_transposed::<true, 128>(layer, wt, x, y);
+}
+
+#[cfg(target_arch = "x86_64")]
+fn matvec_avx2_entry(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
     // SAFETY: chosen by `select_kernel` only after the CPU reported AVX2 and FMA.
-    unsafe { matvec_avx2(layer, x, y) }
+    unsafe { matvec_avx2(layer, wt, x, y) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn matvec_avx2(layer: &Dense, x: &[f32], y: &mut [f32]) {
-    matvec::<true>(layer, x, y);
+unsafe fn matvec_avx2(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
+    // 64 outputs = 8 ymm accumulators, leaving registers for the weights.
+    matvec_transposed::<true, 64>(layer, wt, x, y);
 }
 
-fn matvec_portable(layer: &Dense, x: &[f32], y: &mut [f32]) {
-    matvec::<false>(layer, x, y);
+fn matvec_portable(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
+    matvec_transposed::<false, 32>(layer, wt, x, y);
 }
 
-/// Lanes of the dot-product accumulators: two AVX registers, enough independent sums to hide the
-/// FMA latency.
-const LANES: usize = 16;
+/// Lanes of the narrowest output block (one zmm / two ymm).
+const MIN_BLOCK: usize = 16;
 
 #[inline(always)]
-fn matvec<const FMA: bool>(layer: &Dense, x: &[f32], y: &mut [f32]) {
-    let n = layer.inputs;
-    for (row, (out, b)) in layer.weight.chunks_exact(n).zip(y.iter_mut().zip(&layer.bias)) {
-        let mut acc = [0.0f32; LANES];
-        let mut wc = row.chunks_exact(LANES);
-        let mut xc = x.chunks_exact(LANES);
-        for (w, v) in (&mut wc).zip(&mut xc) {
-            for l in 0..LANES {
-                acc[l] = if FMA { w[l].mul_add(v[l], acc[l]) } else { acc[l] + w[l] * v[l] };
-            }
-        }
-        let mut tail = 0.0f32;
-        for (w, v) in wc.remainder().iter().zip(xc.remainder()) {
-            tail += w * v;
-        }
-        // Pairwise reduction of the lanes.
-        let mut width = LANES / 2;
-        while width > 0 {
-            for l in 0..width {
-                acc[l] += acc[l + width];
-            }
-            width /= 2;
-        }
-        *out = acc[0] + tail + b;
+fn matvec_transposed<const FMA: bool, const BLOCK: usize>(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
+    let outputs = layer.outputs;
+    let mut base = 0;
+    while base + BLOCK <= outputs {
+        output_block::<FMA, BLOCK>(wt, &layer.bias, outputs, base, x, y);
+        base += BLOCK;
     }
+    while base + MIN_BLOCK <= outputs {
+        output_block::<FMA, MIN_BLOCK>(wt, &layer.bias, outputs, base, x, y);
+        base += MIN_BLOCK;
+    }
+    for o in base..outputs {
+        let mut acc = layer.bias[o];
+        for (i, xi) in x.iter().enumerate() {
+            acc += wt[i * outputs + o] * xi;
+        }
+        y[o] = acc;
+    }
+}
+
+/// `y[base..base+W] = b + Σ_i x_i · Wᵀ[i, base..base+W]`, the W sums held in registers.
+#[inline(always)]
+fn output_block<const FMA: bool, const W: usize>(wt: &[f32], bias: &[f32], outputs: usize, base: usize, x: &[f32], y: &mut [f32]) {
+    let mut acc = [0.0f32; W];
+    acc.copy_from_slice(&bias[base..base + W]);
+    for (i, &xi) in x.iter().enumerate() {
+        let row = &wt[i * outputs + base..i * outputs + base + W];
+        for l in 0..W {
+            acc[l] = if FMA { row[l].mul_add(xi, acc[l]) } else { acc[l] + row[l] * xi };
+        }
+    }
+    y[base..base + W].copy_from_slice(&acc);
 }
 
 /// `1 / (1 + e^-x)` element-wise, in a form the compiler vectorises (no libm calls).
 pub fn sigmoid_in_place(values: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU reported AVX-512F just above.
+            unsafe { sigmoid_avx512(values) };
+            return;
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU reported AVX2 and FMA just above.
             unsafe { sigmoid_avx2(values) };
@@ -198,6 +242,12 @@ pub fn sigmoid_in_place(values: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn sigmoid_avx2(values: &mut [f32]) {
+    sigmoid_portable(values);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn sigmoid_avx512(values: &mut [f32]) {
     sigmoid_portable(values);
 }
 
@@ -292,6 +342,30 @@ mod tests {
                     prop_assert!((f64::from(one[o]) - r[o]).abs() <= 1e-5 * (1.0 + r[o].abs()), "single {o}: {} vs {}", one[o], r[o]);
                     prop_assert!((f64::from(out_batch[b * 5 + o]) - r[o]).abs() <= 1e-5 * (1.0 + r[o].abs()));
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn every_kernel_matches_the_portable_one() {
+        let l = layer(150, 200, 9);
+        let x: Vec<f32> = (0..150).map(|i| (i as f32 * 0.37).sin()).collect();
+        let mlp = Mlp::new(vec![l.clone()]);
+        let wt = &mlp.transposed[0];
+        let mut want = vec![0.0; 200];
+        matvec_portable(&l, wt, &x, &mut want);
+        let mut kernels: Vec<MatVecKernel> = vec![select_kernel()];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                kernels.push(matvec_avx2_entry);
+            }
+        }
+        for k in kernels {
+            let mut got = vec![0.0; 200];
+            k(&l, wt, &x, &mut got);
+            for o in 0..200 {
+                assert!((got[o] - want[o]).abs() < 1e-4, "{o}: {} vs {}", got[o], want[o]);
             }
         }
     }
