@@ -42,11 +42,13 @@ def board_poses(n: int, seed: int, board=BOARD) -> np.ndarray:
     """world_from_board: the board's centre near the origin, tilted up to ~20 degrees each way."""
     rng = np.random.default_rng(seed)
     centre = board.object_points().mean(axis=0)
-    return np.stack([
-        make_transform(rotation_from_rotvec(rng.uniform(-0.35, 0.35, 3)), rng.uniform(-150, 150, 3))
-        @ make_transform(np.eye(3), -centre)
-        for _ in range(n)
-    ])
+    return np.stack(
+        [
+            make_transform(rotation_from_rotvec(rng.uniform(-0.35, 0.35, 3)), rng.uniform(-150, 150, 3))
+            @ make_transform(np.eye(3), -centre)
+            for _ in range(n)
+        ]
+    )
 
 
 def render_sets(world_from_color, world_from_board, board=BOARD, visible=None, seed=0):
@@ -103,8 +105,14 @@ def test_synthetic_rig_is_recovered_to_a_tenth_of_a_degree_and_a_millimetre(k, t
 def test_colour_to_depth_extrinsics_put_the_rig_in_depth_frames(three_cameras):
     truth_color, _, _, dets = three_cameras
     d_from_c = {i: DEPTH_FROM_COLOR for i in range(3)}
-    result = calibrate_from_detections(dets, BOARD, intrinsics={i: INTR for i in range(3)}, depth_from_color=d_from_c,
-                                       serials={0: "000583592412"}, sync_roles={0: "master", 1: "subordinate"})
+    result = calibrate_from_detections(
+        dets,
+        BOARD,
+        intrinsics={i: INTR for i in range(3)},
+        depth_from_color=d_from_c,
+        serials={0: "000583592412"},
+        sync_roles={0: "master", 1: "subordinate"},
+    )
     truth_depth = np.stack([w @ invert(DEPTH_FROM_COLOR) for w in truth_color])
     rot, trans = pose_errors(result, truth_depth)
     assert rot <= 0.1 and trans <= 1.0
@@ -151,7 +159,9 @@ def test_disconnected_camera_is_named_with_what_to_do():
     boards = board_poses(6, seed=5)
     visible = {0: range(0, 3), 1: range(0, 3), 2: range(3, 6)}
     images = as_lists(render_sets(truth, boards, visible=visible))
-    with pytest.raises(sf.CalibrationError, match=r"camera 2 .*capture the board where camera\(s\) 2 and another camera"):
+    with pytest.raises(
+        sf.CalibrationError, match=r"camera 2 .*capture the board where camera\(s\) 2 and another camera"
+    ):
         calibrate_chessboard(images, BOARD, intrinsics={i: INTR for i in range(3)})
 
 
@@ -168,7 +178,9 @@ def test_charuco_board_needs_no_flip_resolution():
 def test_bad_inputs(tmp_path, three_cameras):
     _, _, images, _ = three_cameras
     with pytest.raises(sf.CalibrationError, match="camera 1: the board was found in none"):
-        calibrate_chessboard({0: images[0][:4], 1: [np.full((600, 800), 110, np.uint8)] * 3}, BOARD, intrinsics={0: INTR, 1: INTR})
+        calibrate_chessboard(
+            {0: images[0][:4], 1: [np.full((600, 800), 110, np.uint8)] * 3}, BOARD, intrinsics={0: INTR, 1: INTR}
+        )
     small = [cv2.resize(i, (400, 300)) for i in images[1][:2]]
     with pytest.raises(sf.CalibrationError, match="differs from the first image"):
         calibrate_chessboard({0: images[0][:4], 1: images[1][:2] + small}, BOARD)
@@ -208,7 +220,9 @@ def test_too_oblique_views_are_rejected_and_reported(three_cameras):
     _, _, images, _ = three_cameras
     centre = BOARD.object_points().mean(axis=0)
     # the board turned 72 deg away from camera 1 (still detectable, but corners are poor)
-    camera_from_board = make_transform(rotation_from_rotvec([0, np.radians(72), 0]), [0, 0, 1500]) @ make_transform(np.eye(3), -centre)
+    camera_from_board = make_transform(rotation_from_rotvec([0, np.radians(72), 0]), [0, 0, 1500]) @ make_transform(
+        np.eye(3), -centre
+    )
     oblique = render_board(BOARD, INTR, camera_from_board, rng=np.random.default_rng(0))
     blank = np.full((INTR.height, INTR.width), 110, np.uint8)
     sets = {0: images[0][:4] + [blank], 1: images[1][:4] + [oblique]}

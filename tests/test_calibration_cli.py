@@ -26,14 +26,26 @@ def test_help_explains_the_methods(capsys):
 def test_skeletons_then_check(shared_data, tmp_path, capsys):
     d = shared_data(DUAL, "bjarne_trial")
     rig_path = tmp_path / "rig.json"
-    argv = ["calibrate", "skeletons", str(d / "01_master"), str(d / "01_sub"), "-o", str(rig_path),
-            "--sync-role", "0=master", "--sync-role", "1=subordinate"]
+    argv = [
+        "calibrate",
+        "skeletons",
+        str(d / "01_master"),
+        str(d / "01_sub"),
+        "-o",
+        str(rig_path),
+        "--sync-role",
+        "0=master",
+        "--sync-role",
+        "1=subordinate",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "rotated 48.4 deg" in out and "median_mm" in out
     rig = sf.Rig.load(rig_path)
     assert [c.sync_role for c in rig.cameras] == ["master", "subordinate"]
-    assert rig.method == "skeletons" and rotation_angle_deg(rig.world_from_camera[1][:3, :3]) == pytest.approx(48.4, abs=0.5)
+    assert rig.method == "skeletons" and rotation_angle_deg(rig.world_from_camera[1][:3, :3]) == pytest.approx(
+        48.4, abs=0.5
+    )
     assert (tmp_path / "rig.png").stat().st_size > 10_000
     # the same rig on another set of the same session: nothing moved
     assert main(["calibrate", "check", "--rig", str(rig_path), str(d / "02_master"), str(d / "02_sub")]) == 0
@@ -56,7 +68,9 @@ def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
         wb[:3, 3] = -tilt @ centre
         for k in (0, 1):
             # supersample 1 keeps this end-to-end test fast; the accuracy tests live in test_calibration_chessboard
-            img = render_board(board, cal.color, invert(world_from_color[k]) @ wb, rng=rng, supersample=1, blur_sigma_px=0.8)
+            img = render_board(
+                board, cal.color, invert(world_from_color[k]) @ wb, rng=rng, supersample=1, blur_sigma_px=0.8
+            )
             cv2.imwrite(str(tmp_path / f"cam{k}" / f"{f:03d}.png"), img)
     rig_path = tmp_path / "rig.json"
     argv = ["calibrate", "chessboard", "--board", "9x6", "--square-mm", "60", "-o", str(rig_path)]
@@ -79,11 +93,57 @@ def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
 
 def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
     (tmp_path / "a").mkdir()
-    assert main(["calibrate", "chessboard", "--board", "nine", "--square-mm", "15", "--camera", f"0={tmp_path / 'a'}", "-o", "x.json"]) == 2
+    assert (
+        main(
+            [
+                "calibrate",
+                "chessboard",
+                "--board",
+                "nine",
+                "--square-mm",
+                "15",
+                "--camera",
+                f"0={tmp_path / 'a'}",
+                "-o",
+                "x.json",
+            ]
+        )
+        == 2
+    )
     assert "expected COLSxROWS like 9x6" in capsys.readouterr().err
-    assert main(["calibrate", "chessboard", "--board", "9x6", "--square-mm", "15", "--camera", f"0={tmp_path / 'missing'}", "-o", "x.json"]) == 2
+    assert (
+        main(
+            [
+                "calibrate",
+                "chessboard",
+                "--board",
+                "9x6",
+                "--square-mm",
+                "15",
+                "--camera",
+                f"0={tmp_path / 'missing'}",
+                "-o",
+                "x.json",
+            ]
+        )
+        == 2
+    )
     assert "does not exist" in capsys.readouterr().err
     assert main(["calibrate", "skeletons", str(tmp_path / "a"), "-o", "x.json"]) == 2
     assert "at least two recordings" in capsys.readouterr().err
-    assert main(["calibrate", "skeletons", str(tmp_path / "a"), str(tmp_path / "a"), "-o", "x.json", "--sync-role", "0=boss"]) == 2
+    assert (
+        main(
+            [
+                "calibrate",
+                "skeletons",
+                str(tmp_path / "a"),
+                str(tmp_path / "a"),
+                "-o",
+                "x.json",
+                "--sync-role",
+                "0=boss",
+            ]
+        )
+        == 2
+    )
     assert "--sync-role" in capsys.readouterr().err

@@ -59,7 +59,24 @@ def test_opencv_projection_matches_k4a_formula_p2_before_p1(shared_data):
     """Golden: cv2.projectPoints with our distortion vector = the SDK formula on the raw parameter order."""
     cal = sf.calibration.load_factory_calibration(shared_data("azure_kinect_calibration", "pyk4a", "calibration.json"))
     k, dist = cal.color.camera_matrix, cal.color.dist_coeffs
-    params = np.array([k[0, 2], k[1, 2], k[0, 0], k[1, 1], dist[0], dist[1], dist[4], dist[5], dist[6], dist[7], 0, 0, dist[3], dist[2]])
+    params = np.array(
+        [
+            k[0, 2],
+            k[1, 2],
+            k[0, 0],
+            k[1, 1],
+            dist[0],
+            dist[1],
+            dist[4],
+            dist[5],
+            dist[6],
+            dist[7],
+            0,
+            0,
+            dist[3],
+            dist[2],
+        ]
+    )
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(-600, 600, 50), rng.uniform(-350, 350, 50), rng.uniform(800, 3000, 50)])
     ours, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), k, dist)
@@ -79,9 +96,7 @@ def test_pyk4a_dump_matches_opencv_yaml_of_the_same_device(shared_data):
     assert cal.color_from_depth[0, 3] == pytest.approx(-32.07, abs=0.01)
 
 
-@pytest.mark.parametrize(
-    "resolution,size", [("1080P", (1920, 1080)), ("1536P", (2048, 1536)), ("3072P", (4096, 3072))]
-)
+@pytest.mark.parametrize("resolution,size", [("1080P", (1920, 1080)), ("1536P", (2048, 1536)), ("3072P", (4096, 3072))])
 def test_every_colour_resolution_keeps_the_principal_point_inside(shared_data, resolution, size):
     cal = sf.calibration.load_factory_calibration(
         shared_data("azure_kinect_calibration", "pyk4a", "calibration.json"), color_resolution=resolution
@@ -113,8 +128,13 @@ def test_bad_files_name_the_problem(tmp_path):
     with pytest.raises(sf.CalibrationError, match="CalibrationInformation"):
         sf.calibration.load_factory_calibration(other)
     short = tmp_path / "short.json"
-    cam = {"Location": "CALIBRATION_CameraLocationD0", "Intrinsics": {"ModelType": "CALIBRATION_LensDistortionModelBrownConrady", "ModelParameters": [0.5] * 5}}
-    short.write_text(json.dumps({"CalibrationInformation": {"Cameras": [cam, dict(cam, Location="CALIBRATION_CameraLocationPV0")]}}))
+    cam = {
+        "Location": "CALIBRATION_CameraLocationD0",
+        "Intrinsics": {"ModelType": "CALIBRATION_LensDistortionModelBrownConrady", "ModelParameters": [0.5] * 5},
+    }
+    short.write_text(
+        json.dumps({"CalibrationInformation": {"Cameras": [cam, dict(cam, Location="CALIBRATION_CameraLocationPV0")]}})
+    )
     with pytest.raises(sf.CalibrationError, match="at least 14"):
         sf.calibration.load_factory_calibration(short)
 

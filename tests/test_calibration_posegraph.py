@@ -109,7 +109,10 @@ def test_real_rig_pose_graph_composes_in_the_right_order(shared_data):
 
 def test_real_rig_sessions_agree(shared_data):
     """The same pair registered in three sessions agrees within ~4 mm / 0.3 deg (MANIFEST)."""
-    per_pair = {p: [load_registration_blob(s / p / "calibration_blob.json") for s in sessions(shared_data)] for p in ("1-2", "1-9", "2-9")}
+    per_pair = {
+        p: [load_registration_blob(s / p / "calibration_blob.json") for s in sessions(shared_data)]
+        for p in ("1-2", "1-9", "2-9")
+    }
     for pair, poses in per_pair.items():
         mean = g.average_transforms(np.stack(poses))
         for m in poses:

@@ -207,7 +207,9 @@ def load_dual_set(shared_data, name: str):
 
 @pytest.fixture(scope="module")
 def dual_rigs(shared_data):
-    return {name: sf.calibration.calibrate_from_skeletons(*load_dual_set(shared_data, name)) for name in ("01", "02", "03")}
+    return {
+        name: sf.calibration.calibrate_from_skeletons(*load_dual_set(shared_data, name)) for name in ("01", "02", "03")
+    }
 
 
 @pytest.mark.parametrize("name", ["01", "02", "03"])

@@ -110,7 +110,12 @@ def test_known_intrinsics_are_kept_fixed(shared_data):
     ]
     left, right = pairs(folder)
     result = sf.calibration.stereo_calibrate(
-        left[::2], right[::2], board=(9, 6), square_mm=XIMEA_SQUARE_MM, left_intrinsics=intr[0], right_intrinsics=intr[1]
+        left[::2],
+        right[::2],
+        board=(9, 6),
+        square_mm=XIMEA_SQUARE_MM,
+        left_intrinsics=intr[0],
+        right_intrinsics=intr[1],
     )
     np.testing.assert_array_equal(result.left.camera_matrix, intr[0].camera_matrix)
     np.testing.assert_allclose(result.right.dist_coeffs, intr[1].dist_coeffs)
@@ -124,7 +129,12 @@ def test_known_intrinsics_are_kept_fixed(shared_data):
 def test_canonical_order_is_right_handed_and_left_to_right(turn):
     board = sf.calibration.Chessboard(5, 4, 10.0)
     grid = np.stack(np.meshgrid(np.arange(5) * 30.0 + 100, np.arange(4) * 30.0 + 50), axis=-1)  # [rows, cols, 2]
-    labelled = {"none": grid, "half_turn": grid[::-1, ::-1], "mirror": grid[::-1, :], "mirror_half_turn": grid[:, ::-1]}[turn]
+    labelled = {
+        "none": grid,
+        "half_turn": grid[::-1, ::-1],
+        "mirror": grid[::-1, :],
+        "mirror_half_turn": grid[:, ::-1],
+    }[turn]
     pts, ids = sf.calibration.board.canonical_order(labelled.reshape(-1, 2), board)
     np.testing.assert_array_equal(pts, grid.reshape(-1, 2))
     np.testing.assert_array_equal(ids, np.arange(20))

@@ -15,16 +15,20 @@ FEET = [sf.K4ABT_32.names.index(n) for n in ("FOOT_LEFT", "FOOT_RIGHT")]
 
 def scene(rng, ticks=200):
     """Truth world z-up, floor z = 0; two cameras 1.5 m high looking down at a walking person."""
-    world_from_camera = np.stack([
-        look_at([0, -3000, 1500], [0, 0, 800], up=(0, 0, 1)),
-        look_at([2500, -1500, 1500], [0, 0, 800], up=(0, 0, 1)),
-    ])
+    world_from_camera = np.stack(
+        [
+            look_at([0, -3000, 1500], [0, 0, 800], up=(0, 0, 1)),
+            look_at([2500, -1500, 1500], [0, 0, 800], up=(0, 0, 1)),
+        ]
+    )
     j = len(sf.K4ABT_32.names)
     people = np.zeros((ticks, j, 3))
     for t in range(ticks):
         centre = np.array([800 * np.sin(0.03 * t), 600 * np.cos(0.02 * t), 0.0])
         people[t] = centre + rng.normal(0, [150, 150, 1], (j, 3)) + [0, 0, 900]
-        people[t, FEET] = centre + [[-120, 0, 60], [120, 0, 60]] + rng.normal(0, 5, (2, 3))  # feet 60 mm above the floor
+        people[t, FEET] = (
+            centre + [[-120, 0, 60], [120, 0, 60]] + rng.normal(0, 5, (2, 3))
+        )  # feet 60 mm above the floor
         if t % 5 == 0:
             people[t, FEET[0], 2] += 250  # a lifted foot now and then
     pos = np.stack([apply(invert(m), people) for m in world_from_camera], axis=1).astype(np.float32)

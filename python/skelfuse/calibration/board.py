@@ -214,7 +214,9 @@ def _detect_chessboard(grey: np.ndarray, board: Chessboard, detector: str) -> De
 
 def _subpix_half_window(points: np.ndarray, board: Chessboard) -> int:
     grid = points.reshape(board.rows, board.cols, 2)
-    spacing = min(np.linalg.norm(np.diff(grid, axis=1), axis=2).min(), np.linalg.norm(np.diff(grid, axis=0), axis=2).min())
+    spacing = min(
+        np.linalg.norm(np.diff(grid, axis=1), axis=2).min(), np.linalg.norm(np.diff(grid, axis=0), axis=2).min()
+    )
     return int(max(2, min(SUBPIX_HALF_WINDOW_PX, spacing * 0.4)))
 
 

@@ -87,7 +87,9 @@ def bundle_adjust(
 def project(intrinsics: CameraIntrinsics, camera_from_board: np.ndarray, object_points: np.ndarray) -> np.ndarray:
     """float64[N,2] px: board points seen by a camera (full lens model)."""
     rvec, _ = cv2.Rodrigues(camera_from_board[:3, :3])
-    pts, _ = cv2.projectPoints(object_points, rvec, camera_from_board[:3, 3], intrinsics.camera_matrix, intrinsics.dist_coeffs)
+    pts, _ = cv2.projectPoints(
+        object_points, rvec, camera_from_board[:3, 3], intrinsics.camera_matrix, intrinsics.dist_coeffs
+    )
     return pts.reshape(-1, 2)
 
 

@@ -72,7 +72,9 @@ class ChessboardCalibration:
     warnings: list[str] = field(default_factory=list)
 
 
-def load_image_sets(sets: Mapping[int, str | os.PathLike[str] | Sequence[ImageLike]]) -> dict[int, dict[str, ImageLike]]:
+def load_image_sets(
+    sets: Mapping[int, str | os.PathLike[str] | Sequence[ImageLike]],
+) -> dict[int, dict[str, ImageLike]]:
     """Per camera id, frame key → image. Folders are read sorted; keys are file stems (or list positions)."""
     out: dict[int, dict[str, ImageLike]] = {}
     for cam, spec in sets.items():
@@ -114,17 +116,28 @@ def calibrate_chessboard(
     """
     dets = detect_image_sets(image_sets, board, detector, progress)
     return calibrate_from_detections(
-        dets, board, intrinsics=intrinsics, depth_from_color=depth_from_color, serials=serials,
-        sync_roles=sync_roles, world=world,
+        dets,
+        board,
+        intrinsics=intrinsics,
+        depth_from_color=depth_from_color,
+        serials=serials,
+        sync_roles=sync_roles,
+        world=world,
     )
 
 
 def detect_image_sets(
-    image_sets: Mapping[int, str | os.PathLike[str] | Sequence[ImageLike]], board: Board, detector: str = "sb", progress: bool = False
+    image_sets: Mapping[int, str | os.PathLike[str] | Sequence[ImageLike]],
+    board: Board,
+    detector: str = "sb",
+    progress: bool = False,
 ) -> dict[int, dict[str, Detection]]:
     """Camera id → frame key → :class:`Detection` of every image (see :func:`load_image_sets`)."""
     sets = load_image_sets(image_sets)
-    return {c: dict(zip(sets[c], detect_many(list(sets[c].values()), board, detector, f"camera {c}", progress))) for c in sorted(sets)}
+    return {
+        c: dict(zip(sets[c], detect_many(list(sets[c].values()), board, detector, f"camera {c}", progress)))
+        for c in sorted(sets)
+    }
 
 
 def calibrate_from_detections(
@@ -157,7 +170,10 @@ def calibrate_from_detections(
             _flip_camera(dets[c], poses[c], board)
     edges = _pair_edges(poses, ids)
     require_connected(
-        len(ids), edges, 0, ids,
+        len(ids),
+        edges,
+        0,
+        ids,
         "capture the board where camera(s) {cameras} and another camera both see it at the same moment",
     )
     color_ref_from_color = spanning_tree_poses(len(ids), edges, 0)
@@ -165,14 +181,20 @@ def calibrate_from_detections(
     world_from_board = np.stack([_initial_board(k, poses, ids, color_ref_from_color) for k in frame_keys])
     obs = [
         Observation(i, fi, dets[c][k].object_points, dets[c][k].image_points)
-        for fi, k in enumerate(frame_keys) for i, c in enumerate(ids) if k in poses[c]
+        for fi, k in enumerate(frame_keys)
+        for i, c in enumerate(ids)
+        if k in poses[c]
     ]
-    ba = bundle_adjust(obs, [intr[c] for c in ids], np.stack([invert(m) for m in color_ref_from_color]), world_from_board, 0)
+    ba = bundle_adjust(
+        obs, [intr[c] for c in ids], np.stack([invert(m) for m in color_ref_from_color]), world_from_board, 0
+    )
     extras = {"depth_from_color": depth_from_color or {}, "serials": serials or {}, "sync_roles": sync_roles or {}}
     return _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras, world, warns)
 
 
-def resolve_flips(poses: dict[int, dict[str, np.ndarray]], board: Chessboard, ids: list[int], warns: list[str]) -> dict[int, bool]:
+def resolve_flips(
+    poses: dict[int, dict[str, np.ndarray]], board: Chessboard, ids: list[int], warns: list[str]
+) -> dict[int, bool]:
     """Per camera, whether its corner order must be turned by 180° to agree with the first camera's.
 
     For a pair sharing frames f, ``a_from_b = C_a,f · F^h · C_b,f⁻¹`` is the same for every f only
@@ -192,7 +214,9 @@ def resolve_flips(poses: dict[int, dict[str, np.ndarray]], board: Chessboard, id
                 mean = average_transforms(rel)
                 spreads.append(float(np.median([transform_difference(r, mean)[0] for r in rel])))
             if max(spreads) < FLIP_MIN_SPREAD_DEG:
-                warns.append(f"cameras {a} and {b}: the board never turned between shared frames; the 180 deg ordering is undecided (kept as detected)")
+                warns.append(
+                    f"cameras {a} and {b}: the board never turned between shared frames; the 180 deg ordering is undecided (kept as detected)"
+                )
                 continue
             if min(spreads) < FLIP_DECISIVE_RATIO * max(spreads):
                 relation[(a, b)] = relation[(b, a)] = bool(spreads[1] < spreads[0])
@@ -208,11 +232,15 @@ def resolve_flips(poses: dict[int, dict[str, np.ndarray]], board: Chessboard, id
         flips.setdefault(c, False)
     for c in ids:
         if flips[c]:
-            warns.append(f"camera {c}: chessboard seen turned by 180 deg relative to camera {ids[0]} (facing or upside-down camera); corner order reversed")
+            warns.append(
+                f"camera {c}: chessboard seen turned by 180 deg relative to camera {ids[0]} (facing or upside-down camera); corner order reversed"
+            )
     return flips
 
 
-def _intrinsics_for(cam: int, dets: dict[str, Detection], given: CameraIntrinsics | None, warns: list[str]) -> CameraIntrinsics:
+def _intrinsics_for(
+    cam: int, dets: dict[str, Detection], given: CameraIntrinsics | None, warns: list[str]
+) -> CameraIntrinsics:
     ok = [d for d in dets.values() if d.ok]
     if not ok:
         raise CalibrationError(
@@ -287,7 +315,9 @@ def _pair_edges(poses: dict[int, dict[str, np.ndarray]], ids: list[int]) -> list
     return edges
 
 
-def _initial_board(key: str, poses: dict[int, dict[str, np.ndarray]], ids: list[int], ref_from_cam: np.ndarray) -> np.ndarray:
+def _initial_board(
+    key: str, poses: dict[int, dict[str, np.ndarray]], ids: list[int], ref_from_cam: np.ndarray
+) -> np.ndarray:
     views = [ref_from_cam[i] @ poses[c][key] for i, c in enumerate(ids) if key in poses[c]]
     return average_transforms(np.stack(views))
 
@@ -298,7 +328,9 @@ def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras,
     d_from_c = {c: np.asarray(depth_from_color.get(c, np.eye(4)), dtype=np.float64) for c in ids}
     # world = camera 0's depth frame: depth0_from_color0 · color0_from_colork · colork_from_depthk
     depth0_from_color0 = d_from_c[ids[0]]
-    world_from_depth = np.stack([depth0_from_color0 @ color_world_from_color[i] @ invert(d_from_c[c]) for i, c in enumerate(ids)])
+    world_from_depth = np.stack(
+        [depth0_from_color0 @ color_world_from_color[i] @ invert(d_from_c[c]) for i, c in enumerate(ids)]
+    )
     world_from_board = np.stack([depth0_from_color0 @ b for b in ba.world_from_board])
     world_frame = f"camera:{ids[0]}"
     if world == "board":
@@ -312,16 +344,31 @@ def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras,
     all_r = np.concatenate([r.reshape(-1, 2) for r in ba.residuals_px])
     rms = float(np.sqrt(np.mean(np.sum(all_r**2, axis=1))))
     infos = [
-        CameraInfo(serial=serials.get(c), depth_from_color=d_from_c[c] if c in depth_from_color else None,
-                   sync_role=sync_roles.get(c),
-                   residuals={"rms_px": r.rms_px, "residual_mm": r.residual_mm,
-                              "frames_used": len(r.frames_used), "frames_rejected": len(r.frames_rejected)})
+        CameraInfo(
+            serial=serials.get(c),
+            depth_from_color=d_from_c[c] if c in depth_from_color else None,
+            sync_role=sync_roles.get(c),
+            residuals={
+                "rms_px": r.rms_px,
+                "residual_mm": r.residual_mm,
+                "frames_used": len(r.frames_used),
+                "frames_rejected": len(r.frames_rejected),
+            },
+        )
         for c, r in zip(ids, reports)
     ]
     rig = Rig(
-        world_from_depth, ids, cameras=infos, world_frame=world_frame, method="chessboard",
+        world_from_depth,
+        ids,
+        cameras=infos,
+        world_frame=world_frame,
+        method="chessboard",
         residuals={"rms_px": rms, "per_camera": [r.to_dict() for r in reports], "warnings": list(warns)},
-        metadata={"board": _board_dict(board), "intrinsics": {str(c): intr[c].to_dict() for c in ids}, "bundle_iterations": ba.iterations},
+        metadata={
+            "board": _board_dict(board),
+            "intrinsics": {str(c): intr[c].to_dict() for c in ids},
+            "bundle_iterations": ba.iterations,
+        },
     )
     rig.residuals_mm = float(np.median([r.residual_mm for r in reports]))
     return ChessboardCalibration(rig, reports, world_from_board, frame_keys, rms, warns)
@@ -351,4 +398,13 @@ def _board_dict(board: Board) -> dict[str, Any]:
     return {"type": type(board).__name__, **board.__dict__}
 
 
-__all__ = ["calibrate_chessboard", "calibrate_from_detections", "detect_image_sets", "load_image_sets", "resolve_flips", "ChessboardCalibration", "CameraReport", "solve_view"]
+__all__ = [
+    "calibrate_chessboard",
+    "calibrate_from_detections",
+    "detect_image_sets",
+    "load_image_sets",
+    "resolve_flips",
+    "ChessboardCalibration",
+    "CameraReport",
+    "solve_view",
+]

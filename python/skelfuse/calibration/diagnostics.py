@@ -57,7 +57,9 @@ def intrinsics_warnings(intrinsics: CameraIntrinsics, board_rvecs: list[np.ndarr
             f"{FOV_RANGE_DEG[0]:g}-{FOV_RANGE_DEG[1]:g} deg)"
         )
     if fy and abs(fx / fy - 1.0) > MAX_ASPECT_DEVIATION:
-        out.append(f"{what}: implausible pixel aspect fx/fy = {fx / fy:.3f} (expected 1 within {MAX_ASPECT_DEVIATION:g})")
+        out.append(
+            f"{what}: implausible pixel aspect fx/fy = {fx / fy:.3f} (expected 1 within {MAX_ASPECT_DEVIATION:g})"
+        )
     return out
 
 

@@ -54,7 +54,8 @@ class DriftReport:
         lines = [
             f"camera {c.camera_id} moved by {c.moved_deg:.2f} deg / {c.moved_mm:.0f} mm "
             f"(disagrees by {c.median_disagreement_mm:.0f} mm)"
-            for c in self.cameras if c.moved
+            for c in self.cameras
+            if c.moved
         ]
         if self.ambiguous:
             lines.append("only two cameras disagree: which one moved cannot be told; recalibrate the pair")
@@ -112,7 +113,9 @@ def _suspects(bad: np.ndarray) -> set[int]:
     return suspects
 
 
-def _refit(rig: Rig, k: int, pos: np.ndarray, valid: np.ndarray, world: np.ndarray, others: list[int], med: np.ndarray) -> CameraDrift:
+def _refit(
+    rig: Rig, k: int, pos: np.ndarray, valid: np.ndarray, world: np.ndarray, others: list[int], med: np.ndarray
+) -> CameraDrift:
     src, dst = [], []
     for j in others:
         m = valid[:, k] & valid[:, j]

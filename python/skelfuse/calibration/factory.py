@@ -156,8 +156,8 @@ def load_factory_calibration(
     if isinstance(doc, dict) and "depth_camera" in doc and "color_camera" in doc:
         return parse_pyk4a_dump(doc, source=path)
     raise CalibrationError(
-        f"{path}: not an Azure Kinect calibration: expected a \"CalibrationInformation\" object (device JSON) "
-        f"or \"depth_camera\"/\"color_camera\" (pyk4a dump)"
+        f'{path}: not an Azure Kinect calibration: expected a "CalibrationInformation" object (device JSON) '
+        f'or "depth_camera"/"color_camera" (pyk4a dump)'
     )
 
 
@@ -185,7 +185,9 @@ def parse_device_json(
         raise CalibrationError(f"{source}: colour sensor {cw}x{ch} is neither 16:9 nor 4:3")
     depth = _intrinsics(mode_specific_parameters(depth_params, dmode, 0.5), dmode[2], depth_radius)
     color = _intrinsics(mode_specific_parameters(color_params, color_mode, 0.5), color_mode[2], color_radius)
-    color_from_depth = _rt_metres(color_entry[1].get("Rt"), f"{source}: Cameras[{color_entry[0]}].Rt", "Rotation", "Translation")
+    color_from_depth = _rt_metres(
+        color_entry[1].get("Rt"), f"{source}: Cameras[{color_entry[0]}].Rt", "Rotation", "Translation"
+    )
     meta = info.get("Metadata") or {}
     return FactoryCalibration(depth, color, color_from_depth, serial=meta.get("SerialId"), source=source)
 
@@ -197,11 +199,18 @@ def parse_pyk4a_dump(doc: dict[str, Any], source: str = "calibration") -> Factor
         c = doc[key]
         try:
             pdict = c["intrinsics"]["parameters"]["parameters_as_dict"]
-            params = [pdict[n] for n in ("cx", "cy", "fx", "fy", "k1", "k2", "k3", "k4", "k5", "k6", "codx", "cody", "p2", "p1")]
+            params = [
+                pdict[n]
+                for n in ("cx", "cy", "fx", "fy", "k1", "k2", "k3", "k4", "k5", "k6", "codx", "cody", "p2", "p1")
+            ]
             size = (int(c["resolution_width"]), int(c["resolution_height"]))
         except (KeyError, TypeError, ValueError) as e:
             raise CalibrationError(f"{source}: {key}: missing or bad field {e}") from None
-        cams.append(_intrinsics(np.asarray(params, dtype=np.float64), size, float(c.get("metric_radius", DEFAULT_METRIC_RADIUS))))
+        cams.append(
+            _intrinsics(
+                np.asarray(params, dtype=np.float64), size, float(c.get("metric_radius", DEFAULT_METRIC_RADIUS))
+            )
+        )
     extr = doc["color_camera"].get("extrinsics")
     color_from_depth = _rt_metres(extr, f"{source}: color_camera.extrinsics", "rotation", "translation_in_meters")
     return FactoryCalibration(cams[0], cams[1], color_from_depth, serial=doc.get("serial"), source=source)
@@ -216,7 +225,9 @@ def _lookup_mode(table: dict[str, Any], name: str, what: str) -> Any:
 
 def _camera_entry(by_location: dict[Any, Any], location: str, source: str) -> tuple[int, dict[str, Any]]:
     if location not in by_location:
-        raise CalibrationError(f"{source}: no camera with Location {location!r} (found {sorted(map(str, by_location))})")
+        raise CalibrationError(
+            f"{source}: no camera with Location {location!r} (found {sorted(map(str, by_location))})"
+        )
     return by_location[location]
 
 
@@ -278,5 +289,7 @@ def load_registration_blob(path: str | os.PathLike[str]) -> np.ndarray:
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise CalibrationError(f"{path}: not a registration blob (CalibrationInformation.Cameras): {e}") from None
     if not isinstance(cams, list) or len(cams) != 2:
-        raise CalibrationError(f"{path}: expected 2 cameras (A, B), got {len(cams) if isinstance(cams, list) else cams!r}")
+        raise CalibrationError(
+            f"{path}: expected 2 cameras (A, B), got {len(cams) if isinstance(cams, list) else cams!r}"
+        )
     return _rt_metres(cams[1].get("Rt"), f"{path}: Cameras[1].Rt", "Rotation", "Translation")

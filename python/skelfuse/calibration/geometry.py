@@ -83,9 +83,7 @@ def average_transforms(transforms: np.ndarray, weights: np.ndarray | None = None
     return make_transform(r, np.einsum("n,ni->i", w, t[:, :3, 3]))
 
 
-def weighted_kabsch(
-    points_in_a: np.ndarray, points_in_b: np.ndarray, weights: np.ndarray | None = None
-) -> np.ndarray:
+def weighted_kabsch(points_in_a: np.ndarray, points_in_b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """``b_from_a`` (float64[4,4]) minimising sum w_i |b_i - (R a_i + t)|^2 (Kabsch/Umeyama, no scale).
 
     points_in_a, points_in_b: float[N,3] mm, N >= 3 and not collinear; weights float[N] >= 0.

@@ -52,7 +52,9 @@ def components(num_nodes: int, edges: Sequence[Edge]) -> list[set[int]]:
     return out
 
 
-def require_connected(num_nodes: int, edges: Sequence[Edge], reference: int, camera_ids: Sequence[int], hint: str) -> None:
+def require_connected(
+    num_nodes: int, edges: Sequence[Edge], reference: int, camera_ids: Sequence[int], hint: str
+) -> None:
     """:class:`CalibrationError` naming every camera not connected to ``reference``, with ``hint``."""
     comp = next(c for c in components(num_nodes, edges) if reference in c)
     missing = [camera_ids[i] for i in range(num_nodes) if i not in comp]

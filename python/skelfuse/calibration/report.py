@@ -41,18 +41,27 @@ def rig_summary(rig: Rig) -> str:
 
 def chessboard_summary(result: Any) -> str:
     """:func:`rig_summary` plus, per camera, the frames used and why the others were rejected."""
-    lines = [rig_summary(result.rig), f"  board poses used: {len(result.frame_keys)}, overall RMS {result.rms_px:.3f} px"]
+    lines = [
+        rig_summary(result.rig),
+        f"  board poses used: {len(result.frame_keys)}, overall RMS {result.rms_px:.3f} px",
+    ]
     for c in result.cameras:
         lines.append(
             f"  camera {c.camera_id}: {len(c.frames_used)} frames used, {len(c.frames_rejected)} rejected, "
-            f"RMS {c.rms_px:.3f} px, 3D residual {c.residual_mm:.2f} mm" + (" (board order flipped)" if c.flipped else "")
+            f"RMS {c.rms_px:.3f} px, 3D residual {c.residual_mm:.2f} mm"
+            + (" (board order flipped)" if c.flipped else "")
         )
         for key, why in sorted(c.frames_rejected.items()):
             lines.append(f"      {key}: {why}")
     return "\n".join(lines)
 
 
-def plot_rig(rig: Rig, path: str | os.PathLike[str], world_from_board: np.ndarray | None = None, board_points_mm: np.ndarray | None = None) -> None:
+def plot_rig(
+    rig: Rig,
+    path: str | os.PathLike[str],
+    world_from_board: np.ndarray | None = None,
+    board_points_mm: np.ndarray | None = None,
+) -> None:
     """Write a PNG with a top view and a side view of the cameras (and board poses, if given)."""
     import matplotlib
 
@@ -61,7 +70,10 @@ def plot_rig(rig: Rig, path: str | os.PathLike[str], world_from_board: np.ndarra
 
     up, right, forward = _axes(rig.world_frame)
     fig, (top, side) = plt.subplots(1, 2, figsize=(12, 5.5))
-    views = ((top, right, forward, "top view", "right (mm)", "forward (mm)"), (side, forward, up, "side view", "forward (mm)", "up (mm)"))
+    views = (
+        (top, right, forward, "top view", "right (mm)", "forward (mm)"),
+        (side, forward, up, "side view", "forward (mm)", "up (mm)"),
+    )
     outline = None if board_points_mm is None else _outline(board_points_mm)
     for ax, h, v, title, hl, vl in views:
         if world_from_board is not None and outline is not None:
@@ -72,7 +84,9 @@ def plot_rig(rig: Rig, path: str | os.PathLike[str], world_from_board: np.ndarra
             c = m[:3, 3]
             a = c + CAMERA_AXIS_MM * m[:3, 2]
             ax.plot([c @ h], [c @ v], "o", color="tab:blue")
-            ax.annotate("", xy=(a @ h, a @ v), xytext=(c @ h, c @ v), arrowprops={"arrowstyle": "->", "color": "tab:blue"})
+            ax.annotate(
+                "", xy=(a @ h, a @ v), xytext=(c @ h, c @ v), arrowprops={"arrowstyle": "->", "color": "tab:blue"}
+            )
             ax.annotate(str(cid), (c @ h, c @ v), textcoords="offset points", xytext=(6, 6))
         ax.set_title(title)
         ax.set_xlabel(hl)

@@ -69,7 +69,10 @@ def ransac_kabsch(
 
 
 def trimmed_kabsch(
-    source: np.ndarray, target: np.ndarray, initial: np.ndarray | None = None, keep: float = TRIM_KEEP,
+    source: np.ndarray,
+    target: np.ndarray,
+    initial: np.ndarray | None = None,
+    keep: float = TRIM_KEEP,
     max_iterations: int = MAX_TRIM_ITERATIONS,
 ) -> RobustFit:
     """Iteratively refit ``target_from_source`` on the ``keep`` fraction with the smallest residuals."""
@@ -88,7 +91,10 @@ def trimmed_kabsch(
 
 
 def robust_fit(
-    source: np.ndarray, target: np.ndarray, groups: np.ndarray | None = None, seed: int = 0,
+    source: np.ndarray,
+    target: np.ndarray,
+    groups: np.ndarray | None = None,
+    seed: int = 0,
     threshold_mm: float = RANSAC_THRESHOLD_MM,
 ) -> RobustFit:
     """RANSAC start, then trimmed Kabsch: ``target ≈ T · source`` for float[N,3] mm correspondences.

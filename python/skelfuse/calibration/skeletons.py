@@ -106,7 +106,10 @@ def calibrate_from_skeletons(
             pairs.append(pair)
             edges.append(Edge(b, a, fit, float(len(pair.source))))
     require_connected(
-        k_count, edges, reference, ids,
+        k_count,
+        edges,
+        reference,
+        ids,
         "record a person moving where camera(s) {cameras} and another camera both see them (MEDIUM joints)",
     )
     world_from_camera = spanning_tree_poses(k_count, edges, reference)
@@ -244,7 +247,9 @@ def _fit_pair(pair: _Pair, pos: np.ndarray, valid: np.ndarray, mirror: np.ndarra
     return fit.target_from_source
 
 
-def _swapped_frames(a_from_b: np.ndarray, pos: np.ndarray, valid: np.ndarray, a: int, b: int, mirror: np.ndarray) -> np.ndarray:
+def _swapped_frames(
+    a_from_b: np.ndarray, pos: np.ndarray, valid: np.ndarray, a: int, b: int, mirror: np.ndarray
+) -> np.ndarray:
     """Ticks where camera b's skeleton agrees with camera a's much better with left and right swapped."""
     in_a = apply(a_from_b, pos[:, b])  # [T,J,3]
     plain = np.linalg.norm(in_a - pos[:, a], axis=-1)
@@ -284,19 +289,36 @@ def _refine(world_from_camera: np.ndarray, pairs: list[_Pair], reference: int) -
 
 
 def _make_rig(
-    world_from_camera: np.ndarray, pairs: list[_Pair], ids: list[int], lags: np.ndarray,
-    frame_period_us: float | None, k_count: int, reference: int,
+    world_from_camera: np.ndarray,
+    pairs: list[_Pair],
+    ids: list[int],
+    lags: np.ndarray,
+    frame_period_us: float | None,
+    k_count: int,
+    reference: int,
 ) -> Rig:
     reports, per_camera = [], {k: [] for k in range(k_count)}
     for p in pairs:
         r = np.linalg.norm(apply(world_from_camera[p.b], p.source) - apply(world_from_camera[p.a], p.target), axis=1)
         reports.append(
-            PairReport(ids[p.a], ids[p.b], len(r), len(np.unique(p.frame)), len(p.swapped),
-                       float(np.median(r)), float(np.percentile(r, 90)))
+            PairReport(
+                ids[p.a],
+                ids[p.b],
+                len(r),
+                len(np.unique(p.frame)),
+                len(p.swapped),
+                float(np.median(r)),
+                float(np.percentile(r, 90)),
+            )
         )
         per_camera[p.a].append(r)
         per_camera[p.b].append(r)
-    all_r = np.concatenate([np.linalg.norm(apply(world_from_camera[p.b], p.source) - apply(world_from_camera[p.a], p.target), axis=1) for p in pairs])
+    all_r = np.concatenate(
+        [
+            np.linalg.norm(apply(world_from_camera[p.b], p.source) - apply(world_from_camera[p.a], p.target), axis=1)
+            for p in pairs
+        ]
+    )
     cameras = []
     for k in range(k_count):
         r = np.concatenate(per_camera[k]) if per_camera[k] else np.zeros(0)
@@ -312,9 +334,17 @@ def _make_rig(
         "swapped_frames_excluded": int(sum(r.swapped_frames for r in reports)),
     }
     rig = Rig(
-        world_from_camera, ids, cameras=cameras, world_frame=f"camera:{ids[reference]}", method="skeletons",
+        world_from_camera,
+        ids,
+        cameras=cameras,
+        world_frame=f"camera:{ids[reference]}",
+        method="skeletons",
         residuals=residuals,
-        metadata={"rotation_deg_from_reference": {str(ids[k]): rotation_angle_deg(world_from_camera[k][:3, :3]) for k in range(k_count)}},
+        metadata={
+            "rotation_deg_from_reference": {
+                str(ids[k]): rotation_angle_deg(world_from_camera[k][:3, :3]) for k in range(k_count)
+            }
+        },
     )
     rig.residuals_mm = residuals["median_mm"]
     return rig

@@ -112,7 +112,9 @@ def stereo_calibrate(
         )
     b = as_board(board, square_mm)
     if isinstance(b, CharucoBoard):
-        raise CalibrationError("stereo_calibrate: needs a chessboard; calibrate ChArUco pairs with calibrate_chessboard")
+        raise CalibrationError(
+            "stereo_calibrate: needs a chessboard; calibrate ChArUco pairs with calibrate_chessboard"
+        )
     left = detect_many(list(left_images), b, detector, "left", progress)
     right = detect_many(list(right_images), b, detector, "right", progress)
     rejected = {}
@@ -153,7 +155,9 @@ def stereo_calibrate(
     return StereoResult(float(rms), make_transform(r, t.reshape(3)), out_l, out_r, used, rejected, warnings_)
 
 
-def _calibrate_from_detections(dets: list[Detection], rational: bool, what: str) -> tuple[CameraIntrinsics, float, list[str]]:
+def _calibrate_from_detections(
+    dets: list[Detection], rational: bool, what: str
+) -> tuple[CameraIntrinsics, float, list[str]]:
     size = dets[0].image_size
     flags = cv2.CALIB_RATIONAL_MODEL if rational else 0
     rms, k, dist, rvecs, _tvecs = cv2.calibrateCamera(
@@ -194,4 +198,3 @@ def _require_views(used: list[int], total: int, what: str) -> None:
             f"{what}: only {len(used)} usable views of {total} (need at least {MIN_VIEWS}); "
             f"capture more images with the whole board visible"
         )
-

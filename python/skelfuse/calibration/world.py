@@ -71,8 +71,10 @@ def floor_frame(
     out.world_frame = "floor"
     dist = feet[inliers] @ up - height
     out.residuals["floor"] = {
-        "foot_points": int(len(feet)), "inliers": int(inliers.sum()),
-        "rms_mm": float(np.sqrt(np.mean(dist**2))), "gravity_given": gravity_in_camera is not None,
+        "foot_points": int(len(feet)),
+        "inliers": int(inliers.sum()),
+        "rms_mm": float(np.sqrt(np.mean(dist**2))),
+        "gravity_given": gravity_in_camera is not None,
     }
     if hasattr(rig, "residuals_mm"):
         out.residuals_mm = rig.residuals_mm
@@ -119,7 +121,9 @@ def _foot_points(rig: Rig, pos: np.ndarray, valid: np.ndarray, topology: Any) ->
     pts = [apply(rig.world_from_camera[k], pos[:, k][:, idx][valid[:, k][:, idx]]) for k in range(pos.shape[1])]
     feet = np.concatenate(pts)
     if len(feet) < 30:
-        raise CalibrationError(f"floor: only {len(feet)} MEDIUM foot joints in the recording; need people standing in view")
+        raise CalibrationError(
+            f"floor: only {len(feet)} MEDIUM foot joints in the recording; need people standing in view"
+        )
     return feet
 
 

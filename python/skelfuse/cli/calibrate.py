@@ -55,13 +55,30 @@ def _add_chessboard(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--square-mm", type=float, required=True, help="side of one square in mm, as printed")
     c.add_argument("--marker-mm", type=float, help="ChArUco marker side in mm")
     c.add_argument("--dictionary", default="DICT_5X5_250", help="ChArUco ArUco dictionary (default DICT_5X5_250)")
-    c.add_argument("--camera", action="append", required=True, metavar="ID=DIR", help="a camera id and its image folder (repeat)")
-    c.add_argument("--factory", action="append", default=[], metavar="ID=JSON",
-                   help="the camera's factory calibration (device JSON or pyk4a dump): colour intrinsics, colour->depth extrinsics, serial")
+    c.add_argument(
+        "--camera", action="append", required=True, metavar="ID=DIR", help="a camera id and its image folder (repeat)"
+    )
+    c.add_argument(
+        "--factory",
+        action="append",
+        default=[],
+        metavar="ID=JSON",
+        help="the camera's factory calibration (device JSON or pyk4a dump): colour intrinsics, colour->depth extrinsics, serial",
+    )
     _add_sync_role(c)
     c.add_argument("--color-resolution", default="720P", help="colour mode the images were taken in (default 720P)")
-    c.add_argument("--world", choices=("camera", "board"), default="camera", help="world frame: first camera's depth frame or the board")
-    c.add_argument("--detector", choices=("sb", "classic"), default="sb", help="chessboard detector (default sb: findChessboardCornersSB)")
+    c.add_argument(
+        "--world",
+        choices=("camera", "board"),
+        default="camera",
+        help="world frame: first camera's depth frame or the board",
+    )
+    c.add_argument(
+        "--detector",
+        choices=("sb", "classic"),
+        default="sb",
+        help="chessboard detector (default sb: findChessboardCornersSB)",
+    )
     c.add_argument("-o", "--output", required=True, help="rig file to write (JSON)")
     c.add_argument("--plot", help="PNG picture of the rig (default: OUTPUT with .png)")
     c.set_defaults(func=run_chessboard)
@@ -83,17 +100,23 @@ def run_chessboard(args: argparse.Namespace) -> int:
             raise CalibrationError("--charuco needs --marker-mm (the printed marker side)")
         board = CharucoBoard(sx, sy, args.square_mm, args.marker_mm, args.dictionary)
     folders = {int(k): v for k, v in (_pair(s, "--camera") for s in args.camera)}
-    factory = {int(k): load_factory_calibration(v, color_resolution=args.color_resolution) for k, v in (_pair(s, "--factory") for s in args.factory)}
+    factory = {
+        int(k): load_factory_calibration(v, color_resolution=args.color_resolution)
+        for k, v in (_pair(s, "--factory") for s in args.factory)
+    }
     unknown = sorted(set(factory) - set(folders))
     if unknown:
         raise CalibrationError(f"--factory given for camera(s) {unknown} that have no --camera folder")
     result = calibrate_chessboard(
-        folders, board,
+        folders,
+        board,
         intrinsics={k: f.color for k, f in factory.items()},
         depth_from_color={k: f.depth_from_color for k, f in factory.items()},
         serials={k: f.serial for k, f in factory.items() if f.serial},
         sync_roles=_sync_roles(args.sync_role),
-        world=args.world, detector=args.detector, progress=True,
+        world=args.world,
+        detector=args.detector,
+        progress=True,
     )
     result.rig.save(args.output)
     plot = args.plot or str(Path(args.output).with_suffix(".png"))
@@ -101,8 +124,10 @@ def run_chessboard(args: argparse.Namespace) -> int:
     print(chessboard_summary(result))
     missing = sorted(set(folders) - set(factory))
     if missing:
-        print(f"  note: camera(s) {missing} had no --factory calibration: intrinsics were estimated from the images and "
-              f"the poses are of the image cameras, not the depth cameras")
+        print(
+            f"  note: camera(s) {missing} had no --factory calibration: intrinsics were estimated from the images and "
+            f"the poses are of the image cameras, not the depth cameras"
+        )
     print(f"wrote {args.output} and {plot}")
     return 0
 
@@ -124,7 +149,9 @@ def _add_skeletons(sub: argparse._SubParsersAction) -> None:
     s.add_argument("inputs", nargs="+", metavar="SESSION_OR_RECORDINGS")
     s.add_argument("-o", "--output", required=True, help="rig file to write (JSON)")
     s.add_argument("--tolerance-us", type=int, default=8_000, help="frame matching tolerance, µs (default 8000)")
-    s.add_argument("--max-offset-frames", type=int, default=10, help="search time offsets up to this many frames (0: synchronised)")
+    s.add_argument(
+        "--max-offset-frames", type=int, default=10, help="search time offsets up to this many frames (0: synchronised)"
+    )
     _add_sync_role(s)
     s.add_argument("--floor", action="store_true", help="floor-aligned world frame (z up) from the feet")
     s.add_argument("--plot", help="PNG picture of the rig (default: OUTPUT with .png)")
@@ -140,8 +167,14 @@ def run_skeletons(args: argparse.Namespace) -> int:
     t, k = session.positions.shape[:2]
     print(f"matched {t} ticks of {k} cameras {ids}; fitting ...")
     period_us = _frame_period_us(session)
-    rig = calibrate_from_skeletons(session.positions, session.confidence, topology=session.topology, camera_ids=ids,
-                                   max_offset_frames=args.max_offset_frames, frame_period_us=period_us)
+    rig = calibrate_from_skeletons(
+        session.positions,
+        session.confidence,
+        topology=session.topology,
+        camera_ids=ids,
+        max_offset_frames=args.max_offset_frames,
+        frame_period_us=period_us,
+    )
     if args.floor:
         rig = floor_frame(rig, session.positions, session.confidence, topology=session.topology)
     for cid, role in roles.items():
@@ -185,8 +218,13 @@ SYNC_ROLES = ("master", "subordinate", "standalone")
 
 
 def _add_sync_role(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sync-role", action="append", default=[], metavar="ID=ROLE",
-                   help=f"record a camera's sync role in the rig file ({', '.join(SYNC_ROLES)}; repeat)")
+    p.add_argument(
+        "--sync-role",
+        action="append",
+        default=[],
+        metavar="ID=ROLE",
+        help=f"record a camera's sync role in the rig file ({', '.join(SYNC_ROLES)}; repeat)",
+    )
 
 
 def _sync_roles(items: list[str]) -> dict[int, str]:
@@ -196,7 +234,9 @@ def _sync_roles(items: list[str]) -> dict[int, str]:
     for text in items:
         key, _, role = text.partition("=")
         if not key.strip().isdigit() or role not in SYNC_ROLES:
-            raise CalibrationError(f"--sync-role: expected ID=ROLE with ROLE one of {', '.join(SYNC_ROLES)}, got {text!r}")
+            raise CalibrationError(
+                f"--sync-role: expected ID=ROLE with ROLE one of {', '.join(SYNC_ROLES)}, got {text!r}"
+            )
         out[int(key)] = role
     return out
 

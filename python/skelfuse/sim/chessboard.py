@@ -87,7 +87,9 @@ def _chessboard_texture(cols: int, rows: int, square_mm: float) -> tuple[np.ndar
 
 
 @lru_cache(maxsize=4)
-def _charuco_texture(sx: int, sy: int, square_mm: float, marker_mm: float, dictionary: str) -> tuple[np.ndarray, np.ndarray]:
+def _charuco_texture(
+    sx: int, sy: int, square_mm: float, marker_mm: float, dictionary: str
+) -> tuple[np.ndarray, np.ndarray]:
     # OpenCV's ChArUco frame: origin at the board's outer top-left corner, x right, y down the image.
     board = CharucoBoard(sx, sy, square_mm, marker_mm, dictionary).cv_board()
     w, h = int(round(sx * square_mm * TEXTURE_PX_PER_MM)), int(round(sy * square_mm * TEXTURE_PX_PER_MM))
@@ -99,7 +101,12 @@ def _charuco_texture(sx: int, sy: int, square_mm: float, marker_mm: float, dicti
 
 
 def _intrinsics_key(intrinsics: CameraIntrinsics) -> tuple:
-    return (tuple(intrinsics.camera_matrix.ravel()), tuple(intrinsics.dist_coeffs.ravel()), intrinsics.width, intrinsics.height)
+    return (
+        tuple(intrinsics.camera_matrix.ravel()),
+        tuple(intrinsics.dist_coeffs.ravel()),
+        intrinsics.width,
+        intrinsics.height,
+    )
 
 
 @lru_cache(maxsize=8)
