@@ -13,33 +13,24 @@ pub const DEGENERATE_BONE_MM: f32 = 1e-6;
 /// Confidence level from which a joint counts as observed (K4ABT MEDIUM).
 pub const OBSERVED_LEVEL: u8 = 2;
 
-#[inline]
-fn bone_direction(positions: &[f32], parent: usize, child: usize) -> [f32; 3] {
-    let d = [
-        positions[3 * child] - positions[3 * parent],
-        positions[3 * child + 1] - positions[3 * parent + 1],
-        positions[3 * child + 2] - positions[3 * parent + 2],
-    ];
-    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    if n > DEGENERATE_BONE_MM {
-        [d[0] / n, d[1] / n, d[2] / n]
-    } else if n.is_nan() {
-        [f32::NAN; 3]
-    } else {
-        [0.0; 3]
-    }
-}
-
 /// Walk the bones root first, placing each child at `parent + length * direction(source)`.
+/// One division per bone (`length / |d|`); a bone shorter than [`DEGENERATE_BONE_MM`] puts the child
+/// on its parent, and NaN in `source` propagates.
 #[inline]
 fn rebuild(topology: &Topology, source: &[f32], bone_lengths_mm: &[f32], root_mm: [f32; 3], out: &mut [f32]) {
     let r = topology.root();
     out[3 * r..3 * r + 3].copy_from_slice(&root_mm);
     for &(p, c) in topology.bones() {
-        let dir = bone_direction(source, p, c);
-        let l = bone_lengths_mm[c];
+        let d = [
+            source[3 * c] - source[3 * p],
+            source[3 * c + 1] - source[3 * p + 1],
+            source[3 * c + 2] - source[3 * p + 2],
+        ];
+        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        // NaN stays on the scaling path, so it propagates to the child.
+        let scale = if n > DEGENERATE_BONE_MM || n.is_nan() { bone_lengths_mm[c] / n } else { 0.0 };
         for a in 0..3 {
-            out[3 * c + a] = out[3 * p + a] + l * dir[a];
+            out[3 * c + a] = out[3 * p + a] + scale * d[a];
         }
     }
 }
