@@ -236,3 +236,34 @@ def test_too_few_usable_frames(three_cameras):
     _, _, images, _ = three_cameras
     with pytest.raises(sf.CalibrationError, match="camera 1: only 2 usable board views of 2 .need 3."):
         calibrate_chessboard({0: images[0][:4], 1: images[1][:2]}, BOARD, intrinsics={0: INTR, 1: INTR})
+
+
+# ----------------------------------------------------------------------------- real images
+def test_bundle_adjustment_matches_opencv_stereo_calibrate_on_real_images(shared_data):
+    """Golden: with intrinsics fixed, our pose graph + bundle adjustment minimises the same
+    reprojection error as cv2.stereoCalibrate(CALIB_FIX_INTRINSIC) and must land on its R, T
+    (differences: only our Huber weights, inactive below 1 px)."""
+    folder = shared_data("chessboard_stereo_ximea_9x6")
+    board = Chessboard(9, 6, 24.0)
+    left, right = sorted(folder.glob("left*.jpg"))[::2], sorted(folder.glob("right*.jpg"))[::2]
+    dets = detect_image_sets({0: [str(p) for p in left], 1: [str(p) for p in right]}, board)
+    intr = {}
+    for c in (0, 1):
+        ok = [d for d in dets[c].values() if d.ok]
+        intr[c], _, _ = sf.calibration.stereo._calibrate_from_detections(ok, False, f"camera {c}")
+    ours = invert(calibrate_from_detections(dets, board, intrinsics=intr).rig.world_from_camera[1])
+    keys = sorted(k for k in dets[0] if dets[0][k].ok and dets[1][k].ok)
+    rms, *_, r, t, _, _ = cv2.stereoCalibrate(
+        [dets[0][k].object_points.astype(np.float32) for k in keys],
+        [dets[0][k].image_points.astype(np.float32) for k in keys],
+        [dets[1][k].image_points.astype(np.float32) for k in keys],
+        intr[0].camera_matrix,
+        intr[0].dist_coeffs,
+        intr[1].camera_matrix,
+        intr[1].dist_coeffs,
+        (640, 512),
+        flags=cv2.CALIB_FIX_INTRINSIC,
+        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12),
+    )
+    assert rotation_angle_deg(ours[:3, :3] @ r.T) < 1e-3  # measured 1e-6 deg
+    assert np.linalg.norm(ours[:3, 3] - t.reshape(3)) < 1e-2  # measured 6e-6 mm
