@@ -111,3 +111,19 @@ def test_bad_augmentation_settings_are_refused(session):
     no_rig.rig = None
     with pytest.raises(sf.InputValueError, match="no rig"):
         from_session(no_rig)
+
+
+def test_repose_turns_truth_and_every_view_alike(session):
+    from skelfuse.training.repose import PoseAugment, repose
+
+    moved = repose(session, PoseAugment(limb_prob=1.0, angle_deg=40), np.random.default_rng(3))
+    ref = np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)
+    bone = lambda p: np.linalg.norm(p[..., 1:, :] - p[..., PARENTS[1:], :], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(bone(moved.truth), bone(session.truth), atol=1e-2)  # rigid turns keep bones
+    assert np.abs(moved.truth - session.truth).max() > 50.0
+    # Each view moved the way the truth did: its error against the (new) truth is what it was.
+    before = [np.nanmean(np.linalg.norm(sf.evaluation.single_view(session, k) - session.truth, axis=-1)) for k in range(3)]
+    after = [np.nanmean(np.linalg.norm(sf.evaluation.single_view(moved, k) - moved.truth, axis=-1)) for k in range(3)]
+    np.testing.assert_allclose(after, before, rtol=0.25)
+    np.testing.assert_array_equal(moved.confidence, session.confidence)
+    del ref

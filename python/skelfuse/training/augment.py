@@ -38,9 +38,12 @@ class OcclusionAugment:
     low_angle_deg: float = 25.0
     #: Std per axis of the extra per-joint error of a predicted joint (mm).
     low_jitter_mm: float = 10.0
+    #: Per frame, one joint's subtree (any joint, leaves included) goes NONE in one view and LOW
+    #: (predicted) in another — the situation of the real-data test, where the one good view is lost.
+    pair_prob: float = 0.3
 
     def validate(self) -> None:
-        for name in ("view_drop_prob", "limb_prob", "second_limb_prob", "low_share"):
+        for name in ("view_drop_prob", "limb_prob", "second_limb_prob", "low_share", "pair_prob"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise InputValueError(f"OcclusionAugment.{name}: expected a probability in [0, 1], got {v}")
@@ -104,11 +107,27 @@ def occlude(positions: np.ndarray, confidence: np.ndarray, topology, config: Occ
         as_low = rng.random(len(t_idx)) < config.low_share
         _predict_limbs(pos, conf, t_idx[as_low], k_idx[as_low], limb[as_low], parents, below, config, rng)
         hidden[t_idx[~as_low], k_idx[~as_low]] |= below[limb[~as_low]]
+    if k_count >= 2:
+        _hide_pairs(pos, conf, hidden, parents, below, config, rng)
     drop = rng.random((t_count, k_count)) < config.view_drop_prob
     hidden |= drop[..., None]
     conf[hidden] = NONE
     pos[hidden] = np.nan
     return pos, conf
+
+
+def _hide_pairs(pos, conf, hidden, parents, below, config, rng) -> None:
+    """One subtree per chosen frame: NONE in one view, LOW (predicted) in another."""
+    t_count, k_count, j_count = conf.shape
+    t_idx = np.nonzero(rng.random(t_count) < config.pair_prob)[0]
+    if len(t_idx) == 0:
+        return
+    joint = rng.integers(0, j_count, len(t_idx))
+    joint = np.where(parents[joint] < 0, np.argmax(parents >= 0), joint)  # never the root
+    lost = rng.integers(0, k_count, len(t_idx))
+    predicted = (lost + rng.integers(1, k_count, len(t_idx))) % k_count
+    _predict_limbs(pos, conf, t_idx, predicted, joint, parents, below, config, rng)
+    hidden[t_idx, lost] |= below[joint]
 
 
 def _predict_limbs(pos, conf, t_idx, k_idx, limb, parents, below, config, rng) -> None:

@@ -122,9 +122,11 @@ def features_of(session, topology) -> np.ndarray:
 
 
 def from_session(session, target: str = "truth", *, reference_bone_lengths_mm=None, augment: OcclusionAugment | None = None,
-                 copies: int = 1, keep_clean: bool = True, rng: np.random.Generator | None = None) -> Dataset:
+                 copies: int = 1, keep_clean: bool = True, rng: np.random.Generator | None = None, repose_config=None) -> Dataset:
     """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
-    occluded copies when ``augment`` is given. Frames with no target at all are dropped."""
+    occluded copies when ``augment`` is given, each re-posed first when ``repose_config``
+    (:class:`~skelfuse.training.repose.PoseAugment`, sessions with truth only) is given. Frames with
+    no target at all are dropped."""
     if session.rig is None:
         raise InputValueError("session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig")
     topology = with_reference(topology_of(session), reference_bone_lengths_mm)
@@ -137,13 +139,18 @@ def from_session(session, target: str = "truth", *, reference_bone_lengths_mm=No
         ms.append(mask)
     if augment is not None:
         from ..session import Session
+        from .repose import repose
 
         for _ in range(copies):
-            pos, conf = occlude(session.positions, session.confidence, topology, augment, rng)
+            source, y, m = session, targets, mask
+            if repose_config is not None and session.truth is not None:
+                source = repose(session, repose_config, rng)
+                y, m = session_targets(source, target, topology)
+            pos, conf = occlude(source.positions, source.confidence, topology, augment, rng)
             hidden = Session(positions=pos, confidence=conf, timestamps_us=session.timestamps_us, rig=session.rig, topology=session.topology)
             feats.append(features_of(hidden, topology))
-            ys.append(targets)
-            ms.append(mask)
+            ys.append(y)
+            ms.append(m)
     x, y, m = np.concatenate(feats), np.concatenate(ys), np.concatenate(ms)
     keep = m.sum(axis=1) > 0
     return Dataset(x[keep], y[keep], m[keep], [int(c) for c in session.rig.camera_ids], topology,

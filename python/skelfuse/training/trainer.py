@@ -23,6 +23,7 @@ from ..errors import InputValueError
 from .augment import OcclusionAugment
 from .datasets import TARGETS, Dataset, from_session, split_session
 from .network import Network, make_optimizer
+from .repose import PoseAugment
 
 #: Standard deviations below this (a constant feature, e.g. the root, always 0) are set to 1.
 MIN_STD = 1e-6
@@ -57,6 +58,9 @@ class TrainConfig:
     #: Occlusion augmentation of the inputs (None = none) and how many occluded copies per frame.
     augment: OcclusionAugment | None = field(default_factory=OcclusionAugment)
     augment_copies: int = 1
+    #: Pose augmentation of the occluded copies (sessions with truth only; None = none): limbs turned
+    #: in the truth and every view alike, so the network learns to fuse rather than to recall poses.
+    repose: PoseAugment | None = field(default_factory=PoseAugment)
     seed: int = 0
     #: BLAS threads while training: 1, because these small matrices gain nothing from more and a
     #: busy 2-core machine makes OpenBLAS's threads 5–20× slower (measured in benches/bench_training.py).
@@ -146,7 +150,7 @@ def build_datasets(sessions, target: str, config: TrainConfig, reference_bone_le
         a, b = split_session(s, config.val_fraction)
         for part, out in ((a, train_parts), (b, val_parts)):
             out.append(from_session(part, target, reference_bone_lengths_mm=reference_bone_lengths_mm, augment=config.augment,
-                                    copies=config.augment_copies, rng=rng))
+                                    copies=config.augment_copies, rng=rng, repose_config=config.repose))
     return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
 
 
