@@ -10,7 +10,8 @@ The loop, step by step (one :meth:`FusionServer.step` per wake-up):
    time base — the rig's device clock for wired sync, the server clock (through each node's
    offset/drift estimate) otherwise; record the raw frame;
 3. **match**: pop every tick that is complete, or whose latency deadline (default one frame period)
-   has passed on the server clock: a stalled or dead node delays fusion by at most the deadline;
+   has passed on the server clock: a stalled or dead node delays fusion by at most the deadline,
+   and once silent for ``absent_after_s`` it is not waited for at all (:mod:`.ticks`);
 4. **fuse**: associate bodies across views into people, fuse each person with its own fuser
    (views it lacks are NONE rows), filter (One-Euro), publish and record.
 """
@@ -36,6 +37,7 @@ from .clock import ClockConfig, ClockEstimator
 from .filters import OneEuroConfig, OneEuroFilter
 from .published import TOPIC, FusedMessage, encode_fused
 from .status import ServerStats
+from .ticks import LiveMatcher
 
 
 @dataclass
@@ -57,6 +59,8 @@ class ServerConfig:
     queue_frames: int = 512
     #: Frames per camera the matcher holds before dropping the oldest (a stalled camera's backlog).
     max_pending: int = 64
+    #: A camera silent this long (s) is no longer waited for (see :mod:`.ticks`); 0.1 s = 3 frames at 30 fps.
+    absent_after_s: float = 0.1
     #: Shared token (bytes) required from capture nodes, or None.
     token: bytes | None = None
     #: Session file to record raw frames and the fused output to, or None.
@@ -153,11 +157,12 @@ class FusionServer:
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
         self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
-        self.matcher = _core.StreamingMatcher(
+        self.matcher = LiveMatcher(
             rig.num_cameras,
             tolerance_us=self.config.tolerance_us,
             deadline_us=self.config.deadline_us,
             max_pending=self.config.max_pending,
+            absent_after_s=self.config.absent_after_s,
         )
         self.tracker = PersonTracker(self.topology, self.config.association)
         self._tracks: dict[int, _Track] = {}
@@ -203,13 +208,13 @@ class FusionServer:
             self._accept(parts, arrival_us)
         self.stats.ingest_dropped = self._ingest.dropped
         done = 0
+        self.matcher.update_live(time.time(), [c.last_arrival_s for c in self.stats.cameras.values()])
         reference_now = self._matcher_now_us()
-        while (tick := self.matcher.pop_tick(now_us=reference_now)) is not None:
+        while (tick := self.matcher.pop(reference_now)) is not None:
             self._fuse_tick(*tick)
             done += 1
-        counts = self.matcher.counts
-        self.stats.overflowed = list(counts["overflowed"])
-        self.stats.deadline_ticks = counts["deadline_ticks"]
+        self.stats.overflowed = self.matcher.overflowed
+        self.stats.deadline_ticks = self.matcher.deadline_ticks
         return done
 
     def close(self) -> None:
@@ -290,16 +295,16 @@ class FusionServer:
         return ready[0].to_device_us(server_now) if ready else None
 
     # ------------------------------------------------------------------ fuse
-    def _fuse_tick(self, time_us: int, frames: list[Any]) -> None:
+    def _fuse_tick(self, time_us: int, frames: list[tuple[int, Any]]) -> None:
         self.stats.ticks += 1
-        present = [(k, f[1][0], f[1][1]) for k, f in enumerate(frames) if f is not None]
+        present = [(k, frame, arrival) for k, (frame, arrival) in frames]
         observations = self._observations(present)
         t_s = time_us / 1e6
         assignments = self.tracker.associate(t_s, observations)
         decoded = {k: frame for k, frame, _ in present}
         send_us = min(frame["host_timestamp_us"] for _, frame, _ in present)
         last_arrival_us = max(arrival for _, _, arrival in present)
-        complete = len(present) == self.rig.num_cameras
+        complete = len(present) == len(self.matcher.live)
         recorded = False
         for a in sorted(assignments, key=lambda a: a.person_id):
             track = self._track(a.person_id)

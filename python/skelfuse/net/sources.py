@@ -71,10 +71,11 @@ class SimScene:
         self.rig = self.sessions[0].rig
         self.num_frames = self.sessions[0].num_frames
         self.offsets_mm = [np.array([p * PERSON_SPACING_MM, 0.0, 0.0]) for p in range(people)]
-        # Subordinate capture delay of each camera at each frame (µs after the master's).
+        # Each camera's capture delay after the first camera (µs; the wired-sync subordinate delay),
+        # from the frames both have (a frame the first camera dropped must not shift the others).
         ts = self.sessions[0].timestamps_us
-        master = np.where(ts[:, :1] >= 0, ts[:, :1], 0)
-        self.delay_us = np.where(ts >= 0, ts - master, 0)
+        both = (ts >= 0) & (ts[:, :1] >= 0)
+        self.delay_us = np.array([int(np.median((ts[:, k] - ts[:, 0])[both[:, k]])) if both[:, k].any() else 0 for k in range(ts.shape[1])])
 
     def frame_index(self, device_timestamp_us: int) -> int:
         """The wall-clock frame number n of a device timestamp."""
@@ -115,7 +116,7 @@ class SimScene:
         positions = np.array(bodies, np.float32).reshape(-1, j, 3)
         confidence = np.array(levels, np.uint8).reshape(-1, j)
         positions, confidence = sanitize(positions, confidence)
-        return n * self.period_us + int(self.delay_us[i, k]), np.array(ids, np.uint32), positions, confidence
+        return n * self.period_us + int(self.delay_us[k]), np.array(ids, np.uint32), positions, confidence
 
 
 def sim_source(scene: SimScene, camera_index: int, *, clock_offset_us: int = 0, clock_drift_ppm: float = 0.0, start_s: float | None = None) -> Iterator[SourceFrame]:

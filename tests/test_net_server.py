@@ -1,0 +1,166 @@
+"""The fusion server in-process, fed crafted frames: faults it must survive and inputs it must refuse."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from skelfuse import _core
+from skelfuse.net import FusionServer, ServerConfig, Subscriber, auth
+from skelfuse.net.sources import SimScene
+
+FPS = 30
+PERIOD_US = 33_333
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return SimScene("paper3", people=1, seconds=4)
+
+
+class Harness:
+    """A server in a thread, a PUSH socket to feed it and a subscriber; everything stops by itself."""
+
+    def __init__(self, scene, seconds: float, **config) -> None:
+        self.scene = scene
+        self.bind, self.pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+        self.server = FusionServer(scene.rig, self.bind, self.pub, ServerConfig(**config))
+        self.thread = threading.Thread(target=self.server.run, kwargs={"seconds": seconds}, daemon=True)
+        self.push = zmq.Context.instance().socket(zmq.PUSH)
+        self.push.setsockopt(zmq.LINGER, 0)
+        self.push.connect(self.bind)
+        self.sub = Subscriber(self.pub)
+        self.sequence: dict[int, int] = {}
+        self.received: list = []
+
+    def __enter__(self) -> "Harness":
+        self.thread.start()
+        time.sleep(0.3)  # let the subscription reach the PUB socket
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.thread.join(timeout=15)
+        self.push.close()
+        self.sub.close()
+
+    def frame(self, k: int, n: int, *, clock_shift_us: int = 0, camera_id: int | None = None) -> bytes:
+        device_us, ids, pos, conf = self.scene.camera_frame(k, n)
+        cid = self.scene.rig.camera_ids[k] if camera_id is None else camera_id
+        seq = self.sequence[cid] = self.sequence.get(cid, -1) + 1
+        return _core.encode_wire_frame(cid, seq, device_us + clock_shift_us, time.time_ns() // 1000, pos, conf, ids)
+
+    def play(self, frames: int, cameras=(0, 1, 2), extra=None, shift=None, token: bytes | None = None) -> None:
+        """Send `frames` ticks in real time from now on; `cameras(i)` lists the cameras sending the
+        i-th of them; `extra(n)` returns more raw messages per tick."""
+        n0 = int(time.time() * 1e6 // PERIOD_US) + 1
+        for n in range(n0, n0 + frames):
+            wait = n * PERIOD_US / 1e6 - time.time()
+            if wait > 0:
+                time.sleep(wait)
+            for k in cameras(n - n0) if callable(cameras) else cameras:
+                data = self.frame(k, n, clock_shift_us=shift(k, n) if shift else 0)
+                self.push.send_multipart([data] if token is None else [data, auth.tag(token, data)])
+            for message in (extra(n) if extra else []):
+                self.push.send_multipart(message)
+            self.drain()
+
+    def drain(self, timeout_ms: int = 0) -> None:
+        while (m := self.sub.recv(timeout_ms)) is not None:
+            self.received.append(m)
+
+
+def test_malformed_flood_and_unknown_cameras_are_counted_and_fusion_goes_on(scene):
+    rng = np.random.default_rng(0)
+    with Harness(scene, seconds=2.5, queue_frames=4096) as h:
+        def junk(n):
+            garbage = [[rng.bytes(int(rng.integers(0, 600)))] for _ in range(20)]
+            flipped = bytearray(h.frame(0, n))
+            flipped[100] ^= 0x40  # checksum catches it
+            return garbage + [[bytes(flipped)], [h.frame(1, n, camera_id=77)]]
+
+        h.play(45, extra=junk)
+        h.drain(300)
+    stats = h.server.stats
+    assert stats.malformed == 45 * 21
+    assert stats.unknown_camera == 45
+    assert len(h.received) >= 40 and all(m.num_cameras == 3 for m in h.received[-30:])
+
+
+def test_a_stalled_camera_degrades_to_fewer_views_and_rejoins(scene):
+    with Harness(scene, seconds=3.0) as h:
+        stalled = lambda i: (0, 1) if 20 <= i < 45 else (0, 1, 2)  # camera 2 away for 25 frames
+        h.play(75, cameras=stalled)
+        h.drain(300)
+    used = [m.num_cameras for m in h.received]
+    ticks = sorted(m.timestamp_us // PERIOD_US for m in h.received)
+    assert 2 in used and 3 in used and used[-1] == 3
+    # No tick is lost while camera 2 is away: every frame period in between has its fused frame.
+    assert set(range(ticks[5], ticks[-1] + 1)) <= set(ticks)
+    # Waited for camera 2 only until it was found absent, not on each of the 25 ticks it missed.
+    assert 0 < h.server.stats.deadline_ticks < 25
+    assert h.server.matcher.rebuilds >= 2  # out, back in
+
+
+def test_full_queue_drops_the_oldest_frames_and_counts_them(scene):
+    bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+    server = FusionServer(scene.rig, bind, pub, ServerConfig(queue_frames=10))
+    push = zmq.Context.instance().socket(zmq.PUSH)
+    push.connect(bind)
+    try:
+        server._ingest.start()  # the receiving thread alone: the loop is "stuck"
+        n0 = int(time.time() * 1e6 // PERIOD_US)
+        h = Harness.__new__(Harness)
+        h.scene, h.sequence = scene, {}
+        for n in range(n0, n0 + 100):
+            push.send(h.frame(0, n))
+        deadline = time.time() + 5
+        while server._ingest.dropped < 90 and time.time() < deadline:
+            time.sleep(0.01)
+        server.step()
+        cam = server.stats.cameras[scene.rig.camera_ids[0]]
+        assert server.stats.ingest_dropped == 90
+        assert cam.frames == 10 and cam.last_sequence == 99 and cam.lost == 0  # the newest 10 were kept
+    finally:
+        push.close(linger=0)
+        server.close()
+
+
+def test_unsynchronised_node_whose_clock_jumps_is_realigned(scene):
+    jump_at = 40
+    shift = lambda k, n: (3_000_000 if k == 2 else 0) + (5_000_000 if (k == 2 and n - h.n0 >= jump_at) else 0) + (-1_000_000 if k == 1 else 0)
+    with Harness(scene, seconds=3.5, sync="unsynchronised") as h:
+        h.n0 = int(time.time() * 1e6 // PERIOD_US) + 1
+        h.play(90, shift=shift)
+        h.drain(300)
+    cams = h.server.stats.cameras
+    assert cams[scene.rig.camera_ids[2]].clock_jumps == 1
+    assert abs(cams[scene.rig.camera_ids[1]].offset_ms - 1000) < 5  # its clock reads 1 s early
+    assert all(m.num_cameras == 3 for m in h.received[-20:])
+
+
+def test_token_is_required_and_checked(scene):
+    token = b"0123456789abcdef0123"
+    with Harness(scene, seconds=2.0, token=token) as h:
+        h.play(15)  # no tag: refused
+        h.play(30, token=token)
+        h.drain(300)
+    assert h.server.stats.auth_failed == 45
+    assert len(h.received) >= 25
+
+
+def test_non_loopback_bind_without_token_is_refused(scene):
+    import skelfuse as sf
+
+    with pytest.raises(sf.InputValueError, match="not a loopback address"):
+        FusionServer(scene.rig, "tcp://0.0.0.0:1", "tcp://127.0.0.1:2", ServerConfig())
