@@ -128,3 +128,29 @@ def test_registration_blob_errors(tmp_path):
     p.write_text('{"CalibrationInformation": {"Cameras": [{}]}}')
     with pytest.raises(sf.CalibrationError, match="expected 2 cameras"):
         load_registration_blob(p)
+
+
+def test_bundle_jacobians_match_central_differences():
+    from skelfuse.calibration.bundle import Observation, jacobians, project
+
+    intr = sf.calibration.CameraIntrinsics(
+        np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]),
+        np.array([0.1, -0.2, 1e-3, -5e-4, 0.05, 0.01, 0, 0]),
+        640,
+        480,
+    )
+    board = sf.calibration.Chessboard(5, 4, 50.0)
+    cam = g.make_transform(g.rotation_from_rotvec([0.1, -0.2, 0.05]), [30, -20, 100])
+    brd = g.make_transform(g.rotation_from_rotvec([0.3, 0.1, -0.1]), [-100, -80, 1500])
+    obs = Observation(0, 0, board.object_points(), np.zeros((board.num_corners, 2)))
+    _, j_cam, j_board = jacobians(obs, intr, cam, brd)
+    for which, analytic in (("cam", j_cam), ("board", j_board)):
+        for i in range(6):
+            d = np.zeros(6)
+            d[i] = 1e-6 if i < 3 else 1e-4
+            inc = [g.make_transform(g.rotation_from_rotvec(s * d[:3]), s * d[3:]) for s in (1, -1)]
+            poses = [inc[k] @ cam @ brd if which == "cam" else cam @ inc[k] @ brd for k in (0, 1)]
+            numeric = (project(intr, poses[0], obs.object_points) - project(intr, poses[1], obs.object_points)) / (
+                2 * d[i]
+            )
+            np.testing.assert_allclose(analytic[:, i], numeric.reshape(-1), rtol=1e-4, atol=1e-4)

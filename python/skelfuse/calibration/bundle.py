@@ -5,8 +5,8 @@ Unknowns: ``camera_from_world`` of every camera but the reference (fixed, it def
 Each observation is one camera seeing the board in one frame; its residuals are the pixel offsets
 of the projected board corners (``cv2.projectPoints``, full lens model) from the detected ones.
 Poses are updated by left-multiplied increments ``T ← exp(δ) T`` with δ = (rotation vector,
-translation mm); the Jacobian of each observation (2N × 12) is taken by central differences and
-accumulated straight into the normal equations, so memory grows with the number of poses only.
+translation mm); the Jacobian of each observation (2N × 12) is analytic (OpenCV's projection
+derivative chained with the increments) and accumulated straight into the normal equations, so memory grows with the number of poses only.
 A Huber weight per corner keeps a few bad corners from pulling the solution.
 """
 
@@ -25,8 +25,6 @@ HUBER_PX = 1.0
 MAX_ITERATIONS = 30
 #: Stop when the relative cost decrease falls below this.
 RELATIVE_TOLERANCE = 1e-10
-#: Central-difference steps: radians and millimetres.
-STEP_RAD, STEP_MM = 1e-6, 1e-4
 
 
 @dataclass
@@ -119,16 +117,14 @@ def _normal_equations(obs, intr, cams, boards, cam_slot, n_params):
     h = np.zeros((n_params, n_params))
     g = np.zeros(n_params)
     board_base = 6 * len(cam_slot)
-    steps = np.array([STEP_RAD] * 3 + [STEP_MM] * 3)
     for o in obs:
-        c, b = cams[o.camera], boards[o.frame]
-        r0 = _residual(o, intr[o.camera], c @ b)
+        r0, j_cam, j_board = jacobians(o, intr[o.camera], cams[o.camera], boards[o.frame])
         w = np.repeat(_huber_weights(r0), 2)
         blocks, cols = [], []
         if o.camera in cam_slot:
-            blocks.append(_jacobian(o, intr[o.camera], lambda d: _increment(d) @ c @ b, steps))
+            blocks.append(j_cam)
             cols.append(6 * cam_slot[o.camera])
-        blocks.append(_jacobian(o, intr[o.camera], lambda d: c @ _increment(d) @ b, steps))
+        blocks.append(j_board)
         cols.append(board_base + 6 * o.frame)
         j = np.concatenate(blocks, axis=1)
         idx = np.concatenate([np.arange(s, s + 6) for s in cols])
@@ -138,15 +134,40 @@ def _normal_equations(obs, intr, cams, boards, cam_slot, n_params):
     return h, g
 
 
-def _jacobian(o: Observation, intr: CameraIntrinsics, pose_of, steps: np.ndarray) -> np.ndarray:
-    cols = []
-    for i in range(6):
-        d = np.zeros(6)
-        d[i] = steps[i]
-        plus = project(intr, pose_of(d), o.object_points)
-        minus = project(intr, pose_of(-d), o.object_points)
-        cols.append(((plus - minus) / (2 * steps[i])).reshape(-1))
-    return np.stack(cols, axis=1)
+def jacobians(
+    o: Observation, intr: CameraIntrinsics, camera_from_world: np.ndarray, world_from_board: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(residuals float64[N,2], d r / d δ_camera float64[2N,6], d r / d δ_board float64[2N,6]).
+
+    Analytic: with X = C·B·p in the camera and W = B·p in the world, a left increment of the camera
+    moves X by ω×X + v, one of the board moves W by ω×W + v (so X by R_C(ω×W + v)); OpenCV's
+    d(pixel)/d(tvec) is d(pixel)/dX, the full lens model included.
+    """
+    m = camera_from_world @ world_from_board
+    rvec, _ = cv2.Rodrigues(m[:3, :3])
+    pix, jac = cv2.projectPoints(o.object_points, rvec, m[:3, 3], intr.camera_matrix, intr.dist_coeffs)
+    r0 = pix.reshape(-1, 2) - o.image_points
+    d_pix_d_x = jac[:, 3:6].reshape(-1, 2, 3)  # per point, 2x3
+    x = o.object_points @ m[:3, :3].T + m[:3, 3]
+    w = o.object_points @ world_from_board[:3, :3].T + world_from_board[:3, 3]
+    r_c = camera_from_world[:3, :3]
+    j_cam = np.concatenate([-d_pix_d_x @ _skew(x), d_pix_d_x], axis=2).reshape(-1, 6)
+    d_pix_d_w = d_pix_d_x @ r_c
+    j_board = np.concatenate([-d_pix_d_w @ _skew(w), d_pix_d_w], axis=2).reshape(-1, 6)
+    return r0, j_cam, j_board
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    """float64[N,3,3]: [p]x for every row of p (so [p]x @ ω = p × ω)."""
+    z = np.zeros(len(p))
+    return np.stack(
+        [
+            np.stack([z, -p[:, 2], p[:, 1]], -1),
+            np.stack([p[:, 2], z, -p[:, 0]], -1),
+            np.stack([-p[:, 1], p[:, 0], z], -1),
+        ],
+        axis=1,
+    )
 
 
 def _apply(delta: np.ndarray, cams: np.ndarray, boards: np.ndarray, cam_slot: dict[int, int]):
