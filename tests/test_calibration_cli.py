@@ -52,28 +52,38 @@ def test_skeletons_then_check(shared_data, tmp_path, capsys):
     assert "no camera moved" in capsys.readouterr().out
 
 
-def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
-    factory_json = shared_data("azure_kinect_calibration", "pyk4a", "calibration.json")
-    cal = sf.calibration.load_factory_calibration(factory_json, color_resolution="720P")
-    board = sf.calibration.Chessboard(9, 6, 60.0)
+def render_folders(tmp_path, intrinsics, board, world_from_camera, frames=4):
+    """One folder of rendered board images per camera (supersample 1 keeps these end-to-end tests fast)."""
     centre = board.object_points().mean(axis=0)
-    world_from_color = [look_at([-500, 0, -1500], [0, 0, 0]), look_at([500, 0, -1500], [0, 0, 0])]
     rng = np.random.default_rng(0)
-    for k in (0, 1):
+    for k in range(len(world_from_camera)):
         (tmp_path / f"cam{k}").mkdir()
-    for f in range(4):
+    for f in range(frames):
         tilt = cv2.Rodrigues(rng.uniform(-0.3, 0.3, 3))[0]
         wb = np.eye(4)
         wb[:3, :3] = tilt
         wb[:3, 3] = -tilt @ centre
-        for k in (0, 1):
-            # supersample 1 keeps this end-to-end test fast; the accuracy tests live in test_calibration_chessboard
-            img = render_board(
-                board, cal.color, invert(world_from_color[k]) @ wb, rng=rng, supersample=1, blur_sigma_px=0.8
-            )
+        for k, w in enumerate(world_from_camera):
+            img = render_board(board, intrinsics, invert(w) @ wb, rng=rng, supersample=1, blur_sigma_px=0.8)
             cv2.imwrite(str(tmp_path / f"cam{k}" / f"{f:03d}.png"), img)
+
+
+def assert_close_pose(got, truth):
+    # coarse tolerance (un-antialiased renders, 4 frames): a wrong colour/depth composition is off by
+    # >= 6 deg / 30 mm (the factory extrinsics), which this still catches
+    assert rotation_angle_deg(got[:3, :3] @ truth[:3, :3].T) < 0.3
+    assert np.linalg.norm(got[:3, 3] - truth[:3, 3]) < 5.0
+
+
+@pytest.mark.parametrize("images", ["color", "ir"])
+def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys, images):
+    factory_json = shared_data("azure_kinect_calibration", "pyk4a", "calibration.json")
+    cal = sf.calibration.load_factory_calibration(factory_json, color_resolution="720P")
+    board = sf.calibration.Chessboard(9, 6, 60.0)
+    world_from_camera = [look_at([-500, 0, -1500], [0, 0, 0]), look_at([500, 0, -1500], [0, 0, 0])]
+    render_folders(tmp_path, cal.color if images == "color" else cal.depth, board, world_from_camera)
     rig_path = tmp_path / "rig.json"
-    argv = ["calibrate", "chessboard", "--board", "9x6", "--square-mm", "60", "-o", str(rig_path)]
+    argv = ["calibrate", "chessboard", "--board", "9x6", "--square-mm", "60", "--images", images, "-o", str(rig_path)]
     for k in (0, 1):
         argv += ["--camera", f"{k}={tmp_path / f'cam{k}'}", "--factory", f"{k}={factory_json}"]
     assert main(argv) == 0
@@ -81,13 +91,13 @@ def test_chessboard_with_factory_calibration(shared_data, tmp_path, capsys):
     assert "4 frames used, 0 rejected" in out
     rig = sf.Rig.load(rig_path)
     assert rig.cameras[0].serial == "001514394512"
-    np.testing.assert_allclose(rig.cameras[1].depth_from_color, cal.depth_from_color)
-    truth = cal.depth_from_color @ invert(world_from_color[0]) @ world_from_color[1] @ invert(cal.depth_from_color)
-    got = rig.world_from_camera[1]
-    # coarse tolerance (un-antialiased renders, 4 frames): a wrong colour/depth composition is off by
-    # >= 6 deg / 30 mm (the factory extrinsics), which this still catches
-    assert rotation_angle_deg(got[:3, :3] @ truth[:3, :3].T) < 0.3
-    assert np.linalg.norm(got[:3, 3] - truth[:3, 3]) < 5.0
+    relative = invert(world_from_camera[0]) @ world_from_camera[1]
+    if images == "color":
+        np.testing.assert_allclose(rig.cameras[1].depth_from_color, cal.depth_from_color)
+        assert_close_pose(rig.world_from_camera[1], cal.depth_from_color @ relative @ invert(cal.depth_from_color))
+    else:  # IR images are the depth camera's own: no colour->depth step
+        assert rig.cameras[1].depth_from_color is None
+        assert_close_pose(rig.world_from_camera[1], relative)
     assert (tmp_path / "rig.png").exists()
 
 

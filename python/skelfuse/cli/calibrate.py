@@ -66,7 +66,14 @@ def _add_chessboard(sub: argparse._SubParsersAction) -> None:
         help="the camera's factory calibration (device JSON or pyk4a dump): colour intrinsics, colour->depth extrinsics, serial",
     )
     _add_sync_role(c)
+    c.add_argument(
+        "--images",
+        choices=("color", "ir"),
+        default="color",
+        help="which camera took the images: colour (default) or the depth camera's IR (then no colour->depth step)",
+    )
     c.add_argument("--color-resolution", default="720P", help="colour mode the images were taken in (default 720P)")
+    c.add_argument("--depth-mode", default="NFOV_UNBINNED", help="depth mode of IR images (default NFOV_UNBINNED)")
     c.add_argument(
         "--world",
         choices=("camera", "board"),
@@ -101,17 +108,19 @@ def run_chessboard(args: argparse.Namespace) -> int:
         board = CharucoBoard(sx, sy, args.square_mm, args.marker_mm, args.dictionary)
     folders = {int(k): v for k, v in (_pair(s, "--camera") for s in args.camera)}
     factory = {
-        int(k): load_factory_calibration(v, color_resolution=args.color_resolution)
+        int(k): load_factory_calibration(v, color_resolution=args.color_resolution, depth_mode=args.depth_mode)
         for k, v in (_pair(s, "--factory") for s in args.factory)
     }
     unknown = sorted(set(factory) - set(folders))
     if unknown:
         raise CalibrationError(f"--factory given for camera(s) {unknown} that have no --camera folder")
+    ir = args.images == "ir"
     result = calibrate_chessboard(
         folders,
         board,
-        intrinsics={k: f.color for k, f in factory.items()},
-        depth_from_color={k: f.depth_from_color for k, f in factory.items()},
+        # IR images come from the depth camera itself: its intrinsics, and no colour->depth step
+        intrinsics={k: (f.depth if ir else f.color) for k, f in factory.items()},
+        depth_from_color={} if ir else {k: f.depth_from_color for k, f in factory.items()},
         serials={k: f.serial for k, f in factory.items() if f.serial},
         sync_roles=_sync_roles(args.sync_role),
         world=args.world,
@@ -125,8 +134,8 @@ def run_chessboard(args: argparse.Namespace) -> int:
     missing = sorted(set(folders) - set(factory))
     if missing:
         print(
-            f"  note: camera(s) {missing} had no --factory calibration: intrinsics were estimated from the images and "
-            f"the poses are of the image cameras, not the depth cameras"
+            f"  note: camera(s) {missing} had no --factory calibration: intrinsics were estimated from the images"
+            + ("" if args.images == "ir" else " and the poses are of the colour cameras, not the depth cameras")
         )
     print(f"wrote {args.output} and {plot}")
     return 0
