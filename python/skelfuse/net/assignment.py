@@ -2,15 +2,29 @@
 
 :func:`linear_sum_assignment` solves min Σ cost[i, σ(i)] over one-to-one matchings of a rectangular
 cost matrix by shortest augmenting paths with potentials (Jonker–Volgenant / the e-maxx
-formulation): O(n² m), exact, no SciPy needed. :func:`gated_assignment` adds gating: pairs whose
+formulation): O(n² m), exact, no SciPy needed; small problems (a camera's few bodies) are solved by
+trying every matching. :func:`gated_assignment` adds gating: pairs whose
 cost exceeds the gate are never matched (they stay unassigned on both sides).
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+from itertools import permutations
+
 import numpy as np
 
 from ..errors import InputValueError, ShapeError
+
+#: Up to this many rows and columns (after putting the smaller side first) every matching is tried
+#: directly (at most 6·5·4 = 120): faster than augmenting paths for the few bodies one camera sees.
+SMALL_ROWS, SMALL_COLS = 3, 6
+
+
+@lru_cache(maxsize=None)
+def _small_permutations(n: int, m: int) -> np.ndarray:
+    """int64[P, n]: every injective map of n rows into m columns."""
+    return np.array(list(permutations(range(m), n)), dtype=np.int64).reshape(-1, n)
 
 
 def linear_sum_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -30,9 +44,14 @@ def linear_sum_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n, m = c.shape
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if n == 1:  # the common case of one body per camera: the cheapest column
-        rows, cols = np.zeros(1, np.int64), np.array([int(np.argmin(c[0]))], np.int64)
-        return (cols, rows) if transposed else (rows, cols)
+    if n <= SMALL_ROWS and m <= SMALL_COLS:  # a few bodies per camera: try every matching at once
+        cols = _small_permutations(n, m)
+        best = cols[int(np.argmin(c[np.arange(n), cols].sum(axis=1)))]
+        rows = np.arange(n, dtype=np.int64)
+        if transposed:
+            order = np.argsort(best)
+            return best[order], rows[order]
+        return rows, best
     u, v = np.zeros(n + 1), np.zeros(m + 1)
     match_of_col = np.zeros(m + 1, np.int64)  # 1-based row matched to column j; 0 = free
     way = np.zeros(m + 1, np.int64)

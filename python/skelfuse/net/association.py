@@ -118,6 +118,8 @@ def _mean_distance(joints: np.ndarray, seen: np.ndarray, skeletons: np.ndarray) 
     return (d * w).sum(axis=-1) / w.sum(axis=-1)
 
 
+#: A person's size is updated every this many ticks once known (it changes slowly; saves time per tick).
+SIZE_EVERY_TICKS = 10
 #: Bones shorter than this (mm, reference) are left out of the size: hands and face are noisy.
 SIZE_MIN_BONE_MM = 80.0
 
@@ -167,7 +169,8 @@ class PersonTracker:
         out = []
         for pid, group in by_person.items():
             person = self.active[pid]
-            self._update_size(person, self._group_size(group))
+            if person.hits % SIZE_EVERY_TICKS == 0 or person.size_count < SIZE_EVERY_TICKS:
+                self._update_size(person, self._group_size(group))
             out.append(Assignment(pid, {o.camera: o.body for o in group}, confirmed=person.hits >= self.config.confirm_ticks))
         return out
 

@@ -61,16 +61,16 @@ class ClockEstimator:
         if self._fit is not None and self._is_jump(device_us, residual):
             self._reset()
         self.samples += 1
-        changed = self._block_min is None or residual < self._block_min[1]
-        if changed:
+        if self._block_min is None or residual < self._block_min[1]:
             self._block_min = (float(device_us), residual)
         self._block_count += 1
         if self._block_count >= self.config.block_frames:
             assert self._block_min is not None
             self._points.append(self._block_min)
-            self._block_min, self._block_count, changed = None, 0, True
-        if changed:
+            self._block_min, self._block_count = None, 0
             self._fit = self._fit_line()
+        elif self._fit is None:
+            self._fit = self._fit_line()  # a first estimate from the first frame on
 
     def _is_jump(self, device_us: int, residual: float) -> bool:
         error = residual - self._predict(float(device_us))
