@@ -127,3 +127,15 @@ def test_repose_turns_truth_and_every_view_alike(session):
     np.testing.assert_allclose(after, before, rtol=0.25)
     np.testing.assert_array_equal(moved.confidence, session.confidence)
     del ref
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 10_000))
+def test_rotations_between_take_a_onto_b(seed):
+    from skelfuse.training.augment import rotations_between
+
+    a = np.random.default_rng(seed).normal(size=(8, 3))
+    b = np.array([0.0, 1.0, 0.0])
+    r = rotations_between(a, b)
+    np.testing.assert_allclose(np.einsum("nab,nb->na", r, a / np.linalg.norm(a, axis=1, keepdims=True)), np.tile(b, (8, 1)), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)

@@ -36,6 +36,10 @@ class OcclusionAugment:
     low_share: float = 0.85
     #: Std of the predicted pose's angular error about the limb's parent (degrees).
     low_angle_deg: float = 25.0
+    #: Share of predicted limbs that the tracker lets hang in its rest pose instead (the limb turned
+    #: to point down the camera's +y, whatever the person does): LOW joints off by 10–50 cm, as the
+    #: simulator's tracker model (fitted to the real recording) does for long occlusions.
+    rest_share: float = 0.4
     #: Std per axis of the extra per-joint error of a predicted joint (mm).
     low_jitter_mm: float = 10.0
     #: Per frame, one joint's subtree (any joint, leaves included) goes NONE in one view and LOW
@@ -43,7 +47,7 @@ class OcclusionAugment:
     pair_prob: float = 0.3
 
     def validate(self) -> None:
-        for name in ("view_drop_prob", "limb_prob", "second_limb_prob", "low_share", "pair_prob"):
+        for name in ("view_drop_prob", "limb_prob", "second_limb_prob", "low_share", "pair_prob", "rest_share"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise InputValueError(f"OcclusionAugment.{name}: expected a probability in [0, 1], got {v}")
@@ -82,6 +86,19 @@ def random_rotations(rng: np.random.Generator, count: int, angle_std_rad: float)
     k -= k.transpose(0, 2, 1)
     s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
     return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """float64[n, 3, 3]: the smallest rotations taking directions ``a`` [n, 3] onto ``b`` [3]."""
+    a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
+    b = b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = a @ b
+    k = np.zeros((len(a), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    k -= k.transpose(0, 2, 1)
+    scale = np.where(c > -1 + 1e-9, 1.0 / (1.0 + np.maximum(c, -1 + 1e-9)), 0.0)[:, None, None]
+    return np.eye(3) + k + (k @ k) * scale
 
 
 def occlude(positions: np.ndarray, confidence: np.ndarray, topology, config: OcclusionAugment, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -138,6 +155,10 @@ def _predict_limbs(pos, conf, t_idx, k_idx, limb, parents, below, config, rng) -
     pivot = pos[t_idx, k_idx, parents[limb]].astype(np.float64)  # [n, 3]
     members = below[limb]  # [n, J]
     view = pos[t_idx, k_idx].astype(np.float64)  # [n, J, 3]
+    rest = rng.random(len(t_idx)) < config.rest_share
+    if rest.any():
+        bone = view[np.arange(len(t_idx)), limb] - pivot
+        rot[rest] = rotations_between(bone[rest], np.array([0.0, 1.0, 0.0])) @ random_rotations(rng, int(rest.sum()), np.deg2rad(10.0))
     moved = np.einsum("nab,njb->nja", rot, view - pivot[:, None]) + pivot[:, None]
     moved += rng.normal(0.0, config.low_jitter_mm, moved.shape)
     seen = conf[t_idx, k_idx] > NONE

@@ -24,10 +24,12 @@ from .augment import limb_roots, random_rotations, subtrees
 class PoseAugment:
     """How far to move limbs away from the recorded poses."""
 
-    #: Probability that a frame gets a turned limb (and again, given one, a second).
-    limb_prob: float = 0.7
-    #: Std of the rotation angle (degrees).
-    angle_deg: float = 35.0
+    #: Probability that a frame gets a turned limb (and, independently, a second).
+    limb_prob: float = 0.9
+    #: Std of the rotation angle (degrees). Wide on purpose: on held-out motions 90° beat 35° and
+    #: none (hands behind the back: 52 vs 75 mm MPJPE), at a cost on the trained motions (18 vs 13 mm),
+    #: measured with 40k frames in benches/bench_training.py's setting.
+    angle_deg: float = 90.0
 
 
 def mirrored_views(world_views: np.ndarray, truth: np.ndarray, twin: np.ndarray) -> np.ndarray:
