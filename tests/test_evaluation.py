@@ -194,3 +194,15 @@ def test_real_dual_recording_hidden_medium_test(shared_data):
         assert r["coverage"] > 0.9 and r["ratio_to_low"] is not None
         # With two cameras and the MEDIUM one hidden, the hand-made fusers can only follow the LOW view.
         assert 0.5 < r["ratio_to_low"] < 2.0
+
+
+def test_cli_evaluate_runs_the_real_data_test_on_a_recorded_session(shared_data, tmp_path, capsys):
+    session = load_dual(shared_data, "02")
+    path = tmp_path / "real.mcap"
+    sf.io.write_session(path, session)
+    out = tmp_path / "report"
+    assert cli_main(["evaluate", "--session", str(path), "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "Real-data test" in printed and "trust LOW view" in printed
+    real = json.loads((out / "results.json").read_text())["real_data_test"]
+    assert real["cases"] > 50 and set(real["methods"]) == {"trust LOW view", "mean", "confidence", "robust"}
