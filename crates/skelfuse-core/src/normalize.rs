@@ -18,20 +18,18 @@ pub const OBSERVED_LEVEL: u8 = 2;
 /// on its parent, and NaN in `source` propagates.
 #[inline]
 fn rebuild(topology: &Topology, source: &[f32], bone_lengths_mm: &[f32], root_mm: [f32; 3], out: &mut [f32]) {
-    let r = topology.root();
-    out[3 * r..3 * r + 3].copy_from_slice(&root_mm);
+    // Whole points ([f32; 3]) per index: one bounds check per access instead of three.
+    let (src, _) = source.as_chunks::<3>();
+    let (dst, _) = out.as_chunks_mut::<3>();
+    dst[topology.root()] = root_mm;
     for &(p, c) in topology.bones() {
-        let d = [
-            source[3 * c] - source[3 * p],
-            source[3 * c + 1] - source[3 * p + 1],
-            source[3 * c + 2] - source[3 * p + 2],
-        ];
+        let (a, b) = (src[c], src[p]);
+        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
         let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         // NaN stays on the scaling path, so it propagates to the child.
         let scale = if n > DEGENERATE_BONE_MM || n.is_nan() { bone_lengths_mm[c] / n } else { 0.0 };
-        for a in 0..3 {
-            out[3 * c + a] = out[3 * p + a] + scale * d[a];
-        }
+        let base = dst[p];
+        dst[c] = [base[0] + scale * d[0], base[1] + scale * d[1], base[2] + scale * d[2]];
     }
 }
 
