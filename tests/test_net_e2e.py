@@ -101,6 +101,15 @@ def test_three_nodes_one_killed_and_restarted(tmp_path, scene):
     assert not missing, (missing, [int(t - ticks[0]) for t in missing], killed_at, restarted_at, json.loads(status.read_text()))
     assert {m.person_id for m in received} == {1}
 
+    # The nodes simulated what this process simulates (same code, same seed): else the comparison
+    # below would measure two different scenes, not the server.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        recorded = sf.io.read_session(record).cameras[0]
+    for row in range(0, len(recorded.timestamps_us), 25):
+        n = int(recorded.timestamps_us[row] // PERIOD_US)
+        np.testing.assert_array_equal(recorded.positions[row], scene.camera_frame(0, n)[2][0], err_msg="node and test scenes differ")
+
     # Accuracy against the simulator's truth stays within the fuser's bound: the same fuser and
     # filter run offline on the same frames with every view (the live server loses views, not precision).
     live = np.array([np.nanmean(np.linalg.norm(m.positions - scene.truth_in_world(t)[0], axis=-1)) for m, t in zip(received, ticks)])
