@@ -62,7 +62,7 @@ def test_rigid_layout_matches_its_predicted_error(tmp_path, fused_walk):
         fused_dir = positions[:, c] - positions[:, p]
         fk_dir = fk[:, c] - fk[:, p]
         cos = np.sum(fused_dir * fk_dir, -1) / np.linalg.norm(fused_dir, axis=-1) / np.linalg.norm(fk_dir, axis=-1)
-        assert np.min(cos) > np.cos(np.radians(0.01)), child
+        assert np.min(cos) > np.cos(np.radians(0.1)), child  # 5-decimal file values
 
 
 def test_bad_arguments_are_refused(tmp_path, fused_walk):
