@@ -42,6 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rep = p.add_argument_group("replay source")
     rep.add_argument("--speed", type=float, default=1.0, help="replay speed; 0 = as fast as possible (default %(default)s)")
     rep.add_argument("--start-at", type=float, default=None, help="Unix time to start the replay at (give all nodes the same)")
+    rep.add_argument("--anchor-us", type=int, default=None,
+                     help="device timestamp sent at --start-at (default: the session's first; give all nodes the same when replaying separate files)")
     rep.add_argument("--loop", action="store_true", help="replay the file forever")
     p.add_argument("--device", type=int, default=0, help="k4a source: device index (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -63,7 +65,7 @@ def make_source(args: argparse.Namespace):  # noqa: ANN201 - an iterator of Sour
     if kind == "replay":
         if len(rest) != 1:
             raise InputValueError("--source replay: expected one FILE, e.g. --source replay session.mcap")
-        return sources.replay_source(rest[0], args.camera, speed=args.speed, start_s=args.start_at, loop=args.loop)
+        return sources.replay_source(rest[0], args.camera, speed=args.speed, start_s=args.start_at, anchor_us=args.anchor_us, loop=args.loop)
     if kind == "k4a":
         return sources.k4a_source(args.device)
     raise InputValueError(f"--source {kind!r}: expected sim, replay FILE or k4a")

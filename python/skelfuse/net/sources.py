@@ -137,22 +137,25 @@ def sim_source(scene: SimScene, camera_index: int, *, clock_offset_us: int = 0, 
 
 
 # ---------------------------------------------------------------------------- replay
-def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float = 1.0, start_s: float | None = None, loop: bool = False) -> Iterator[SourceFrame]:
+def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float = 1.0, start_s: float | None = None,
+                  anchor_us: int | None = None, loop: bool = False) -> Iterator[SourceFrame]:
     """Frames of camera ``camera_id`` from a session file (``.mcap``) or a one-camera recording.
 
-    Paced at the recorded rate divided by ``speed`` (0 = as fast as possible) from ``start_s`` (Unix
-    seconds; default now): give every node of a replayed rig the same ``start_s`` so that frames of
-    the same instant are sent together. ``loop`` replays forever (timestamps keep increasing).
+    Paced at the recorded rate divided by ``speed`` (0 = as fast as possible): device timestamp
+    ``anchor_us`` is sent at ``start_s`` (Unix seconds; default now). Give every node of a replayed
+    rig the same ``start_s`` and ``anchor_us`` so that frames of the same instant are sent together;
+    ``anchor_us`` defaults to the session's earliest timestamp (all cameras) for ``.mcap`` files and
+    to the recording's first one otherwise. ``loop`` replays forever (timestamps keep increasing).
     """
-    recording = _load_recording(os.fspath(path), camera_id)
+    recording, session_start_us = _load_recording(os.fspath(path), camera_id)
     frames = _frames_of(recording)
     if not frames:
         raise RecordingError(f"{path}: camera {camera_id} has no frames")
     if speed < 0:
         raise InputValueError(f"speed: expected >= 0 (0 = as fast as possible), got {speed}")
     start_s = time.time() if start_s is None else start_s
-    t0 = frames[0][0]
-    span_us = frames[-1][0] - t0 + _frame_period_us(frames)
+    t0 = anchor_us if anchor_us is not None else (session_start_us if session_start_us is not None else frames[0][0])
+    span_us = frames[-1][0] - frames[0][0] + _frame_period_us(frames)
     repeat = 0
     while True:
         shift = repeat * span_us
@@ -167,7 +170,8 @@ def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float 
         repeat += 1
 
 
-def _load_recording(path: str, camera_id: int) -> Any:
+def _load_recording(path: str, camera_id: int) -> tuple[Any, int | None]:
+    """The camera's recording and, for a session, its earliest timestamp over all cameras."""
     if not os.path.exists(path):
         raise RecordingError(f"{path}: no such file")
     if path.endswith(".mcap"):
@@ -176,13 +180,11 @@ def _load_recording(path: str, camera_id: int) -> Any:
         session = read_session(path)
         if camera_id not in session.cameras:
             raise RecordingError(f"{path}: no camera {camera_id} in this session (cameras {sorted(session.cameras)})")
-        return session.cameras[camera_id]
+        firsts = [int(info[0, 0]) for info in session.frame_info.values() if len(info)]
+        return session.cameras[camera_id], (min(firsts) if firsts else None)
     from .. import io as sfio
 
-    reader = getattr(sfio, "read_any", None)
-    if reader is not None:
-        return reader(path)
-    return sfio.read_k4abt_csv(path)
+    return sfio.read_any(path), None
 
 
 def _frames_of(recording: Any) -> list[tuple[int, np.ndarray]]:

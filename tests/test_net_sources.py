@@ -1,0 +1,130 @@
+"""Capture sources (simulator, replay, Azure Kinect), the CLI entry points, and a replay of the real
+dual Azure Kinect recording through capture nodes and the server."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import skelfuse as sf
+from skelfuse.net import Subscriber
+from skelfuse.net.sources import SimScene, k4a_source, replay_source, sim_source
+
+MAIN = "import sys; from skelfuse.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_sim_scene_ping_pong_is_continuous_and_cameras_share_the_frame_clock():
+    scene = SimScene("paper3", seconds=2, people=2)
+    T = scene.num_frames
+    indices = [scene.sim_index(n) for n in range(3 * T)]
+    assert max(abs(np.diff(indices))) == 1  # never jumps from the end back to the start
+    steps = np.array([np.abs(scene.truth_in_world(n + 1) - scene.truth_in_world(n)).max() for n in range(3 * T)])
+    turning = [n for n in range(3 * T) if indices[n] in (0, T - 1)]
+    assert steps[turning].max() <= steps.max() and steps[turning].max() < 3 * np.median(steps)  # no jump there
+    n = 12345
+    stamps = [scene.camera_frame(k, n)[0] for k in range(3) if scene.camera_frame(k, n) is not None]
+    assert max(stamps) - min(stamps) < 2_000 and all(s // scene.period_us == n for s in stamps)
+    frame = scene.camera_frame(0, n)
+    assert frame[1].tolist() == [1, 2] and np.isfinite(frame[2]).all()
+
+
+def test_sim_source_paces_from_now_with_clock_faults():
+    scene = SimScene("paper3", seconds=2)
+    start = time.time()
+    frames = [f for _, f in zip(range(5), sim_source(scene, 1, clock_offset_us=5_000_000, clock_drift_ppm=100.0, start_s=start))]
+    assert all(f.send_at_s > start for f in frames)
+    assert all(abs(f.device_timestamp_us - f.send_at_s * 1e6 - 5_000_000) < 2_000 for f in frames)
+
+
+def test_replay_source_plays_every_frame_of_a_session_at_its_pace(tmp_path):
+    session = sf.sim.simulate("paper3", seconds=1.0, seed=4)
+    path = tmp_path / "s.mcap"
+    sf.io.write_session(path, session)
+    cid = session.rig.camera_ids[2]
+    frames = list(replay_source(path, cid, speed=0))
+    expected = session.timestamps_us[:, 2][session.timestamps_us[:, 2] >= 0]
+    assert [f.device_timestamp_us for f in frames] == expected.tolist()
+    assert all(f.send_at_s is None for f in frames)
+    paced = list(replay_source(path, cid, speed=2.0, start_s=100.0))
+    assert paced[-1].send_at_s - paced[0].send_at_s == pytest.approx((expected[-1] - expected[0]) / 2e6)
+    looped = [f.device_timestamp_us for _, f in zip(range(2 * len(expected)), replay_source(path, cid, speed=0, loop=True))]
+    assert np.all(np.diff(looped) > 0)
+    with pytest.raises(sf.RecordingError, match="no camera 99"):
+        next(replay_source(path, 99))
+
+
+def test_k4a_source_says_what_to_install():
+    try:
+        import pykinect_azure  # noqa: F401
+    except ImportError:
+        with pytest.raises(sf.DeviceError, match="pip install pykinect-azure"):
+            k4a_source(0)
+    else:
+        pytest.skip("pykinect-azure is installed: needs a camera")
+
+
+def test_cli_help_and_bad_source():
+    for command in ("capture", "serve"):
+        out = subprocess.run([sys.executable, "-c", MAIN, command, "--help"], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0 and "--server" in out.stdout or "--bind" in out.stdout
+    out = subprocess.run([sys.executable, "-c", MAIN, "capture", "--camera", "0", "--source", "webcam"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "expected sim, replay FILE or k4a" in out.stderr
+
+
+def test_real_dual_recording_replayed_through_nodes_and_server(shared_data, tmp_path):
+    """Set 01 of the real master+subordinate recording, replayed by two capture nodes in real time."""
+    d = shared_data("azure_kinect_dual_bodytracking_csv", "bjarne_trial")
+    files = [d / f"01_{r}" / "positions_3d.csv" for r in ("master", "sub")]
+    recs = [sf.io.read_k4abt_csv(f, orientations=False) for f in files]
+    matched = sf.io.match_frames(recs, tolerance_us=8_000, min_cameras=2)
+    rig = sf.calibration.calibrate_from_skeletons(matched.positions, matched.confidence)
+    rig_path = tmp_path / "dual.json"
+    rig.save(rig_path)
+    bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+    server = subprocess.Popen([sys.executable, "-c", MAIN, "serve", "--rig", str(rig_path), "--bind", bind, "--publish", pub, "--seconds", "30", "--quiet"])
+    # Both nodes start together at the later file's first frame (the earlier one's head goes out at once).
+    start_at = time.time() + 3.0
+    anchor_us = max(int(r.timestamps_us[0]) for r in recs)
+    nodes = [
+        subprocess.Popen([sys.executable, "-c", MAIN, "capture", "--camera", str(cid), "--server", bind, "--source", "replay", str(f),
+                          "--start-at", str(start_at), "--anchor-us", str(anchor_us), "--seconds", "8", "--quiet"])
+        for cid, f in zip(rig.camera_ids, files)
+    ]
+    received = []
+    try:
+        with Subscriber(pub) as sub:
+            end = start_at + 5.5
+            while time.time() < end:
+                m = sub.recv(200)
+                if m is not None:
+                    received.append(m)
+    finally:
+        for p in [*nodes, server]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+            p.wait(timeout=20)
+    assert len(received) > 60
+    used = np.array([m.num_cameras for m in received if m.timestamp_us >= anchor_us])
+    assert len(used) > 60 and (used == 2).mean() > 0.9  # the real streams are frame-synchronous (median 967 us apart)
+    # The fused skeleton lies between the views: close to the master's own view of the torso.
+    master = recs[0]
+    errors = []
+    for m in received:
+        row = np.searchsorted(master.timestamps_us, m.timestamp_us)
+        if row < len(master.timestamps_us) and master.timestamps_us[row] == m.timestamp_us:
+            seen = master.confidence[row] >= 2
+            world = sf.transform_points(rig.world_from_camera[0], master.positions[row])
+            errors.append(np.nanmedian(np.linalg.norm(m.positions[seen] - world[seen], axis=-1)))
+    assert len(errors) > 30 and np.median(errors) < 60.0, np.median(errors)
