@@ -173,16 +173,24 @@ def real_goals(out, data_dir, frames: int) -> dict:
     sim_model = sf.training.train(training_sessions(rig, frames, ["squat", "arms", "reach", "idle", "walk_in_place", "hands_chest"], seed=40),
                                   target="truth", seed=0)
     sim_model.save(out / "model_dual_sim.safetensors")
-    consensus = sf.training.train([sessions["01"], sessions["02"]], target="consensus", seed=0, augment_copies=4)
-    consensus.save(out / "model_dual_consensus.safetensors")
     summary = {}
-    for label, model, tests in (("network trained on the simulated real rig", sim_model, ["01", "02", "03"]),
-                                ("network trained on real sets 01+02 (consensus)", consensus, ["03"])):
-        for name in tests:
-            r = real_data_test(sessions[name], model)
-            summary[f"{label}, set {name}"] = r
-            print(f"\n### Real set {name}, {label}\n")
-            print(real_data_markdown(r))
+    runs = [("network trained on the simulated real rig", sim_model, name) for name in ("01", "02", "03")]
+    for name in ("01", "02", "03"):  # leave one set out: self-supervised on the other two
+        others = [sessions[o] for o in ("01", "02", "03") if o != name]
+        model = sf.training.train(others, target="consensus", seed=0, progress=False)
+        model.save(out / f"model_dual_consensus_without_{name}.safetensors")
+        runs.append(("network trained on the two other real sets (consensus)", model, name))
+    for label, model, name in runs:
+        r = real_data_test(sessions[name], model)
+        summary[f"{label}, set {name}"] = r
+        print(f"\n### Real set {name}, {label}\n")
+        print(real_data_markdown(r))
+    for label in dict.fromkeys(label for label, _, _ in runs):
+        parts = [v for k, v in summary.items() if k.startswith(label)]
+        cases = sum(p["cases"] for p in parts)
+        mean = {m: sum(p["methods"][m]["mean_mm"] * p["cases"] for p in parts) / cases for m in parts[0]["methods"]}
+        print(f"  {label}: all sets, {cases} cases: " + ", ".join(f"{m} {v:.1f} mm (×{v / mean['trust LOW view']:.2f})" for m, v in mean.items()))
+        summary[f"{label}, all sets"] = {"cases": cases, "mean_mm": mean}
     return summary
 
 

@@ -33,12 +33,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--optimizer", choices=("adam", "sgd"), default="adam", help="adam (default) or sgd (the paper's; use --lr 0.01)")
     p.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3 for adam, 0.01 for sgd)")
     p.add_argument("--batch-size", type=int, default=256, help="mini-batch size")
-    p.add_argument("--epochs", type=int, default=60, help="most epochs")
-    p.add_argument("--patience", type=int, default=6, help="stop after this many epochs without a better validation loss")
+    p.add_argument("--epochs", type=int, default=100, help="most epochs")
+    p.add_argument("--patience", type=int, default=8, help="stop after this many epochs without a better validation loss")
     p.add_argument("--weight-decay", type=float, default=0.0, help="L2 weight decay")
     p.add_argument("--val-fraction", type=float, default=0.2, help="share of each session held out (last block) for validation")
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
-    p.add_argument("--augment-copies", type=int, default=1, help="occluded copies of every frame")
+    p.add_argument("--augment-copies", type=int, default=None, help="occluded copies of every frame (default 1; 10 for --target consensus)")
     p.add_argument("--seed", type=int, default=0, help="random seed (initial weights, shuffling, augmentation)")
     p.add_argument("--plot", default=None, help="also write the loss curves as PNG")
     p.set_defaults(func=run)
@@ -60,9 +60,15 @@ def run(args: argparse.Namespace) -> int:
     sessions = [load_session(d, rig_path=args.rig, sim_rig=args.sim_rig) for d in tqdm(args.data, desc="loading sessions", unit="session")]
     target = args.target or ("truth" if all(s.truth is not None for s in sessions) else "consensus")
     lr = args.lr if args.lr is not None else (1e-3 if args.optimizer == "adam" else 0.01)
-    model = train(sessions, target=target, hidden=hidden, seed=args.seed, optimizer=args.optimizer, lr=lr, batch_size=args.batch_size,
-                  max_epochs=args.epochs, patience=args.patience, weight_decay=args.weight_decay, val_fraction=args.val_fraction,
-                  augment=None if args.no_augment else OcclusionAugment(), augment_copies=args.augment_copies)
+    options = dict(optimizer=args.optimizer, lr=lr, batch_size=args.batch_size, max_epochs=args.epochs, patience=args.patience,
+                   weight_decay=args.weight_decay, val_fraction=args.val_fraction)
+    if args.no_augment:
+        options["augment"] = None
+    elif target != "consensus":
+        options["augment"] = OcclusionAugment()
+    if args.augment_copies is not None:
+        options["augment_copies"] = args.augment_copies
+    model = train(sessions, target=target, hidden=hidden, seed=args.seed, **options)
     model.save(args.output)
     record = json.loads(model.training)
     print(f"wrote {args.output}: {record['train_frames']} training / {record['val_frames']} validation frames, target {target}, "

@@ -25,6 +25,8 @@ from .datasets import TARGETS, Dataset, from_session, split_session
 from .network import Network, make_optimizer
 from .repose import PoseAugment
 
+#: Occluded copies per frame for ``target="consensus"`` (see :func:`train`).
+CONSENSUS_COPIES = 10
 #: Standard deviations below this (a constant feature, e.g. the root, always 0) are set to 1.
 MIN_STD = 1e-6
 
@@ -46,10 +48,10 @@ class TrainConfig:
     batch_size: int = 256
     #: L2 weight decay on the weights (not the biases), added to the gradient.
     weight_decay: float = 0.0
-    #: Upper limit on epochs.
-    max_epochs: int = 60
+    #: Upper limit on epochs (100 k frames: ~1.4 s per epoch here).
+    max_epochs: int = 100
     #: Stop when the validation loss has not improved by ``min_delta`` (relative) for this many epochs.
-    patience: int = 6
+    patience: int = 8
     min_delta: float = 1e-3
     #: Stop when the training loss (standardised MSE) falls below this.
     converge_loss: float = 0.0
@@ -114,6 +116,12 @@ def train(sessions, target: str = "truth", hidden=(128, 128, 128), seed: int = 0
     fields of :class:`TrainConfig` (``optimizer``, ``lr``, ``batch_size``, ``weight_decay``,
     ``max_epochs``, ``patience``, ``val_fraction``, ``augment``, ``augment_copies``, ...).
     """
+    if target == "consensus":
+        # Self-supervised on real recordings there is little data and no truth to re-pose: hide one
+        # joint per frame in one view (predicted LOW in another) in many copies, so the network learns
+        # to rebuild a lost joint from the rest of that view. Measured on the real dual recording.
+        options.setdefault("augment", OcclusionAugment(pair_prob=1.0))
+        options.setdefault("augment_copies", CONSENSUS_COPIES)
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
