@@ -206,3 +206,15 @@ def test_cli_evaluate_runs_the_real_data_test_on_a_recorded_session(shared_data,
     assert "Real-data test" in printed and "trust LOW view" in printed
     real = json.loads((out / "results.json").read_text())["real_data_test"]
     assert real["cases"] > 50 and set(real["methods"]) == {"trust LOW view", "mean", "confidence", "robust"}
+
+
+def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_data):
+    """Issue 6 §5 with the network: trained on real set 02 (consensus target, paired occlusion), tested
+    on set 01 with the same calibration; it must rebuild hidden MEDIUM joints better than the LOW view
+    and than the hand-made fusers (which can only follow the LOW view here)."""
+    train_set, test_set = load_dual(shared_data, "02"), load_dual(shared_data, "01")
+    test_set.rig = train_set.rig
+    model = sf.training.train([train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64))
+    methods = real_data_test(test_set, model)["methods"]
+    assert methods["mlp"]["ratio_to_low"] < 0.8
+    assert methods["mlp"]["mean_mm"] < min(methods[m]["mean_mm"] for m in ("mean", "confidence", "robust"))
