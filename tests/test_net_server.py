@@ -159,6 +159,22 @@ def test_token_is_required_and_checked(scene):
     assert len(h.received) >= 25
 
 
+def test_two_people_are_fused_separately_with_stable_ids():
+    two = SimScene("paper3", people=2, seconds=4)
+    with Harness(two, seconds=2.5) as h:
+        h.play(50)
+        h.drain(300)
+    by_person: dict[int, list] = {}
+    for m in h.received:
+        by_person.setdefault(m.person_id, []).append(m)
+    assert set(by_person) == {1, 2} and min(len(v) for v in by_person.values()) >= 30
+    for pid, messages in by_person.items():
+        errors = [np.nanmean(np.linalg.norm(m.positions - two.truth_in_world(m.timestamp_us // PERIOD_US), axis=-1), axis=-1) for m in messages]
+        nearest = {int(np.argmin(e)) for e in errors}
+        assert len(nearest) == 1  # always the same true person
+        assert np.median([e.min() for e in errors]) < 80
+
+
 def test_non_loopback_bind_without_token_is_refused(scene):
     import skelfuse as sf
 

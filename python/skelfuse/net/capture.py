@@ -78,7 +78,7 @@ class CaptureNode:
         """Send every frame of ``source`` at its time, until the source ends, ``seconds`` pass or ``stop`` is set."""
         end_s = None if seconds is None else time.time() + seconds
         stop = stop or threading.Event()
-        bar = _progress(self.camera_id, seconds) if progress else None
+        bar = _progress(self.camera_id) if progress else None
         try:
             for frame in source:
                 if frame.send_at_s is not None:
@@ -103,7 +103,7 @@ class CaptureNode:
         self._socket.close(linger=0)
 
 
-def _progress(camera_id: int, seconds: float | None):  # noqa: ANN202 - tqdm type
+def _progress(camera_id: int):  # noqa: ANN202 - tqdm type
     from tqdm import tqdm
 
     return tqdm(desc=f"camera {camera_id}", unit="frame", total=None, mininterval=1.0)

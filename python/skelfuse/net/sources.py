@@ -211,7 +211,7 @@ K4A_INSTALL_HINT = (
 )
 
 
-def k4a_source(device_index: int = 0) -> Iterator[SourceFrame]:  # pragma: no cover - needs a camera
+def k4a_source(device_index: int = 0) -> Iterator[SourceFrame]:
     """Live body frames of Azure Kinect ``device_index`` through pykinect-azure (NFOV unbinned, 30 fps).
 
     Raises :class:`~skelfuse.DeviceError` saying what to install when the SDK or bindings are missing.
@@ -223,7 +223,7 @@ def k4a_source(device_index: int = 0) -> Iterator[SourceFrame]:  # pragma: no co
     return _k4a_frames(pykinect, device_index)
 
 
-def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:
+def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:  # pragma: no cover - needs a camera
     try:
         pykinect.initialize_libraries(track_body=True)
         config = pykinect.default_configuration
