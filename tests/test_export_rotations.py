@@ -24,16 +24,6 @@ LONG_BONES = ["PELVIS", "SPINE_NAVEL", "SPINE_CHEST", "NECK", "HEAD", "SHOULDER_
 LONG_BONE_JUMP_DEG = 45.0
 
 
-def symmetric_rest_pose() -> np.ndarray:
-    """The T-pose with the right side's bone lengths equal to the left's (the twist references
-    compare left and right joints, so they are exact only on a symmetric body)."""
-    lengths = np.array(TOPOLOGY.reference_bone_lengths_mm, dtype=np.float64)
-    for j, name in enumerate(NAMES):
-        if name.endswith("_RIGHT"):
-            lengths[j] = lengths[NAMES.index(name.replace("_RIGHT", "_LEFT"))]
-    return rest_pose(TOPOLOGY, Y_DOWN, lengths)
-
-
 @pytest.fixture(scope="module")
 def turning():
     session = sf.sim.simulate("paper3", "turn", seconds=4.0, fps=30, seed=1)
@@ -66,7 +56,7 @@ def _random_rotation(seed: int) -> np.ndarray:
 def test_rigidly_moved_rest_pose_gives_that_rotation_everywhere(seed, x_mm, z_mm):
     """A T-pose turned by R and moved: every joint's rest-relative rotation is R (swing and twist)."""
     rotation = _random_rotation(seed)
-    pose = symmetric_rest_pose() @ rotation.T + np.array([x_mm, -900.0, z_mm])
+    pose = rest_pose(TOPOLOGY, Y_DOWN) @ rotation.T + np.array([x_mm, -900.0, z_mm])
     g = RotationSolver(TOPOLOGY, Y_DOWN).solve_frame(pose)
     assert np.max(rotation_angle_deg(g, np.broadcast_to(rotation, g.shape))) < 1e-4
 

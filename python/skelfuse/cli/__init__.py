@@ -23,6 +23,7 @@ COMMANDS: list[tuple[str, str]] = [
     ("evaluate", "measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter) against the truth"),
     ("capture", "run a capture node: send one camera's skeletons (live, simulated or replayed) to a fusion server"),
     ("serve", "run the fusion server: fuse the capture nodes' skeletons live and publish them"),
+    ("export", "fuse a session and write the fused skeleton as BVH (Blender, avatars), CSV or JSON"),
 ]
 
 

@@ -390,9 +390,16 @@ def rest_bones(positions: np.ndarray, topology: Any, axes: BodyAxes) -> np.ndarr
 def rest_pose(topology: Any, axes: BodyAxes, bone_lengths_mm: np.ndarray | None = None) -> np.ndarray:
     """float64[J,3]: the T-pose of :mod:`.humanoid` in the world (root at the origin), with
     ``bone_lengths_mm`` float[J] (each joint's distance to its parent; default the topology's
-    reference lengths)."""
+    reference lengths, left and right averaged so the pose is symmetric)."""
     names = list(topology.names)
-    lengths = np.asarray(topology.reference_bone_lengths_mm if bone_lengths_mm is None else bone_lengths_mm, np.float64)
+    if bone_lengths_mm is None:
+        lengths = np.array(topology.reference_bone_lengths_mm, dtype=np.float64)
+        for j, name in enumerate(names):
+            if name.endswith("_LEFT") and name.replace("_LEFT", "_RIGHT") in names:
+                k = names.index(name.replace("_LEFT", "_RIGHT"))
+                lengths[j] = lengths[k] = (lengths[j] + lengths[k]) / 2
+    else:
+        lengths = np.asarray(bone_lengths_mm, np.float64)
     parents = np.asarray(topology.parents)
     w = axes.world_from_anatomical
     out = np.zeros((len(names), 3))

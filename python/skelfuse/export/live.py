@@ -1,0 +1,86 @@
+"""What live sinks share: per-person rotation state, and :func:`relay` from a fusion server.
+
+A sink has ``send(timestamp_us, person_id, positions f32[J,3] world mm, confidence f32[J],
+rotations=None)`` and ``close()``. :class:`LivePoses` turns each person's stream of fused positions
+into continuous rotations (missing joints held from the last frame, one :class:`RotationSolver` per
+person, body axes fixed from the person's first frame unless given).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..errors import ShapeError
+from .rotations import BodyAxes, RotationSolver, estimate_up, rest_bones
+
+
+class LivePoses:
+    """Rotations frame by frame for several people: ``update(person_id, positions)`` →
+    (filled positions float64[J,3], rest-relative rotations float64[J,3,3], rest bones float64[J,3])."""
+
+    def __init__(self, topology: Any, axes: BodyAxes | None = None, rig: Any = None) -> None:
+        self.topology = topology
+        self.axes = axes
+        self.rig = rig
+        self._people: dict[int, dict[str, Any]] = {}
+
+    def update(self, person_id: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = np.asarray(positions, dtype=np.float64)
+        if p.shape != (len(self.topology.names), 3):
+            raise ShapeError(f"expected positions of shape ({len(self.topology.names)}, 3), got {p.shape}")
+        state = self._people.get(person_id)
+        if state is None:
+            state = self._start(person_id, p)
+        p = self._held(state, p)
+        rotations = state["solver"].solve_frame(p)
+        return p, rotations, state["rest_bones"]
+
+    def _start(self, person_id: int, p: np.ndarray) -> dict[str, Any]:
+        axes = self.axes
+        if axes is None:
+            axes = BodyAxes.estimate(p[None], self.topology, self.rig)
+            # One frame is a noisy up; snap it to an axis more readily than a session would.
+            up = estimate_up(p[None], self.topology)
+            axes = BodyAxes.make(up, axes.forward)
+        state = {
+            "solver": RotationSolver(self.topology, axes),
+            "previous": None,
+            "rest_bones": rest_bones(np.where(np.isfinite(p), p, np.nan)[None], self.topology, axes),
+        }
+        self._people[person_id] = state
+        return state
+
+    def _held(self, state: dict[str, Any], p: np.ndarray) -> np.ndarray:
+        """Missing joints: the previous frame's offset from the parent (else the parent itself)."""
+        parents = np.asarray(self.topology.parents)
+        previous = state["previous"]
+        out = p.copy()
+        for j in state["solver"].order:
+            if np.all(np.isfinite(out[j])):
+                continue
+            parent = parents[j]
+            if parent < 0:
+                out[j] = previous[j] if previous is not None else 0.0
+            elif previous is not None:
+                out[j] = out[parent] + previous[j] - previous[parent]
+            else:
+                out[j] = out[parent]
+        state["previous"] = out
+        return out
+
+
+def relay(subscriber: Any, sinks: Iterable[Any], *, frames: int | None = None, timeout_ms: int = 1000, stop: Any = None) -> int:
+    """Feed fused frames from ``subscriber`` (``skelfuse.net.Subscriber``) to every sink until ``frames``
+    frames went through or ``stop`` (a ``threading.Event``) is set; returns the frames relayed."""
+    sinks = list(sinks)
+    count = 0
+    while (frames is None or count < frames) and not (stop is not None and stop.is_set()):
+        msg = subscriber.recv(timeout_ms=timeout_ms)
+        if msg is None:
+            continue
+        for sink in sinks:
+            sink.send(msg.timestamp_us, msg.person_id, msg.positions, msg.confidence)
+        count += 1
+    return count

@@ -1,0 +1,90 @@
+"""Unity-style humanoid poses: left-handed, y up, metres, ``HumanBodyBones`` names.
+
+Unity's axes are x right, y up, z forward (left-handed). :class:`UnityFrame` maps the world
+(right-handed, mm) there with ``M`` whose rows are the world's right, up and forward directions of
+the :class:`~.rotations.BodyAxes`: ``p_unity = M p_world / 1000``. ``M`` is a reflection
+(det −1), so a world rotation ``G`` becomes ``M G Mᵀ`` (a proper rotation again); quaternions are
+given in Unity's (x, y, z, w) order. The rest pose (T-pose facing the axes' forward) becomes
+Unity's T-pose facing +z, the pose VRM avatars are normalised to, so a bone's local rotation is
+``M (G_parentᵀ G_bone) Mᵀ`` — what VMC receivers apply to the bones of a VRM avatar.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import humanoid
+from ._quat import quat_from_matrix
+from .rotations import BodyAxes
+
+MM_PER_M = 1000.0
+
+
+class UnityFrame:
+    """World (right-handed, mm) → Unity (left-handed, y up, m), for given :class:`BodyAxes`."""
+
+    def __init__(self, axes: BodyAxes) -> None:
+        self.axes = axes
+        self.unity_from_world = np.stack([axes.right, axes.up, axes.forward])
+
+    def position_m(self, point_in_world_mm: np.ndarray) -> np.ndarray:
+        """float64[...,3] Unity metres of world points float[...,3] mm."""
+        return np.asarray(point_in_world_mm, dtype=np.float64) @ self.unity_from_world.T / MM_PER_M
+
+    def rotation(self, rotation_in_world: np.ndarray) -> np.ndarray:
+        """float64[...,3,3]: a world rotation expressed in Unity's axes (``M R Mᵀ``)."""
+        m = self.unity_from_world
+        return np.einsum("ij,...jk,lk->...il", m, rotation_in_world, m)
+
+
+def quat_xyzw(rotation: np.ndarray) -> np.ndarray:
+    """float64[...,4] Unity-order (x, y, z, w) quaternions of rotation matrices float[...,3,3]."""
+    q = quat_from_matrix(rotation)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+@dataclass
+class BonePose:
+    """One humanoid bone: Unity name, local position (m) and local rotation (x, y, z, w)."""
+
+    name: str
+    position_m: np.ndarray
+    rotation_xyzw: np.ndarray
+
+
+class HumanoidMap:
+    """K4ABT joints → Unity humanoid bones for one :class:`UnityFrame`.
+
+    ``bones(positions_mm, rest_relative, rest_bones_mm)`` gives the :class:`BonePose` of every bone in
+    :data:`~.humanoid.UNITY_BONES` (root first): the hips carry the pelvis position (Unity metres) and
+    its global rotation, every other bone its rest offset from the parent bone and its local rotation.
+    """
+
+    def __init__(self, topology: Any, frame: UnityFrame) -> None:
+        names = list(topology.names)
+        missing = [n for n in humanoid.UNITY_BONES if n not in names]
+        if missing:
+            from ..errors import InputValueError
+
+            raise InputValueError(f"Unity humanoid bones need the K4ABT joints; {topology.name} lacks {missing[:3]}")
+        self.frame = frame
+        parents = np.asarray(topology.parents)
+        self.joints = [names.index(n) for n in humanoid.UNITY_BONES]
+        self.bone_names = list(humanoid.UNITY_BONES.values())
+        self.parent_joint = [int(parents[j]) for j in self.joints]
+
+    def bones(self, positions_mm: np.ndarray, rest_relative: np.ndarray, rest_bones_mm: np.ndarray) -> list[BonePose]:
+        """Bone poses of one frame: positions float[J,3] world mm, rest_relative float[J,3,3]."""
+        out = []
+        for name, j, parent in zip(self.bone_names, self.joints, self.parent_joint):
+            if parent < 0:
+                position = self.frame.position_m(positions_mm[j])
+                local = rest_relative[j]
+            else:
+                position = self.frame.position_m(rest_bones_mm[j])
+                local = rest_relative[parent].T @ rest_relative[j]
+            out.append(BonePose(name, position, quat_xyzw(self.frame.rotation(local))))
+        return out
