@@ -24,6 +24,7 @@ COMMANDS: list[tuple[str, str]] = [
     ("capture", "run a capture node: send one camera's skeletons (live, simulated or replayed) to a fusion server"),
     ("serve", "run the fusion server: fuse the capture nodes' skeletons live and publish them"),
     ("export", "fuse a session and write the fused skeleton as BVH (Blender, avatars), CSV or JSON"),
+    ("view", "3D view of the cameras, each camera's skeleton and the fused one (PNG, GIF or rerun), from a session or live"),
 ]
 
 
