@@ -174,3 +174,83 @@ def test_relay_feeds_every_sink():
     sinks = [Sink(), Sink()]
     assert relay(Subscriber(), sinks, frames=2) == 2
     assert [s.times for s in sinks] == [[1, 2], [1, 2]]
+
+
+def test_relay_from_a_fused_publisher_to_vmc():
+    """The path ``skelfuse serve --vmc`` uses: fused frames on ZeroMQ PUB → Subscriber → relay → VmcSink
+    → a real OSC server, all on loopback."""
+    pytest.importorskip("pythonosc")
+    import zmq
+
+    from skelfuse.export.live import relay
+    from skelfuse.export.vmc import VmcSink
+    from skelfuse.net import Subscriber
+    from skelfuse.net.published import TOPIC, FusedMessage, encode_fused
+
+    pose = rest_pose(sf.K4ABT_32, Y_DOWN).astype(np.float32) + np.float32([0, -900, 2000])
+    context = zmq.Context.instance()
+    pub = context.socket(zmq.PUB)
+    port = pub.bind_to_random_port("tcp://127.0.0.1")
+    stop = threading.Event()
+
+    def publish():
+        t = 0
+        while not stop.is_set():
+            pub.send_multipart([TOPIC, encode_fused(FusedMessage(t, 1, pose, np.full(32, 2.0, np.float32), 3, 0, 0))])
+            t += 33_333
+            time.sleep(0.01)
+
+    recorder = _OscRecorder()
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    try:
+        with Subscriber(f"tcp://127.0.0.1:{port}") as sub:
+            sink = VmcSink("127.0.0.1", recorder.port)
+            assert relay(sub, [sink], frames=3, timeout_ms=200) == 3
+            sink.close()
+        recorder.wait_for(3 * (len(humanoid.UNITY_BONES) + 3) + 1)
+    finally:
+        stop.set()
+        thread.join()
+        pub.close(linger=0)
+        recorder.close()
+    bones = [args for address, args in recorder.messages if address == "/VMC/Ext/Bone/Pos"]
+    assert len(bones) == 3 * len(humanoid.UNITY_BONES)
+    # A T-pose: every bone but the hips has the identity local rotation (a VRM avatar's rest).
+    for args in bones:
+        if args[0] != "Hips":
+            assert np.allclose(np.abs(args[4:8]), [0, 0, 0, 1], atol=1e-4), args[0]
+
+
+def test_relay_thread_runs_sinks_beside_a_publisher():
+    import zmq
+
+    from skelfuse.export.live import RelayThread
+    from skelfuse.net.published import TOPIC, FusedMessage, encode_fused
+
+    class Sink:
+        def __init__(self):
+            self.sent, self.closed = [], False
+
+        def send(self, t, pid, p, c, rotations=None):
+            self.sent.append(t)
+
+        def close(self):
+            self.closed = True
+
+    context = zmq.Context.instance()
+    pub = context.socket(zmq.PUB)
+    port = pub.bind_to_random_port("tcp://127.0.0.1")
+    sink = Sink()
+    relay_thread = RelayThread(f"tcp://127.0.0.1:{port}", [sink]).start()
+    try:
+        end = time.time() + 5.0
+        t = 0
+        while len(sink.sent) < 3 and time.time() < end:
+            pub.send_multipart([TOPIC, encode_fused(FusedMessage(t, 1, np.zeros((32, 3), np.float32), np.ones(32, np.float32), 1, 0, 0))])
+            t += 1
+            time.sleep(0.02)
+    finally:
+        relay_thread.stop()
+        pub.close(linger=0)
+    assert len(sink.sent) >= 3 and sink.closed and sink.sent == sorted(sink.sent)

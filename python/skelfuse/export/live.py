@@ -84,3 +84,42 @@ def relay(subscriber: Any, sinks: Iterable[Any], *, frames: int | None = None, t
             sink.send(msg.timestamp_us, msg.person_id, msg.positions, msg.confidence)
         count += 1
     return count
+
+
+class RelayThread:
+    """Run :func:`relay` from a server's PUB ``endpoint`` to ``sinks`` on a daemon thread.
+
+    ``start()`` connects and starts; ``stop()`` ends the loop, joins the thread and closes the sinks.
+    What ``skelfuse serve --vmc/--lsl`` uses, so sinks never slow the fusion loop.
+    """
+
+    def __init__(self, endpoint: str, sinks: Iterable[Any]) -> None:
+        import threading
+
+        self.endpoint = endpoint
+        self.sinks = list(sinks)
+        self.frames = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="skelfuse-sinks", daemon=True)
+        self.error: BaseException | None = None
+
+    def _run(self) -> None:
+        from ..net import Subscriber
+
+        try:
+            with Subscriber(self.endpoint) as sub:
+                self.frames = relay(sub, self.sinks, timeout_ms=100, stop=self._stop)
+        except Exception as e:  # reported by stop(), the thread must not die silently
+            self.error = e
+
+    def start(self) -> "RelayThread":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        for sink in self.sinks:
+            sink.close()
+        if self.error is not None:
+            raise self.error
