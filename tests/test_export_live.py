@@ -17,7 +17,9 @@ Y_DOWN = BodyAxes.make(up=[0, -1, 0], forward=[0, 0, -1])
 
 def _walk(frames: int = 5):
     session = sf.sim.simulate("paper3", "walk", seconds=frames / 30, fps=30, seed=4)
-    fused, conf, _ = sf.Fuser(session.rig, "robust").fuse_batch(session.positions, session.confidence, with_confidence=True)
+    fused, conf, _ = sf.Fuser(session.rig, "robust").fuse_batch(
+        session.positions, session.confidence, with_confidence=True
+    )
     return session, fused, conf
 
 
@@ -247,7 +249,12 @@ def test_relay_thread_runs_sinks_beside_a_publisher():
         end = time.time() + 5.0
         t = 0
         while len(sink.sent) < 3 and time.time() < end:
-            pub.send_multipart([TOPIC, encode_fused(FusedMessage(t, 1, np.zeros((32, 3), np.float32), np.ones(32, np.float32), 1, 0, 0))])
+            pub.send_multipart(
+                [
+                    TOPIC,
+                    encode_fused(FusedMessage(t, 1, np.zeros((32, 3), np.float32), np.ones(32, np.float32), 1, 0, 0)),
+                ]
+            )
             t += 1
             time.sleep(0.02)
     finally:

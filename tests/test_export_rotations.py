@@ -19,8 +19,23 @@ Y_DOWN = BodyAxes.make(up=[0, -1, 0], forward=[0, 0, -1])
 #: Joints on bones of 200 mm or more (torso, upper arms, forearms, thighs, shins, feet): their
 #: rotations must never jump between frames by more than LONG_BONE_JUMP_DEG at 30 fps. The hands'
 #: short bones (~100 mm) carry the simulated tracker's ~20 mm jitter as real 30-40° swings.
-LONG_BONES = ["PELVIS", "SPINE_NAVEL", "SPINE_CHEST", "NECK", "HEAD", "SHOULDER_LEFT", "SHOULDER_RIGHT",
-              "ELBOW_LEFT", "ELBOW_RIGHT", "HIP_LEFT", "HIP_RIGHT", "KNEE_LEFT", "KNEE_RIGHT", "ANKLE_LEFT", "ANKLE_RIGHT"]
+LONG_BONES = [
+    "PELVIS",
+    "SPINE_NAVEL",
+    "SPINE_CHEST",
+    "NECK",
+    "HEAD",
+    "SHOULDER_LEFT",
+    "SHOULDER_RIGHT",
+    "ELBOW_LEFT",
+    "ELBOW_RIGHT",
+    "HIP_LEFT",
+    "HIP_RIGHT",
+    "KNEE_LEFT",
+    "KNEE_RIGHT",
+    "ANKLE_LEFT",
+    "ANKLE_RIGHT",
+]
 LONG_BONE_JUMP_DEG = 45.0
 
 
@@ -100,7 +115,7 @@ def test_twist_holds_the_previous_frame_when_the_reference_degenerates():
     e, w = NAMES.index("ELBOW_LEFT"), NAMES.index("WRIST_LEFT")
     bent = pose.copy()
     forearm = np.linalg.norm(pose[w] - pose[e])
-    bent[w:w + 4] += pose[e] + np.array([0, 0, -forearm]) - pose[w]  # forearm forward, hand follows
+    bent[w : w + 4] += pose[e] + np.array([0, 0, -forearm]) - pose[w]  # forearm forward, hand follows
     g_bent = solver.solve_frame(bent)
     g_straight = solver.solve_frame(pose)
     s = NAMES.index("SHOULDER_LEFT")
@@ -175,7 +190,9 @@ def test_fused_sdk_orientations_steer_the_twist(shared_data):
     assert np.median(rotation_angle_deg(fused[mask], matrix_from_quat(sdk)[mask])) < 1e-6  # one view: itself
     axes = BodyAxes.estimate(positions, TOPOLOGY)
     plain = solve_rotations(positions, TOPOLOGY, axes).k4abt_matrices()
-    steered = solve_rotations(positions, TOPOLOGY, axes, orientations_world=fused, orientation_mask=mask).k4abt_matrices()
+    steered = solve_rotations(
+        positions, TOPOLOGY, axes, orientations_world=fused, orientation_mask=mask
+    ).k4abt_matrices()
     theirs = matrix_from_quat(sdk)
     for name in ("ELBOW_LEFT", "ELBOW_RIGHT", "WRIST_LEFT", "WRIST_RIGHT"):
         j = NAMES.index(name)

@@ -36,7 +36,9 @@ def test_csv_reads_back_in_pandas(tmp_path, frames):
     xyz = table[[f"{n}_{c}_mm" for n in NAMES for c in "xyz"]].to_numpy().reshape(4, 32, 3)
     assert np.allclose(xyz, positions, atol=1e-3, equal_nan=True) and np.isnan(xyz[2, 5]).all()
     assert np.allclose(table[[f"{n}_confidence" for n in NAMES]].to_numpy(), confidence)
-    assert np.allclose(table[[f"{n}_q{c}" for n in NAMES for c in "wxyz"]].to_numpy().reshape(4, 32, 4), quats, atol=1e-6)
+    assert np.allclose(
+        table[[f"{n}_q{c}" for n in NAMES for c in "wxyz"]].to_numpy().reshape(4, 32, 4), quats, atol=1e-6
+    )
 
 
 def test_json_round_trip(tmp_path, frames):

@@ -60,8 +60,12 @@ class _FakeRerun(types.ModuleType):
         archetype = lambda name: (lambda *a, **k: (name, a, k))  # noqa: E731
         for name in ("Points3D", "LineStrips3D", "Arrows3D"):
             setattr(self, name, archetype(name))
-        self.ViewCoordinates = types.SimpleNamespace(RIGHT_HAND_Y_DOWN=("ViewCoordinates", ("Y_DOWN",), {}),
-                                                     RIGHT_HAND_Y_UP=None, RIGHT_HAND_Z_UP=None, RIGHT_HAND_Z_DOWN=None)
+        self.ViewCoordinates = types.SimpleNamespace(
+            RIGHT_HAND_Y_DOWN=("ViewCoordinates", ("Y_DOWN",), {}),
+            RIGHT_HAND_Y_UP=None,
+            RIGHT_HAND_Z_UP=None,
+            RIGHT_HAND_Z_DOWN=None,
+        )
 
     def init(self, application, spawn=False):
         self.application = application

@@ -29,12 +29,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("format", choices=("bvh", "csv", "json"), help="output format")
     p.add_argument("session", help="session file (.mcap) or sim:MOTION[:SECONDS[:SEED]]")
     p.add_argument("-o", "--output", required=True, help="output file")
-    p.add_argument("--method", default="robust", choices=("mean", "confidence", "robust"), help="fuser when no --model (default %(default)s)")
+    p.add_argument(
+        "--method",
+        default="robust",
+        choices=("mean", "confidence", "robust"),
+        help="fuser when no --model (default %(default)s)",
+    )
     p.add_argument("--model", default=None, help="fusion model (.safetensors) from skelfuse train")
     p.add_argument("--rig", default=None, help="rig JSON replacing the session's")
-    p.add_argument("--translations", default="all", choices=("all", "root"),
-                   help="bvh: position channels on every joint (exact positions, default) or on the root only")
-    p.add_argument("--units", default="cm", choices=("mm", "cm", "m"), help="bvh length unit (default %(default)s; Blender: cm with scale 0.01, or m)")
+    p.add_argument(
+        "--translations",
+        default="all",
+        choices=("all", "root"),
+        help="bvh: position channels on every joint (exact positions, default) or on the root only",
+    )
+    p.add_argument(
+        "--units",
+        default="cm",
+        choices=("mm", "cm", "m"),
+        help="bvh length unit (default %(default)s; Blender: cm with scale 0.01, or m)",
+    )
     p.add_argument("--rotations", action="store_true", help="csv/json: add each joint's orientation quaternion")
     p.set_defaults(func=run)
 
@@ -62,7 +76,14 @@ def run(args: argparse.Namespace) -> int:
         from ..export.bvh import rigid_fk_error_mm, write_bvh
 
         filled = fused.filled()
-        write_bvh(args.output, filled, rotations, frame_time_s=fused.frame_time_s, translations=args.translations, units=args.units)
+        write_bvh(
+            args.output,
+            filled,
+            rotations,
+            frame_time_s=fused.frame_time_s,
+            translations=args.translations,
+            units=args.units,
+        )
         note = ""
         if args.translations == "root":
             err = rigid_fk_error_mm(filled, rotations)
@@ -74,12 +95,22 @@ def run(args: argparse.Namespace) -> int:
         if args.format == "csv":
             write_csv(args.output, fused.positions, fused.confidence, fused.timestamps_us, fused.topology, quats)
         else:
-            write_json(args.output, fused.positions, fused.confidence, fused.timestamps_us, fused.topology, quats,
-                       world_frame=getattr(fused.rig, "world_frame", "unknown"), frame_rate_hz=1.0 / fused.frame_time_s)
+            write_json(
+                args.output,
+                fused.positions,
+                fused.confidence,
+                fused.timestamps_us,
+                fused.topology,
+                quats,
+                world_frame=getattr(fused.rig, "world_frame", "unknown"),
+                frame_rate_hz=1.0 / fused.frame_time_s,
+            )
         note = ""
     steps.update()
     steps.close()
     missing = float(100 * (~(fused.positions == fused.positions).all(axis=-1)).mean())
-    print(f"wrote {args.output}: {len(fused.positions)} frames at {1 / fused.frame_time_s:.1f} fps, "
-          f"{missing:.1f}% of joints unseen by any camera{note}")
+    print(
+        f"wrote {args.output}: {len(fused.positions)} frames at {1 / fused.frame_time_s:.1f} fps, "
+        f"{missing:.1f}% of joints unseen by any camera{note}"
+    )
     return 0

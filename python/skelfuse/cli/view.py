@@ -29,10 +29,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("session", nargs="?", help="session file (.mcap) or sim:MOTION[:SECONDS[:SEED]]")
-    p.add_argument("--live", metavar="ENDPOINT", default=None, help="attach to a server's PUB endpoint instead of a session")
-    p.add_argument("-o", "--output", default=None, help="output .png, .gif or .rrd (default: view.gif, or none with --spawn)")
+    p.add_argument(
+        "--live", metavar="ENDPOINT", default=None, help="attach to a server's PUB endpoint instead of a session"
+    )
+    p.add_argument(
+        "-o", "--output", default=None, help="output .png, .gif or .rrd (default: view.gif, or none with --spawn)"
+    )
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer (needs rerun-sdk)")
-    p.add_argument("--method", default="robust", choices=("mean", "confidence", "robust"), help="fuser when no --model (default %(default)s)")
+    p.add_argument(
+        "--method",
+        default="robust",
+        choices=("mean", "confidence", "robust"),
+        help="fuser when no --model (default %(default)s)",
+    )
     p.add_argument("--model", default=None, help="fusion model (.safetensors)")
     p.add_argument("--rig", default=None, help="rig JSON (replaces the session's; live: draws the cameras)")
     p.add_argument("--frame", type=int, default=None, help=".png: the frame to draw (default the middle one)")
@@ -124,7 +133,9 @@ def _watch(args: argparse.Namespace, kind: str, output: str | None):
                 continue
             bar.update()
             if rr is not None:
-                one = scene_from_fused_frames(msg.positions[None], msg.confidence[None], np.array([msg.timestamp_us]), K4ABT_32, rig)
+                one = scene_from_fused_frames(
+                    msg.positions[None], msg.confidence[None], np.array([msg.timestamp_us]), K4ABT_32, rig
+                )
                 if t0_us is None:
                     t0_us = msg.timestamp_us
                     _view_coordinates(rr, one.up)
@@ -137,10 +148,15 @@ def _watch(args: argparse.Namespace, kind: str, output: str | None):
     if not frames:
         from ..errors import InputValueError
 
-        raise InputValueError(f"no fused frames arrived from {args.live} in {args.seconds} s (is 'skelfuse serve' running there?)")
+        raise InputValueError(
+            f"no fused frames arrived from {args.live} in {args.seconds} s (is 'skelfuse serve' running there?)"
+        )
     person = frames[0].person_id
     frames = [m for m in frames if m.person_id == person]
     return scene_from_fused_frames(
-        np.stack([m.positions for m in frames]), np.stack([m.confidence for m in frames]),
-        np.array([m.timestamp_us for m in frames]), K4ABT_32, rig,
+        np.stack([m.positions for m in frames]),
+        np.stack([m.confidence for m in frames]),
+        np.array([m.timestamp_us for m in frames]),
+        K4ABT_32,
+        rig,
     )

@@ -13,7 +13,15 @@ rotations=None)`` and ``close()``; :func:`relay` feeds them from a fusion server
 
 from __future__ import annotations
 
-from .rotations import BodyAxes, JointRotations, RotationSolver, fill_missing, fuse_orientations, rest_pose, solve_rotations
+from .rotations import (
+    BodyAxes,
+    JointRotations,
+    RotationSolver,
+    fill_missing,
+    fuse_orientations,
+    rest_pose,
+    solve_rotations,
+)
 
 __all__ = [
     "BodyAxes",

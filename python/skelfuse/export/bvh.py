@@ -113,7 +113,9 @@ def _motion_columns(order: list[int], parents: np.ndarray, p: np.ndarray, g: np.
     return columns
 
 
-def _write_joint(out: Any, j: int, parents: np.ndarray, names: list[str], offsets: np.ndarray, translations: str, depth: int) -> None:
+def _write_joint(
+    out: Any, j: int, parents: np.ndarray, names: list[str], offsets: np.ndarray, translations: str, depth: int
+) -> None:
     pad = "  " * depth
     keyword = "ROOT" if parents[j] < 0 else "JOINT"
     channels = (
@@ -122,7 +124,9 @@ def _write_joint(out: Any, j: int, parents: np.ndarray, names: list[str], offset
         else f"3 {_ROTATION_CHANNELS}"
     )
     ox, oy, oz = offsets[j]
-    out.write(f"{pad}{keyword} {names[j]}\n{pad}{{\n{pad}  OFFSET {ox:.5f} {oy:.5f} {oz:.5f}\n{pad}  CHANNELS {channels}\n")
+    out.write(
+        f"{pad}{keyword} {names[j]}\n{pad}{{\n{pad}  OFFSET {ox:.5f} {oy:.5f} {oz:.5f}\n{pad}  CHANNELS {channels}\n"
+    )
     children = [int(c) for c in np.flatnonzero(parents == j)]
     for c in children:
         _write_joint(out, c, parents, names, offsets, translations, depth + 1)

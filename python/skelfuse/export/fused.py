@@ -34,7 +34,9 @@ class FusedSequence:
         frames = mask = None
         if self.orientations is not None:
             frames, mask = fuse_orientations(self.orientations, self.orientation_confidence, self.rig.world_from_camera)
-        return solve_rotations(self.filled(), self.topology, rig=self.rig, orientations_world=frames, orientation_mask=mask)
+        return solve_rotations(
+            self.filled(), self.topology, rig=self.rig, orientations_world=frames, orientation_mask=mask
+        )
 
     def filled(self) -> np.ndarray:
         """float32[T,J,3]: positions with missing joints held (:func:`~.rotations.fill_missing`)."""
@@ -55,6 +57,12 @@ def fuse_session(session: Any, method: Any = "robust", progress: bool = False) -
     steps = np.diff(tick_us[tick_us != MISSING_TIMESTAMP_US])
     frame_time_s = float(np.median(steps)) / 1e6 if len(steps) and np.median(steps) > 0 else DEFAULT_FRAME_TIME_S
     return FusedSequence(
-        positions, confidence, tick_us, session.topology, session.rig, frame_time_s,
-        orientations=session.orientations, orientation_confidence=session.confidence,
+        positions,
+        confidence,
+        tick_us,
+        session.topology,
+        session.rig,
+        frame_time_s,
+        orientations=session.orientations,
+        orientation_confidence=session.confidence,
     )

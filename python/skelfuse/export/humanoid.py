@@ -117,7 +117,18 @@ _AXES_BY_GROUP = {
     "right_foot": (B, U, L),
 }
 _GROUPS = {
-    "spine": ["PELVIS", "SPINE_NAVEL", "SPINE_CHEST", "NECK", "HEAD", "NOSE", "EYE_LEFT", "EAR_LEFT", "EYE_RIGHT", "EAR_RIGHT"],
+    "spine": [
+        "PELVIS",
+        "SPINE_NAVEL",
+        "SPINE_CHEST",
+        "NECK",
+        "HEAD",
+        "NOSE",
+        "EYE_LEFT",
+        "EAR_LEFT",
+        "EYE_RIGHT",
+        "EAR_RIGHT",
+    ],
     "left_leg": ["HIP_LEFT", "KNEE_LEFT", "ANKLE_LEFT"],
     "right_leg": ["HIP_RIGHT", "KNEE_RIGHT", "ANKLE_RIGHT"],
     "left_arm": ["CLAVICLE_LEFT", "SHOULDER_LEFT", "ELBOW_LEFT", "THUMB_LEFT"],

@@ -71,7 +71,9 @@ class LivePoses:
         return out
 
 
-def relay(subscriber: Any, sinks: Iterable[Any], *, frames: int | None = None, timeout_ms: int = 1000, stop: Any = None) -> int:
+def relay(
+    subscriber: Any, sinks: Iterable[Any], *, frames: int | None = None, timeout_ms: int = 1000, stop: Any = None
+) -> int:
     """Feed fused frames from ``subscriber`` (``skelfuse.net.Subscriber``) to every sink until ``frames``
     frames went through or ``stop`` (a ``threading.Event``) is set; returns the frames relayed."""
     sinks = list(sinks)

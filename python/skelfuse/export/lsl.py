@@ -35,8 +35,12 @@ def channel_labels(topology: Any, with_rotations: bool = False) -> list[tuple[st
     """(label, unit, type) of every channel, in sample order."""
     out = []
     for name in topology.names:
-        out += [(f"{name}_X", "millimeters", "PositionX"), (f"{name}_Y", "millimeters", "PositionY"),
-                (f"{name}_Z", "millimeters", "PositionZ"), (f"{name}_confidence", "normalized", "Confidence")]
+        out += [
+            (f"{name}_X", "millimeters", "PositionX"),
+            (f"{name}_Y", "millimeters", "PositionY"),
+            (f"{name}_Z", "millimeters", "PositionZ"),
+            (f"{name}_confidence", "normalized", "Confidence"),
+        ]
     if with_rotations:
         for name in topology.names:
             out += [(f"{name}_Q{c}", "normalized", f"Orientation{c}") for c in "WXYZ"]
@@ -67,7 +71,9 @@ class LslSink:
         self.topology = topology or K4ABT_32
         self.with_rotations = with_rotations
         self.labels = channel_labels(self.topology, with_rotations)
-        info = self.pylsl.StreamInfo(name, STREAM_TYPE, len(self.labels), fps, self.pylsl.cf_double64, source_id or f"skelfuse-{name}")
+        info = self.pylsl.StreamInfo(
+            name, STREAM_TYPE, len(self.labels), fps, self.pylsl.cf_double64, source_id or f"skelfuse-{name}"
+        )
         channels = info.desc().append_child("channels")
         for label, unit, kind in self.labels:
             ch = channels.append_child("channel")
@@ -82,13 +88,17 @@ class LslSink:
         self.poses = LivePoses(self.topology, axes, rig) if with_rotations else None
         self._previous_quats: dict[int, np.ndarray] = {}
 
-    def sample(self, timestamp_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, rotations: Any = None) -> np.ndarray:
+    def sample(
+        self, timestamp_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, rotations: Any = None
+    ) -> np.ndarray:
         """float64[channels]: the sample ``send`` pushes."""
         j = len(self.topology.names)
         p = np.asarray(positions, dtype=np.float32)
         c = np.asarray(confidence, dtype=np.float32)
         if p.shape != (j, 3) or c.shape != (j,):
-            raise ShapeError(f"LSL sample: expected positions ({j}, 3) and confidence ({j},), got {p.shape} and {c.shape}")
+            raise ShapeError(
+                f"LSL sample: expected positions ({j}, 3) and confidence ({j},), got {p.shape} and {c.shape}"
+            )
         parts = [np.concatenate([p, c[:, None]], axis=1).ravel()]
         if self.with_rotations:
             assert self.poses is not None
@@ -104,7 +114,9 @@ class LslSink:
         parts.append(np.array([person_id, timestamp_us / 1e6]))
         return np.concatenate(parts).astype(np.float64)
 
-    def send(self, timestamp_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, rotations: Any = None) -> None:
+    def send(
+        self, timestamp_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, rotations: Any = None
+    ) -> None:
         """Push one fused frame (NaN where a joint is missing)."""
         self.outlet.push_sample(self.sample(timestamp_us, person_id, positions, confidence, rotations).tolist())
 

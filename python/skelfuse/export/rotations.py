@@ -130,7 +130,9 @@ class JointRotations:
         parents = np.asarray(self.topology.parents)
         out = self.rest_relative.copy()
         child = parents >= 0
-        out[:, child] = np.einsum("tjik,tjil->tjkl", self.rest_relative[:, parents[child]], self.rest_relative[:, child])
+        out[:, child] = np.einsum(
+            "tjik,tjil->tjkl", self.rest_relative[:, parents[child]], self.rest_relative[:, child]
+        )
         return out
 
     def k4abt_matrices(self) -> np.ndarray:
@@ -265,9 +267,17 @@ class RotationSolver:
             sin_sum += weight * np.sin(angle)
             cos_sum += weight * np.cos(angle)
             weight_sum += weight
-        if orientations is not None and self.k4abt_rest is not None and has_orientation is not None and has_orientation[j]:
+        if (
+            orientations is not None
+            and self.k4abt_rest is not None
+            and has_orientation is not None
+            and has_orientation[j]
+        ):
             observed = orientations[j] @ self.k4abt_rest[j].T  # the observed rest-relative rotation
-            if np.degrees(np.arccos(np.clip(np.dot(observed @ self.rest_direction[j], a), -1, 1))) < ORIENTATION_AGREEMENT_DEG:
+            if (
+                np.degrees(np.arccos(np.clip(np.dot(observed @ self.rest_direction[j], a), -1, 1)))
+                < ORIENTATION_AGREEMENT_DEG
+            ):
                 reference = self._perpendicular_rest(j)
                 angle, _ = _angle_about(a, swung @ reference, observed @ reference, 1.0)
                 sin_sum += ORIENTATION_WEIGHT * np.sin(angle)

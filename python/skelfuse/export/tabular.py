@@ -37,7 +37,11 @@ def _check(positions: np.ndarray, confidence: np.ndarray, timestamps_us: np.ndar
 
 
 def write_csv(
-    path: str | os.PathLike[str], positions: np.ndarray, confidence: np.ndarray, timestamps_us: np.ndarray, topology: Any,
+    path: str | os.PathLike[str],
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    timestamps_us: np.ndarray,
+    topology: Any,
     orientations_wxyz: np.ndarray | None = None,
 ) -> None:
     """Write T fused frames: positions float[T,J,3] world mm (NaN = missing), confidence float[T,J],
@@ -67,8 +71,15 @@ def _cell(value: float, decimals: int) -> str:
 
 
 def write_json(
-    path: str | os.PathLike[str], positions: np.ndarray, confidence: np.ndarray, timestamps_us: np.ndarray, topology: Any,
-    orientations_wxyz: np.ndarray | None = None, *, world_frame: str = "unknown", frame_rate_hz: float | None = None,
+    path: str | os.PathLike[str],
+    positions: np.ndarray,
+    confidence: np.ndarray,
+    timestamps_us: np.ndarray,
+    topology: Any,
+    orientations_wxyz: np.ndarray | None = None,
+    *,
+    world_frame: str = "unknown",
+    frame_rate_hz: float | None = None,
 ) -> None:
     """Write the same as :func:`write_csv` as one JSON document (missing joints are ``null``)."""
     positions, confidence = np.asarray(positions), np.asarray(confidence)
@@ -78,7 +89,9 @@ def write_json(
     for t in range(len(timestamps_us)):
         frame: dict[str, Any] = {
             "timestamp_us": int(timestamps_us[t]),
-            "positions_mm": [None if not np.all(np.isfinite(p)) else [round(float(v), MM_DECIMALS) for v in p] for p in positions[t]],
+            "positions_mm": [
+                None if not np.all(np.isfinite(p)) else [round(float(v), MM_DECIMALS) for v in p] for p in positions[t]
+            ],
             "confidence": [round(float(c), UNIT_DECIMALS) if np.isfinite(c) else None for c in confidence[t]],
         }
         if orientations_wxyz is not None:
@@ -89,7 +102,11 @@ def write_json(
         "version": JSON_VERSION,
         "units": "mm",
         "world_frame": world_frame,
-        "topology": {"name": topology.name, "joints": list(topology.names), "parents": [int(p) for p in topology.parents]},
+        "topology": {
+            "name": topology.name,
+            "joints": list(topology.names),
+            "parents": [int(p) for p in topology.parents],
+        },
         "frame_rate_hz": frame_rate_hz,
         "frames": frames,
     }

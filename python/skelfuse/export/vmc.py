@@ -39,7 +39,9 @@ def _pythonosc() -> Any:
     try:
         from pythonosc import osc_bundle_builder, osc_message_builder, udp_client
     except ImportError:
-        raise InputValueError("VMC output needs python-osc: pip install 'skelfuse[vr]' (or pip install python-osc)") from None
+        raise InputValueError(
+            "VMC output needs python-osc: pip install 'skelfuse[vr]' (or pip install python-osc)"
+        ) from None
     return osc_bundle_builder, osc_message_builder, udp_client
 
 
@@ -81,7 +83,12 @@ class VmcSink:
         self.frames_sent = 0
 
     def send(
-        self, timestamp_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, rotations: np.ndarray | None = None
+        self,
+        timestamp_us: int,
+        person_id: int,
+        positions: np.ndarray,
+        confidence: np.ndarray,
+        rotations: np.ndarray | None = None,
     ) -> bool:
         """Send one frame (returns False when it is another person's, whom this sink does not follow)."""
         if self.person_id is None:

@@ -108,8 +108,14 @@ def render_png(scene: Scene, path: str | os.PathLike[str], frame: int | None = N
     return t
 
 
-def render_gif(scene: Scene, path: str | os.PathLike[str], every: int | None = None, fps: float = 15.0,
-               title: str = "skelfuse", progress: bool = True) -> int:
+def render_gif(
+    scene: Scene,
+    path: str | os.PathLike[str],
+    every: int | None = None,
+    fps: float = 15.0,
+    title: str = "skelfuse",
+    progress: bool = True,
+) -> int:
     """Animate every ``every``-th frame (default: at most :data:`MAX_GIF_FRAMES` frames) to a GIF;
     returns the number of frames written."""
     from matplotlib.animation import FuncAnimation, PillowWriter

@@ -48,7 +48,12 @@ def _view_coordinates(rr: Any, up: np.ndarray) -> None:
     axis = int(np.argmax(np.abs(up)))
     if abs(up[axis]) < 0.99:
         return
-    names = {(1, -1): "RIGHT_HAND_Y_DOWN", (1, 1): "RIGHT_HAND_Y_UP", (2, 1): "RIGHT_HAND_Z_UP", (2, -1): "RIGHT_HAND_Z_DOWN"}
+    names = {
+        (1, -1): "RIGHT_HAND_Y_DOWN",
+        (1, 1): "RIGHT_HAND_Y_UP",
+        (2, 1): "RIGHT_HAND_Z_UP",
+        (2, -1): "RIGHT_HAND_Z_DOWN",
+    }
     name = names.get((axis, int(np.sign(up[axis]))))
     if name is not None:
         rr.log("world", getattr(rr.ViewCoordinates, name), static=True)
@@ -61,9 +66,16 @@ def _bones(joints: np.ndarray, bones: np.ndarray) -> list[np.ndarray]:
 def log_cameras(rr: Any, scene: Scene) -> None:
     for k, cid in enumerate(scene.camera_ids):
         colour = VIEW_COLOURS[k % len(VIEW_COLOURS)]
-        rr.log(f"world/cameras/{cid}", rr.Arrows3D(origins=[scene.cameras_mm[k]],
-                                                 vectors=[CAMERA_ARROW_MM * scene.camera_forward[k]],
-                                                 colors=[colour], labels=[f"camera {cid}"]), static=True)
+        rr.log(
+            f"world/cameras/{cid}",
+            rr.Arrows3D(
+                origins=[scene.cameras_mm[k]],
+                vectors=[CAMERA_ARROW_MM * scene.camera_forward[k]],
+                colors=[colour],
+                labels=[f"camera {cid}"],
+            ),
+            static=True,
+        )
 
 
 def log_frame(rr: Any, scene: Scene, t: int, t0_us: int | None = None) -> None:
@@ -75,7 +87,9 @@ def log_frame(rr: Any, scene: Scene, t: int, t0_us: int | None = None) -> None:
             joints = scene.views_mm[t, k]
             colour = VIEW_COLOURS[k % len(VIEW_COLOURS)]
             finite = np.all(np.isfinite(joints), axis=1)
-            rr.log(f"world/views/{cid}/joints", rr.Points3D(joints[finite], colors=[colour], radii=JOINT_RADIUS_MM * 0.6))
+            rr.log(
+                f"world/views/{cid}/joints", rr.Points3D(joints[finite], colors=[colour], radii=JOINT_RADIUS_MM * 0.6)
+            )
             rr.log(f"world/views/{cid}/bones", rr.LineStrips3D(_bones(joints, scene.bones), colors=[colour]))
     fused = scene.fused_mm[t]
     finite = np.all(np.isfinite(fused), axis=1)

@@ -54,13 +54,24 @@ def scene_from_session(session: Any, method: Any = "robust") -> Scene:
 
     fused = fuse_session(session, method)
     k = session.num_cameras
-    views = np.stack([transform_points(session.rig.world_from_camera[c], session.positions[:, c]) for c in range(k)], axis=1)
+    views = np.stack(
+        [transform_points(session.rig.world_from_camera[c], session.positions[:, c]) for c in range(k)], axis=1
+    )
     views = np.where((session.confidence > 0)[..., None], views, np.nan)
     best = session.confidence.max(axis=1)
     occluded = (best < OBSERVED_LEVEL) | ~np.all(np.isfinite(fused.positions), axis=-1)
     cams, forward, ids = _cameras(session.rig)
-    return Scene(cams, forward, views, fused.positions, occluded, np.asarray(session.topology.bones),
-                 estimate_up(fused.positions, session.topology), fused.timestamps_us, ids)
+    return Scene(
+        cams,
+        forward,
+        views,
+        fused.positions,
+        occluded,
+        np.asarray(session.topology.bones),
+        estimate_up(fused.positions, session.topology),
+        fused.timestamps_us,
+        ids,
+    )
 
 
 def scene_from_fused_frames(
@@ -74,5 +85,14 @@ def scene_from_fused_frames(
     c = np.asarray(confidence)
     occluded = (c < OBSERVED_LEVEL) | ~np.all(np.isfinite(p), axis=-1)
     cams, forward, ids = _cameras(rig)
-    return Scene(cams, forward, None, p, occluded, np.asarray(topology.bones), estimate_up(p, topology),
-                 np.asarray(timestamps_us, dtype=np.int64), ids)
+    return Scene(
+        cams,
+        forward,
+        None,
+        p,
+        occluded,
+        np.asarray(topology.bones),
+        estimate_up(p, topology),
+        np.asarray(timestamps_us, dtype=np.int64),
+        ids,
+    )
