@@ -65,7 +65,19 @@ def run(args: argparse.Namespace) -> int:
         filter=None if args.no_filter else ServerConfig().filter,
     )
     server = FusionServer(rig, args.bind, args.publish, config)
+    _quiet_garbage_collector()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     server.run(seconds=args.seconds, stop=stop, status_json=args.status_json, status_line=not args.quiet)
     return 0
+
+
+def _quiet_garbage_collector() -> None:
+    """Move everything allocated at start-up out of the collector's sight and collect young objects
+    less often, so that collections over the imported modules do not add pauses to the frame loop
+    (a process-wide setting, hence here and not in FusionServer)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(20_000, 20, 100)
