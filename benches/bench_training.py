@@ -60,8 +60,15 @@ def time_ours(x, y, m, epochs: int, threads, batch: int = 256, optimizer: str = 
 def time_sklearn(x, y, epochs: int, threads) -> float:
     from sklearn.neural_network import MLPRegressor
 
-    ref = MLPRegressor(hidden_layer_sizes=(128, 128, 128), activation="logistic", solver="adam", learning_rate_init=1e-3, batch_size=256,
-                       alpha=0.0, random_state=0)
+    ref = MLPRegressor(
+        hidden_layer_sizes=(128, 128, 128),
+        activation="logistic",
+        solver="adam",
+        learning_rate_init=1e-3,
+        batch_size=256,
+        alpha=0.0,
+        random_state=0,
+    )
     with blas_threads(threads), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         start = time.perf_counter()
@@ -82,11 +89,15 @@ def full_run(frames: int) -> None:
         net, stats, history = sf.training.fit(train, val, config, progress=True)
     t3 = time.perf_counter()
     print(f"\n--full: {len(train)} training + {len(val)} validation frames")
-    print(f"  simulate {t1 - t0:6.1f} s | features (Rust) + augmentation {t2 - t1:6.1f} s | training {t3 - t2:6.1f} s "
-          f"({len(history)} epochs, {np.mean([h['seconds'] for h in history]):.2f} s/epoch) | total {t3 - t0:6.1f} s")
+    print(
+        f"  simulate {t1 - t0:6.1f} s | features (Rust) + augmentation {t2 - t1:6.1f} s | training {t3 - t2:6.1f} s "
+        f"({len(history)} epochs, {np.mean([h['seconds'] for h in history]):.2f} s/epoch) | total {t3 - t0:6.1f} s"
+    )
     best = min(history, key=lambda h: h["val_loss"])
-    print(f"  best epoch {best['epoch']}: validation RMSE {best['val_rmse_mm']:.1f} mm per coordinate; "
-          f"goal < 300 s for training: {'met' if t3 - t2 < 300 else 'NOT met'}")
+    print(
+        f"  best epoch {best['epoch']}: validation RMSE {best['val_rmse_mm']:.1f} mm per coordinate; "
+        f"goal < 300 s for training: {'met' if t3 - t2 < 300 else 'NOT met'}"
+    )
 
 
 HELD_OUT_MOTIONS = ["walk_in_place", "hands_behind_back"]
@@ -105,9 +116,11 @@ def training_sessions(rig, frames: int, motions: list[str], seed: int):
 def ratio_line(name: str, merged: dict) -> str:
     m = merged["methods"]
     mlp, conf = m["mlp"], m["confidence"]
-    return (f"  {name:34s} mlp/confidence overall {mlp['mpjpe_mm'] / conf['mpjpe_mm']:.2f} (goal <= 0.85), "
-            f"occluded in >=1 view {mlp['mpjpe_occluded_any_mm'] / conf['mpjpe_occluded_any_mm']:.2f} (goal <= 0.7); "
-            f"mlp {mlp['mpjpe_mm']:.1f} mm vs confidence {conf['mpjpe_mm']:.1f}, robust {m['robust']['mpjpe_mm']:.1f}")
+    return (
+        f"  {name:34s} mlp/confidence overall {mlp['mpjpe_mm'] / conf['mpjpe_mm']:.2f} (goal <= 0.85), "
+        f"occluded in >=1 view {mlp['mpjpe_occluded_any_mm'] / conf['mpjpe_occluded_any_mm']:.2f} (goal <= 0.7); "
+        f"mlp {mlp['mpjpe_mm']:.1f} mm vs confidence {conf['mpjpe_mm']:.1f}, robust {m['robust']['mpjpe_mm']:.1f}"
+    )
 
 
 def simulated_goals(out, frames: int) -> dict:
@@ -121,10 +134,14 @@ def simulated_goals(out, frames: int) -> dict:
     t2 = time.perf_counter()
     model.save(out / "model_paper3.safetensors")
     record = __import__("json").loads(model.training)
-    print(f"trained on {record['train_frames']} frames ({len(sessions)} sessions, simulated in {t1 - t0:.0f} s): "
-          f"{t2 - t1:.0f} s including features, {len(record['history'])} epochs, best val RMSE {record['best_val_rmse_mm']:.1f} mm")
-    groups = {"held-out motions": [(m, 900 + i) for i, m in enumerate(HELD_OUT_MOTIONS)],
-              "trained motions, new seeds": [(m, 500 + i) for i, m in enumerate(SEEN_MOTIONS)]}
+    print(
+        f"trained on {record['train_frames']} frames ({len(sessions)} sessions, simulated in {t1 - t0:.0f} s): "
+        f"{t2 - t1:.0f} s including features, {len(record['history'])} epochs, best val RMSE {record['best_val_rmse_mm']:.1f} mm"
+    )
+    groups = {
+        "held-out motions": [(m, 900 + i) for i, m in enumerate(HELD_OUT_MOTIONS)],
+        "trained motions, new seeds": [(m, 500 + i) for i, m in enumerate(SEEN_MOTIONS)],
+    }
     summary = {"train_seconds": t2 - t1, "train_frames": record["train_frames"], "epochs": len(record["history"])}
     for name, specs in groups.items():
         results, last = [], None
@@ -150,14 +167,20 @@ def floor_rig(real_rig):
 
     sim_rig = sf.sim.make_rig("dual_real")
     world_from_master = sim_rig.world_from_camera[0]
-    return Rig(np.einsum("ab,kbc->kac", world_from_master, real_rig.world_from_camera), camera_ids=list(real_rig.camera_ids),
-               metadata={"sim": sim_rig.metadata["sim"]})
+    return Rig(
+        np.einsum("ab,kbc->kac", world_from_master, real_rig.world_from_camera),
+        camera_ids=list(real_rig.camera_ids),
+        metadata={"sim": sim_rig.metadata["sim"]},
+    )
 
 
 def real_sessions(data_dir):
     sessions = {}
     for name in ("01", "02", "03"):
-        recs = [sf.io.read_k4abt_csv(f"{data_dir}/{DUAL}/{name}_{side}/positions_3d.csv", orientations=False) for side in ("master", "sub")]
+        recs = [
+            sf.io.read_k4abt_csv(f"{data_dir}/{DUAL}/{name}_{side}/positions_3d.csv", orientations=False)
+            for side in ("master", "sub")
+        ]
         sessions[name] = sf.io.match_frames(recs, tolerance_us=8_000, min_cameras=2)
     rig = floor_rig(sf.calibration.calibrate_from_skeletons(sessions["01"].positions, sessions["01"].confidence))
     for s in sessions.values():
@@ -170,8 +193,11 @@ def real_goals(out, data_dir, frames: int) -> dict:
     from skelfuse.evaluation.report import real_data_markdown
 
     sessions, rig = real_sessions(data_dir)
-    sim_model = sf.training.train(training_sessions(rig, frames, ["squat", "arms", "reach", "idle", "walk_in_place", "hands_chest"], seed=40),
-                                  target="truth", seed=0)
+    sim_model = sf.training.train(
+        training_sessions(rig, frames, ["squat", "arms", "reach", "idle", "walk_in_place", "hands_chest"], seed=40),
+        target="truth",
+        seed=0,
+    )
     sim_model.save(out / "model_dual_sim.safetensors")
     summary = {}
     runs = [("network trained on the simulated real rig", sim_model, name) for name in ("01", "02", "03")]
@@ -189,7 +215,10 @@ def real_goals(out, data_dir, frames: int) -> dict:
         parts = [v for k, v in summary.items() if k.startswith(label)]
         cases = sum(p["cases"] for p in parts)
         mean = {m: sum(p["methods"][m]["mean_mm"] * p["cases"] for p in parts) / cases for m in parts[0]["methods"]}
-        print(f"  {label}: all sets, {cases} cases: " + ", ".join(f"{m} {v:.1f} mm (×{v / mean['trust LOW view']:.2f})" for m, v in mean.items()))
+        print(
+            f"  {label}: all sets, {cases} cases: "
+            + ", ".join(f"{m} {v:.1f} mm (×{v / mean['trust LOW view']:.2f})" for m, v in mean.items())
+        )
         summary[f"{label}, all sets"] = {"cases": cases, "mean_mm": mean}
     return summary
 
@@ -225,15 +254,19 @@ def main() -> None:
     x, y, m = stats.inputs(data.features), stats.outputs(data.targets), data.mask
     n = len(x)
     print(f"{n} frames, {x.shape[1]} → 128·128·128 → {y.shape[1]}, Adam, batch 256 (ms per 1000 frames per epoch)")
-    rows = [("ours, NumPy, 1 BLAS thread", time_ours(x, y, m, args.epochs, 1)),
-            ("ours, NumPy, default BLAS threads", time_ours(x, y, m, args.epochs, None)),
-            ("scikit-learn MLPRegressor.partial_fit, 1 thread", time_sklearn(x, y, args.epochs, 1))]
+    rows = [
+        ("ours, NumPy, 1 BLAS thread", time_ours(x, y, m, args.epochs, 1)),
+        ("ours, NumPy, default BLAS threads", time_ours(x, y, m, args.epochs, None)),
+        ("scikit-learn MLPRegressor.partial_fit, 1 thread", time_sklearn(x, y, args.epochs, 1)),
+    ]
     base = rows[0][1]
     for name, t in rows:
         print(f"  {name:50s} {1000 * t / n * 1000:8.1f} ms   ×{t / base:5.2f} vs ours")
     sub = slice(0, min(n, 5000))
     t_sgd = time_ours(x[sub], y[sub], m[sub], 1, 1, batch=1, optimizer="sgd", lr=0.01)
-    print(f"  {'plain SGD, batch 1 (the paper), 1 thread':50s} {1000 * t_sgd / len(x[sub]) * 1000:8.1f} ms   ×{t_sgd / len(x[sub]) / (base / n):5.2f} vs ours")
+    print(
+        f"  {'plain SGD, batch 1 (the paper), 1 thread':50s} {1000 * t_sgd / len(x[sub]) * 1000:8.1f} ms   ×{t_sgd / len(x[sub]) / (base / n):5.2f} vs ours"
+    )
     if args.full:
         full_run(args.full_frames)
 

@@ -11,8 +11,20 @@ from hypothesis import strategies as st
 
 import skelfuse as sf
 from skelfuse.cli import main as cli_main
-from skelfuse.evaluation import (OneEuro, bone_length_error, evaluate, hidden_cases, jitter, joint_groups, mirror_index, one_euro,
-                                 real_data_test, sequence_metrics, swap_rate, write_report)
+from skelfuse.evaluation import (
+    OneEuro,
+    bone_length_error,
+    evaluate,
+    hidden_cases,
+    jitter,
+    joint_groups,
+    mirror_index,
+    one_euro,
+    real_data_test,
+    sequence_metrics,
+    swap_rate,
+    write_report,
+)
 
 NAMES = list(sf.K4ABT_32.names)
 DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
@@ -69,7 +81,9 @@ def test_bone_length_error_of_a_stretched_skeleton(walk):
     root = truth[:, :1]
     stretched = root + 1.1 * (truth - root)
     lengths = np.linalg.norm(truth[:, 1:] - truth[:, np.asarray(sf.K4ABT_32.parents)[1:]], axis=-1)
-    assert bone_length_error(stretched, truth, np.asarray(sf.K4ABT_32.parents)) == pytest.approx(0.1 * lengths.mean(), rel=1e-6)
+    assert bone_length_error(stretched, truth, np.asarray(sf.K4ABT_32.parents)) == pytest.approx(
+        0.1 * lengths.mean(), rel=1e-6
+    )
 
 
 def test_one_euro_keeps_constants_and_smooths_noise():
@@ -156,8 +170,24 @@ def test_report_writes_json_markdown_and_plots(walk, tmp_path):
 
 def test_cli_train_then_evaluate(tmp_path, capsys):
     model = tmp_path / "m.safetensors"
-    assert cli_main(["train", "sim:arms:6:1", "sim:walk:6:2", "-o", str(model), "--hidden", "16,16,16", "--epochs", "2",
-                     "--plot", str(tmp_path / "loss.png")]) == 0
+    assert (
+        cli_main(
+            [
+                "train",
+                "sim:arms:6:1",
+                "sim:walk:6:2",
+                "-o",
+                str(model),
+                "--hidden",
+                "16,16,16",
+                "--epochs",
+                "2",
+                "--plot",
+                str(tmp_path / "loss.png"),
+            ]
+        )
+        == 0
+    )
     assert model.exists() and (tmp_path / "loss.png").exists()
     out = tmp_path / "report"
     assert cli_main(["evaluate", "--model", str(model), "--session", "sim:squat:4:9", "-o", str(out)]) == 0
@@ -176,7 +206,10 @@ def test_hidden_cases_pick_one_medium_reference_per_joint():
 
 
 def load_dual(shared_data, name: str):
-    recs = [sf.io.read_k4abt_csv(shared_data(DUAL, f"{name}_{side}", "positions_3d.csv"), orientations=False) for side in ("master", "sub")]
+    recs = [
+        sf.io.read_k4abt_csv(shared_data(DUAL, f"{name}_{side}", "positions_3d.csv"), orientations=False)
+        for side in ("master", "sub")
+    ]
     session = sf.io.match_frames(recs, tolerance_us=8_000, min_cameras=2)
     session.rig = sf.calibration.calibrate_from_skeletons(session.positions, session.confidence)
     return session
@@ -214,7 +247,9 @@ def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_da
     and than the hand-made fusers (which can only follow the LOW view here)."""
     train_set, test_set = load_dual(shared_data, "02"), load_dual(shared_data, "01")
     test_set.rig = train_set.rig
-    model = sf.training.train([train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64))
+    model = sf.training.train(
+        [train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64)
+    )
     methods = real_data_test(test_set, model)["methods"]
     assert methods["mlp"]["ratio_to_low"] < 0.8
     assert methods["mlp"]["mean_mm"] < min(methods[m]["mean_mm"] for m in ("mean", "confidence", "robust"))

@@ -75,7 +75,15 @@ def test_masked_outputs_do_not_count():
 def test_training_lowers_the_validation_loss(optimizer, lr, batch, epochs, ratio):
     x, y, mask = small_problem()
     train, val = as_dataset(x[:500], y[:500], mask[:500]), as_dataset(x[500:], y[500:], mask[500:])
-    config = TrainConfig(hidden=(32, 32, 32), optimizer=optimizer, lr=lr, batch_size=batch, max_epochs=epochs, patience=epochs, augment=None)
+    config = TrainConfig(
+        hidden=(32, 32, 32),
+        optimizer=optimizer,
+        lr=lr,
+        batch_size=batch,
+        max_epochs=epochs,
+        patience=epochs,
+        augment=None,
+    )
     net, stats, history = fit(train, val, config, progress=False)
     assert history[-1]["val_loss"] < ratio * history[0]["val_loss"]
     assert all(np.isfinite(h["val_rmse_mm"]) for h in history)
@@ -97,7 +105,9 @@ def test_rust_forward_equals_numpy_forward():
     data = as_dataset(x, y, mask)
     stats = Standardisation.of(data)
     net = Network.initialised([x.shape[1], 128, 128, 128, 96], np.random.default_rng(3))
-    model = to_model(net, stats, Dataset(x, y, mask, [0, 1], sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)), "{}")
+    model = to_model(
+        net, stats, Dataset(x, y, mask, [0, 1], sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)), "{}"
+    )
     ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean
     rust = model.forward(x)
     scale = np.abs(ours).max()
@@ -140,11 +150,24 @@ def test_sklearn_mlp_is_not_much_better_than_ours():
     x, y, _ = small_problem(n=32, m=8, rows=1500, seed=4)
     mask = np.ones_like(y)
     train, val = as_dataset(x[:1200], y[:1200], mask[:1200]), as_dataset(x[1200:], y[1200:], mask[1200:])
-    config = TrainConfig(hidden=(32, 32, 32), optimizer="adam", lr=1e-3, batch_size=64, max_epochs=60, patience=60, augment=None)
+    config = TrainConfig(
+        hidden=(32, 32, 32), optimizer="adam", lr=1e-3, batch_size=64, max_epochs=60, patience=60, augment=None
+    )
     net, stats, history = fit(train, val, config, progress=False)
     ours = min(h["val_loss"] for h in history)
-    ref = MLPRegressor(hidden_layer_sizes=(32, 32, 32), activation="logistic", solver="adam", learning_rate_init=1e-3, batch_size=64,
-                       max_iter=60, alpha=0.0, random_state=0, early_stopping=False, n_iter_no_change=60, tol=0)
+    ref = MLPRegressor(
+        hidden_layer_sizes=(32, 32, 32),
+        activation="logistic",
+        solver="adam",
+        learning_rate_init=1e-3,
+        batch_size=64,
+        max_iter=60,
+        alpha=0.0,
+        random_state=0,
+        early_stopping=False,
+        n_iter_no_change=60,
+        tol=0,
+    )
     with pytest.warns(ConvergenceWarning):
         ref.fit(stats.inputs(train.features), stats.outputs(train.targets))
     # Our loss is Eq. 10's per-point squared error: 3 × the per-coordinate MSE scikit-learn minimises.

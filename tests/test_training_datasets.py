@@ -42,9 +42,13 @@ def test_consensus_keeps_agreeing_views_and_drops_disagreement(session):
     s.confidence = np.full_like(s.confidence, 2)
     world = np.stack([sf.evaluation.single_view(s, k) for k in range(3)], axis=1)
     # Every camera sees exactly the truth: the consensus is the normalised truth.
-    s.positions = np.stack([sf.transform_points(np.linalg.inv(s.rig.world_from_camera[k]), s.truth) for k in range(3)], axis=1)
+    s.positions = np.stack(
+        [sf.transform_points(np.linalg.inv(s.rig.world_from_camera[k]), s.truth) for k in range(3)], axis=1
+    )
     target = consensus_targets(s, sf.K4ABT_32)
-    np.testing.assert_allclose(target, sf.normalize(s.truth, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)), atol=0.05)
+    np.testing.assert_allclose(
+        target, sf.normalize(s.truth, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm)), atol=0.05
+    )
     # One camera's left elbow 300 mm off: the elbow and the joints below it (their normalised positions
     # hang from it) lose the consensus; the right arm keeps it.
     bad = s.positions.copy()
@@ -58,7 +62,9 @@ def test_consensus_keeps_agreeing_views_and_drops_disagreement(session):
 def test_occlusion_hides_views_and_limbs_like_the_tracker(session):
     rng = np.random.default_rng(0)
     pos0, conf0 = session.positions.copy(), session.confidence.copy()
-    pos, conf = occlude(session.positions, session.confidence, sf.K4ABT_32, OcclusionAugment(view_drop_prob=0.2, limb_prob=0.8), rng)
+    pos, conf = occlude(
+        session.positions, session.confidence, sf.K4ABT_32, OcclusionAugment(view_drop_prob=0.2, limb_prob=0.8), rng
+    )
     np.testing.assert_array_equal(session.positions, pos0)  # inputs untouched
     np.testing.assert_array_equal(session.confidence, conf0)
     assert (conf <= conf0).all()  # occlusion only lowers levels
@@ -78,7 +84,13 @@ def test_subtrees_and_limb_roots():
     below = subtrees(PARENTS)
     names = list(sf.K4ABT_32.names)
     elbow = names.index("ELBOW_LEFT")
-    assert {names[j] for j in np.nonzero(below[elbow])[0]} == {"ELBOW_LEFT", "WRIST_LEFT", "HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"}
+    assert {names[j] for j in np.nonzero(below[elbow])[0]} == {
+        "ELBOW_LEFT",
+        "WRIST_LEFT",
+        "HAND_LEFT",
+        "HANDTIP_LEFT",
+        "THUMB_LEFT",
+    }
     assert below[0].all()  # everything hangs below the pelvis
     assert {names[r] for r in limb_roots(sf.K4ABT_32)} >= {"KNEE_RIGHT", "HEAD", "WRIST_LEFT"}
 
@@ -98,15 +110,21 @@ def test_augmented_copies_and_split(session):
     data = from_session(train, "truth", augment=OcclusionAugment(), copies=2, rng=np.random.default_rng(1))
     assert len(data) == 3 * len(train)
     n = len(train)
-    np.testing.assert_array_equal(data.targets[:n], data.targets[n:2 * n])  # targets are never occluded
-    assert not np.array_equal(data.features[:n], data.features[n:2 * n])
+    np.testing.assert_array_equal(data.targets[:n], data.targets[n : 2 * n])  # targets are never occluded
+    assert not np.array_equal(data.features[:n], data.features[n : 2 * n])
     with pytest.raises(sf.InputValueError, match="val_fraction"):
         split_session(session.slice(0, 2), 0.01)
 
 
 def test_bad_augmentation_settings_are_refused(session):
     with pytest.raises(sf.InputValueError, match="limb_prob"):
-        occlude(session.positions, session.confidence, sf.K4ABT_32, OcclusionAugment(limb_prob=1.5), np.random.default_rng(0))
+        occlude(
+            session.positions,
+            session.confidence,
+            sf.K4ABT_32,
+            OcclusionAugment(limb_prob=1.5),
+            np.random.default_rng(0),
+        )
     no_rig = session.slice(0, 5)
     no_rig.rig = None
     with pytest.raises(sf.InputValueError, match="no rig"):
@@ -122,7 +140,9 @@ def test_repose_turns_truth_and_every_view_alike(session):
     np.testing.assert_allclose(bone(moved.truth), bone(session.truth), atol=1e-2)  # rigid turns keep bones
     assert np.abs(moved.truth - session.truth).max() > 50.0
     # Each view moved the way the truth did: its error against the (new) truth is what it was.
-    before = [np.nanmean(np.linalg.norm(sf.evaluation.single_view(session, k) - session.truth, axis=-1)) for k in range(3)]
+    before = [
+        np.nanmean(np.linalg.norm(sf.evaluation.single_view(session, k) - session.truth, axis=-1)) for k in range(3)
+    ]
     after = [np.nanmean(np.linalg.norm(sf.evaluation.single_view(moved, k) - moved.truth, axis=-1)) for k in range(3)]
     np.testing.assert_allclose(after, before, rtol=0.25)
     np.testing.assert_array_equal(moved.confidence, session.confidence)
@@ -137,5 +157,7 @@ def test_rotations_between_take_a_onto_b(seed):
     a = np.random.default_rng(seed).normal(size=(8, 3))
     b = np.array([0.0, 1.0, 0.0])
     r = rotations_between(a, b)
-    np.testing.assert_allclose(np.einsum("nab,nb->na", r, a / np.linalg.norm(a, axis=1, keepdims=True)), np.tile(b, (8, 1)), atol=1e-9)
+    np.testing.assert_allclose(
+        np.einsum("nab,nb->na", r, a / np.linalg.norm(a, axis=1, keepdims=True)), np.tile(b, (8, 1)), atol=1e-9
+    )
     np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from ..errors import InputValueError
 
-SPEC_HELP = ("session files (.mcap) or simulator specs sim:MOTION[:SECONDS[:SEED]] "
-             "(e.g. sim:walk+squat:60:3; motions joined by + play in sequence)")
+SPEC_HELP = (
+    "session files (.mcap) or simulator specs sim:MOTION[:SECONDS[:SEED]] "
+    "(e.g. sim:walk+squat:60:3; motions joined by + play in sequence)"
+)
 
 
 def load_session(arg: str, *, rig_path: str | None = None, sim_rig: str = "paper3"):

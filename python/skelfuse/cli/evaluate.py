@@ -23,7 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog="Example: skelfuse evaluate --model model.safetensors --session sim:walk_in_place:20:99 -o report/",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--model", default=None, help="model file (.safetensors) from skelfuse train; without it only the baselines run")
+    p.add_argument(
+        "--model", default=None, help="model file (.safetensors) from skelfuse train; without it only the baselines run"
+    )
     p.add_argument("--session", nargs="+", required=True, metavar="SESSION", help=SPEC_HELP)
     p.add_argument("--rig", default=None, help="rig JSON for sessions without one (and for sim: specs)")
     p.add_argument("--sim-rig", default="paper3", help="named simulator rig for sim: specs without --rig")
@@ -53,7 +55,14 @@ def run(args: argparse.Namespace) -> int:
     real_merged = _merge_real(real) if real else None
     preds, session = last if last else (None, None)
     if results:
-        paths = write_report(merged, args.output, preds=preds, session=session, history=history_of(model) if model else None, real=real_merged)
+        paths = write_report(
+            merged,
+            args.output,
+            preds=preds,
+            session=session,
+            history=history_of(model) if model else None,
+            real=real_merged,
+        )
         print(markdown_table(merged))
     else:
         paths = _write_real_only(real_merged, args.output)
@@ -70,9 +79,14 @@ def _merge_real(reals: list[dict]) -> dict:
     cases = np.asarray([r["cases"] for r in reals], float)
     methods = {}
     for name in reals[0]["methods"]:
-        methods[name] = {k: (float(np.average([r["methods"][name][k] for r in reals], weights=cases))
-                             if all(r["methods"][name][k] is not None for r in reals) else None)
-                         for k in reals[0]["methods"][name]}
+        methods[name] = {
+            k: (
+                float(np.average([r["methods"][name][k] for r in reals], weights=cases))
+                if all(r["methods"][name][k] is not None for r in reals)
+                else None
+            )
+            for k in reals[0]["methods"][name]
+        }
     low = methods["trust LOW view"]["mean_mm"]
     for m in methods.values():
         m["ratio_to_low"] = m["mean_mm"] / low if m["mean_mm"] is not None and low else None

@@ -19,26 +19,56 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "injected into the inputs (self-supervised, for real recordings). Shows the training and "
             "validation loss per epoch; stops when validation stops improving."
         ),
-        epilog=("Examples:\n  skelfuse train sim:walk:120:1 sim:arms+squat:120:2 sim:turn+reach:120:3 -o model.safetensors\n"
-                "  skelfuse train set01.mcap set02.mcap --rig rig.json --target consensus -o model.safetensors"),
+        epilog=(
+            "Examples:\n  skelfuse train sim:walk:120:1 sim:arms+squat:120:2 sim:turn+reach:120:3 -o model.safetensors\n"
+            "  skelfuse train set01.mcap set02.mcap --rig rig.json --target consensus -o model.safetensors"
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("data", nargs="+", metavar="DATA", help=SPEC_HELP)
     p.add_argument("-o", "--output", required=True, help="model file to write (.safetensors)")
-    p.add_argument("--target", choices=("truth", "mean", "consensus"), default=None,
-                   help="what the network learns to output (default: truth when every session has it, else consensus)")
-    p.add_argument("--rig", default=None, help="rig JSON (skelfuse calibrate) for sessions without one, and for sim: specs")
-    p.add_argument("--sim-rig", default="paper3", help="named simulator rig for sim: specs without --rig (paper3, ring:N, dual_real)")
-    p.add_argument("--hidden", default="128,128,128", help="hidden layer widths, comma-separated (default: the paper's three layers)")
-    p.add_argument("--optimizer", choices=("adam", "sgd"), default="adam", help="adam (default) or sgd (the paper's; use --lr 0.01)")
+    p.add_argument(
+        "--target",
+        choices=("truth", "mean", "consensus"),
+        default=None,
+        help="what the network learns to output (default: truth when every session has it, else consensus)",
+    )
+    p.add_argument(
+        "--rig", default=None, help="rig JSON (skelfuse calibrate) for sessions without one, and for sim: specs"
+    )
+    p.add_argument(
+        "--sim-rig",
+        default="paper3",
+        help="named simulator rig for sim: specs without --rig (paper3, ring:N, dual_real)",
+    )
+    p.add_argument(
+        "--hidden",
+        default="128,128,128",
+        help="hidden layer widths, comma-separated (default: the paper's three layers)",
+    )
+    p.add_argument(
+        "--optimizer",
+        choices=("adam", "sgd"),
+        default="adam",
+        help="adam (default) or sgd (the paper's; use --lr 0.01)",
+    )
     p.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3 for adam, 0.01 for sgd)")
     p.add_argument("--batch-size", type=int, default=256, help="mini-batch size")
     p.add_argument("--epochs", type=int, default=100, help="most epochs")
-    p.add_argument("--patience", type=int, default=8, help="stop after this many epochs without a better validation loss")
+    p.add_argument(
+        "--patience", type=int, default=8, help="stop after this many epochs without a better validation loss"
+    )
     p.add_argument("--weight-decay", type=float, default=0.0, help="L2 weight decay")
-    p.add_argument("--val-fraction", type=float, default=0.2, help="share of each session held out (last block) for validation")
+    p.add_argument(
+        "--val-fraction", type=float, default=0.2, help="share of each session held out (last block) for validation"
+    )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
-    p.add_argument("--augment-copies", type=int, default=None, help="occluded copies of every frame (default 1; 10 for --target consensus)")
+    p.add_argument(
+        "--augment-copies",
+        type=int,
+        default=None,
+        help="occluded copies of every frame (default 1; 10 for --target consensus)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (initial weights, shuffling, augmentation)")
     p.add_argument("--plot", default=None, help="also write the loss curves as PNG")
     p.set_defaults(func=run)
@@ -57,11 +87,21 @@ def run(args: argparse.Namespace) -> int:
         hidden = tuple(int(h) for h in args.hidden.split(","))
     except ValueError:
         raise InputValueError(f"--hidden {args.hidden!r}: expected comma-separated integers like 128,128,128") from None
-    sessions = [load_session(d, rig_path=args.rig, sim_rig=args.sim_rig) for d in tqdm(args.data, desc="loading sessions", unit="session")]
+    sessions = [
+        load_session(d, rig_path=args.rig, sim_rig=args.sim_rig)
+        for d in tqdm(args.data, desc="loading sessions", unit="session")
+    ]
     target = args.target or ("truth" if all(s.truth is not None for s in sessions) else "consensus")
     lr = args.lr if args.lr is not None else (1e-3 if args.optimizer == "adam" else 0.01)
-    options = dict(optimizer=args.optimizer, lr=lr, batch_size=args.batch_size, max_epochs=args.epochs, patience=args.patience,
-                   weight_decay=args.weight_decay, val_fraction=args.val_fraction)
+    options = dict(
+        optimizer=args.optimizer,
+        lr=lr,
+        batch_size=args.batch_size,
+        max_epochs=args.epochs,
+        patience=args.patience,
+        weight_decay=args.weight_decay,
+        val_fraction=args.val_fraction,
+    )
     if args.no_augment:
         options["augment"] = None
     elif target != "consensus":
@@ -71,9 +111,11 @@ def run(args: argparse.Namespace) -> int:
     model = train(sessions, target=target, hidden=hidden, seed=args.seed, **options)
     model.save(args.output)
     record = json.loads(model.training)
-    print(f"wrote {args.output}: {record['train_frames']} training / {record['val_frames']} validation frames, target {target}, "
-          f"best epoch {record['best_epoch']} of {len(record['history'])}, validation RMSE {record['best_val_rmse_mm']:.1f} mm "
-          f"per coordinate (normalised space), {sum(h['seconds'] for h in record['history']):.0f} s")
+    print(
+        f"wrote {args.output}: {record['train_frames']} training / {record['val_frames']} validation frames, target {target}, "
+        f"best epoch {record['best_epoch']} of {len(record['history'])}, validation RMSE {record['best_val_rmse_mm']:.1f} mm "
+        f"per coordinate (normalised space), {sum(h['seconds'] for h in record['history']):.0f} s"
+    )
     if args.plot:
         from ..evaluation.report import plot_loss_curves
 

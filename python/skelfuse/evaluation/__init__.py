@@ -9,10 +9,40 @@ from __future__ import annotations
 
 from .evaluate import HAND_METHODS, evaluate, fused, merge, predictions, session_fps, single_view
 from .filters import OneEuro, one_euro
-from .metrics import bone_length_error, jitter, joint_errors, joint_groups, mirror_index, occlusion_masks, sequence_metrics, swap_rate
+from .metrics import (
+    bone_length_error,
+    jitter,
+    joint_errors,
+    joint_groups,
+    mirror_index,
+    occlusion_masks,
+    sequence_metrics,
+    swap_rate,
+)
 from .realdata import hidden_cases, real_data_test
 from .report import markdown_table, real_data_markdown, write_report
 
-__all__ = ["evaluate", "predictions", "fused", "single_view", "merge", "session_fps", "HAND_METHODS", "OneEuro", "one_euro",
-           "sequence_metrics", "joint_errors", "joint_groups", "mirror_index", "occlusion_masks", "bone_length_error", "jitter",
-           "swap_rate", "real_data_test", "hidden_cases", "write_report", "markdown_table", "real_data_markdown"]
+__all__ = [
+    "evaluate",
+    "predictions",
+    "fused",
+    "single_view",
+    "merge",
+    "session_fps",
+    "HAND_METHODS",
+    "OneEuro",
+    "one_euro",
+    "sequence_metrics",
+    "joint_errors",
+    "joint_groups",
+    "mirror_index",
+    "occlusion_masks",
+    "bone_length_error",
+    "jitter",
+    "swap_rate",
+    "real_data_test",
+    "hidden_cases",
+    "write_report",
+    "markdown_table",
+    "real_data_markdown",
+]

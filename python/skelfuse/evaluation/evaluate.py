@@ -34,19 +34,30 @@ def session_fps(session) -> float:
 
 def single_view(session, k: int) -> np.ndarray:
     """float32[T, J, 3]: camera k's skeleton in the world, NaN where it reports NONE."""
-    world = _core.transform_points(np.asarray(session.rig.world_from_camera[k], np.float64),
-                                   np.ascontiguousarray(session.positions[:, k], np.float32))
+    world = _core.transform_points(
+        np.asarray(session.rig.world_from_camera[k], np.float64),
+        np.ascontiguousarray(session.positions[:, k], np.float32),
+    )
     return np.where((session.confidence[:, k] > 0)[..., None], world, np.nan).astype(np.float32)
 
 
 def fused(session, method, **fuser_options) -> np.ndarray:
     """float32[T, J, 3]: a fresh :class:`~skelfuse.Fuser` run over the whole session in order."""
     fuser = _core.Fuser(session.rig, method, topology=session.topology, **fuser_options)
-    return fuser.fuse_batch(np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8))
+    return fuser.fuse_batch(
+        np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8)
+    )
 
 
-def predictions(session, model=None, *, filter_config: OneEuro = OneEuro(), cameras: bool = True, fuser_options: dict | None = None,
-                without_mirror_fix: bool = True) -> dict[str, np.ndarray]:
+def predictions(
+    session,
+    model=None,
+    *,
+    filter_config: OneEuro = OneEuro(),
+    cameras: bool = True,
+    fuser_options: dict | None = None,
+    without_mirror_fix: bool = True,
+) -> dict[str, np.ndarray]:
     """Method name → float32[T, J, 3] world mm for every method evaluated."""
     if session.rig is None:
         raise InputValueError("session has no rig: evaluate needs calibrated cameras")
@@ -67,8 +78,16 @@ def predictions(session, model=None, *, filter_config: OneEuro = OneEuro(), came
     return out
 
 
-def evaluate(fuser_or_model=None, session=None, *, filter_config: OneEuro = OneEuro(), cameras: bool = True,
-             return_predictions: bool = False, fuser_options: dict | None = None, without_mirror_fix: bool = True):
+def evaluate(
+    fuser_or_model=None,
+    session=None,
+    *,
+    filter_config: OneEuro = OneEuro(),
+    cameras: bool = True,
+    return_predictions: bool = False,
+    fuser_options: dict | None = None,
+    without_mirror_fix: bool = True,
+):
     """Metrics of every method on ``session`` (which must have ``truth``) → dict (JSON-able).
 
     ``fuser_or_model``: a :class:`~skelfuse.FusionModel` (adds ``mlp`` and ``mlp+filter``), a path to
@@ -78,19 +97,36 @@ def evaluate(fuser_or_model=None, session=None, *, filter_config: OneEuro = OneE
     if session is None:
         raise InputValueError("evaluate: expected a session")
     if session.truth is None:
-        raise InputValueError("evaluate: the session has no truth (a real recording?); use skelfuse.evaluation.real_data_test for real data")
+        raise InputValueError(
+            "evaluate: the session has no truth (a real recording?); use skelfuse.evaluation.real_data_test for real data"
+        )
     model = fuser_or_model
     if isinstance(model, (str, bytes)) or hasattr(model, "__fspath__"):
         model = _core.FusionModel.load(model)
     if model is not None and not isinstance(model, _core.FusionModel):
-        raise InputValueError(f"fuser_or_model: expected a FusionModel, a model path or None, got {type(model).__name__}")
-    preds = predictions(session, model, filter_config=filter_config, cameras=cameras, fuser_options=fuser_options,
-                        without_mirror_fix=without_mirror_fix)
+        raise InputValueError(
+            f"fuser_or_model: expected a FusionModel, a model path or None, got {type(model).__name__}"
+        )
+    preds = predictions(
+        session,
+        model,
+        filter_config=filter_config,
+        cameras=cameras,
+        fuser_options=fuser_options,
+        without_mirror_fix=without_mirror_fix,
+    )
     topology = session.topology if session.topology is not None else _core.K4ABT_32
     truth = np.asarray(session.truth, np.float32)
     result = {
-        "session": {"frames": session.num_frames, "cameras": [int(c) for c in session.rig.camera_ids],
-                    **{k: session.metadata[k] for k in ("source", "motion", "seed", "fps", "swapped_share") if k in session.metadata}},
+        "session": {
+            "frames": session.num_frames,
+            "cameras": [int(c) for c in session.rig.camera_ids],
+            **{
+                k: session.metadata[k]
+                for k in ("source", "motion", "seed", "fps", "swapped_share")
+                if k in session.metadata
+            },
+        },
         "filter": {"one_euro": dataclasses.asdict(filter_config), "lag_at_rest_s": filter_config.lag_at_rest_s()},
         "methods": {name: sequence_metrics(p, truth, session.confidence, topology) for name, p in preds.items()},
     }
@@ -105,8 +141,11 @@ def merge(results: list[dict]) -> dict:
     methods = {}
     for name in results[0]["methods"]:
         methods[name] = _average([r["methods"][name] for r in results], weights)
-    return {"session": {"frames": int(weights.sum()), "sessions": [r["session"] for r in results]},
-            "filter": results[0].get("filter", {}), "methods": methods}
+    return {
+        "session": {"frames": int(weights.sum()), "sessions": [r["session"] for r in results]},
+        "filter": results[0].get("filter", {}),
+        "methods": methods,
+    }
 
 
 def _average(items: list, weights: np.ndarray):

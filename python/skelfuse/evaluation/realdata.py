@@ -50,8 +50,14 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
     confidence = session.confidence.copy()
     confidence[t, km, j] = NONE
     positions[t, km, j] = np.nan
-    hidden = type(session)(positions=positions, confidence=confidence, timestamps_us=session.timestamps_us, rig=session.rig,
-                           topology=session.topology, metadata=dict(session.metadata))
+    hidden = type(session)(
+        positions=positions,
+        confidence=confidence,
+        timestamps_us=session.timestamps_us,
+        rig=session.rig,
+        topology=session.topology,
+        metadata=dict(session.metadata),
+    )
     errors = {"trust LOW view": np.linalg.norm(reference[t, kl, j] - hidden_value, axis=-1)}
     methods = list(HAND_METHODS) + (["mlp"] if model is not None else [])
     for name in methods:
@@ -63,8 +69,15 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
         "cases": int(len(t)),
         "frames": int(len(np.unique(t))),
         "joints": {names[i]: int(c) for i, c in zip(*np.unique(j, return_counts=True))},
-        "methods": {name: {"mean_mm": _nanmean(e), "median_mm": _nanmedian(e), "ratio_to_low": _ratio(e, low),
-                           "coverage": float(np.isfinite(e).mean())} for name, e in errors.items()},
+        "methods": {
+            name: {
+                "mean_mm": _nanmean(e),
+                "median_mm": _nanmedian(e),
+                "ratio_to_low": _ratio(e, low),
+                "coverage": float(np.isfinite(e).mean()),
+            }
+            for name, e in errors.items()
+        },
     }
 
 

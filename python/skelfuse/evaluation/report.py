@@ -19,8 +19,15 @@ from .metrics import occlusion_masks
 
 #: Methods drawn in the per-joint and 3D plots (when present), with their colours.
 MAIN_METHODS = {"confidence": "tab:orange", "robust": "tab:green", "mlp": "tab:red", "mlp+filter": "tab:purple"}
-TABLE_COLUMNS = [("MPJPE", "mpjpe_mm"), ("occl. ≥1 view", "mpjpe_occluded_any_mm"), ("occl. all", "mpjpe_occluded_all_mm"),
-                 ("bone len.", "bone_length_error_mm"), ("jitter", "jitter_mm"), ("swap rate", "swap_rate"), ("coverage", "coverage")]
+TABLE_COLUMNS = [
+    ("MPJPE", "mpjpe_mm"),
+    ("occl. ≥1 view", "mpjpe_occluded_any_mm"),
+    ("occl. all", "mpjpe_occluded_all_mm"),
+    ("bone len.", "bone_length_error_mm"),
+    ("jitter", "jitter_mm"),
+    ("swap rate", "swap_rate"),
+    ("coverage", "coverage"),
+]
 
 
 def _pyplot():
@@ -48,11 +55,22 @@ def markdown_table(result: dict, baseline: str = "confidence") -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for name, m in methods.items():
         ratio = "–"
-        if base.get("mpjpe_mm") and m.get("mpjpe_mm") is not None and base.get("mpjpe_occluded_any_mm") and m.get("mpjpe_occluded_any_mm") is not None:
+        if (
+            base.get("mpjpe_mm")
+            and m.get("mpjpe_mm") is not None
+            and base.get("mpjpe_occluded_any_mm")
+            and m.get("mpjpe_occluded_any_mm") is not None
+        ):
             ratio = f"{m['mpjpe_mm'] / base['mpjpe_mm']:.2f} / {m['mpjpe_occluded_any_mm'] / base['mpjpe_occluded_any_mm']:.2f}"
         lines.append("| " + " | ".join([name] + [_fmt(m.get(k), k) for _, k in TABLE_COLUMNS] + [ratio]) + " |")
     groups = list(next(iter(methods.values()))["groups_mm"])
-    lines += ["", "Per joint group, MPJPE mm:", "", "| method | " + " | ".join(groups) + " |", "|" + "---|" * (len(groups) + 1)]
+    lines += [
+        "",
+        "Per joint group, MPJPE mm:",
+        "",
+        "| method | " + " | ".join(groups) + " |",
+        "|" + "---|" * (len(groups) + 1),
+    ]
     for name, m in methods.items():
         lines.append("| " + " | ".join([name] + [_fmt(m["groups_mm"][g]) for g in groups]) + " |")
     return "\n".join(lines) + "\n"
@@ -81,7 +99,9 @@ def plot_loss_curves(history: list[dict], path) -> None:
     plt.close(fig)
 
 
-def plot_hand_trajectory(preds: dict, truth: np.ndarray, names: list[str], fps: float, path, joint: str = "HAND_LEFT") -> None:
+def plot_hand_trajectory(
+    preds: dict, truth: np.ndarray, names: list[str], fps: float, path, joint: str = "HAND_LEFT"
+) -> None:
     """The hand's world x (sideways) and y (height, down) over time, per view, per method, truth."""
     plt = _pyplot()
     j = names.index(joint) if joint in names else 0
@@ -133,18 +153,28 @@ def plot_occluded_pose(preds: dict, truth: np.ndarray, confidence: np.ndarray, p
     """3D skeletons (world, y down drawn up) at the frame with the most occluded joints."""
     plt = _pyplot()
     t = most_occluded_frame(confidence)
-    occ_any, _ = occlusion_masks(confidence[t:t + 1])
+    occ_any, _ = occlusion_masks(confidence[t : t + 1])
     fig = plt.figure(figsize=(7, 7))
     ax = fig.add_subplot(projection="3d")
-    draw = [("truth", truth[t], "k")] + [(m, preds[m][t], c) for m, c in MAIN_METHODS.items() if m in preds and m != "mlp+filter"]
+    draw = [("truth", truth[t], "k")] + [
+        (m, preds[m][t], c) for m, c in MAIN_METHODS.items() if m in preds and m != "mlp+filter"
+    ]
     for name, p, colour in draw:
         for child, parent in enumerate(parents):
             if parent >= 0:
                 seg = p[[parent, child]]
-                ax.plot(seg[:, 0], seg[:, 2], -seg[:, 1], color=colour, lw=2 if name == "truth" else 1.2,
-                        label=name if child == 1 else None)
+                ax.plot(
+                    seg[:, 0],
+                    seg[:, 2],
+                    -seg[:, 1],
+                    color=colour,
+                    lw=2 if name == "truth" else 1.2,
+                    label=name if child == 1 else None,
+                )
     occ = np.nonzero(occ_any[0])[0]
-    ax.scatter(truth[t, occ, 0], truth[t, occ, 2], -truth[t, occ, 1], color="k", marker="x", s=30, label="occluded in ≥1 view")
+    ax.scatter(
+        truth[t, occ, 0], truth[t, occ, 2], -truth[t, occ, 1], color="k", marker="x", s=30, label="occluded in ≥1 view"
+    )
     centre = np.nanmean(truth[t], axis=0)
     half = 0.55 * float(np.nanmax(np.nanmax(truth[t], axis=0) - np.nanmin(truth[t], axis=0)))
     ax.set_xlim(centre[0] - half, centre[0] + half)
@@ -161,8 +191,15 @@ def plot_occluded_pose(preds: dict, truth: np.ndarray, confidence: np.ndarray, p
     plt.close(fig)
 
 
-def write_report(result: dict, out_dir, *, preds: dict | None = None, session=None, history: list[dict] | None = None,
-                 real: dict | None = None) -> dict[str, Path]:
+def write_report(
+    result: dict,
+    out_dir,
+    *,
+    preds: dict | None = None,
+    session=None,
+    history: list[dict] | None = None,
+    real: dict | None = None,
+) -> dict[str, Path]:
     """Write ``results.json``, ``results.md`` and the plots into ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -188,16 +225,25 @@ def write_report(result: dict, out_dir, *, preds: dict | None = None, session=No
         paths["hand_trajectory"] = out / "hand_trajectory.png"
         plot_hand_trajectory(preds, session.truth, names, session_fps(session), paths["hand_trajectory"])
         paths["occluded_pose"] = out / "occluded_pose.png"
-        plot_occluded_pose(preds, session.truth, session.confidence, np.asarray(topology.parents), paths["occluded_pose"])
+        plot_occluded_pose(
+            preds, session.truth, session.confidence, np.asarray(topology.parents), paths["occluded_pose"]
+        )
         paths["per_joint_error"] = out / "per_joint_error.png"
         plot_per_joint(result, names, paths["per_joint_error"])
     return {k: Path(os.fspath(v)) for k, v in paths.items()}
 
 
 def real_data_markdown(real: dict) -> str:
-    lines = [f"## Real-data test: {real['cases']} hidden MEDIUM joints in {real['frames']} frames", "",
-             "| method | mean error mm | median mm | ÷ trusting LOW |", "|---|---|---|---|"]
+    lines = [
+        f"## Real-data test: {real['cases']} hidden MEDIUM joints in {real['frames']} frames",
+        "",
+        "| method | mean error mm | median mm | ÷ trusting LOW |",
+        "|---|---|---|---|",
+    ]
     for name, m in real["methods"].items():
-        lines.append(f"| {name} | {_fmt(m['mean_mm'])} | {_fmt(m['median_mm'])} | {m['ratio_to_low']:.2f} |" if m["ratio_to_low"] is not None
-                     else f"| {name} | – | – | – |")
+        lines.append(
+            f"| {name} | {_fmt(m['mean_mm'])} | {_fmt(m['median_mm'])} | {m['ratio_to_low']:.2f} |"
+            if m["ratio_to_low"] is not None
+            else f"| {name} | – | – | – |"
+        )
     return "\n".join(lines) + "\n"

@@ -12,6 +12,24 @@ from .datasets import TARGETS, Dataset, consensus_targets, features_of, from_ses
 from .network import Adam, Network, Sgd, sigmoid
 from .trainer import Standardisation, TrainConfig, build_datasets, fit, history_of, to_model, train
 
-__all__ = ["train", "TrainConfig", "build_datasets", "fit", "to_model", "history_of", "Standardisation", "Dataset", "TARGETS",
-           "from_session", "split_session", "features_of", "consensus_targets", "OcclusionAugment", "occlude", "Network",
-           "Sgd", "Adam", "sigmoid"]
+__all__ = [
+    "train",
+    "TrainConfig",
+    "build_datasets",
+    "fit",
+    "to_model",
+    "history_of",
+    "Standardisation",
+    "Dataset",
+    "TARGETS",
+    "from_session",
+    "split_session",
+    "features_of",
+    "consensus_targets",
+    "OcclusionAugment",
+    "occlude",
+    "Network",
+    "Sgd",
+    "Adam",
+    "sigmoid",
+]

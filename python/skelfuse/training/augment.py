@@ -70,9 +70,13 @@ def subtrees(parents: np.ndarray) -> np.ndarray:
 
 def limb_roots(topology) -> np.ndarray:
     """Indices of the joints that start an occludable limb in ``topology``."""
-    roots = [i for i, n in enumerate(topology.names) if n.upper().startswith(LIMB_ROOT_PREFIXES) and topology.parents[i] >= 0]
+    roots = [
+        i for i, n in enumerate(topology.names) if n.upper().startswith(LIMB_ROOT_PREFIXES) and topology.parents[i] >= 0
+    ]
     if not roots:
-        raise InputValueError(f"topology {topology.name}: no joint names start with {LIMB_ROOT_PREFIXES}; cannot pick limbs to occlude")
+        raise InputValueError(
+            f"topology {topology.name}: no joint names start with {LIMB_ROOT_PREFIXES}; cannot pick limbs to occlude"
+        )
     return np.asarray(roots)
 
 
@@ -101,7 +105,9 @@ def rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + k + (k @ k) * scale
 
 
-def occlude(positions: np.ndarray, confidence: np.ndarray, topology, config: OcclusionAugment, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def occlude(
+    positions: np.ndarray, confidence: np.ndarray, topology, config: OcclusionAugment, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Copies of ``positions`` float32[T,K,J,3] and ``confidence`` uint8[T,K,J] with occlusion injected."""
     config.validate()
     pos = positions.astype(np.float32, copy=True)
@@ -158,7 +164,9 @@ def _predict_limbs(pos, conf, t_idx, k_idx, limb, parents, below, config, rng) -
     rest = rng.random(len(t_idx)) < config.rest_share
     if rest.any():
         bone = view[np.arange(len(t_idx)), limb] - pivot
-        rot[rest] = rotations_between(bone[rest], np.array([0.0, 1.0, 0.0])) @ random_rotations(rng, int(rest.sum()), np.deg2rad(10.0))
+        rot[rest] = rotations_between(bone[rest], np.array([0.0, 1.0, 0.0])) @ random_rotations(
+            rng, int(rest.sum()), np.deg2rad(10.0)
+        )
     moved = np.einsum("nab,njb->nja", rot, view - pivot[:, None]) + pivot[:, None]
     moved += rng.normal(0.0, config.low_jitter_mm, moved.shape)
     seen = conf[t_idx, k_idx] > NONE

@@ -47,8 +47,15 @@ class Dataset:
         return len(self.features)
 
     def subset(self, index: np.ndarray) -> "Dataset":
-        return Dataset(self.features[index], self.targets[index], self.mask[index], self.camera_ids, self.topology,
-                       self.reference_bone_lengths_mm, dict(self.info))
+        return Dataset(
+            self.features[index],
+            self.targets[index],
+            self.mask[index],
+            self.camera_ids,
+            self.topology,
+            self.reference_bone_lengths_mm,
+            dict(self.info),
+        )
 
     @staticmethod
     def concatenate(parts: list["Dataset"]) -> "Dataset":
@@ -57,11 +64,19 @@ class Dataset:
         first = parts[0]
         for i, p in enumerate(parts[1:], 1):
             if p.camera_ids != first.camera_ids or p.features.shape[1] != first.features.shape[1]:
-                raise InputValueError(f"session {i}: cameras {p.camera_ids} ({p.features.shape[1]} features) do not match "
-                                      f"session 0's {first.camera_ids} ({first.features.shape[1]}); train one model per rig")
-        return Dataset(np.concatenate([p.features for p in parts]), np.concatenate([p.targets for p in parts]),
-                       np.concatenate([p.mask for p in parts]), first.camera_ids, first.topology, first.reference_bone_lengths_mm,
-                       {"frames": int(sum(len(p) for p in parts))})
+                raise InputValueError(
+                    f"session {i}: cameras {p.camera_ids} ({p.features.shape[1]} features) do not match "
+                    f"session 0's {first.camera_ids} ({first.features.shape[1]}); train one model per rig"
+                )
+        return Dataset(
+            np.concatenate([p.features for p in parts]),
+            np.concatenate([p.targets for p in parts]),
+            np.concatenate([p.mask for p in parts]),
+            first.camera_ids,
+            first.topology,
+            first.reference_bone_lengths_mm,
+            {"frames": int(sum(len(p) for p in parts))},
+        )
 
 
 def topology_of(session):
@@ -83,7 +98,9 @@ def session_targets(session, target: str, topology) -> tuple[np.ndarray, np.ndar
     ref = np.asarray(topology.reference_bone_lengths_mm, np.float32)
     if target == "truth":
         if session.truth is None:
-            raise InputValueError("target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'")
+            raise InputValueError(
+                "target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'"
+            )
         y = _core.normalize(np.ascontiguousarray(session.truth, np.float32), ref)
     elif target == "mean":
         fuser = _core.Fuser(session.rig, "mean", topology=topology)
@@ -116,19 +133,34 @@ def consensus_targets(session, topology, agree_mm: float = CONSENSUS_AGREE_MM, m
 
 def features_of(session, topology) -> np.ndarray:
     """float32[T, K*J*4]: the network's input for a session (Rust, same code as live fusion)."""
-    return _core.mlp_features(session.rig, np.ascontiguousarray(session.positions, np.float32),
-                              np.ascontiguousarray(session.confidence, np.uint8),
-                              np.asarray(topology.reference_bone_lengths_mm, np.float32), topology)
+    return _core.mlp_features(
+        session.rig,
+        np.ascontiguousarray(session.positions, np.float32),
+        np.ascontiguousarray(session.confidence, np.uint8),
+        np.asarray(topology.reference_bone_lengths_mm, np.float32),
+        topology,
+    )
 
 
-def from_session(session, target: str = "truth", *, reference_bone_lengths_mm=None, augment: OcclusionAugment | None = None,
-                 copies: int = 1, keep_clean: bool = True, rng: np.random.Generator | None = None, repose_config=None) -> Dataset:
+def from_session(
+    session,
+    target: str = "truth",
+    *,
+    reference_bone_lengths_mm=None,
+    augment: OcclusionAugment | None = None,
+    copies: int = 1,
+    keep_clean: bool = True,
+    rng: np.random.Generator | None = None,
+    repose_config=None,
+) -> Dataset:
     """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
     occluded copies when ``augment`` is given, each re-posed first when ``repose_config``
     (:class:`~skelfuse.training.repose.PoseAugment`, sessions with truth only) is given. Frames with
     no target at all are dropped."""
     if session.rig is None:
-        raise InputValueError("session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig")
+        raise InputValueError(
+            "session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig"
+        )
     topology = with_reference(topology_of(session), reference_bone_lengths_mm)
     targets, mask = session_targets(session, target, topology)
     rng = rng or np.random.default_rng(0)
@@ -147,14 +179,27 @@ def from_session(session, target: str = "truth", *, reference_bone_lengths_mm=No
                 source = repose(session, repose_config, rng)
                 y, m = session_targets(source, target, topology)
             pos, conf = occlude(source.positions, source.confidence, topology, augment, rng)
-            hidden = Session(positions=pos, confidence=conf, timestamps_us=session.timestamps_us, rig=session.rig, topology=session.topology)
+            hidden = Session(
+                positions=pos,
+                confidence=conf,
+                timestamps_us=session.timestamps_us,
+                rig=session.rig,
+                topology=session.topology,
+            )
             feats.append(features_of(hidden, topology))
             ys.append(y)
             ms.append(m)
     x, y, m = np.concatenate(feats), np.concatenate(ys), np.concatenate(ms)
     keep = m.sum(axis=1) > 0
-    return Dataset(x[keep], y[keep], m[keep], [int(c) for c in session.rig.camera_ids], topology,
-                   np.asarray(topology.reference_bone_lengths_mm, np.float32), {"frames": int(keep.sum()), "target": target})
+    return Dataset(
+        x[keep],
+        y[keep],
+        m[keep],
+        [int(c) for c in session.rig.camera_ids],
+        topology,
+        np.asarray(topology.reference_bone_lengths_mm, np.float32),
+        {"frames": int(keep.sum()), "target": target},
+    )
 
 
 def split_session(session, val_fraction: float):
@@ -163,5 +208,7 @@ def split_session(session, val_fraction: float):
     t_count = session.num_frames
     cut = int(round(t_count * (1.0 - val_fraction)))
     if not 0 < cut < t_count:
-        raise InputValueError(f"val_fraction {val_fraction}: a session of {t_count} frames cannot be split into train and validation")
+        raise InputValueError(
+            f"val_fraction {val_fraction}: a session of {t_count} frames cannot be split into train and validation"
+        )
     return session.slice(0, cut), session.slice(cut, t_count)

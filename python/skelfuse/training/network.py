@@ -64,7 +64,9 @@ class Network:
             outs.append(z if i == last else sigmoid(z))
         return outs
 
-    def loss_and_gradients(self, x: np.ndarray, y: np.ndarray, mask: np.ndarray | None) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
+    def loss_and_gradients(
+        self, x: np.ndarray, y: np.ndarray, mask: np.ndarray | None
+    ) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
         """Masked MSE (Eq. 10: mean over the counted points) and its gradients by back-propagation.
 
         ``x`` float32[B, n], ``y`` float32[B, m] (any value where masked), ``mask`` float32[B, m] of
@@ -93,9 +95,9 @@ class Network:
         """Masked MSE over a whole set, in chunks of ``batch`` rows (no gradients)."""
         total, count = 0.0, 0.0
         for start in range(0, len(x), batch):
-            diff = self.forward(x[start:start + batch]) - y[start:start + batch]
+            diff = self.forward(x[start : start + batch]) - y[start : start + batch]
             if mask is not None:
-                m = mask[start:start + batch]
+                m = mask[start : start + batch]
                 diff = diff * m
                 count += float(m.sum()) / POINT_DIM
             else:
@@ -138,7 +140,7 @@ class Adam:
             self.m = [np.zeros_like(p) for p in params]
             self.v = [np.zeros_like(p) for p in params]
         self.t += 1
-        scale = self.lr * np.sqrt(1 - self.beta2 ** self.t) / (1 - self.beta1 ** self.t)
+        scale = self.lr * np.sqrt(1 - self.beta2**self.t) / (1 - self.beta1**self.t)
         for p, g, m, v in zip(params, grads, self.m, self.v):
             m *= self.beta1
             m += (1 - self.beta1) * g

@@ -68,8 +68,15 @@ def repose(session, config: PoseAugment, rng: np.random.Generator):
             limb_k = np.where(swapped[t_idx, k], twin[limb], limb)
             views[t_idx, k] = _turn(views[t_idx, k], limb_k, parents, below, rot)
     camera = np.einsum("kba,tkjb->tkja", w[:, :3, :3], views - w[None, :, None, :3, 3])  # R^T (p - t)
-    return Session(positions=camera.astype(np.float32), confidence=session.confidence, timestamps_us=session.timestamps_us,
-                   rig=session.rig, topology=session.topology, truth=truth.astype(np.float32), metadata=dict(session.metadata))
+    return Session(
+        positions=camera.astype(np.float32),
+        confidence=session.confidence,
+        timestamps_us=session.timestamps_us,
+        rig=session.rig,
+        topology=session.topology,
+        truth=truth.astype(np.float32),
+        metadata=dict(session.metadata),
+    )
 
 
 def _turn(points: np.ndarray, limb: np.ndarray, parents: np.ndarray, below: np.ndarray, rot: np.ndarray) -> np.ndarray:

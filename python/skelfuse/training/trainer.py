@@ -108,8 +108,16 @@ class Standardisation:
         return ((targets - self.output_mean) / self.output_std).astype(np.float32)
 
 
-def train(sessions, target: str = "truth", hidden=(128, 128, 128), seed: int = 0, *, progress: bool = True,
-          reference_bone_lengths_mm=None, **options) -> "_core.FusionModel":
+def train(
+    sessions,
+    target: str = "truth",
+    hidden=(128, 128, 128),
+    seed: int = 0,
+    *,
+    progress: bool = True,
+    reference_bone_lengths_mm=None,
+    **options,
+) -> "_core.FusionModel":
     """Train the fusion network on ``sessions`` (simulated or recorded, one rig) → :class:`~skelfuse.FusionModel`.
 
     target: ``"truth"`` | ``"mean"`` | ``"consensus"`` (see :mod:`.datasets`). ``options`` are the
@@ -145,7 +153,9 @@ def blas_threads(count: int | None):
         yield
 
 
-def build_datasets(sessions, target: str, config: TrainConfig, reference_bone_lengths_mm=None) -> tuple[Dataset, Dataset]:
+def build_datasets(
+    sessions, target: str, config: TrainConfig, reference_bone_lengths_mm=None
+) -> tuple[Dataset, Dataset]:
     """(train, validation) datasets: each session split in time, both halves occluded alike."""
     if target not in TARGETS:
         raise InputValueError(f"target: expected one of {TARGETS}, got {target!r}")
@@ -157,12 +167,23 @@ def build_datasets(sessions, target: str, config: TrainConfig, reference_bone_le
     for s in sessions:
         a, b = split_session(s, config.val_fraction)
         for part, out in ((a, train_parts), (b, val_parts)):
-            out.append(from_session(part, target, reference_bone_lengths_mm=reference_bone_lengths_mm, augment=config.augment,
-                                    copies=config.augment_copies, rng=rng, repose_config=config.repose))
+            out.append(
+                from_session(
+                    part,
+                    target,
+                    reference_bone_lengths_mm=reference_bone_lengths_mm,
+                    augment=config.augment,
+                    copies=config.augment_copies,
+                    rng=rng,
+                    repose_config=config.repose,
+                )
+            )
     return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
 
 
-def fit(train_set: Dataset, val_set: Dataset, config: TrainConfig, *, progress: bool = True) -> tuple[Network, Standardisation, list[dict]]:
+def fit(
+    train_set: Dataset, val_set: Dataset, config: TrainConfig, *, progress: bool = True
+) -> tuple[Network, Standardisation, list[dict]]:
     """Train a network on standardised data; returns the best epoch's network, the standardisation
     and the history (one dict per epoch)."""
     from tqdm.auto import tqdm
@@ -179,12 +200,19 @@ def fit(train_set: Dataset, val_set: Dataset, config: TrainConfig, *, progress: 
         start = time.perf_counter()
         train_loss = run_epoch(net, opt, x, y, m, config, rng)
         val_loss = net.loss(xv, yv, mv)
-        record = {"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss,
-                  "val_rmse_mm": rmse_mm(net, xv, val_set, stats), "seconds": time.perf_counter() - start}
+        record = {
+            "epoch": epoch + 1,
+            "train_loss": train_loss,
+            "val_loss": val_loss,
+            "val_rmse_mm": rmse_mm(net, xv, val_set, stats),
+            "seconds": time.perf_counter() - start,
+        }
         history.append(record)
         bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}", rmse_mm=f"{record['val_rmse_mm']:.1f}")
         if not np.isfinite(train_loss):
-            raise InputValueError(f"training diverged at epoch {epoch + 1} (loss {train_loss}); lower lr (now {config.lr})")
+            raise InputValueError(
+                f"training diverged at epoch {epoch + 1} (loss {train_loss}); lower lr (now {config.lr})"
+            )
         if val_loss < best_loss * (1.0 - config.min_delta):
             best, best_loss, wait = net.copy(), val_loss, 0
         else:
@@ -205,7 +233,7 @@ def run_epoch(net: Network, opt, x, y, m, config: TrainConfig, rng: np.random.Ge
     params = net.weights + net.biases
     total, batches = 0.0, 0
     for start in range(0, len(x), config.batch_size):
-        idx = order[start:start + config.batch_size]
+        idx = order[start : start + config.batch_size]
         loss, gw, gb = net.loss_and_gradients(x[idx], y[idx], m[idx])
         if config.weight_decay:
             gw = [g + config.weight_decay * w for g, w in zip(gw, net.weights)]
@@ -219,7 +247,7 @@ def rmse_mm(net: Network, x_standardised: np.ndarray, data: Dataset, stats: Stan
     """Root mean squared error per coordinate in mm (normalised space) over the masked outputs."""
     pred = net.forward(x_standardised) * stats.output_std + stats.output_mean
     diff = (pred - data.targets) * data.mask
-    return float(np.sqrt((diff ** 2).sum() / max(data.mask.sum(), 1.0)))
+    return float(np.sqrt((diff**2).sum() / max(data.mask.sum(), 1.0)))
 
 
 def training_record(config: TrainConfig, target: str, train_set: Dataset, val_set: Dataset, history: list[dict]) -> str:
@@ -227,18 +255,34 @@ def training_record(config: TrainConfig, target: str, train_set: Dataset, val_se
     cfg = asdict(config)
     cfg["hidden"] = list(config.hidden)
     best = min(history, key=lambda r: r["val_loss"]) if history else None
-    return json.dumps({"target": target, "config": cfg, "train_frames": len(train_set), "val_frames": len(val_set),
-                       "best_epoch": best["epoch"] if best else None, "best_val_loss": best["val_loss"] if best else None,
-                       "best_val_rmse_mm": best["val_rmse_mm"] if best else None, "history": history})
+    return json.dumps(
+        {
+            "target": target,
+            "config": cfg,
+            "train_frames": len(train_set),
+            "val_frames": len(val_set),
+            "best_epoch": best["epoch"] if best else None,
+            "best_val_loss": best["val_loss"] if best else None,
+            "best_val_rmse_mm": best["val_rmse_mm"] if best else None,
+            "history": history,
+        }
+    )
 
 
 def to_model(net: Network, stats: Standardisation, data: Dataset, training: str) -> "_core.FusionModel":
     """The :class:`~skelfuse.FusionModel` (Rust) for a trained network."""
     return _core.FusionModel.from_arrays(
-        weights=[np.ascontiguousarray(w) for w in net.weights], biases=[np.ascontiguousarray(b) for b in net.biases],
-        input_mean=stats.input_mean, input_std=stats.input_std, output_mean=stats.output_mean, output_std=stats.output_std,
-        camera_ids=list(data.camera_ids), topology=data.topology, reference_bone_lengths_mm=data.reference_bone_lengths_mm,
-        training=training)
+        weights=[np.ascontiguousarray(w) for w in net.weights],
+        biases=[np.ascontiguousarray(b) for b in net.biases],
+        input_mean=stats.input_mean,
+        input_std=stats.input_std,
+        output_mean=stats.output_mean,
+        output_std=stats.output_std,
+        camera_ids=list(data.camera_ids),
+        topology=data.topology,
+        reference_bone_lengths_mm=data.reference_bone_lengths_mm,
+        training=training,
+    )
 
 
 def history_of(model) -> list[dict]:
