@@ -12,6 +12,11 @@ import numpy as np
 PARALLEL_SINE = 1e-9
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs ~10× more on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """float64[3,3]: rotation by ``angle_rad`` about the unit ``axis`` (right-handed, Rodrigues)."""
     x, y, z = axis
@@ -21,14 +26,14 @@ def axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
 
 def minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """float64[3,3]: the smallest rotation taking unit vector ``a`` to unit vector ``b`` (swing)."""
-    axis = np.cross(a, b)
+    axis = cross3(a, b)
     s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
     if s < PARALLEL_SINE:
         if c > 0:
             return np.eye(3)
         # Opposite: turn by 180° about any axis perpendicular to a.
         helper = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
-        perp = np.cross(a, helper)
+        perp = cross3(a, helper)
         return axis_angle(perp / np.linalg.norm(perp), np.pi)
     return axis_angle(axis / s, float(np.arctan2(s, c)))
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputValueError, ShapeError
 from . import humanoid
-from ._quat import axis_angle, continuous, minimal_rotation, quat_from_matrix
+from ._quat import axis_angle, continuous, cross3, minimal_rotation, quat_from_matrix
 
 #: A twist reference whose component perpendicular to the bone, relative to its length (the sine of
 #: its angle to the bone, or of the bend angle for a bend-plane normal), is below LOW counts for
@@ -260,7 +260,7 @@ class RotationSolver:
                 scale = np.linalg.norm(v)
             else:
                 u1, u2 = p[idx[1]] - p[idx[0]], p[idx[3]] - p[idx[2]]
-                v = np.cross(u1, u2)
+                v = cross3(u1, u2)
                 scale = np.linalg.norm(u1) * np.linalg.norm(u2)
             angle, conditioning = _angle_about(a, swung @ rest, v, scale)
             weight = np.clip((conditioning - CONDITIONING_LOW) / (CONDITIONING_HIGH - CONDITIONING_LOW), 0.0, 1.0)
@@ -312,7 +312,7 @@ def _angle_about(axis: np.ndarray, start: np.ndarray, target: np.ndarray, scale:
     nt = float(np.linalg.norm(t))
     if scale <= 0 or nt < 1e-9 or np.linalg.norm(s) < 1e-9:
         return 0.0, 0.0
-    return float(np.arctan2(np.dot(np.cross(s, t), axis), np.dot(s, t))), nt / scale
+    return float(np.arctan2(np.dot(cross3(s, t), axis), np.dot(s, t))), nt / scale
 
 
 def _root_first(parents: np.ndarray) -> list[int]:
