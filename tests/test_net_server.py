@@ -180,3 +180,20 @@ def test_non_loopback_bind_without_token_is_refused(scene):
 
     with pytest.raises(sf.InputValueError, match="not a loopback address"):
         FusionServer(scene.rig, "tcp://0.0.0.0:1", "tcp://127.0.0.1:2", ServerConfig())
+
+
+def test_recording_keeps_frames_with_64_bit_sequence_numbers(scene, tmp_path):
+    import skelfuse as sf
+
+    path = tmp_path / "seq.mcap"
+    server = FusionServer(scene.rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(record=str(path)))
+    try:
+        n = int(time.time() * 1e6 // PERIOD_US)
+        device_us, ids, pos, conf = scene.camera_frame(0, n)
+        frame = _core.encode_wire_frame(scene.rig.camera_ids[0], 2**40 + 5, device_us, time.time_ns() // 1000, pos, conf, ids)
+        server._accept([frame], time.time_ns() // 1000)
+    finally:
+        server.close()
+    recorded = sf.io.read_session(path)
+    assert recorded.num_frames() == 1 and server.stats.record_errors == 0
+    assert recorded.frame_info[scene.rig.camera_ids[0]][0, 2] == 5  # (timestamp, host time, sequence mod 2^32)

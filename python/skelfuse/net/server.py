@@ -87,6 +87,10 @@ class ServerConfig:
         return replace(self, tolerance_us=tolerance, deadline_us=deadline)
 
 
+#: The session format stores 32-bit sequence numbers (the wire carries 64): they wrap there.
+SESSION_SEQUENCE_MODULUS = 2**32
+
+
 def now_us() -> int:
     """Server clock: Unix time in µs."""
     return time.time_ns() // 1000
@@ -382,7 +386,7 @@ class FusionServer:
                 frame["body_ids"].astype(np.int64),
                 frame["orientations"],
                 host_timestamp_ns=frame["host_timestamp_us"] * 1000,
-                sequence=frame["sequence"],
+                sequence=frame["sequence"] % SESSION_SEQUENCE_MODULUS,
             )
         except (InputValueError, RecordingError):
             self.stats.record_errors += 1  # e.g. a node's device clock went back: not recordable in order
