@@ -87,12 +87,14 @@ def test_malformed_flood_and_unknown_cameras_are_counted_and_fusion_goes_on(scen
             garbage = [[rng.bytes(int(rng.integers(0, 600)))] for _ in range(20)]
             flipped = bytearray(h.frame(0, n))
             flipped[100] ^= 0x40  # checksum catches it
-            return garbage + [[bytes(flipped)], [h.frame(1, n, camera_id=77)]]
+            device_us, ids, pos, conf = h.scene.camera_frame(2, n)
+            kinect_v2 = _core.encode_wire_frame(2, 0, device_us - 1, 0, pos[:, :25], conf[:, :25], ids)  # wrong topology
+            return garbage + [[bytes(flipped)], [kinect_v2], [h.frame(1, n, camera_id=77)]]
 
         h.play(45, extra=junk)
         h.drain(300)
     stats = h.server.stats
-    assert stats.malformed == 45 * 21
+    assert stats.malformed == 45 * 22
     assert stats.unknown_camera == 45
     assert len(h.received) >= 40 and all(m.num_cameras == 3 for m in h.received[-30:])
 

@@ -245,8 +245,11 @@ class FusionServer:
             self.stats.malformed += 1
             return
         k = self._index.get(frame["camera_id"])
-        if k is None or frame["num_joints"] != self.num_joints:
+        if k is None:
             self.stats.unknown_camera += 1
+            return
+        if frame["num_joints"] != self.num_joints:
+            self.stats.malformed += 1  # a node with another topology: valid bytes, wrong content
             return
         cam = self.stats.cameras[frame["camera_id"]]
         self._count_sequence(cam, frame["sequence"])
