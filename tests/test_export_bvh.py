@@ -75,3 +75,41 @@ def test_bad_arguments_are_refused(tmp_path, fused_walk):
     nan[0, 0] = np.nan
     with pytest.raises(sf.InputValueError, match="finite"):
         write_bvh(tmp_path / "x.bvh", nan, rotations, frame_time_s=0.03)
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """4×4 rigid transform taking points src onto dst (least squares, no reflection)."""
+    cs, cd = src.mean(0), dst.mean(0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = r, cd - r @ cs
+    return m
+
+
+def test_real_dual_recording_exports_continuously(tmp_path, shared_data):
+    """The real two-camera recording (with the SDK's orientations), fused and exported: FK of the BVH
+    reproduces it, and no long bone's rotation jumps by more than 45° between frames."""
+    from skelfuse.export._quat import rotation_angle_deg
+    from skelfuse.export.fused import fuse_session
+
+    base = shared_data("azure_kinect_dual_bodytracking_csv", "bjarne_trial")
+    recordings = [sf.io.read_k4abt_csv(base / f"01_{role}" / "positions_3d.csv") for role in ("master", "sub")]
+    session = sf.io.match_frames(recordings, tolerance_us=2000).slice(0, 300)
+    both = (session.confidence[:, 0] >= 2) & (session.confidence[:, 1] >= 2)
+    sub_to_master = _kabsch(session.positions[:, 1][both].astype(float), session.positions[:, 0][both].astype(float))
+    session.rig = sf.Rig(np.stack([np.eye(4), sub_to_master]))
+    fused = fuse_session(session, "confidence")
+    rotations = fused.rotations()
+    g = rotations.rest_relative
+    long = [
+        NAMES.index(n)
+        for n in ("PELVIS", "SPINE_CHEST", "NECK", "SHOULDER_LEFT", "ELBOW_RIGHT", "HIP_LEFT", "KNEE_RIGHT")
+    ]
+    assert rotation_angle_deg(g[1:], g[:-1])[:, long].max() < 45.0
+    path = tmp_path / "real.bvh"
+    write_bvh(path, fused.filled(), rotations, frame_time_s=fused.frame_time_s)
+    fk, clip = _fk_world_mm(path, rotations, 0.1)
+    assert abs(clip.frame_rate_hz - 30.0) < 0.5
+    assert np.max(np.linalg.norm(fk - fused.filled(), axis=-1)) < 5.0
