@@ -167,3 +167,12 @@ def test_server_killed_with_sigkill_while_recording_leaves_a_readable_file(tmp_p
     assert session.truncated and session.num_frames() > 30
     assert session.fused is not None and len(session.fused.timestamps_us) > 10
     assert session.bytes_used <= os.path.getsize(record)
+
+
+def test_live_demo_runs_and_scores_against_the_truth():
+    from skelfuse.net.live_demo import run_live_demo
+
+    summary = run_live_demo(2.0, people=2, status_line=False)
+    assert summary["people"] == [1, 2] and summary["fused_frames"] > 60
+    assert all(err < 80 for err in summary["median_error_mm"].values())
+    assert summary["server"]["malformed"] == 0
