@@ -261,3 +261,26 @@ def test_relay_thread_runs_sinks_beside_a_publisher():
         relay_thread.stop()
         pub.close(linger=0)
     assert len(sink.sent) >= 3 and sink.closed and sink.sent == sorted(sink.sent)
+
+
+def test_sinks_wait_for_a_complete_first_frame():
+    """A person whose first frames miss joints: VMC sends nothing and LSL NaN rotations until every
+    joint has been seen once (that fixes the avatar's proportions and the body axes)."""
+    pytest.importorskip("pythonosc")
+    from skelfuse.export.live import LivePoses
+    from skelfuse.export.vmc import VmcSink
+
+    pose = rest_pose(sf.K4ABT_32, Y_DOWN) + [0, -900, 2000]
+    partial = pose.copy()
+    partial[sf.K4ABT_32.names.index("HAND_LEFT")] = np.nan
+    poses = LivePoses(sf.K4ABT_32)
+    assert poses.update(1, partial) is None
+    filled, rotations, rest = poses.update(1, pose)
+    held, _, _ = poses.update(1, partial)  # later gaps are held from the last frame
+    assert np.allclose(held, pose)
+    sink = VmcSink("127.0.0.1", 9)
+    try:
+        assert not sink.send(0, 1, partial, np.ones(32))
+        assert sink.send(1, 1, pose, np.ones(32)) and sink.frames_sent == 1
+    finally:
+        sink.close()

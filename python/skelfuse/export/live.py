@@ -18,7 +18,9 @@ from .rotations import BodyAxes, RotationSolver, estimate_up, rest_bones
 
 class LivePoses:
     """Rotations frame by frame for several people: ``update(person_id, positions)`` →
-    (filled positions float64[J,3], rest-relative rotations float64[J,3,3], rest bones float64[J,3])."""
+    (filled positions float64[J,3], rest-relative rotations float64[J,3,3], rest bones float64[J,3]),
+    or None while a person has not yet shown a frame with every joint (needed to fix the body axes
+    and rest bone lengths)."""
 
     def __init__(self, topology: Any, axes: BodyAxes | None = None, rig: Any = None) -> None:
         self.topology = topology
@@ -26,12 +28,14 @@ class LivePoses:
         self.rig = rig
         self._people: dict[int, dict[str, Any]] = {}
 
-    def update(self, person_id: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def update(self, person_id: int, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         p = np.asarray(positions, dtype=np.float64)
         if p.shape != (len(self.topology.names), 3):
             raise ShapeError(f"expected positions of shape ({len(self.topology.names)}, 3), got {p.shape}")
         state = self._people.get(person_id)
         if state is None:
+            if not np.all(np.isfinite(p)):
+                return None
             state = self._start(person_id, p)
         p = self._held(state, p)
         rotations = state["solver"].solve_frame(p)

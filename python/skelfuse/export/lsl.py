@@ -102,14 +102,17 @@ class LslSink:
         parts = [np.concatenate([p, c[:, None]], axis=1).ravel()]
         if self.with_rotations:
             assert self.poses is not None
-            _, solved, _ = self.poses.update(person_id, p)
-            g = solved if rotations is None else np.asarray(rotations, dtype=np.float64)
-            axes = self.poses._people[person_id]["solver"].axes
-            q = quat_from_matrix(k4abt_frames(g[None], self.topology, axes)[0])
-            previous = self._previous_quats.get(person_id)
-            if previous is not None:
-                q = continuous(np.stack([previous, q]))[1]
-            self._previous_quats[person_id] = q
+            pose = self.poses.update(person_id, p)
+            if pose is None:
+                q = np.full((j, 4), np.nan)  # not every joint seen yet: no body axes, no rotations
+            else:
+                g = pose[1] if rotations is None else np.asarray(rotations, dtype=np.float64)
+                axes = self.poses._people[person_id]["solver"].axes
+                q = quat_from_matrix(k4abt_frames(g[None], self.topology, axes)[0])
+                previous = self._previous_quats.get(person_id)
+                if previous is not None:
+                    q = continuous(np.stack([previous, q]))[1]
+                self._previous_quats[person_id] = q
             parts.append(q.ravel())
         parts.append(np.array([person_id, timestamp_us / 1e6]))
         return np.concatenate(parts).astype(np.float64)

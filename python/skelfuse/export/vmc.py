@@ -90,12 +90,16 @@ class VmcSink:
         confidence: np.ndarray,
         rotations: np.ndarray | None = None,
     ) -> bool:
-        """Send one frame (returns False when it is another person's, whom this sink does not follow)."""
+        """Send one frame; False when it is not sent: another person's (this sink follows one), or the
+        person has not yet shown every joint once."""
         if self.person_id is None:
             self.person_id = person_id
         if person_id != self.person_id:
             return False
-        filled, solved, rest_bones = self.poses.update(person_id, positions)
+        pose = self.poses.update(person_id, positions)
+        if pose is None:
+            return False  # not every joint seen yet: the avatar's proportions are not known
+        filled, solved, rest_bones = pose
         if rotations is None:
             rotations = solved
         if self._humanoid is None:
