@@ -199,3 +199,26 @@ def test_recording_keeps_frames_with_64_bit_sequence_numbers(scene, tmp_path):
     recorded = sf.io.read_session(path)
     assert recorded.num_frames() == 1 and server.stats.record_errors == 0
     assert recorded.frame_info[scene.rig.camera_ids[0]][0, 2] == 5  # (timestamp, host time, sequence mod 2^32)
+
+
+def test_kinect_v2_topology_server_fuses_25_joints_and_refuses_32():
+    import skelfuse as sf
+
+    rig = SimScene("paper3", seconds=1).rig
+    server = FusionServer(rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(topology=sf.KINECT_V2_25))
+    try:
+        body_in_world = (np.random.default_rng(0).normal(0, 300, (25, 3)) + [0, -900, 0]).astype(np.float32)
+        for k, cid in enumerate(rig.camera_ids):
+            body = sf.transform_points(rig.camera_from_world()[k], body_in_world)[None]
+            data = _core.encode_wire_frame(cid, 0, 1_000 + k, 0, body, np.full((1, 25), 2, np.uint8), np.ones(1, np.uint32))
+            server._accept([data], time.time_ns() // 1000)
+        v4 = _core.encode_wire_frame(rig.camera_ids[0], 1, 40_000, 0, np.zeros((1, 32, 3), np.float32), np.zeros((1, 32), np.uint8), np.ones(1, np.uint32))
+        server._accept([v4], time.time_ns() // 1000)
+        assert server.stats.malformed == 1
+        tick = server.matcher.pop(None)
+        assert tick is not None and len(tick[1]) == 3
+        server._fuse_tick(*tick)
+        (person,) = server.tracker.active.values()
+        assert np.nanmax(np.abs(person.skeleton_in_world - body_in_world)) < 1.0  # three exact views agree
+    finally:
+        server.close()

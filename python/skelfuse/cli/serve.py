@@ -30,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--publish", default="tcp://127.0.0.1:5556", help="endpoint fused frames are published on (default %(default)s)")
     p.add_argument("--model", default=None, help="fusion model (.safetensors) made by skelfuse train; default: --method")
     p.add_argument("--method", default="robust", choices=("mean", "confidence", "robust"), help="hand-made fuser when no --model (default %(default)s)")
+    p.add_argument("--topology", default="k4abt_32", choices=("k4abt_32", "kinect_v2_25"),
+                   help="joints the capture nodes send: Azure Kinect / Femto (32) or Kinect v2 (25) (default %(default)s)")
     p.add_argument("--record", default=None, help="record raw camera frames and the fused output to this session file (.mcap)")
     p.add_argument("--sync", default="wired", choices=("wired", "unsynchronised"),
                    help="wired: cameras share the device clock (daisy chain); unsynchronised: estimate each node's clock offset and drift")
@@ -47,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from .. import K4ABT_32, KINECT_V2_25
     from ..net import FusionServer, ServerConfig, auth, resolve_rig
 
     rig = resolve_rig(args.rig)
@@ -60,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
         sync=args.sync,
         deadline_us=None if args.deadline_ms is None else int(args.deadline_ms * 1000),
         method=method,
+        topology={"k4abt_32": K4ABT_32, "kinect_v2_25": KINECT_V2_25}[args.topology],
         token=auth.resolve_token(args.token),
         record=args.record,
         filter=None if args.no_filter else ServerConfig().filter,

@@ -55,6 +55,9 @@ class ServerConfig:
     tolerance_us: int | None = None
     #: Fusion method name or a FusionModel.
     method: Any = "robust"
+    #: The joints' topology (a :class:`~skelfuse.Topology`; None = K4ABT 32). Frames with another
+    #: joint count are refused as malformed.
+    topology: Any = None
     #: Frames buffered between the socket and the loop (drop-oldest beyond it). 2 s at 8 × 30 fps.
     queue_frames: int = 512
     #: Frames per camera the matcher holds before dropping the oldest (a stalled camera's backlog).
@@ -155,7 +158,7 @@ class FusionServer:
         self.config = (config or ServerConfig()).resolved()
         for endpoint in (bind, publish):
             auth.check_bind_allowed(endpoint, self.config.token)
-        self.topology = _core.K4ABT_32
+        self.topology = self.config.topology if self.config.topology is not None else _core.K4ABT_32
         self.num_joints = len(self.topology.names)
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
@@ -351,7 +354,7 @@ class FusionServer:
     def _track(self, person_id: int) -> _Track:
         track = self._tracks.get(person_id)
         if track is None:
-            fuser = _core.Fuser(self.rig, self.config.method)
+            fuser = _core.Fuser(self.rig, self.config.method, topology=self.topology)
             track = _Track(fuser, None if self.config.filter is None else OneEuroFilter(self.config.filter))
             self._tracks[person_id] = track
         return track
