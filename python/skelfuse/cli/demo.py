@@ -1,150 +1,152 @@
 """``skelfuse demo``: the whole method on one laptop, no camera needed.
 
-Simulates the paper's three-camera rig watching a person through the paper's occlusion cases
-(hands behind the back and in front of the chest, reaching across the body, crossed legs, turning),
-fuses every frame with every method, and prints the error against the simulator's truth and the
-cost of one ``fuse()`` call.
+1. simulate the paper's three-camera rig watching a person through the paper's occlusion cases
+   (hands behind the back and in front of the chest, reaching across the body, crossed legs,
+   turning), with the body tracker's confidences, noise, predictions and left/right swaps;
+2. calibrate the rig from the skeletons alone (no chessboard) and compare it with the true rig;
+3. train the BP fusion network on those sessions (target: the simulator's truth);
+4. evaluate every method — each camera alone, mean, confidence, robust, the network, the network
+   with the One-Euro filter — on a session it was not trained on, and time ``fuse()``;
+5. write a report: results.json, results.md and plots (loss curves, a hand's trajectory in each
+   view and fused, per-joint errors, a 3D snapshot of an occluded pose).
+
+``--live`` instead runs three simulated capture nodes, the fusion server and a subscriber on
+loopback, with the server's status line.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 #: The paper's occlusion cases (Fig. 4-5) plus walking and turning, played in sequence.
-DEMO_MOTIONS = ["walk", "hands_behind_back", "reach", "hands_chest", "cross_legs", "turn"]
-HAND_MADE = ("mean", "confidence", "robust")
+DEMO_MOTIONS = ["walk", "hands_behind_back", "reach", "hands_chest", "cross_legs", "arms", "turn"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
-        help="simulate a 3-camera rig, fuse it with every method and report errors and speed",
+        help="simulate a 3-camera rig, calibrate, train the fusion network, evaluate every method, report",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--rig", default="paper3", help="simulator rig name or rig file (default: paper3, the paper's layout)")
-    p.add_argument("--seconds", type=float, default=20.0, help="length of the simulated session (default: 20 s)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the simulation (default: 0)")
-    p.add_argument("--out", type=Path, default=None, help="write demo.json and demo.png (error per method) into this folder")
+    p.add_argument("--rig", default="paper3", help="simulator rig name (paper3, ring:N, dual_real) or rig file (default: paper3)")
+    p.add_argument("--train-seconds", type=float, default=900.0, help="simulated seconds to train on (default: 900 = 27,000 frames)")
+    p.add_argument("--test-seconds", type=float, default=60.0, help="simulated seconds of the held-out test session (default: 60)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of everything (default: 0)")
+    p.add_argument("-o", "--out", type=Path, default=Path("skelfuse-demo"), help="report folder (default: ./skelfuse-demo)")
+    p.add_argument("--live", action="store_true", help="run the live system on loopback instead (capture nodes, server, subscriber)")
+    p.add_argument("--live-seconds", type=float, default=10.0, help="how long --live runs (default: 10 s)")
     p.set_defaults(func=run)
 
 
-def occluded_mask(confidence: np.ndarray) -> np.ndarray:
-    """bool[T,J]: joints at most LOW in at least one camera (uint8[T,K,J] in)."""
-    return np.any(confidence < 2, axis=1)
+def run(args: argparse.Namespace) -> int:
+    if args.live:
+        from ..net.live_demo import run_live_demo
+
+        return int(run_live_demo(seconds=args.live_seconds) or 0)
+    return run_offline(args)
 
 
-def mpjpe_mm(fused: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
-    """Mean per-joint position error (mm) over finite joints, optionally only where ``mask``."""
-    err = np.linalg.norm(fused - truth, axis=-1)
-    ok = np.isfinite(err) if mask is None else np.isfinite(err) & mask
-    return float(err[ok].mean()) if ok.any() else float("nan")
+def in_rig_frame(session, rig, world_from_rig: np.ndarray):
+    """``session`` with ``rig`` as its rig and the truth re-expressed in that rig's world.
 
+    ``world_from_rig`` (float64[4,4]) maps the new rig's world into the session's old world.
+    """
+    from ..session import Session
 
-def time_fuse_us(fuser, positions: np.ndarray, confidence: np.ndarray, frames: int = 300) -> tuple[float, float]:
-    """p50 µs of one ``fuse()`` call (over ``frames`` frames) and µs/frame of ``fuse_batch``."""
-    n = min(frames, len(positions))
-    ticks = []
-    for t in range(n):
-        t0 = time.perf_counter_ns()
-        fuser.fuse(positions[t], confidence[t])
-        ticks.append(time.perf_counter_ns() - t0)
-    t0 = time.perf_counter_ns()
-    fuser.fuse_batch(positions, confidence)
-    batch_us = (time.perf_counter_ns() - t0) / 1e3 / len(positions)
-    return float(np.median(ticks) / 1e3), batch_us
-
-
-def single_camera_errors(session) -> dict[str, dict[str, float]]:
-    """Error of trusting one camera alone (all its joints above NONE), per camera."""
     import skelfuse as sf
 
-    out = {}
-    occ = occluded_mask(session.confidence)
-    for k, cam in enumerate(session.rig.camera_ids):
-        world = sf.transform_points(session.rig.world_from_camera[k], session.positions[:, k])
-        seen = session.confidence[:, k] > 0
-        world = np.where(seen[..., None], world, np.nan)
-        out[f"camera {cam} alone"] = {
-            "mpjpe_mm": mpjpe_mm(world, session.truth),
-            "occluded_mpjpe_mm": mpjpe_mm(world, session.truth, occ),
-        }
+    rig_from_world = np.linalg.inv(world_from_rig)
+    truth = None if session.truth is None else sf.transform_points(rig_from_world, session.truth)
+    return Session(
+        positions=session.positions, confidence=session.confidence, timestamps_us=session.timestamps_us,
+        rig=rig, topology=session.topology, truth=truth, orientations=session.orientations,
+        body_ids=session.body_ids, metadata=dict(session.metadata),
+    )
+
+
+def rig_errors(estimated, true_world_from_camera: np.ndarray) -> list[tuple[float, float]]:
+    """Per camera, (rotation error °, translation error mm) of ``estimated`` against the truth, both
+    expressed relative to camera 0."""
+    true_rel = np.linalg.inv(true_world_from_camera[0]) @ true_world_from_camera
+    est_rel = np.linalg.inv(estimated.world_from_camera[0]) @ estimated.world_from_camera
+    out = []
+    for t, e in zip(true_rel, est_rel):
+        d = np.linalg.inv(t) @ e
+        angle = np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1)))
+        out.append((float(angle), float(np.linalg.norm(d[:3, 3]))))
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def time_fuse_us(fuser, session, frames: int = 500) -> float:
+    """p50 µs of one ``fuse()`` call from Python, over the session's first ``frames`` frames."""
+    n = min(frames, session.num_frames)
+    ticks = np.empty(n)
+    for t in range(n):
+        t0 = time.perf_counter_ns()
+        fuser.fuse(session.positions[t], session.confidence[t])
+        ticks[t] = time.perf_counter_ns() - t0
+    return float(np.median(ticks) / 1e3)
+
+
+def run_offline(args: argparse.Namespace) -> int:
     import skelfuse as sf
     from tqdm import tqdm
 
-    steps = tqdm(total=2 + len(HAND_MADE), desc="demo", unit="step", leave=False)
-    steps.set_postfix_str("simulating")
-    session = sf.sim.simulate(rig=args.rig, motion=DEMO_MOTIONS, seconds=args.seconds, fps=30, seed=args.seed)
-    steps.update()
-    T, K, J, _ = session.positions.shape
-    occ = occluded_mask(session.confidence)
-    results: dict[str, dict[str, float]] = single_camera_errors(session)
-    steps.update()
-    for method in HAND_MADE:
-        steps.set_postfix_str(f"fusing: {method}")
-        fuser = sf.Fuser(session.rig, method)
-        fused = fuser.fuse_batch(session.positions, session.confidence)
-        p50_us, batch_us = time_fuse_us(sf.Fuser(session.rig, method), session.positions, session.confidence)
-        results[method] = {
-            "mpjpe_mm": mpjpe_mm(fused, session.truth),
-            "occluded_mpjpe_mm": mpjpe_mm(fused, session.truth, occ),
-            "fuse_p50_us": p50_us,
-            "fuse_batch_us_per_frame": batch_us,
-        }
-        steps.update()
-    steps.close()
+    from ..evaluation import evaluate, write_report
+    from ..evaluation.report import markdown_table
+    from ..training import history_of
 
-    levels = np.bincount(session.confidence.ravel(), minlength=3)[:3] / session.confidence.size
-    print(
-        f"skelfuse demo: {K} cameras ({args.rig}), {T} frames at 30 fps of {', '.join(DEMO_MOTIONS)}; "
-        f"joints NONE {levels[0]:.1%}, LOW {levels[1]:.1%}, MEDIUM {levels[2]:.1%}; "
-        f"{occ.mean():.1%} of joints occluded in at least one view"
-    )
-    print(format_table(results))
-    if args.out is not None:
-        write_report(args.out, results)
-        print(f"report: {args.out / 'demo.json'}, {args.out / 'demo.png'}")
+    started = time.perf_counter()
+    session_seconds = 60.0
+    n_train = max(1, int(round(args.train_seconds / session_seconds)))
+    train = []
+    for i in tqdm(range(n_train), desc="1/5 simulating", unit="session"):
+        motions = DEMO_MOTIONS[i % len(DEMO_MOTIONS):] + DEMO_MOTIONS[: i % len(DEMO_MOTIONS)]
+        train.append(sf.sim.simulate(rig=args.rig, motion=motions, seconds=session_seconds, seed=args.seed * 1000 + i + 1))
+    test = sf.sim.simulate(rig=args.rig, motion=DEMO_MOTIONS, seconds=args.test_seconds, seed=args.seed * 1000 + 999)
+    true_rig = train[0].rig
+
+    print("2/5 calibrating the rig from the skeletons of the first session (no chessboard)…")
+    calibrated = sf.calibration.calibrate_from_skeletons(train[0].positions, train[0].confidence, camera_ids=true_rig.camera_ids)
+    errors = rig_errors(calibrated, true_rig.world_from_camera)
+    for cam, (deg, mm) in zip(calibrated.camera_ids, errors):
+        print(f"    camera {cam}: {deg:.2f}° and {mm:.1f} mm from the true rig")
+    # The calibrated world is camera 0's frame: put the truth there too, so everything downstream
+    # (training targets, evaluation) uses the calibrated rig, as it would with real cameras.
+    world_from_calibrated = true_rig.world_from_camera[0] @ np.linalg.inv(calibrated.world_from_camera[0])
+    train = [in_rig_frame(s, calibrated, world_from_calibrated) for s in train]
+    test = in_rig_frame(test, calibrated, world_from_calibrated)
+
+    frames = sum(s.num_frames for s in train)
+    print(f"3/5 training the BP network on {frames} frames ({n_train} sessions)…")
+    model = sf.training.train(train, target="truth", seed=args.seed)
+
+    print(f"4/5 evaluating every method on a held-out session ({test.num_frames} frames)…")
+    result, preds = evaluate(model, test, return_predictions=True)
+    speed = {
+        method: time_fuse_us(sf.Fuser(calibrated, model if method == "mlp" else method), test)
+        for method in ("mean", "confidence", "robust", "mlp")
+    }
+    result["fuse_p50_us"] = speed
+    result["calibration"] = {
+        "camera_errors_deg_mm": errors,
+        "residuals_mm": getattr(calibrated, "residuals_mm", None),
+    }
+
+    print("5/5 writing the report…")
+    args.out.mkdir(parents=True, exist_ok=True)
+    paths = write_report(result, args.out, preds=preds, session=test, history=history_of(model))
+    model.save(args.out / "model.safetensors")
+    calibrated.save(args.out / "rig.json")
+
+    print()
+    print(markdown_table(result))
+    print("fuse() p50 per frame from Python (µs): " + ", ".join(f"{m} {us:.1f}" for m, us in speed.items()))
+    print(f"report: {', '.join(str(p) for p in paths.values())}; model {args.out / 'model.safetensors'}, rig {args.out / 'rig.json'}")
+    print(f"done in {time.perf_counter() - started:.0f} s")
     return 0
-
-
-def format_table(results: dict[str, dict[str, float]]) -> str:
-    """A Markdown table of the results (errors in mm, times in µs)."""
-    cols = [("mpjpe_mm", "MPJPE mm"), ("occluded_mpjpe_mm", "occluded MPJPE mm"),
-            ("fuse_p50_us", "fuse() p50 µs"), ("fuse_batch_us_per_frame", "batch µs/frame")]
-    lines = ["| method | " + " | ".join(c[1] for c in cols) + " |", "|---|" + "---:|" * len(cols)]
-    for name, r in results.items():
-        cells = [f"{r[k]:.1f}" if k in r and np.isfinite(r[k]) else "–" for k, _ in cols]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def write_report(out: Path, results: dict[str, dict[str, float]]) -> None:
-    """demo.json and a bar chart demo.png of the errors per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "demo.json").write_text(json.dumps(results, indent=2) + "\n")
-    names = list(results)
-    x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.bar(x - 0.2, [results[n]["mpjpe_mm"] for n in names], 0.4, label="all joints")
-    ax.bar(x + 0.2, [results[n]["occluded_mpjpe_mm"] for n in names], 0.4, label="joints occluded in ≥ 1 view")
-    ax.set_xticks(x, names, rotation=20, ha="right")
-    ax.set_ylabel("MPJPE vs truth (mm)")
-    ax.set_title("skelfuse demo: error of each method")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "demo.png", dpi=120)
-    plt.close(fig)
