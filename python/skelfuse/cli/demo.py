@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     if args.live:
         from ..net.live_demo import run_live_demo
 
-        return int(run_live_demo(seconds=args.live_seconds) or 0)
+        run_live_demo(seconds=args.live_seconds, rig=args.rig, seed=args.seed)  # prints its own summary
+        return 0
     return run_offline(args)
 
 
@@ -150,3 +151,4 @@ def run_offline(args: argparse.Namespace) -> int:
     print(f"report: {', '.join(str(p) for p in paths.values())}; model {args.out / 'model.safetensors'}, rig {args.out / 'rig.json'}")
     print(f"done in {time.perf_counter() - started:.0f} s")
     return 0
+
