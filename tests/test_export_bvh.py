@@ -113,3 +113,26 @@ def test_real_dual_recording_exports_continuously(tmp_path, shared_data):
     fk, clip = _fk_world_mm(path, rotations, 0.1)
     assert abs(clip.frame_rate_hz - 30.0) < 0.5
     assert np.max(np.linalg.norm(fk - fused.filled(), axis=-1)) < 5.0
+
+
+def test_kinect_v2_topology_exports_too(tmp_path):
+    """Topologies are data: a Kinect v2 (NTU) skeleton gets rotations and a BVH through the K4ABT
+    aliases; a rigidly turned T-pose gives that rotation everywhere."""
+    from skelfuse.export._quat import matrix_from_quat, rotation_angle_deg
+    from skelfuse.export.rotations import BodyAxes, RotationSolver, rest_pose
+
+    v2 = sf.KINECT_V2_25
+    axes = BodyAxes.make([0, -1, 0], [0, 0, -1])
+    turn = matrix_from_quat(np.array([0.9, 0.1, -0.3, 0.2]))
+    pose = rest_pose(v2, axes) @ turn.T + [100, -900, 2500]
+    g = RotationSolver(v2, axes).solve_frame(pose)
+    assert rotation_angle_deg(g, np.broadcast_to(turn, g.shape)).max() < 1e-4
+    seq = np.stack([pose, pose + [5, 0, 0]]).astype(np.float32)
+    rotations = solve_rotations(seq, v2, axes)
+    path = tmp_path / "v2.bvh"
+    write_bvh(path, seq, rotations, frame_time_s=1 / 30)
+    clip = sf.io.read_bvh(path)
+    fk, _ = clip.forward_kinematics()
+    index = [clip.names.index(n) for n in v2.names]
+    back = np.einsum("ji,tkj->tki", bvh_from_world(rotations), fk[:, index]) * 10
+    assert np.max(np.linalg.norm(back - seq, axis=-1)) < 5.0

@@ -22,6 +22,10 @@ T-pose: arms straight out to the sides, palms down, thumbs forward, legs straigh
   follow the shin (:data:`K4ABT_SEGMENT_OF`; the SDK tilts them ~30° towards the foot), the foot's
   the foot; eyes and ears carry the head's (the SDK's differ by where the eyes look).
 * :data:`UNITY_BONES`: K4ABT joint → Unity ``HumanBodyBones`` name (the names VMC receivers expect).
+
+The tables are written with K4ABT joint names; :func:`canonical_names` maps another topology's joints
+onto them (:data:`ALIASES`: Kinect v2 / NTU RGB+D), so rotations, BVH and VMC work for it too (its
+joints without a K4ABT counterpart, and K4ABT-convention orientations, are not available).
 """
 
 from __future__ import annotations
@@ -168,3 +172,37 @@ UNITY_BONES: dict[str, str] = {
     "ANKLE_RIGHT": "RightFoot",
     "FOOT_RIGHT": "RightToes",
 }
+
+
+#: topology name → {its joint name: the K4ABT joint it corresponds to}.
+ALIASES: dict[str, dict[str, str]] = {
+    "kinect_v2_25": {
+        "SpineBase": "PELVIS",
+        "SpineMid": "SPINE_NAVEL",
+        "SpineShoulder": "SPINE_CHEST",
+        "Neck": "NECK",
+        "Head": "HEAD",
+        **{
+            f"{v2}{side.title()}": f"{k4}_{side}"
+            for side in ("LEFT", "RIGHT")
+            for v2, k4 in (
+                ("Shoulder", "SHOULDER"),
+                ("Elbow", "ELBOW"),
+                ("Wrist", "WRIST"),
+                ("Hand", "HAND"),
+                ("HandTip", "HANDTIP"),
+                ("Thumb", "THUMB"),
+                ("Hip", "HIP"),
+                ("Knee", "KNEE"),
+                ("Ankle", "ANKLE"),
+                ("Foot", "FOOT"),
+            )
+        },
+    }
+}
+
+
+def canonical_names(topology: object) -> list[str]:
+    """The topology's joint names in K4ABT terms (unchanged when it has no entry in :data:`ALIASES`)."""
+    aliases = ALIASES.get(getattr(topology, "name", ""), {})
+    return [aliases.get(n, n) for n in topology.names]  # type: ignore[attr-defined]

@@ -168,7 +168,7 @@ class RotationSolver:
     def __init__(self, topology: Any, axes: BodyAxes) -> None:
         self.topology = topology
         self.axes = axes
-        self.names = list(topology.names)
+        self.names = humanoid.canonical_names(topology)
         self.parents = np.asarray(topology.parents, dtype=np.int64)
         self.order = _root_first(self.parents)
         w = axes.world_from_anatomical
@@ -383,7 +383,7 @@ def rest_bones(positions: np.ndarray, topology: Any, axes: BodyAxes) -> np.ndarr
     """float64[J,3]: rest-pose offsets (world axes) from each joint's parent with the session's median
     bone lengths (root: zero)."""
     parents = np.asarray(topology.parents)
-    names = list(topology.names)
+    names = humanoid.canonical_names(topology)
     w = axes.world_from_anatomical
     out = np.zeros((len(names), 3))
     for j, parent in enumerate(parents):
@@ -401,7 +401,7 @@ def rest_pose(topology: Any, axes: BodyAxes, bone_lengths_mm: np.ndarray | None 
     """float64[J,3]: the T-pose of :mod:`.humanoid` in the world (root at the origin), with
     ``bone_lengths_mm`` float[J] (each joint's distance to its parent; default the topology's
     reference lengths, left and right averaged so the pose is symmetric)."""
-    names = list(topology.names)
+    names = humanoid.canonical_names(topology)
     if bone_lengths_mm is None:
         lengths = np.array(topology.reference_bone_lengths_mm, dtype=np.float64)
         for j, name in enumerate(names):

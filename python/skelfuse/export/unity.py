@@ -56,35 +56,44 @@ class BonePose:
 
 
 class HumanoidMap:
-    """K4ABT joints → Unity humanoid bones for one :class:`UnityFrame`.
+    """Topology joints → Unity humanoid bones for one :class:`UnityFrame`.
 
-    ``bones(positions_mm, rest_relative, rest_bones_mm)`` gives the :class:`BonePose` of every bone in
-    :data:`~.humanoid.UNITY_BONES` (root first): the hips carry the pelvis position (Unity metres) and
-    its global rotation, every other bone its rest offset from the parent bone and its local rotation.
+    ``bones(positions_mm, rest_relative, rest_bones_mm)`` gives the :class:`BonePose` of every bone of
+    :data:`~.humanoid.UNITY_BONES` the topology has (root first): the hips carry the pelvis position
+    (Unity metres) and its global rotation, every other bone its rest offset from its parent bone (the
+    nearest ancestor that is a bone) and its rotation relative to it.
     """
 
     def __init__(self, topology: Any, frame: UnityFrame) -> None:
-        names = list(topology.names)
-        missing = [n for n in humanoid.UNITY_BONES if n not in names]
-        if missing:
+        names = humanoid.canonical_names(topology)
+        if "PELVIS" not in names:
             from ..errors import InputValueError
 
-            raise InputValueError(f"Unity humanoid bones need the K4ABT joints; {topology.name} lacks {missing[:3]}")
+            raise InputValueError(f"Unity humanoid bones: topology {topology.name} has no pelvis (hips) joint")
         self.frame = frame
-        parents = np.asarray(topology.parents)
-        self.joints = [names.index(n) for n in humanoid.UNITY_BONES]
-        self.bone_names = list(humanoid.UNITY_BONES.values())
-        self.parent_joint = [int(parents[j]) for j in self.joints]
+        self.parents = np.asarray(topology.parents)
+        present = [n for n in humanoid.UNITY_BONES if n in names]
+        self.joints = [names.index(n) for n in present]
+        self.bone_names = [humanoid.UNITY_BONES[n] for n in present]
+        self.chains = [self._chain(j) for j in self.joints]
+
+    def _chain(self, j: int) -> tuple[int, list[int]]:
+        """(parent bone's joint or -1, the joints from it (exclusive) down to j)."""
+        chain, k = [j], int(self.parents[j])
+        while k >= 0 and k not in self.joints:
+            chain.append(k)
+            k = int(self.parents[k])
+        return k, chain
 
     def bones(self, positions_mm: np.ndarray, rest_relative: np.ndarray, rest_bones_mm: np.ndarray) -> list[BonePose]:
         """Bone poses of one frame: positions float[J,3] world mm, rest_relative float[J,3,3]."""
         out = []
-        for name, j, parent in zip(self.bone_names, self.joints, self.parent_joint):
+        for name, j, (parent, chain) in zip(self.bone_names, self.joints, self.chains):
             if parent < 0:
                 position = self.frame.position_m(positions_mm[j])
                 local = rest_relative[j]
             else:
-                position = self.frame.position_m(rest_bones_mm[j])
+                position = self.frame.position_m(np.sum(rest_bones_mm[chain], axis=0))
                 local = rest_relative[parent].T @ rest_relative[j]
             out.append(BonePose(name, position, quat_xyzw(self.frame.rotation(local))))
         return out
