@@ -284,3 +284,24 @@ def test_sinks_wait_for_a_complete_first_frame():
         assert sink.send(1, 1, pose, np.ones(32)) and sink.frames_sent == 1
     finally:
         sink.close()
+
+
+def test_unity_bone_rotation_raises_the_left_arm_forward():
+    """Semantics of the Unity conversion: a left arm lifted forward turns Unity's rest arm (-x) to +z."""
+    from skelfuse.export._quat import matrix_from_quat, minimal_rotation
+    from skelfuse.export.rotations import RotationSolver
+    from skelfuse.export.unity import HumanoidMap, UnityFrame
+
+    names = list(sf.K4ABT_32.names)
+    pose = rest_pose(sf.K4ABT_32, Y_DOWN)
+    shoulder = names.index("SHOULDER_LEFT")
+    lift = minimal_rotation(-Y_DOWN.right, Y_DOWN.forward)  # the person's left → the person's front
+    for joint in ("ELBOW_LEFT", "WRIST_LEFT", "HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"):
+        j = names.index(joint)
+        pose[j] = pose[shoulder] + lift @ (rest_pose(sf.K4ABT_32, Y_DOWN)[j] - pose[shoulder])
+    g = RotationSolver(sf.K4ABT_32, Y_DOWN).solve_frame(pose)
+    offsets = pose - pose[np.maximum(sf.K4ABT_32.parents, 0)]
+    bones = {b.name: b for b in HumanoidMap(sf.K4ABT_32, UnityFrame(Y_DOWN)).bones(pose, g, offsets)}
+    x, y, z, w = bones["LeftUpperArm"].rotation_xyzw
+    assert np.allclose(matrix_from_quat(np.array([w, x, y, z])) @ [-1, 0, 0], [0, 0, 1], atol=1e-6)
+    assert np.allclose(bones["LeftLowerArm"].rotation_xyzw, [0, 0, 0, 1], atol=1e-6)  # elbow still straight
