@@ -154,3 +154,44 @@ def test_cli_view_live_from_a_publisher(tmp_path, capsys):
         thread.join()
         pub.close(linger=0)
     assert out.exists() and "wrote" in capsys.readouterr().out
+
+
+def test_cli_view_live_into_rerun(monkeypatch, tmp_path, capsys):
+    """``skelfuse view --live ... -o x.rrd`` logs each received frame to rerun as it arrives."""
+    import threading
+    import time
+
+    import zmq
+
+    from skelfuse.export.rotations import BodyAxes, rest_pose
+    from skelfuse.net.published import TOPIC, FusedMessage, encode_fused
+
+    fake = _FakeRerun()
+    monkeypatch.setitem(sys.modules, "rerun", fake)
+    pose = rest_pose(sf.K4ABT_32, BodyAxes.make([0, -1, 0], [0, 0, -1])).astype(np.float32)
+    pub = zmq.Context.instance().socket(zmq.PUB)
+    port = pub.bind_to_random_port("tcp://127.0.0.1")
+    stop = threading.Event()
+
+    def publish():
+        t = 0
+        while not stop.is_set():
+            confidence = np.full(32, 2.0, np.float32)
+            confidence[9] = 1.0  # one predicted joint
+            pub.send_multipart([TOPIC, encode_fused(FusedMessage(t, 1, pose, confidence, 3, 0, 0))])
+            t += 33_333
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    try:
+        out = str(tmp_path / "live.rrd")
+        assert main(["view", "--live", f"tcp://127.0.0.1:{port}", "--seconds", "0.8", "-o", out]) == 0
+    finally:
+        stop.set()
+        thread.join()
+        pub.close(linger=0)
+    assert fake.saved == [out]
+    occluded = [k["args"][0] for p, _, k in fake.logged if p == "world/fused/occluded"]
+    assert occluded and all(len(points) == 1 for points in occluded)
+    assert fake.times[0] == 0.0 and all(b > a for a, b in zip(fake.times, fake.times[1:]))
