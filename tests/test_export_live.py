@@ -173,9 +173,17 @@ def test_relay_feeds_every_sink():
         def send(self, t, pid, p, c, rotations=None):
             self.times.append(t)
 
-    sinks = [Sink(), Sink()]
-    assert relay(Subscriber(), sinks, frames=2) == 2
-    assert [s.times for s in sinks] == [[1, 2], [1, 2]]
+    class Failing(Sink):
+        def send(self, t, pid, p, c, rotations=None):
+            raise sf.InputValueError(f"bad frame {t}")
+
+    sinks = [Sink(), Failing(), Sink()]
+    failures: dict = {}
+    assert relay(Subscriber(), sinks, frames=2, failures=failures) == 2
+    assert sinks[0].times == sinks[2].times == [1, 2]  # the failing sink stops neither the others nor the stream
+    assert [str(e) for e in failures[1]] == ["bad frame 1", "bad frame 2"]
+    with pytest.raises(sf.InputValueError, match="bad frame 1"):
+        relay(Subscriber(), [Failing()], frames=1)
 
 
 def test_relay_from_a_fused_publisher_to_vmc():
@@ -258,9 +266,10 @@ def test_relay_thread_runs_sinks_beside_a_publisher():
             t += 1
             time.sleep(0.02)
     finally:
-        relay_thread.stop()
+        summary = relay_thread.stop()
         pub.close(linger=0)
     assert len(sink.sent) >= 3 and sink.closed and sink.sent == sorted(sink.sent)
+    assert summary.startswith(f"{len(sink.sent)} fused frames relayed to 1 output")
 
 
 def test_sinks_wait_for_a_complete_first_frame():

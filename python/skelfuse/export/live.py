@@ -76,18 +76,36 @@ class LivePoses:
 
 
 def relay(
-    subscriber: Any, sinks: Iterable[Any], *, frames: int | None = None, timeout_ms: int = 1000, stop: Any = None
+    subscriber: Any,
+    sinks: Iterable[Any],
+    *,
+    frames: int | None = None,
+    timeout_ms: int = 1000,
+    stop: Any = None,
+    failures: dict[int, list] | None = None,
 ) -> int:
     """Feed fused frames from ``subscriber`` (``skelfuse.net.Subscriber``) to every sink until ``frames``
-    frames went through or ``stop`` (a ``threading.Event``) is set; returns the frames relayed."""
+    frames went through or ``stop`` (a ``threading.Event``) is set; returns the frames relayed.
+
+    A sink that fails on a frame (a skelfuse error, or the network: ``OSError``) does not stop the
+    others or the next frames: with ``failures`` given, ``failures[i]`` collects sink i's errors;
+    without it the error is raised.
+    """
+    from ..errors import SkelfuseError
+
     sinks = list(sinks)
     count = 0
     while (frames is None or count < frames) and not (stop is not None and stop.is_set()):
         msg = subscriber.recv(timeout_ms=timeout_ms)
         if msg is None:
             continue
-        for sink in sinks:
-            sink.send(msg.timestamp_us, msg.person_id, msg.positions, msg.confidence)
+        for i, sink in enumerate(sinks):
+            try:
+                sink.send(msg.timestamp_us, msg.person_id, msg.positions, msg.confidence)
+            except (SkelfuseError, OSError) as e:
+                if failures is None:
+                    raise
+                failures.setdefault(i, []).append(e)
         count += 1
     return count
 
@@ -95,8 +113,10 @@ def relay(
 class RelayThread:
     """Run :func:`relay` from a server's PUB ``endpoint`` to ``sinks`` on a daemon thread.
 
-    ``start()`` connects and starts; ``stop()`` ends the loop, joins the thread and closes the sinks.
-    What ``skelfuse serve --vmc/--lsl`` uses, so sinks never slow the fusion loop.
+    ``start()`` connects and starts; ``stop()`` ends the loop, joins the thread, closes the sinks and
+    returns a one-line summary (frames relayed, failures per sink). A sink's failures on single frames
+    are counted, not fatal (:func:`relay`). What ``skelfuse serve --vmc/--lsl`` uses, so sinks never
+    slow the fusion loop.
     """
 
     def __init__(self, endpoint: str, sinks: Iterable[Any]) -> None:
@@ -108,13 +128,14 @@ class RelayThread:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="skelfuse-sinks", daemon=True)
         self.error: BaseException | None = None
+        self.failures: dict[int, list] = {}
 
     def _run(self) -> None:
         from ..net import Subscriber
 
         try:
             with Subscriber(self.endpoint) as sub:
-                self.frames = relay(sub, self.sinks, timeout_ms=100, stop=self._stop)
+                self.frames = relay(sub, self.sinks, timeout_ms=100, stop=self._stop, failures=self.failures)
         except Exception as e:  # reported by stop(), the thread must not die silently
             self.error = e
 
@@ -122,10 +143,14 @@ class RelayThread:
         self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def stop(self) -> str:
         self._stop.set()
         self._thread.join(timeout=2.0)
         for sink in self.sinks:
             sink.close()
         if self.error is not None:
             raise self.error
+        parts = [f"{self.frames} fused frames relayed to {len(self.sinks)} output(s)"]
+        for i, errors in sorted(self.failures.items()):
+            parts.append(f"{type(self.sinks[i]).__name__}: {len(errors)} frames failed (last: {errors[-1]})")
+        return "; ".join(parts)
