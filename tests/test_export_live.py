@@ -314,3 +314,22 @@ def test_unity_bone_rotation_raises_the_left_arm_forward():
     x, y, z, w = bones["LeftUpperArm"].rotation_xyzw
     assert np.allclose(matrix_from_quat(np.array([w, x, y, z])) @ [-1, 0, 0], [0, 0, 1], atol=1e-6)
     assert np.allclose(bones["LeftLowerArm"].rotation_xyzw, [0, 0, 0, 1], atol=1e-6)  # elbow still straight
+
+
+def test_start_outputs_builds_the_serve_sinks():
+    pytest.importorskip("pythonosc")
+    pytest.importorskip("pylsl")
+    from skelfuse.export.live import start_outputs, subscriber_endpoint
+    from skelfuse.export.lsl import LslSink
+    from skelfuse.export.vmc import VmcSink
+
+    assert subscriber_endpoint("tcp://0.0.0.0:5556") == "tcp://127.0.0.1:5556"
+    assert subscriber_endpoint("tcp://*:7000") == "tcp://127.0.0.1:7000"
+    assert start_outputs("tcp://127.0.0.1:5556") is None
+    outputs = start_outputs("tcp://127.0.0.1:1", vmc="127.0.0.1:9", lsl=f"skelfuse-start-{time.time_ns()}")
+    try:
+        assert [type(s) for s in outputs.sinks] == [VmcSink, LslSink]
+    finally:
+        assert outputs.stop().startswith("0 fused frames relayed to 2 output(s)")
+    with pytest.raises(sf.InputValueError, match="HOST:PORT"):
+        start_outputs("tcp://127.0.0.1:1", vmc="nohost:")

@@ -154,3 +154,38 @@ class RelayThread:
         for i, errors in sorted(self.failures.items()):
             parts.append(f"{type(self.sinks[i]).__name__}: {len(errors)} frames failed (last: {errors[-1]})")
         return "; ".join(parts)
+
+
+def subscriber_endpoint(publish_endpoint: str) -> str:
+    """Where a local subscriber connects to reach a PUB bound at ``publish_endpoint`` (a wildcard
+    bind, ``tcp://*:P`` or ``tcp://0.0.0.0:P``, is reached on loopback)."""
+    for wildcard in ("tcp://*:", "tcp://0.0.0.0:"):
+        if publish_endpoint.startswith(wildcard):
+            return "tcp://127.0.0.1:" + publish_endpoint[len(wildcard) :]
+    return publish_endpoint
+
+
+def start_outputs(
+    publish_endpoint: str,
+    *,
+    vmc: str | None = None,
+    lsl: str | None = None,
+    rig: Any = None,
+    topology: Any = None,
+    fps: float = 30.0,
+) -> RelayThread | None:
+    """The outputs of ``skelfuse serve --vmc HOST:PORT --lsl NAME``: build the sinks and relay the
+    server's fused frames to them from ``publish_endpoint`` on a thread; None when neither is asked."""
+    sinks: list[Any] = []
+    if vmc:
+        from .vmc import VmcSink, parse_address
+
+        host, port = parse_address(vmc)
+        sinks.append(VmcSink(host, port, topology=topology, rig=rig))
+    if lsl:
+        from .lsl import LslSink
+
+        sinks.append(LslSink(lsl, topology=topology, fps=fps, rig=rig))
+    if not sinks:
+        return None
+    return RelayThread(subscriber_endpoint(publish_endpoint), sinks).start()
