@@ -286,6 +286,15 @@ impl Fuser {
                 got: format!("{} and {} values", positions.len(), confidence.len()),
             });
         }
+        // Fast path: one pass that only looks for a problem; the slow pass below names it.
+        let (points, _) = positions.as_chunks::<3>();
+        let fine = confidence
+            .iter()
+            .zip(points)
+            .all(|(&c, p)| c <= MAX_LEVEL && (c == 0 || (p[0] * 0.0 + p[1] * 0.0 + p[2] * 0.0) == 0.0));
+        if fine {
+            return Ok(());
+        }
         for (i, (&c, p)) in confidence.iter().zip(positions.chunks_exact(3)).enumerate() {
             if c > MAX_LEVEL {
                 return Err(FuseError::Value(format!("confidence {}: level {c} is above HIGH (3)", self.locate(i))));
@@ -358,16 +367,17 @@ fn mark_unseen(positions: &mut [f32], confidence: &[f32]) {
 
 /// Per joint, the highest level among the views where it is valid (level > NONE, finite).
 fn max_levels(k: usize, j: usize, normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
-    for (joint, o) in out.iter_mut().enumerate().take(j) {
-        let mut level = 0u8;
-        for v in 0..k {
-            let idx = v * j + joint;
-            let p = &normalized[3 * idx..3 * idx + 3];
-            if confidence[idx] > 0 && p.iter().all(|x| x.is_finite()) {
-                level = level.max(confidence[idx]);
+    let out = &mut out[..j];
+    out.fill(0.0);
+    let (points, _) = normalized.as_chunks::<3>();
+    for v in 0..k {
+        let (p, c) = (&points[v * j..(v + 1) * j], &confidence[v * j..(v + 1) * j]);
+        for ((o, &level), q) in out.iter_mut().zip(c).zip(p) {
+            // Finite ⇔ (x·0 == 0) for each coordinate: one test of the sum, no branches per axis.
+            if level > 0 && (q[0] * 0.0 + q[1] * 0.0 + q[2] * 0.0) == 0.0 {
+                *o = o.max(f32::from(level));
             }
         }
-        *o = f32::from(level);
     }
 }
 

@@ -111,8 +111,20 @@ pub struct MirrorFixer {
     joints: usize,
     swapped: Vec<bool>,
     facing: Option<[f32; 3]>,
-    scratch_p: Vec<f32>,
-    scratch_c: Vec<u8>,
+    scratch: Scratch,
+}
+
+/// Per-frame buffers, kept between frames so the fix allocates nothing.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// `[K*J]`: the joint is above NONE and finite in that view.
+    seen: Vec<bool>,
+    facings: Vec<Option<[f32; 3]>>,
+    unary: Vec<[f32; 2]>,
+    pair: Vec<Option<[f32; 2]>>,
+    decision: Vec<bool>,
+    points: Vec<[f32; 3]>,
+    levels: Vec<u8>,
 }
 
 impl MirrorFixer {
@@ -126,8 +138,7 @@ impl MirrorFixer {
             joints: j,
             swapped: vec![false; cameras],
             facing: None,
-            scratch_p: vec![0.0; j * 3],
-            scratch_c: vec![0; j],
+            scratch: Scratch::default(),
         }
     }
 
@@ -147,97 +158,124 @@ impl MirrorFixer {
     pub fn fix(&mut self, world: &mut [f32], confidence: &mut [u8], camera_centres_mm: &[[f32; 3]]) {
         let Some(sides) = self.sides.as_ref() else { return };
         let (k, j) = (self.swapped.len(), self.joints);
-        let facings: Vec<Option<[f32; 3]>> = (0..k).map(|v| facing(sides, self.root, &world[v * j * 3..(v + 1) * j * 3], &confidence[v * j..(v + 1) * j])).collect();
-        let unary: Vec<[f32; 2]> = (0..k).map(|v| self.unary_costs(v, facings[v], &world[v * j * 3..(v + 1) * j * 3], camera_centres_mm[v])).collect();
-        let pair = pairwise(sides, k, j, world, confidence, self.config.min_shared_joints);
-        let decision = if k <= MAX_EXHAUSTIVE_VIEWS { exhaustive(k, &unary, &pair) } else { greedy(&self.swapped, &unary, &pair) };
-        for (v, &swap) in decision.iter().enumerate() {
-            if swap {
-                self.swap_view(v, world, confidence);
+        let sc = &mut self.scratch;
+        let (points, _) = world.as_chunks::<3>();
+        sc.seen.clear();
+        sc.seen.extend(confidence.iter().zip(points).map(|(&c, p)| c > 0 && p.iter().all(|v| v.is_finite())));
+        sc.facings.clear();
+        sc.facings.extend((0..k).map(|v| facing_seen(sides, self.root, &points[v * j..(v + 1) * j], &sc.seen[v * j..(v + 1) * j])));
+        sc.unary.clear();
+        for v in 0..k {
+            let root = points[v * j + self.root];
+            sc.unary.push(unary_costs(&self.config, self.swapped[v], self.facing, sc.facings[v], root, camera_centres_mm[v]));
+        }
+        pairwise_into(sides, k, j, points, &sc.seen, self.config.min_shared_joints, &mut sc.pair);
+        if k <= MAX_EXHAUSTIVE_VIEWS {
+            exhaustive_into(k, &sc.unary, &sc.pair, &mut sc.decision);
+        } else {
+            sc.decision.clear();
+            sc.decision.extend(greedy(&self.swapped, &sc.unary, &sc.pair));
+        }
+        for v in 0..k {
+            if sc.decision[v] {
+                swap_view(sides, j, v, world, confidence, &mut sc.points, &mut sc.levels);
             }
         }
-        self.update_facing(&facings, &decision);
-        self.swapped = decision;
-    }
-
-    fn unary_costs(&self, view: usize, facing: Option<[f32; 3]>, positions: &[f32], camera_mm: [f32; 3]) -> [f32; 2] {
-        let c = &self.config;
-        let hysteresis = |swap: bool| if swap != self.swapped[view] { c.hysteresis_mm } else { 0.0 };
-        let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
-        let Some(f) = facing else { return cost };
-        let root = &positions[3 * self.root..3 * self.root + 3];
-        if let Some(to_camera) = unit(sub(camera_mm, [root[0], root[1], root[2]])) {
-            if dot(f, to_camera) < c.facing_away_cos {
-                cost[1] += c.facing_away_penalty_mm;
-            }
+        if let Some(f) = fused_facing(&sc.facings, &sc.decision) {
+            self.facing = Some(f);
         }
-        if let Some(prev) = self.facing {
-            let cos = dot(f, prev);
-            cost[0] += c.facing_flip_mm * (1.0 - cos) / 2.0;
-            cost[1] += c.facing_flip_mm * (1.0 + cos) / 2.0;
-        }
-        cost
-    }
-
-    fn swap_view(&mut self, view: usize, world: &mut [f32], confidence: &mut [u8]) {
-        let Some(sides) = self.sides.as_ref() else { return };
-        let j = self.joints;
-        let (p, c) = (&mut world[view * j * 3..(view + 1) * j * 3], &mut confidence[view * j..(view + 1) * j]);
-        self.scratch_p.copy_from_slice(p);
-        self.scratch_c.copy_from_slice(c);
-        for (joint, &t) in sides.twin.iter().enumerate() {
-            p[3 * joint..3 * joint + 3].copy_from_slice(&self.scratch_p[3 * t..3 * t + 3]);
-            c[joint] = self.scratch_c[t];
-        }
-    }
-
-    /// The fused facing for the next frame: the mean of the views' facings after the decision.
-    fn update_facing(&mut self, facings: &[Option<[f32; 3]>], decision: &[bool]) {
-        let mut sum = [0.0f32; 3];
-        for (f, &swap) in facings.iter().zip(decision) {
-            if let Some(f) = f {
-                let s = if swap { -1.0 } else { 1.0 };
-                (0..3).for_each(|i| sum[i] += s * f[i]);
-            }
-        }
-        if let Some(u) = unit(sum) {
-            self.facing = Some(u);
-        }
+        self.swapped.copy_from_slice(&sc.decision);
     }
 }
 
+/// Cost of leaving (`[0]`) or swapping (`[1]`) one view; see the module docs.
+fn unary_costs(
+    c: &MirrorConfig,
+    was_swapped: bool,
+    previous_facing: Option<[f32; 3]>,
+    facing: Option<[f32; 3]>,
+    root: [f32; 3],
+    camera_mm: [f32; 3],
+) -> [f32; 2] {
+    let hysteresis = |swap: bool| if swap != was_swapped { c.hysteresis_mm } else { 0.0 };
+    let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
+    let Some(f) = facing else { return cost };
+    if let Some(to_camera) = unit(sub(camera_mm, root)) {
+        if dot(f, to_camera) < c.facing_away_cos {
+            cost[1] += c.facing_away_penalty_mm;
+        }
+    }
+    if let Some(prev) = previous_facing {
+        let cos = dot(f, prev);
+        cost[0] += c.facing_flip_mm * (1.0 - cos) / 2.0;
+        cost[1] += c.facing_flip_mm * (1.0 + cos) / 2.0;
+    }
+    cost
+}
+
+/// Relabel one view left ↔ right (positions and levels), through two scratch buffers.
+fn swap_view(sides: &Sides, j: usize, view: usize, world: &mut [f32], confidence: &mut [u8], points: &mut Vec<[f32; 3]>, levels: &mut Vec<u8>) {
+    let (all, _) = world.as_chunks_mut::<3>();
+    let (p, c) = (&mut all[view * j..(view + 1) * j], &mut confidence[view * j..(view + 1) * j]);
+    points.clear();
+    points.extend_from_slice(p);
+    levels.clear();
+    levels.extend_from_slice(c);
+    for (joint, &t) in sides.twin.iter().enumerate() {
+        p[joint] = points[t];
+        c[joint] = levels[t];
+    }
+}
+
+/// The fused facing for the next frame: the mean of the views' facings after the decision.
+fn fused_facing(facings: &[Option<[f32; 3]>], decision: &[bool]) -> Option<[f32; 3]> {
+    let mut sum = [0.0f32; 3];
+    for (f, &swap) in facings.iter().zip(decision) {
+        if let Some(f) = f {
+            let s = if swap { -1.0 } else { 1.0 };
+            (0..3).for_each(|i| sum[i] += s * f[i]);
+        }
+    }
+    unit(sum)
+}
+
 /// The facing direction of one view from its labels (unit, world), if hips, shoulders and the
-/// spine are seen.
+/// spine are seen. `positions` `[J*3]`, `confidence` `[J]`.
+#[cfg(test)]
 fn facing(sides: &Sides, root: usize, positions: &[f32], confidence: &[u8]) -> Option<[f32; 3]> {
+    let (points, _) = positions.as_chunks::<3>();
+    let seen: Vec<bool> = confidence.iter().zip(points).map(|(&c, p)| c > 0 && p.iter().all(|v| v.is_finite())).collect();
+    facing_seen(sides, root, points, &seen)
+}
+
+/// [`facing`] on one view's points `[J]` and seen mask `[J]`.
+fn facing_seen(sides: &Sides, root: usize, points: &[[f32; 3]], seen: &[bool]) -> Option<[f32; 3]> {
     let [lh, rh, ls, rs] = sides.torso?;
     let neck = sides.neck?;
-    let seen = |i: usize| confidence[i] > 0 && positions[3 * i..3 * i + 3].iter().all(|v| v.is_finite());
-    if ![lh, rh, ls, rs, neck, root].iter().all(|&i| seen(i)) {
+    if ![lh, rh, ls, rs, neck, root].iter().all(|&i| seen[i]) {
         return None;
     }
-    let at = |i: usize| [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
-    let right_from_left = add(sub(at(rh), at(lh)), sub(at(rs), at(ls)));
-    let up = sub(at(neck), at(root));
+    let right_from_left = add(sub(points[rh], points[lh]), sub(points[rs], points[ls]));
+    let up = sub(points[neck], points[root]);
     unit(cross(up, right_from_left))
 }
 
 /// Per view pair `(a, b)`, a < b: mean distance of their left/right joints as labelled (`[0]`) and
-/// with one of them mirrored (`[1]`); None where they share too few joints.
-fn pairwise(sides: &Sides, k: usize, j: usize, world: &[f32], confidence: &[u8], min_shared: usize) -> Vec<Option<[f32; 2]>> {
-    let mut out = vec![None; k * k];
-    let seen = |v: usize, i: usize| confidence[v * j + i] > 0 && world[3 * (v * j + i)..3 * (v * j + i) + 3].iter().all(|x| x.is_finite());
-    let at = |v: usize, i: usize| {
-        let o = 3 * (v * j + i);
-        [world[o], world[o + 1], world[o + 2]]
-    };
+/// with one of them mirrored (`[1]`); None where they share too few joints. `points` `[K*J]`,
+/// `seen` `[K*J]`; written into `out` `[K*K]`.
+fn pairwise_into(sides: &Sides, k: usize, j: usize, points: &[[f32; 3]], seen: &[bool], min_shared: usize, out: &mut Vec<Option<[f32; 2]>>) {
+    out.clear();
+    out.resize(k * k, None);
     for a in 0..k {
+        let (pa, sa) = (&points[a * j..(a + 1) * j], &seen[a * j..(a + 1) * j]);
         for b in a + 1..k {
+            let (pb, sb) = (&points[b * j..(b + 1) * j], &seen[b * j..(b + 1) * j]);
             let (mut same, mut cross, mut n) = (0.0f32, 0.0f32, 0usize);
             for &i in &sides.paired {
                 let t = sides.twin[i];
-                if seen(a, i) && seen(b, i) && seen(b, t) {
-                    same += norm(sub(at(a, i), at(b, i)));
-                    cross += norm(sub(at(a, i), at(b, t)));
+                if sa[i] && sb[i] && sb[t] {
+                    same += norm(sub(pa[i], pb[i]));
+                    cross += norm(sub(pa[i], pb[t]));
                     n += 1;
                 }
             }
@@ -246,7 +284,6 @@ fn pairwise(sides: &Sides, k: usize, j: usize, world: &[f32], confidence: &[u8],
             }
         }
     }
-    out
 }
 
 fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> f32 {
@@ -262,17 +299,26 @@ fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) 
     cost
 }
 
-fn exhaustive(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {
-    let mut best = (f32::INFINITY, vec![false; k]);
-    let mut decision = vec![false; k];
+/// The cheapest of all 2^K assignments, written into `decision` `[K]`.
+fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], decision: &mut Vec<bool>) {
+    decision.clear();
+    decision.resize(k, false);
+    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0u32);
     for bits in 0u32..(1u32 << k) {
         decision.iter_mut().enumerate().for_each(|(v, d)| *d = bits & (1 << v) != 0);
-        let c = total_cost(&decision, unary, pair);
-        if c < best.0 {
-            best = (c, decision.clone());
+        let c = total_cost(decision, unary, pair);
+        if c < best_cost {
+            (best_cost, best_bits) = (c, bits);
         }
     }
-    best.1
+    decision.iter_mut().enumerate().for_each(|(v, d)| *d = best_bits & (1 << v) != 0);
+}
+
+#[cfg(test)]
+fn exhaustive(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {
+    let mut decision = Vec::new();
+    exhaustive_into(k, unary, pair, &mut decision);
+    decision
 }
 
 fn greedy(previous: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {

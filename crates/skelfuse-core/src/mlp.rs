@@ -9,6 +9,10 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
+/// Batches up to this size run through the one-frame kernel row by row (faster than a matrix
+/// product for so few rows on this network's sizes).
+const SMALL_BATCH: usize = 4;
+
 /// One dense layer: `y = W x + b`, `W` row-major `[outputs, inputs]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dense {
@@ -111,6 +115,14 @@ impl Mlp {
     /// Many frames: `input` row-major `[B, n]` → `output` `[B, m]`, with two scratch buffers that grow
     /// to `B * widest`.
     pub fn forward_batch(&self, input: &[f32], batch: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        if batch <= SMALL_BATCH {
+            // A matrix product does not pay for so few rows: run the one-frame kernel per row.
+            let (n, m) = (self.inputs(), self.outputs());
+            for b in 0..batch {
+                self.forward(&input[b * n..(b + 1) * n], &mut output[b * m..(b + 1) * m], scratch);
+            }
+            return;
+        }
         let need = batch * self.widest();
         for s in scratch.iter_mut() {
             if s.len() < need {
