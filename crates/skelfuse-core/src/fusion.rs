@@ -107,75 +107,91 @@ impl HandFuser {
 
     /// Fuse one joint of K views laid out as in [`HandFuser::fuse`]; returns (point, fused confidence).
     pub fn fuse_joint(&self, k: usize, j: usize, joint: usize, points: &[f32], confidence: &[u8]) -> ([f32; 3], f32) {
-        let view = |v: usize| -> Option<([f32; 3], u8, f32)> {
-            let idx = v * j + joint;
-            let level = confidence[idx];
-            let p = point(points, idx);
-            let w = self.base_weight(level);
-            (w > 0.0 && is_finite3(p)).then_some((p, level, w))
+        let gather = |out: &mut dyn FnMut(View)| {
+            for v in 0..k {
+                let idx = v * j + joint;
+                let (level, p) = (confidence[idx], point(points, idx));
+                let weight = self.base_weight(level);
+                if weight > 0.0 && is_finite3(p) {
+                    out(View { point: p, level, weight });
+                }
+            }
         };
-        let Some((mean, any_level)) = weighted_mean(k, &view, |_, w| w) else {
+        if k <= STACK_VIEWS {
+            let mut buf = [View::default(); STACK_VIEWS];
+            let mut n = 0;
+            gather(&mut |v| {
+                buf[n] = v;
+                n += 1;
+            });
+            self.fuse_views(&buf[..n])
+        } else {
+            let mut buf = Vec::with_capacity(k);
+            gather(&mut |v| buf.push(v));
+            self.fuse_views(&buf)
+        }
+    }
+
+    /// Fuse the valid views of one joint.
+    fn fuse_views(&self, views: &[View]) -> ([f32; 3], f32) {
+        let Some((mean, any_level)) = weighted_mean(views, |v| v.weight) else {
             return ([f32::NAN; 3], 0.0);
         };
         match self {
             HandFuser::Mean | HandFuser::Confidence(_) => (mean, f32::from(any_level)),
-            HandFuser::Robust(cfg) => robust_joint(k, &view, mean, cfg),
+            HandFuser::Robust(cfg) => robust_joint(views, mean, cfg),
         }
     }
 }
 
-/// Σ wᵢ·pᵢ / Σ wᵢ over the valid views, with `reweight(point, base_weight)` giving wᵢ; also the highest
-/// level among views with wᵢ > 0. `None` when no view has weight.
+/// Views of one joint held on the stack (more cameras than this use the heap).
+const STACK_VIEWS: usize = 16;
+
+/// One view's valid observation of a joint.
+#[derive(Debug, Clone, Copy, Default)]
+struct View {
+    point: [f32; 3],
+    level: u8,
+    weight: f32,
+}
+
+/// Σ wᵢ·pᵢ / Σ wᵢ with `weight(view)` giving wᵢ; also the highest level among views with wᵢ > 0.
+/// `None` when no view has weight.
 #[inline]
-fn weighted_mean(
-    k: usize,
-    view: &impl Fn(usize) -> Option<([f32; 3], u8, f32)>,
-    reweight: impl Fn([f32; 3], f32) -> f32,
-) -> Option<([f32; 3], u8)> {
+fn weighted_mean(views: &[View], weight: impl Fn(&View) -> f32) -> Option<([f32; 3], u8)> {
     let mut acc = [0.0f32; 3];
     let mut total = 0.0f32;
     let mut level = 0u8;
-    for v in 0..k {
-        if let Some((p, l, w0)) = view(v) {
-            let w = reweight(p, w0);
-            if w > 0.0 {
-                for a in 0..3 {
-                    acc[a] += w * p[a];
-                }
-                total += w;
-                level = level.max(l);
+    for v in views {
+        let w = weight(v);
+        if w > 0.0 {
+            for a in 0..3 {
+                acc[a] += w * v.point[a];
             }
+            total += w;
+            level = level.max(v.level);
         }
     }
     (total > 0.0).then(|| ([acc[0] / total, acc[1] / total, acc[2] / total], level))
 }
 
-fn robust_joint(
-    k: usize,
-    view: &impl Fn(usize) -> Option<([f32; 3], u8, f32)>,
-    start: [f32; 3],
-    cfg: &RobustConfig,
-) -> ([f32; 3], f32) {
+fn robust_joint(views: &[View], start: [f32; 3], cfg: &RobustConfig) -> ([f32; 3], f32) {
     // Weighted geometric median by Weiszfeld iterations: the consensus a minority of views cannot drag.
     let mut consensus = start;
     for _ in 0..cfg.iterations {
-        match weighted_mean(k, view, |p, w| w / distance(p, consensus).max(WEISZFELD_EPS_MM)) {
+        match weighted_mean(views, |v| v.weight / distance(v.point, consensus).max(WEISZFELD_EPS_MM)) {
             Some((next, _)) => consensus = next,
             None => break,
         }
     }
     let tau = cfg.inlier_distance_mm;
-    let down_weight = |p: [f32; 3], w: f32| {
-        let d = distance(p, consensus);
-        if d <= tau { w } else { w * (tau / d) * (tau / d) }
+    let down_weight = |v: &View| {
+        let d = distance(v.point, consensus);
+        if d <= tau { v.weight } else { v.weight * (tau / d) * (tau / d) }
     };
-    let fused = weighted_mean(k, view, down_weight).map_or(consensus, |(p, _)| p);
-    let inlier_level = (0..k)
-        .filter_map(view)
-        .filter(|(p, _, _)| distance(*p, consensus) <= tau)
-        .map(|(_, l, _)| l)
-        .max();
-    let level = inlier_level.or_else(|| (0..k).filter_map(view).map(|(_, l, _)| l).max()).unwrap_or(0);
+    let fused = weighted_mean(views, down_weight).map_or(consensus, |(p, _)| p);
+    let inlier_level = views.iter().filter(|v| distance(v.point, consensus) <= tau).map(|v| v.level).max();
+    let level = inlier_level.or_else(|| views.iter().map(|v| v.level).max()).unwrap_or(0);
     (fused, f32::from(level))
 }
 
