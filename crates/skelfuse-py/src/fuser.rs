@@ -12,19 +12,32 @@ use crate::topology::{topology_or_default, PyTopology};
 
 /// One fused skeleton: ``positions`` float32[J,3] world mm (NaN where no camera saw the joint),
 /// ``confidence`` float32[J] (highest level among the views that carried it), ``normalized``
-/// float32[J,3] (the fused skeleton in the normalised space, root at the origin).
+/// float32[J,3] (the fused skeleton in the normalised space, root at the origin; made into a new
+/// array on each access, since few callers need it).
 #[pyclass(name = "FusedFrame", module = "skelfuse._core", frozen)]
 pub struct PyFusedFrame {
     #[pyo3(get)]
     positions: Py<PyArray2<f32>>,
     #[pyo3(get)]
     confidence: Py<PyArray1<f32>>,
-    #[pyo3(get)]
-    normalized: Py<PyArray2<f32>>,
+    normalized: Vec<f32>,
+}
+
+/// A float32[rows, 3] array that takes over `data` (no copy).
+fn points_array(py: Python<'_>, data: Vec<f32>) -> PyResult<Bound<'_, PyArray2<f32>>> {
+    let rows = data.len() / 3;
+    let a = numpy::ndarray::Array2::from_shape_vec((rows, 3), data).map_err(|e| error(Kind::Shape, e.to_string()))?;
+    Ok(numpy::IntoPyArray::into_pyarray(a, py))
 }
 
 #[pymethods]
 impl PyFusedFrame {
+    /// float32[J,3]: the fused skeleton in the normalised space (mm, root at the origin).
+    #[getter]
+    fn normalized<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        points_array(py, self.normalized.clone())
+    }
+
     fn __repr__(&self) -> String {
         "FusedFrame(positions=float32[J,3] world mm, confidence=float32[J], normalized=float32[J,3])".into()
     }
@@ -163,11 +176,10 @@ impl PyFuser {
         let (p, c, _) = self.inputs(positions, confidence, 0)?;
         let (pp, cc) = (contiguous(&p), contiguous(&c));
         self.inner.fuse(&pp, &cc, &mut self.frame).py()?;
-        let j = self.dims().1;
         Ok(PyFusedFrame {
-            positions: PyArray1::from_slice(py, &self.frame.positions).reshape([j, 3])?.unbind(),
+            positions: points_array(py, self.frame.positions.clone())?.unbind(),
             confidence: PyArray1::from_slice(py, &self.frame.confidence).unbind(),
-            normalized: PyArray1::from_slice(py, &self.frame.normalized).reshape([j, 3])?.unbind(),
+            normalized: self.frame.normalized.clone(),
         })
     }
 
