@@ -222,3 +222,66 @@ def test_kinect_v2_topology_server_fuses_25_joints_and_refuses_32():
         assert np.nanmax(np.abs(person.skeleton_in_world - body_in_world)) < 1.0  # three exact views agree
     finally:
         server.close()
+
+
+def test_curve_lets_in_known_nodes_only(scene, tmp_path):
+    import shutil
+
+    from skelfuse.net import CaptureNode
+    from skelfuse.net.curve import make_keys
+    from skelfuse.net.sources import sim_source
+
+    server_dir, node_dir = tmp_path / "server", tmp_path / "node"
+    make_keys(server_dir, "server")
+    known_public, known_secret = make_keys(node_dir, "known")
+    _, stranger_secret = make_keys(node_dir, "stranger")
+    (server_dir / "clients").mkdir()
+    shutil.copy(known_public, server_dir / "clients")
+    bind = f"tcp://127.0.0.1:{free_port()}"
+    server = FusionServer(scene.rig, bind, f"tcp://127.0.0.1:{free_port()}", ServerConfig(curve_keys=str(server_dir)))
+    thread = threading.Thread(target=server.run, kwargs={"seconds": 2.0}, daemon=True)
+    thread.start()
+    nodes = [
+        CaptureNode(scene.rig.camera_ids[0], bind, curve=(str(known_secret), str(server_dir / "server.key"))),
+        CaptureNode(scene.rig.camera_ids[1], bind, curve=(str(stranger_secret), str(server_dir / "server.key"))),
+    ]
+    runs = [threading.Thread(target=n.run, args=(sim_source(scene, k),), kwargs={"seconds": 1.2}) for k, n in enumerate(nodes)]
+    for r in runs:
+        r.start()
+    for r in runs:
+        r.join()
+    thread.join(timeout=10)
+    for n in nodes:
+        n.close()
+    frames = {cid: c.frames for cid, c in server.stats.cameras.items()}
+    assert frames[scene.rig.camera_ids[0]] > 20 and frames[scene.rig.camera_ids[1]] == 0
+    # Off loopback, CURVE stands in for the token.
+    from skelfuse.net import auth
+
+    auth.check_bind_allowed("tcp://0.0.0.0:5555", None, curve=True)
+
+
+def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
+    """Nodes start one after another: the first ticks may hold a lone view the tracker mirrored."""
+    import skelfuse as sf
+    from skelfuse.net.association import mirror_permutation
+
+    mirror = mirror_permutation(list(sf.K4ABT_32.names))
+    server = FusionServer(scene.rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig())
+    errors = []
+    try:
+        n0 = int(time.time() * 1e6 // PERIOD_US)
+        for i, n in enumerate(range(n0, n0 + 60)):
+            for k in (0,) if i < 6 else (0, 1, 2):
+                device_us, ids, pos, conf = scene.camera_frame(k, n)
+                if i < 6:
+                    pos, conf = pos[:, mirror], conf[:, mirror]
+                data = _core.encode_wire_frame(scene.rig.camera_ids[k], n - n0, device_us, 0, np.ascontiguousarray(pos), np.ascontiguousarray(conf), ids)
+                server._accept([data], time.time_ns() // 1000)
+            while (tick := server.matcher.pop(None)) is not None:
+                server._fuse_tick(*tick)
+                (person,) = server.tracker.active.values()
+                errors.append(np.nanmean(np.linalg.norm(person.skeleton_in_world - scene.truth_in_world(tick[0] // PERIOD_US)[0], axis=-1)))
+    finally:
+        server.close()
+    assert np.median(errors[-30:]) < 60  # facing the right way (a backwards fusion is ~300 mm off)

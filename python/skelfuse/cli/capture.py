@@ -30,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--source", nargs="+", default=["sim"], metavar="SRC",
                    help="sim | replay FILE | k4a (default: sim)")
     p.add_argument("--token", default=None, help="shared token when the server requires one (default: $SKELFUSE_TOKEN)")
+    p.add_argument("--curve-key", default=None, metavar="FILE", help="this node's CURVE key pair (.key_secret), for a server with --curve-keys")
+    p.add_argument("--curve-server-key", default=None, metavar="FILE", help="the server's public CURVE key (server.key)")
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C / end of file)")
     sim = p.add_argument_group("sim source")
     sim.add_argument("--rig", default="paper3", help="simulator rig name or rig JSON (default %(default)s)")
@@ -80,7 +82,12 @@ def run(args: argparse.Namespace) -> int:
 
     token = auth.resolve_token(args.token)
     source = make_source(args)
-    node = CaptureNode(args.camera, args.server, token=token)
+    if (args.curve_key is None) != (args.curve_server_key is None):
+        from ..errors import InputValueError
+
+        raise InputValueError("--curve-key and --curve-server-key go together (this node's key pair and the server's public key)")
+    curve = (args.curve_key, args.curve_server_key) if args.curve_key else None
+    node = CaptureNode(args.camera, args.server, token=token, curve=curve)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:

@@ -39,6 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--deadline-ms", type=float, default=None, help="fuse a tick with the views it has after this long (default: one frame period)")
     p.add_argument("--no-filter", action="store_true", help="publish unfiltered fused skeletons (no One-Euro)")
     p.add_argument("--token", default=None, help="shared token capture nodes must present (default: $SKELFUSE_TOKEN); required off loopback")
+    p.add_argument("--curve-keys", default=None, metavar="DIR",
+                   help="encrypt and authenticate the ingest socket with ZeroMQ CURVE: DIR/server.key_secret and the "
+                        "allowed nodes' public keys in DIR/clients/*.key (make them with skelfuse.net.curve.make_keys)")
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
     p.add_argument("--status-json", default=None, help="also write the status as JSON to this file every second")
     p.add_argument("--quiet", action="store_true", help="no status line")
@@ -65,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         method=method,
         topology={"k4abt_32": K4ABT_32, "kinect_v2_25": KINECT_V2_25}[args.topology],
         token=auth.resolve_token(args.token),
+        curve_keys=args.curve_keys,
         record=args.record,
         filter=None if args.no_filter else ServerConfig().filter,
     )

@@ -1,4 +1,5 @@
-"""Who may talk to the server: loopback by default, a shared token when bound to the network.
+"""Who may talk to the server: loopback by default, a shared token (or CURVE keys, :mod:`.curve`)
+when bound to the network.
 
 With a token, a capture node sends ``[frame, HMAC-SHA256(token, frame)]``; the server checks the tag
 in constant time. Without one, a server bound to anything but loopback refuses to start.
@@ -56,10 +57,10 @@ def is_loopback(endpoint: str) -> bool:
         return False  # an interface name or host name: treat as the network
 
 
-def check_bind_allowed(endpoint: str, token: bytes | None) -> None:
-    """Refuse to bind a non-loopback ``endpoint`` without a token (DESIGN §7)."""
-    if not is_loopback(endpoint) and token is None:
+def check_bind_allowed(endpoint: str, token: bytes | None, curve: bool = False) -> None:
+    """Refuse to bind a non-loopback ``endpoint`` unless nodes authenticate (token or CURVE; DESIGN §7)."""
+    if not is_loopback(endpoint) and token is None and not curve:
         raise InputValueError(
             f"refusing to bind {endpoint}: it is not a loopback address, so capture nodes must authenticate; "
-            f"give --token (or set ${TOKEN_ENV}) on the server and on every capture node"
+            f"give --token (or set ${TOKEN_ENV}) on the server and on every capture node, or --curve-keys"
         )

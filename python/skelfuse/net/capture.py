@@ -32,10 +32,12 @@ class CaptureStats:
 class CaptureNode:
     """PUSH frames of camera ``camera_id`` to ``server`` (``tcp://HOST:PORT``).
 
-    token: shared secret (bytes) when the server requires one (see :mod:`skelfuse.net.auth`).
+    token: shared secret (bytes) when the server requires one (see :mod:`skelfuse.net.auth`);
+    curve: (this node's ``.key_secret`` file, the server's public ``.key`` file) for a CURVE server.
     """
 
-    def __init__(self, camera_id: int, server: str, *, token: bytes | None = None, queue_frames: int = 30, context: zmq.Context | None = None) -> None:
+    def __init__(self, camera_id: int, server: str, *, token: bytes | None = None, curve: tuple[str, str] | None = None,
+                 queue_frames: int = 30, context: zmq.Context | None = None) -> None:
         self.camera_id = int(camera_id)
         self.server = server
         self.token = token
@@ -50,6 +52,10 @@ class CaptureNode:
             (zmq.RECONNECT_IVL_MAX, 1000),
         ):
             self._socket.setsockopt(option, value)
+        if curve is not None:
+            from .curve import apply_client
+
+            apply_client(self._socket, *curve)
         self._socket.connect(server)
 
     def send(self, frame: SourceFrame) -> bool:

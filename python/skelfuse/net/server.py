@@ -66,6 +66,8 @@ class ServerConfig:
     absent_after_s: float = 0.1
     #: Shared token (bytes) required from capture nodes, or None.
     token: bytes | None = None
+    #: Directory of CURVE keys for the ingest socket (see :mod:`.curve`), or None.
+    curve_keys: str | None = None
     #: Session file to record raw frames and the fused output to, or None.
     record: str | None = None
     filter: OneEuroConfig | None = field(default_factory=OneEuroConfig)
@@ -90,6 +92,9 @@ class ServerConfig:
         return replace(self, tolerance_us=tolerance, deadline_us=deadline)
 
 
+#: Views a person's first fused frame must have (fewer when fewer cameras are live) for the fuser's
+#: history to start from it (see FusionServer._settle).
+SETTLE_VIEWS = 3
 #: The session format stores 32-bit sequence numbers (the wire carries 64): they wrap there.
 SESSION_SEQUENCE_MODULUS = 2**32
 
@@ -140,10 +145,12 @@ class _Ingest(threading.Thread):
 
 @dataclass
 class _Track:
-    """Per-person state on the server: its fuser and its filter."""
+    """Per-person state on the server: its fuser, its filter, and whether the fuser's history
+    (bone lengths, mirrored-view decisions) rests on several views yet."""
 
     fuser: Any
     filter: OneEuroFilter | None
+    settled: bool = False
 
 
 class FusionServer:
@@ -156,8 +163,8 @@ class FusionServer:
     def __init__(self, rig: Any, bind: str, publish: str, config: ServerConfig | None = None, *, context: zmq.Context | None = None) -> None:
         self.rig = rig
         self.config = (config or ServerConfig()).resolved()
-        for endpoint in (bind, publish):
-            auth.check_bind_allowed(endpoint, self.config.token)
+        auth.check_bind_allowed(bind, self.config.token, curve=self.config.curve_keys is not None)
+        auth.check_bind_allowed(publish, self.config.token)
         self.topology = self.config.topology if self.config.topology is not None else _core.K4ABT_32
         self.num_joints = len(self.topology.names)
         self.stats = ServerStats(list(rig.camera_ids))
@@ -177,6 +184,12 @@ class FusionServer:
         self._pull = self._context.socket(zmq.PULL)
         self._pull.setsockopt(zmq.RCVHWM, self.config.queue_frames)
         self._pull.setsockopt(zmq.LINGER, 0)
+        self._curve = None
+        if self.config.curve_keys is not None:
+            from .curve import CurveServer
+
+            self._curve = CurveServer(self._context, self.config.curve_keys)
+            self._curve.apply(self._pull)
         self._pull.bind(bind)
         self._pub = self._context.socket(zmq.PUB)
         self._pub.setsockopt(zmq.SNDHWM, 1000)
@@ -234,6 +247,8 @@ class FusionServer:
             self._ingest.join(timeout=1.0)
         self._pull.close(linger=0)
         self._pub.close(linger=0)
+        if self._curve is not None:
+            self._curve.close()
         if self._writer is not None:
             self._writer.close()
 
@@ -318,6 +333,7 @@ class FusionServer:
         recorded = False
         for a in sorted(assignments, key=lambda a: a.person_id):
             track = self._track(a.person_id)
+            self._settle(track, len(a.views))
             positions = np.zeros((self.rig.num_cameras, self.num_joints, 3), np.float32)
             confidence = np.zeros((self.rig.num_cameras, self.num_joints), np.uint8)
             for k, body in a.views.items():
@@ -358,6 +374,18 @@ class FusionServer:
             track = _Track(fuser, None if self.config.filter is None else OneEuroFilter(self.config.filter))
             self._tracks[person_id] = track
         return track
+
+    def _settle(self, track: _Track, views: int) -> None:
+        """Restart a person's fuser at its first tick with every live camera (three are enough).
+
+        The fuser carries history: the mirrored-view fix follows the previous frames' facing. Begun
+        on one or two views while the nodes start one after the other, it can keep the person facing
+        backwards for good (a lone view the tracker mirrored cannot be told from a correct one); with
+        all views it starts from their agreement.
+        """
+        if not track.settled and views >= min(SETTLE_VIEWS, len(self.matcher.live)):
+            track.fuser.reset()
+            track.settled = True
 
     def _forget_tracks(self) -> None:
         known = set(self.tracker.active) | set(self.tracker.lost)
