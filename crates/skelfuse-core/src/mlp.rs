@@ -167,15 +167,70 @@ fn select_kernel() -> MatVecKernel {
 
 #[cfg(target_arch = "x86_64")]
 fn matvec_avx512_entry(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
-    // SAFETY: chosen by `select_kernel` only after the CPU reported AVX-512F (which includes FMA).
+    // SAFETY: chosen by `select_kernel` only after the CPU reported AVX-512F.
     unsafe { matvec_avx512(layer, wt, x, y) }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
+#[target_feature(enable = "avx512f")]
 unsafe fn matvec_avx512(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
-    // 128 outputs = 8 zmm accumulators.
-    matvec_transposed::<true, 128>(layer, wt, x, y);
+    let (n, m) = (layer.inputs, layer.outputs);
+    if wt.len() != n * m || x.len() < n || y.len() < m || layer.bias.len() != m {
+        // Inconsistent sizes never come from `Mlp` (the loader checks them); stay safe anyway.
+        return matvec_portable(layer, wt, x, y);
+    }
+    let mut base = 0;
+    // SAFETY (all blocks): sizes checked above; each block reads wt[i*m + base .. + 16*N] for
+    // i < n and writes y[base .. base + 16*N], all within bounds since base + 16*N <= m.
+    while base + 128 <= m {
+        unsafe { avx512_block::<8>(wt, &layer.bias, x, y, n, m, base) };
+        base += 128;
+    }
+    while base + 64 <= m {
+        unsafe { avx512_block::<4>(wt, &layer.bias, x, y, n, m, base) };
+        base += 64;
+    }
+    while base + 16 <= m {
+        unsafe { avx512_block::<1>(wt, &layer.bias, x, y, n, m, base) };
+        base += 16;
+    }
+    for o in base..m {
+        let mut acc = layer.bias[o];
+        for (i, xi) in x[..n].iter().enumerate() {
+            acc += wt[i * m + o] * xi;
+        }
+        y[o] = acc;
+    }
+}
+
+/// `y[base..base+16N] = b + Σ_i x_i · Wᵀ[i, base..base+16N]` with N zmm accumulators in registers.
+///
+/// # Safety
+/// The CPU has AVX-512F; `wt` is `[n, m]`, `x` has `n` values, `y` and `bias` `m`, and
+/// `base + 16 * N <= m`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn avx512_block<const N: usize>(wt: &[f32], bias: &[f32], x: &[f32], y: &mut [f32], n: usize, m: usize, base: usize) {
+    use std::arch::x86_64::{__m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_storeu_ps};
+    let mut acc: [__m512; N] = [_mm512_set1_ps(0.0); N];
+    // SAFETY: the caller guarantees the bounds documented above.
+    unsafe {
+        for (a, acc) in acc.iter_mut().enumerate() {
+            *acc = _mm512_loadu_ps(bias.as_ptr().add(base + 16 * a));
+        }
+        let w = wt.as_ptr();
+        for i in 0..n {
+            let xi = _mm512_set1_ps(*x.get_unchecked(i));
+            let row = w.add(i * m + base);
+            for (a, acc) in acc.iter_mut().enumerate() {
+                *acc = _mm512_fmadd_ps(_mm512_loadu_ps(row.add(16 * a)), xi, *acc);
+            }
+        }
+        for (a, acc) in acc.iter().enumerate() {
+            _mm512_storeu_ps(y.as_mut_ptr().add(base + 16 * a), *acc);
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -371,6 +426,9 @@ mod tests {
         {
             if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                 kernels.push(matvec_avx2_entry);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                kernels.push(matvec_avx512_entry);
             }
         }
         for k in kernels {
