@@ -114,6 +114,15 @@ def test_a_stalled_camera_degrades_to_fewer_views_and_rejoins(scene):
     assert h.server.matcher.rebuilds >= 2  # out, back in
 
 
+def test_a_camera_that_never_starts_is_not_waited_for(scene):
+    with Harness(scene, seconds=2.0) as h:
+        h.play(40, cameras=(0, 1))
+        h.drain(300)
+    assert len(h.received) >= 35 and all(m.num_cameras == 2 for m in h.received)
+    assert h.server.stats.deadline_ticks <= 3  # not one per tick
+    assert h.server.matcher.live == [0, 1]
+
+
 def test_full_queue_drops_the_oldest_frames_and_counts_them(scene):
     bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
     server = FusionServer(scene.rig, bind, pub, ServerConfig(queue_frames=10))

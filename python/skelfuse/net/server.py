@@ -13,7 +13,9 @@ The loop, step by step (one :meth:`FusionServer.step` per wake-up):
    has passed on the server clock: a stalled or dead node delays fusion by at most the deadline,
    and once silent for ``absent_after_s`` it is not waited for at all (:mod:`.ticks`);
 4. **fuse**: associate bodies across views into people, fuse each person with its own fuser
-   (views it lacks are NONE rows), filter (One-Euro), publish and record.
+   (views it lacks are NONE rows), filter (One-Euro), publish and record. Fused frames go out in
+   time order: a tick made of frames that arrived after a later tick was fused (a node lagging by
+   more than the deadline) is counted (``late_ticks``) and not fused.
 """
 
 from __future__ import annotations
@@ -93,8 +95,10 @@ class ServerConfig:
 
 
 #: Views a person's first fused frame must have (fewer when fewer cameras are live) for the fuser's
-#: history to start from it (see FusionServer._settle).
+#: history to start from it (see FusionServer._settle), and how long to wait for them at most (s):
+#: a rig whose other nodes never start settles on what it has.
 SETTLE_VIEWS = 3
+SETTLE_TIMEOUT_S = 2.0
 #: The session format stores 32-bit sequence numbers (the wire carries 64): they wrap there.
 SESSION_SEQUENCE_MODULUS = 2**32
 
@@ -151,6 +155,7 @@ class _Track:
     fuser: Any
     filter: OneEuroFilter | None
     settled: bool = False
+    first_seen_s: float | None = None
 
 
 class FusionServer:
@@ -171,6 +176,7 @@ class FusionServer:
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
         self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
+        self._last_tick_us: int | None = None
         self.matcher = LiveMatcher(
             rig.num_cameras,
             tolerance_us=self.config.tolerance_us,
@@ -231,6 +237,10 @@ class FusionServer:
         self.matcher.update_live(time.time(), [c.last_arrival_s for c in self.stats.cameras.values()])
         reference_now = self._matcher_now_us()
         while (tick := self.matcher.pop(reference_now)) is not None:
+            if self._last_tick_us is not None and tick[0] <= self._last_tick_us:
+                self.stats.late_ticks += 1  # frames that came after their tick went out: not fused backwards in time
+                continue
+            self._last_tick_us = tick[0]
             self._fuse_tick(*tick)
             done += 1
         self.stats.overflowed = self.matcher.overflowed
@@ -333,7 +343,7 @@ class FusionServer:
         recorded = False
         for a in sorted(assignments, key=lambda a: a.person_id):
             track = self._track(a.person_id)
-            self._settle(track, len(a.views))
+            self._settle(track, len(a.views), t_s)
             positions = np.zeros((self.rig.num_cameras, self.num_joints, 3), np.float32)
             confidence = np.zeros((self.rig.num_cameras, self.num_joints), np.uint8)
             for k, body in a.views.items():
@@ -375,15 +385,20 @@ class FusionServer:
             self._tracks[person_id] = track
         return track
 
-    def _settle(self, track: _Track, views: int) -> None:
-        """Restart a person's fuser at its first tick with every live camera (three are enough).
+    def _settle(self, track: _Track, views: int, t_s: float) -> None:
+        """Restart a person's fuser at its first tick with every camera of the rig (three are enough),
+        or after ``SETTLE_TIMEOUT_S`` with what there is.
 
         The fuser carries history: the mirrored-view fix follows the previous frames' facing. Begun
         on one or two views while the nodes start one after the other, it can keep the person facing
         backwards for good (a lone view the tracker mirrored cannot be told from a correct one); with
         all views it starts from their agreement.
         """
-        if not track.settled and views >= min(SETTLE_VIEWS, len(self.matcher.live)):
+        if track.settled:
+            return
+        if track.first_seen_s is None:
+            track.first_seen_s = t_s
+        if views >= min(SETTLE_VIEWS, self.rig.num_cameras) or t_s - track.first_seen_s > SETTLE_TIMEOUT_S:
             track.fuser.reset()
             track.settled = True
 

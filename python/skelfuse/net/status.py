@@ -63,6 +63,7 @@ class ServerStats:
         self.fused = 0
         self.ticks = 0
         self.deadline_ticks = 0
+        self.late_ticks = 0
         self.people = 0
         self.reidentified = 0
         self.filter_lag_ms = 0.0
@@ -102,6 +103,7 @@ class ServerStats:
             "fused_fps": self.fused_rate.per_second(now_s),
             "ticks": self.ticks,
             "deadline_ticks": self.deadline_ticks,
+            "late_ticks": self.late_ticks,
             "people": self.people,
             "reidentified": self.reidentified,
             "latency_ms_p50": lat50,

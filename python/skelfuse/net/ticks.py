@@ -10,6 +10,7 @@ dead node costs the deadline on the ticks of ``absent_after_s`` only, then none.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from .. import _core
@@ -32,6 +33,7 @@ class LiveMatcher:
         self._base_overflowed = [0] * num_cameras
         self._base_deadline_ticks = 0
         self.rebuilds = 0
+        self._started_s = time.time()
 
     def _new(self, cameras: int) -> Any:
         return _core.StreamingMatcher(cameras, **self._options)
@@ -51,8 +53,9 @@ class LiveMatcher:
         return time_us, [f[1] for f in frames if f is not None]
 
     def update_live(self, now_s: float, last_arrival_s: list[float | None]) -> None:
-        """Take out cameras silent for ``absent_after_s`` (never the last live one)."""
-        silent = [k for k in self.live if last_arrival_s[k] is not None and now_s - last_arrival_s[k] > self.absent_after_s]
+        """Take out cameras silent for ``absent_after_s`` (never the last live one); a camera never
+        heard from counts as silent since this matcher was made (a node that was never started)."""
+        silent = [k for k in self.live if now_s - (last_arrival_s[k] or self._started_s) > self.absent_after_s]
         if silent and len(silent) < len(self.live):
             self._set_live([k for k in self.live if k not in silent])
 
