@@ -32,12 +32,13 @@ import numpy as np
 import zmq
 
 from .. import _core
-from ..errors import InputValueError, RecordingError, WireError
+from ..errors import InputValueError, WireError
 from . import auth
 from .association import AssociationConfig, Observation, PersonTracker
 from .clock import ClockConfig, ClockEstimator
 from .filters import OneEuroConfig, OneEuroFilter
 from .published import TOPIC, FusedMessage, encode_fused
+from .recorder import Recorder
 from .status import ServerStats
 from .ticks import LiveMatcher
 
@@ -99,10 +100,6 @@ class ServerConfig:
 #: a rig whose other nodes never start settles on what it has.
 SETTLE_VIEWS = 3
 SETTLE_TIMEOUT_S = 2.0
-#: The session format stores 32-bit sequence numbers (the wire carries 64): they wrap there.
-SESSION_SEQUENCE_MODULUS = 2**32
-
-
 def now_us() -> int:
     """Server clock: Unix time in µs."""
     return time.time_ns() // 1000
@@ -203,7 +200,7 @@ class FusionServer:
         self._pub.bind(publish)
         self._wake = threading.Event()
         self._ingest = _Ingest(self._pull, self.config.queue_frames, self._wake)
-        self._writer = self._open_writer()
+        self._recorder = self._open_recorder()
         self._closed = False
 
     # ------------------------------------------------------------------ running
@@ -259,8 +256,8 @@ class FusionServer:
         self._pub.close(linger=0)
         if self._curve is not None:
             self._curve.close()
-        if self._writer is not None:
-            self._writer.close()
+        if self._recorder is not None:
+            self._recorder.close()
 
     # ------------------------------------------------------------------ accept
     def _accept(self, parts: list[bytes], arrival_us: int) -> None:
@@ -294,7 +291,9 @@ class FusionServer:
         cam.frames += 1
         cam.last_arrival_s = arrival_us / 1e6
         cam.rate.tick(arrival_us / 1e6)
-        self._record_camera_frame(frame)
+        if self._recorder is not None:
+            self._recorder.camera_frame(frame)
+            self.stats.record_errors = self._recorder.errors
 
     def _authenticated(self, parts: list[bytes]) -> bytes | None:
         token = self.config.token
@@ -360,8 +359,9 @@ class FusionServer:
             msg = FusedMessage(time_us, a.person_id, out, fused.confidence, len(a.views), publish_us, send_us)
             self._pub.send_multipart([TOPIC, encode_fused(msg)], copy=False)
             self._count_published(publish_us, send_us, last_arrival_us if complete else None)
-            if not recorded:  # the session format has one fused track: the lowest person id
-                self._record_fused(time_us, out, fused.confidence, len(a.views))
+            if not recorded and self._recorder is not None:  # one fused track: the lowest person id
+                self._recorder.fused(time_us, out, fused.confidence, len(a.views))
+                self.stats.record_errors = self._recorder.errors
                 recorded = True
         self.stats.people = sum(1 for a in assignments if a.confirmed)
         self.stats.reidentified = self.tracker.reidentified
@@ -415,38 +415,12 @@ class FusionServer:
             self.stats.server_ms.append((publish_us - last_arrival_us) / 1000)
 
     # ------------------------------------------------------------------ record
-    def _open_writer(self) -> Any:
+    def _open_recorder(self) -> Recorder | None:
         if self.config.record is None:
             return None
-        from ..io import SessionWriter
-
-        meta = {"source": "skelfuse serve", "sync": self.config.sync, "fps": self.config.fps, "fused_time_base": "device" if self.config.sync == "wired" else "server_unix_us"}
-        return SessionWriter(self.config.record, rig=self.rig, topology=self.topology, metadata=meta)
-
-    def _record_camera_frame(self, frame: dict[str, Any]) -> None:
-        if self._writer is None:
-            return
-        try:
-            self._writer.write_camera_frame(
-                frame["camera_id"],
-                frame["device_timestamp_us"],
-                frame["positions"],
-                frame["confidence"],
-                frame["body_ids"].astype(np.int64),
-                frame["orientations"],
-                host_timestamp_ns=frame["host_timestamp_us"] * 1000,
-                sequence=frame["sequence"] % SESSION_SEQUENCE_MODULUS,
-            )
-        except (InputValueError, RecordingError):
-            self.stats.record_errors += 1  # e.g. a node's device clock went back: not recordable in order
-
-    def _record_fused(self, time_us: int, positions: np.ndarray, confidence: np.ndarray, num_cameras: int) -> None:
-        if self._writer is None:
-            return
-        try:
-            self._writer.write_fused(time_us, np.nan_to_num(positions), confidence, num_cameras)
-        except (InputValueError, RecordingError):
-            self.stats.record_errors += 1
+        time_base = "device" if self.config.sync == "wired" else "server_unix_us"
+        meta = {"source": "skelfuse serve", "sync": self.config.sync, "fps": self.config.fps, "fused_time_base": time_base}
+        return Recorder(self.config.record, self.rig, self.topology, meta)
 
     # ------------------------------------------------------------------ status
     def _report(self, status_json: str | None, status_line: bool) -> None:
