@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "capture",
         help="run a capture node: send one camera's skeletons (live, simulated or replayed) to a fusion server",
-        description=(
+        description=textwrap.fill(
             "Send one camera's body-tracking frames to a 'skelfuse serve' fusion server over ZeroMQ (PUSH), "
             "one wire frame per camera frame (docs/wire-format.md). The node reconnects by itself when the "
             "server restarts; frames that cannot be sent at once are dropped and counted. Sources: 'sim' (the "

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "serve",
         help="run the fusion server: fuse the capture nodes' skeletons live and publish them",
-        description=(
+        description=textwrap.fill(
             "Receive capture nodes' frames (ZeroMQ PULL), decode and validate them (malformed frames are "
             "counted and dropped, unknown cameras refused), align clocks, group the cameras' frames into ticks "
             "(a tick is fused when every camera arrived or the deadline passed), associate bodies into people "
