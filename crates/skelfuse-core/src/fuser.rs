@@ -104,6 +104,18 @@ pub struct Fuser {
     normalized: Vec<f32>,
     input: Vec<f32>,
     mlp_scratch: [Vec<f32>; 2],
+    batch: BatchScratch,
+}
+
+/// Per-batch buffers of the network path of [`Fuser::fuse_batch`], kept between calls.
+#[derive(Debug, Clone, Default)]
+struct BatchScratch {
+    /// `[T*n]` network inputs.
+    inputs: Vec<f32>,
+    /// `[T*3]` fused roots (world mm).
+    roots: Vec<f32>,
+    /// `[T*J]` the user's bone lengths at each frame.
+    lengths: Vec<f32>,
 }
 
 impl Fuser {
@@ -141,6 +153,7 @@ impl Fuser {
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
             mlp_scratch: [Vec::new(), Vec::new()],
+            batch: BatchScratch::default(),
             world_from_camera: world_from_camera.iter().map(RigidTransform::to_f32).collect(),
             topology,
             camera_ids,
@@ -231,9 +244,12 @@ impl Fuser {
             return Ok(());
         }
         let n = features::input_width(k, j);
-        let mut inputs = vec![0.0f32; frames * n];
-        let mut roots = vec![0.0f32; frames * 3];
-        let mut lengths = vec![0.0f32; frames * j];
+        // Kept between calls: a fresh megabyte-sized buffer per batch costs page faults.
+        let mut batch = std::mem::take(&mut self.batch);
+        batch.inputs.resize(frames * n, 0.0);
+        batch.roots.resize(frames * 3, 0.0);
+        batch.lengths.resize(frames * j, 0.0);
+        let BatchScratch { inputs, roots, lengths } = &mut batch;
         for t in 0..frames {
             let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
             self.prepare(p, c);
@@ -244,7 +260,7 @@ impl Fuser {
             lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
         }
         if let Method::Mlp(model) = &self.method {
-            model.network().forward_batch(&inputs, frames, out_normalized, &mut self.mlp_scratch);
+            model.network().forward_batch(inputs, frames, out_normalized, &mut self.mlp_scratch);
         }
         for t in 0..frames {
             let root = [roots[3 * t], roots[3 * t + 1], roots[3 * t + 2]];
@@ -252,6 +268,7 @@ impl Fuser {
             denormalize_into(&self.topology, on, &lengths[t * j..(t + 1) * j], root, &mut out_positions[t * j3..(t + 1) * j3]);
             mark_unseen(&mut out_positions[t * j3..(t + 1) * j3], &out_confidence[t * j..(t + 1) * j]);
         }
+        self.batch = batch;
         Ok(())
     }
 

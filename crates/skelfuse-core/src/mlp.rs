@@ -130,25 +130,24 @@ impl Mlp {
             }
         }
         let [a, b] = scratch;
-        a[..input.len()].copy_from_slice(input);
         let (mut cur, mut next) = (a, b);
         let last = self.layers.len().saturating_sub(1);
         for (i, layer) in self.layers.iter().enumerate() {
-            let x = MatRef::from_row_major_slice(&cur[..batch * layer.inputs], batch, layer.inputs);
+            // The first layer reads the input and the last writes the output in place: no copies.
+            let x_data: &[f32] = if i == 0 { &input[..batch * layer.inputs] } else { &cur[..batch * layer.inputs] };
+            let x = MatRef::from_row_major_slice(x_data, batch, layer.inputs);
             let w = MatRef::from_row_major_slice(&layer.weight, layer.outputs, layer.inputs);
-            let out = &mut next[..batch * layer.outputs];
+            let out: &mut [f32] = if i == last { &mut output[..batch * layer.outputs] } else { &mut next[..batch * layer.outputs] };
             for row in out.chunks_exact_mut(layer.outputs) {
                 row.copy_from_slice(&layer.bias);
             }
             let y = MatMut::from_row_major_slice_mut(out, batch, layer.outputs);
             matmul(y, Accum::Add, x, w.transpose(), 1.0f32, Par::Seq);
             if i < last {
-                sigmoid_in_place(out);
+                sigmoid_in_place(&mut next[..batch * layer.outputs]);
+                std::mem::swap(&mut cur, &mut next);
             }
-            std::mem::swap(&mut cur, &mut next);
         }
-        let m = self.outputs();
-        output[..batch * m].copy_from_slice(&cur[..batch * m]);
     }
 }
 
