@@ -46,6 +46,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
     p.add_argument("--status-json", default=None, help="also write the status as JSON to this file every second")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--vmc", default=None, metavar="HOST:PORT",
+                   help="also drive a VR avatar: VMC protocol over OSC/UDP (receivers listen on 39539; needs skelfuse[vr])")
+    p.add_argument("--lsl", default=None, metavar="NAME",
+                   help="also publish a Lab Streaming Layer stream NAME (type Mocap; needs skelfuse[lsl])")
     p.set_defaults(func=run)
 
 
@@ -77,7 +81,14 @@ def run(args: argparse.Namespace) -> int:
     _quiet_garbage_collector()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    server.run(seconds=args.seconds, stop=stop, status_json=args.status_json, status_line=not args.quiet)
+    from ..export.live import start_outputs
+
+    outputs = start_outputs(args.publish, vmc=args.vmc, lsl=args.lsl, rig=rig, topology=config.topology, fps=args.fps)
+    try:
+        server.run(seconds=args.seconds, stop=stop, status_json=args.status_json, status_line=not args.quiet)
+    finally:
+        if outputs is not None:
+            print(outputs.stop())
     return 0
 
 

@@ -115,8 +115,9 @@ class RelayThread:
 
     ``start()`` connects and starts; ``stop()`` ends the loop, joins the thread, closes the sinks and
     returns a one-line summary (frames relayed, failures per sink). A sink's failures on single frames
-    are counted, not fatal (:func:`relay`). What ``skelfuse serve --vmc/--lsl`` uses, so sinks never
-    slow the fusion loop.
+    are counted, not fatal (:func:`relay`). What ``skelfuse serve --vmc/--lsl`` uses, so sinks run
+    off the fusion loop's thread (they share the interpreter: a VMC frame with its rotations costs
+    ~2 ms, ``benches/bench_export.py``).
     """
 
     def __init__(self, endpoint: str, sinks: Iterable[Any]) -> None:
