@@ -11,20 +11,20 @@ import argparse
 import importlib
 import sys
 
-#: (module name, one-line summary) of every sub-command, in --help order.
-COMMANDS: list[tuple[str, str]] = [
-    ("demo", "simulate a 3-camera rig, fuse it with every method and report errors and speed"),
-    ("simulate", "simulate K Azure Kinects tracking one person (with ground truth) and write the session"),
-    ("devices", "list Azure Kinect / Femto cameras, check sync cables, save factory calibration, read IMU tilt"),
-    ("info", "show cameras, frames, duration, bodies, confidence shares, frame rate and timestamp gaps of a file"),
-    ("convert", "convert recordings between K4ABT CSV, offline_processor JSON, NTU, BVH and .mcap sessions"),
-    ("calibrate", "put every camera in one world frame (chessboard, ChArUco or skeletons) and check a rig for drift"),
-    ("train", "train the fusion network (the paper's BP network) on simulated or recorded sessions"),
-    ("evaluate", "measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter) against the truth"),
-    ("capture", "run a capture node: send one camera's skeletons (live, simulated or replayed) to a fusion server"),
-    ("serve", "run the fusion server: fuse the capture nodes' skeletons live and publish them"),
-    ("export", "fuse a session and write the fused skeleton as BVH (Blender, avatars), CSV or JSON"),
-    ("view", "3D view of the cameras, each camera's skeleton and the fused one (PNG, GIF or rerun), from a session or live"),
+#: Module of every sub-command, in --help order (each module's ``register`` holds its help text).
+COMMANDS: list[str] = [
+    "demo",
+    "simulate",
+    "devices",
+    "info",
+    "convert",
+    "calibrate",
+    "train",
+    "evaluate",
+    "capture",
+    "serve",
+    "export",
+    "view",
 ]
 
 
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"skelfuse {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, _summary in COMMANDS:
+    for name in COMMANDS:
         importlib.import_module(f".{name}", __name__).register(sub)
     return parser
 
