@@ -143,12 +143,33 @@ impl Mlp {
             }
             let y = MatMut::from_row_major_slice_mut(out, batch, layer.outputs);
             matmul(y, Accum::Add, x, w.transpose(), 1.0f32, Par::Seq);
+            clear_upper_vector_state();
             if i < last {
                 sigmoid_in_place(&mut next[..batch * layer.outputs]);
                 std::mem::swap(&mut cur, &mut next);
             }
         }
     }
+}
+
+/// faer's AVX-512 kernels can return with the upper halves of the vector registers dirty; the
+/// scalar (SSE) code that follows then runs 2-4x slower until they are cleared (measured: tree
+/// normalisation after a batch went from 0.3 to 1.3 us per frame). `vzeroupper` clears them.
+#[inline]
+fn clear_upper_vector_state() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU reported AVX just above.
+            unsafe { zero_upper() };
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn zero_upper() {
+    std::arch::x86_64::_mm256_zeroupper();
 }
 
 fn select_kernel() -> MatVecKernel {
