@@ -12,18 +12,10 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import time
+
+from timing import best_of  # benches/timing.py, beside this script
 
 FRAME_BUDGET_MS = 1000.0 / 30.0
-
-
-def best_of(repeat: int, fn) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> int:

@@ -12,21 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from timing import best_of  # benches/timing.py, beside this script
 
 ROOT = Path(__file__).resolve().parent.parent
 DUAL = ROOT.parent / "shared" / "data" / "azure_kinect_dual_bodytracking_csv" / "bjarne_trial"
 FILES = ("positions_3d.csv", "orientations_3d.csv")
-
-
-def best_of(repeat: int, fn) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> int:
