@@ -126,7 +126,7 @@ impl PyFuser {
         let p = readonly::<f32>(positions, "positions", "float32")?;
         let c = readonly::<u8>(confidence, "confidence", "uint8")?;
         let axes = if lead == 1 { "(T, K, J, 3)" } else { "(K, J, 3)" };
-        let (ps, cs) = (p.shape().to_vec(), c.shape().to_vec());
+        let (ps, cs) = (p.shape(), c.shape());
         let ok = ps.len() == 3 + lead && ps[lead..] == [k, j, 3];
         if !ok {
             return Err(error(
@@ -136,7 +136,7 @@ impl PyFuser {
             ));
         }
         let frames = if lead == 1 { ps[0] } else { 1 };
-        let want_c: Vec<usize> = ps[..ps.len() - 1].to_vec();
+        let want_c = &ps[..ps.len() - 1];
         if cs != want_c {
             return Err(error(Kind::Shape, format!("confidence: expected shape {want_c:?} to match positions, got {cs:?}")));
         }
