@@ -6,8 +6,7 @@
 use pyo3::prelude::*;
 use skelfuse_core::{FuseError, ModelError, TopologyError, TransformError};
 
-/// The `skelfuse.errors` classes the glue raises (some only by the glue of later parts).
-#[allow(dead_code)]
+/// The `skelfuse.errors` classes the glue raises.
 #[derive(Debug, Clone, Copy)]
 pub enum Kind {
     /// Wrong shape, dtype or layout (also a `ValueError`).

@@ -79,11 +79,8 @@ pub fn rig_arg(rig: &Bound<'_, PyAny>) -> PyResult<(Vec<u32>, Vec<RigidTransform
     let a = w.as_array();
     let mut transforms = Vec::with_capacity(shape[0]);
     for k in 0..shape[0] {
-        let mut flat = [0.0f64; 16];
-        for (i, v) in a.slice(numpy::ndarray::s![k, .., ..]).iter().enumerate() {
-            flat[i] = *v;
-        }
-        transforms.push(RigidTransform::from_row_major(&flat).map_err(|e| error(Kind::Rig, format!("rig.world_from_camera[{k}]: {e}")))?);
+        let m = a.slice(numpy::ndarray::s![k, .., ..]);
+        transforms.push(crate::geometry::rigid_from_view(m, &format!("rig.world_from_camera[{k}]"))?);
     }
     Ok((ids, transforms))
 }

@@ -15,10 +15,14 @@ pub fn rigid_from_array(m: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<R
     if m.shape() != [4, 4] {
         return Err(error(Kind::Shape, format!("{what}: expected shape (4, 4), got {:?}", m.shape())));
     }
-    let a = m.as_array();
+    rigid_from_view(m.as_array(), what)
+}
+
+/// A rigid transform from a 4x4 view (any strides); RigError naming `what` if it is not rigid.
+pub fn rigid_from_view(m: numpy::ndarray::ArrayView2<'_, f64>, what: &str) -> PyResult<RigidTransform> {
     let mut flat = [0.0f64; 16];
-    for (i, v) in a.iter().enumerate() {
-        flat[i] = *v;
+    for (f, v) in flat.iter_mut().zip(m.iter()) {
+        *f = *v;
     }
     RigidTransform::from_row_major(&flat).map_err(|e| error(Kind::Rig, format!("{what}: {e}")))
 }
