@@ -117,10 +117,12 @@ def test_a_stalled_camera_degrades_to_fewer_views_and_rejoins(scene):
 def test_a_camera_that_never_starts_is_not_waited_for(scene):
     with Harness(scene, seconds=2.0) as h:
         h.play(40, cameras=(0, 1))
+        # While frames flow: once both stop, one of them is silent first and leaves the live set.
+        live_while_sending = list(h.server.matcher.live)
         h.drain(300)
     assert len(h.received) >= 35 and all(m.num_cameras == 2 for m in h.received)
     assert h.server.stats.deadline_ticks <= 3  # not one per tick
-    assert h.server.matcher.live == [0, 1]
+    assert live_while_sending == [0, 1]
 
 
 def test_full_queue_drops_the_oldest_frames_and_counts_them(scene):
