@@ -24,6 +24,7 @@
 
 #![deny(missing_docs)]
 
+pub mod association;
 pub mod delimited;
 pub mod features;
 pub mod fuser;

@@ -2,6 +2,7 @@
 //! `skelfuse-core`. No algorithms live here.
 
 mod arrays;
+mod association;
 mod delimited;
 mod devices;
 mod errors;
@@ -29,6 +30,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<fuser::PyFusedFrame>()?;
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
     matching::register(m)?;
+    association::register(m)?;
     delimited::register(m)?;
     devices::register(m)?;
     wire::register(m)?;
