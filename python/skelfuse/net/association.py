@@ -14,6 +14,12 @@ world frame the views of one person lie close together, so :class:`PersonTracker
 4. publishes a person once seen in ``confirm_ticks`` ticks (a one-frame ghost is not a person) and
    loses it after ``lost_after_s`` without views.
 
+The numbers that run for every body every tick — distances, grouping, body sizes, the optimal
+assignment — are the Rust core's (``skelfuse_core::association``); the bookkeeping (ids,
+confirmation, re-identification, ageing) is here. A joint counts as observed for distances from
+LOW, a bone is measured for the size when both ends are MEDIUM or better, and only bones of at
+least 80 mm (reference) count for the size: hands and face are noisy.
+
 Positions are world millimetres; confidence the SDK levels.
 """
 
@@ -24,12 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .assignment import gated_assignment
-
-#: Confidence level from which a joint counts as observed (LOW = predicted, still near the body).
-OBSERVED_LEVEL = 1
-#: Confidence level from which a bone's length is trusted for the signature (MEDIUM = seen).
-MEASURED_LEVEL = 2
+from .. import _core
 
 
 @dataclass
@@ -63,6 +64,34 @@ class Observation:
 
 
 @dataclass
+class Bodies:
+    """Every body of one tick, as arrays, ordered by camera (bodies of one camera in their frame's
+    order): ``camera`` int64[N] camera index, ``body`` int64[N] index of the body in its camera's
+    frame, ``joints_in_world`` float32[N,J,3] mm (float64 accepted), ``confidence`` uint8[N,J]."""
+
+    camera: np.ndarray
+    body: np.ndarray
+    joints_in_world: np.ndarray
+    confidence: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.camera)
+
+    @classmethod
+    def from_observations(cls, observations: list[Observation], num_joints: int) -> "Bodies":
+        """Stack observations (put in camera order, stable within a camera)."""
+        if not observations:
+            return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, num_joints, 3), np.float32), np.zeros((0, num_joints), np.uint8))
+        ordered = sorted(observations, key=lambda o: o.camera)
+        return cls(
+            np.array([o.camera for o in ordered], np.int64),
+            np.array([o.body for o in ordered], np.int64),
+            np.stack([o.joints_in_world for o in ordered]),
+            np.stack([np.asarray(o.confidence, np.uint8) for o in ordered]),
+        )
+
+
+@dataclass
 class Person:
     """A tracked person: persistent id, last fused skeleton (world mm), body-size signature."""
 
@@ -84,14 +113,20 @@ class Assignment:
 
 
 def mirror_permutation(names: list[str]) -> np.ndarray:
-    """int[J]: joint index of each joint's left/right counterpart (itself for centre joints)."""
+    """int64[J]: joint index of each joint's left/right counterpart (itself for centre joints)."""
     index = {n: i for i, n in enumerate(names)}
-    out = np.arange(len(names))
+    out = np.arange(len(names), dtype=np.int64)
     for i, n in enumerate(names):
         for a, b in (("LEFT", "RIGHT"), ("RIGHT", "LEFT")):
             if a in n and n.replace(a, b) in index:
                 out[i] = index[n.replace(a, b)]
     return out
+
+
+def _positions(x: np.ndarray) -> np.ndarray:
+    """float32 or float64 as given (the core reads both), anything else as float64."""
+    a = np.asarray(x)
+    return a if a.dtype in (np.float32, np.float64) else a.astype(np.float64)
 
 
 def distance_matrix_mm(joints: np.ndarray, confidence: np.ndarray, skeletons: np.ndarray, mirror: np.ndarray | None = None) -> np.ndarray:
@@ -102,42 +137,22 @@ def distance_matrix_mm(joints: np.ndarray, confidence: np.ndarray, skeletons: np
     :func:`mirror_permutation`) each entry is the smaller of the body's and its left/right mirror
     image's distance: a tracker that swaps sides (seen from behind) still sees the same person.
     """
-    joints = np.asarray(joints, np.float64)
-    skeletons = np.asarray(skeletons, np.float64)
-    seen = np.asarray(confidence) >= OBSERVED_LEVEL
-    seen[~seen.any(axis=1)] = True
-    out = _mean_distance(joints, seen, skeletons)
-    if mirror is not None:
-        out = np.minimum(out, _mean_distance(joints[:, mirror], seen[:, mirror], skeletons))
-    return out
-
-
-def _mean_distance(joints: np.ndarray, seen: np.ndarray, skeletons: np.ndarray) -> np.ndarray:
-    d = np.linalg.norm(joints[:, None] - skeletons[None], axis=-1)  # [N,P,J]
-    w = seen[:, None, :].astype(np.float64)
-    return (d * w).sum(axis=-1) / w.sum(axis=-1)
+    m = None if mirror is None else np.asarray(mirror, np.int64)
+    return _core.distance_matrix_mm(_positions(joints), np.asarray(confidence, np.uint8), _positions(skeletons), m)
 
 
 #: A person's size is updated every this many ticks once known (it changes slowly; saves time per tick).
 SIZE_EVERY_TICKS = 10
-#: Bones shorter than this (mm, reference) are left out of the size: hands and face are noisy.
-SIZE_MIN_BONE_MM = 80.0
 
 
 def body_sizes(joints: np.ndarray, confidence: np.ndarray, bones: np.ndarray, reference_mm: np.ndarray) -> np.ndarray:
     """float64[N]: per body, the median ratio of its measured long-bone lengths to the reference
-    (1.0 = the reference body), NaN when fewer than 4 long bones are measured."""
-    parent, child = bones[:, 0], bones[:, 1]
-    long_bone = reference_mm[child] >= SIZE_MIN_BONE_MM
-    parent, child = parent[long_bone], child[long_bone]
-    conf = np.asarray(confidence)
-    ok = (conf[:, parent] >= MEASURED_LEVEL) & (conf[:, child] >= MEASURED_LEVEL)
-    lengths = np.linalg.norm(np.asarray(joints, np.float64)[:, child] - joints[:, parent], axis=-1)
-    ratio = np.sort(np.where(ok, lengths / reference_mm[child], np.inf), axis=1)  # unmeasured last
-    count = ok.sum(axis=1)
-    lo = np.take_along_axis(ratio, np.maximum(count - 1, 0)[:, None] // 2, axis=1)[:, 0]
-    hi = np.take_along_axis(ratio, np.maximum(count, 1)[:, None] // 2, axis=1)[:, 0]
-    return np.where(count >= 4, (lo + hi) / 2, np.nan)
+    (1.0 = the reference body), NaN when fewer than 4 long bones are measured.
+
+    joints float32[N,J,3] mm, confidence uint8[N,J], bones int[B,2] (parent, child), reference_mm
+    float[J] (entry j: the reference length of the bone ending at joint j).
+    """
+    return _core.body_sizes(_positions(joints), np.asarray(confidence, np.uint8), np.asarray(bones, np.int64), np.asarray(reference_mm, np.float64))
 
 
 class PersonTracker:
@@ -149,6 +164,7 @@ class PersonTracker:
 
     def __init__(self, topology: Any, config: AssociationConfig | None = None) -> None:
         self.config = config or AssociationConfig()
+        self.num_joints = len(topology.names)
         self.bones = np.asarray(topology.bones, dtype=np.int64)
         self.reference_mm = np.asarray(topology.reference_bone_lengths_mm, dtype=np.float64)
         self.mirror = mirror_permutation(list(topology.names))
@@ -160,18 +176,32 @@ class PersonTracker:
     # ------------------------------------------------------------------ per tick
     def associate(self, t_s: float, observations: list[Observation]) -> list[Assignment]:
         """Assign this tick's observations to people; returns one :class:`Assignment` per person seen."""
+        return self.associate_bodies(t_s, Bodies.from_observations(observations, self.num_joints))
+
+    def associate_bodies(self, t_s: float, bodies: Bodies) -> list[Assignment]:
+        """:meth:`associate` on the tick's bodies as arrays (what the server builds)."""
         self._age(t_s)
-        by_person: dict[int, list[Observation]] = {}
-        leftovers = self._match_to(list(self.active.values()), observations, by_person)
-        for group in self._group(leftovers):
-            person = self._new_person(t_s, group)
-            by_person[person.person_id] = group
+        people = list(self.active.values())
+        person_of_body = self._match_to(people, bodies)
+        members: dict[int, np.ndarray] = {}
+        matched = np.flatnonzero(person_of_body >= 0)
+        if len(matched):
+            index, first = np.unique(person_of_body[matched], return_index=True)
+            for c in index[np.argsort(first)]:  # in the order of their first body
+                members[people[c].person_id] = matched[person_of_body[matched] == c]
+        leftovers = np.flatnonzero(person_of_body < 0)
+        if len(leftovers):
+            group_of_body = _core.group_bodies(bodies.joints_in_world[leftovers], bodies.confidence[leftovers], bodies.camera[leftovers], self.mirror, self.config.gate_mm)
+            for g in range(int(group_of_body.max()) + 1):
+                rows = leftovers[group_of_body == g]
+                members[self._new_person(t_s, bodies, rows).person_id] = rows
         out = []
-        for pid, group in by_person.items():
+        for pid, rows in members.items():
             person = self.active[pid]
             if person.hits % SIZE_EVERY_TICKS == 0 or person.size_count < SIZE_EVERY_TICKS:
-                self._update_size(person, self._group_size(group))
-            out.append(Assignment(pid, {o.camera: o.body for o in group}, confirmed=person.hits >= self.config.confirm_ticks))
+                self._update_size(person, self._group_size(bodies, rows))
+            views = dict(zip(bodies.camera[rows].tolist(), bodies.body[rows].tolist()))
+            out.append(Assignment(pid, views, confirmed=person.hits >= self.config.confirm_ticks))
         return out
 
     def observe_fused(self, person_id: int, t_s: float, skeleton_in_world: np.ndarray) -> None:
@@ -183,51 +213,23 @@ class PersonTracker:
         person.hits += 1
 
     # ------------------------------------------------------------------ steps
-    def _cost(self, observations: list[Observation], skeletons: list[np.ndarray]) -> np.ndarray:
-        joints = np.stack([o.joints_in_world for o in observations])
-        confidence = np.stack([o.confidence for o in observations])
-        return distance_matrix_mm(joints, confidence, np.stack(skeletons), self.mirror)
+    def _match_to(self, people: list[Person], bodies: Bodies) -> np.ndarray:
+        """int64[N]: per camera, the optimal gated assignment of its bodies to ``people`` — the
+        index in ``people`` of each body, -1 for the bodies left over."""
+        if not people or not len(bodies):
+            return np.full(len(bodies), -1, np.int64)
+        skeletons = np.stack([p.skeleton_in_world for p in people])
+        cost = _core.distance_matrix_mm(bodies.joints_in_world, bodies.confidence, _positions(skeletons), self.mirror)
+        return _core.gated_assignment_per_group(cost, bodies.camera, self.config.gate_mm)
 
-    def _match_to(self, people: list[Person], observations: list[Observation], by_person: dict[int, list[Observation]]) -> list[Observation]:
-        """Per camera, optimally assign its bodies to ``people``; returns the unassigned bodies."""
-        if not people or not observations:
-            return list(observations)
-        cost = self._cost(observations, [p.skeleton_in_world for p in people])
-        leftovers: list[Observation] = []
-        cameras = np.array([o.camera for o in observations])
-        for camera in np.unique(cameras):
-            index = np.flatnonzero(cameras == camera)
-            rows, cols = gated_assignment(cost[index], self.config.gate_mm)
-            for r, c in zip(rows, cols):
-                by_person.setdefault(people[c].person_id, []).append(observations[index[r]])
-            taken = set(index[rows].tolist())
-            leftovers += [observations[i] for i in index if i not in taken]
-        return leftovers
-
-    def _group(self, observations: list[Observation]) -> list[list[Observation]]:
-        """Group bodies of different cameras that are one person (greedy over cameras, optimal per camera)."""
-        groups: list[list[Observation]] = []
-        for camera in sorted({o.camera for o in observations}):
-            obs = [o for o in observations if o.camera == camera]
-            taken: set[int] = set()
-            if groups:
-                firsts = [group[0].joints_in_world for group in groups]
-                rows, cols = gated_assignment(self._cost(obs, firsts), self.config.gate_mm)
-                for r, c in zip(rows, cols):
-                    groups[c].append(obs[r])
-                taken = set(rows.tolist())
-            groups += [[o] for i, o in enumerate(obs) if i not in taken]
-        return groups
-
-    def _group_size(self, group: list[Observation]) -> float:
-        joints = np.stack([o.joints_in_world for o in group])
-        sizes = body_sizes(joints, np.stack([o.confidence for o in group]), self.bones, self.reference_mm)
+    def _group_size(self, bodies: Bodies, rows: np.ndarray) -> float:
+        sizes = _core.body_sizes(bodies.joints_in_world[rows], bodies.confidence[rows], self.bones, self.reference_mm)
         sizes = sizes[np.isfinite(sizes)]
         return float(np.median(sizes)) if len(sizes) else float("nan")
 
-    def _new_person(self, t_s: float, group: list[Observation]) -> Person:
-        skeleton = np.mean([o.joints_in_world for o in group], axis=0).astype(np.float32)
-        pid = self._reidentify(self._group_size(group))
+    def _new_person(self, t_s: float, bodies: Bodies, rows: np.ndarray) -> Person:
+        skeleton = bodies.joints_in_world[rows].mean(axis=0).astype(np.float32)
+        pid = self._reidentify(self._group_size(bodies, rows))
         if pid is not None:
             person = self.lost.pop(pid)
             person.skeleton_in_world, person.last_seen_s = skeleton, t_s

@@ -34,7 +34,7 @@ import zmq
 from .. import _core
 from ..errors import InputValueError, WireError
 from . import auth
-from .association import AssociationConfig, Observation, PersonTracker
+from .association import AssociationConfig, Bodies, PersonTracker
 from .clock import ClockConfig, ClockEstimator
 from .filters import OneEuroConfig, OneEuroFilter
 from .published import TOPIC, FusedMessage, encode_fused
@@ -332,9 +332,8 @@ class FusionServer:
     def _fuse_tick(self, time_us: int, frames: list[tuple[int, Any]]) -> None:
         self.stats.ticks += 1
         present = [(k, frame, arrival) for k, (frame, arrival) in frames]
-        observations = self._observations(present)
         t_s = time_us / 1e6
-        assignments = self.tracker.associate(t_s, observations)
+        assignments = self.tracker.associate_bodies(t_s, self._bodies(present))
         decoded = {k: frame for k, frame, _ in present}
         send_us = min(frame["host_timestamp_us"] for _, frame, _ in present)
         last_arrival_us = max(arrival for _, _, arrival in present)
@@ -367,15 +366,20 @@ class FusionServer:
         self.stats.reidentified = self.tracker.reidentified
         self._forget_tracks()
 
-    def _observations(self, present: list[tuple[int, dict[str, Any], int]]) -> list[Observation]:
-        out = []
+    def _bodies(self, present: list[tuple[int, dict[str, Any], int]]) -> Bodies:
+        """Every body of the tick in the world frame (one transform per camera), in camera order."""
+        cameras, bodies, joints, confidence = [], [], [], []
         for k, frame, _ in present:
-            if len(frame["body_ids"]) == 0:
+            n = len(frame["body_ids"])
+            if n == 0:
                 continue
-            world = _core.transform_points(self.rig.world_from_camera[k], frame["positions"])
-            for b in range(len(frame["body_ids"])):
-                out.append(Observation(k, b, world[b], frame["confidence"][b]))
-        return out
+            cameras.append(np.full(n, k, np.int64))
+            bodies.append(np.arange(n, dtype=np.int64))
+            joints.append(_core.transform_points(self.rig.world_from_camera[k], frame["positions"]))
+            confidence.append(frame["confidence"])
+        if not cameras:
+            return Bodies.from_observations([], self.num_joints)
+        return Bodies(np.concatenate(cameras), np.concatenate(bodies), np.concatenate(joints), np.concatenate(confidence))
 
     def _track(self, person_id: int) -> _Track:
         track = self._tracks.get(person_id)
