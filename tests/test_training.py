@@ -114,6 +114,64 @@ def test_rust_forward_equals_numpy_forward():
     assert np.abs(rust - ours).max() <= 1e-5 * scale
 
 
+def views_level_mean_reference(features: np.ndarray, level_weights, joints: int) -> np.ndarray:
+    """NumPy reference of the residual offset: per joint, the views' positions weighted by level."""
+    v = features.reshape(len(features), -1, joints, 4)
+    w = np.asarray(level_weights, np.float64)[v[..., 3].astype(int)]
+    total = w.sum(axis=1)
+    mean = (v[..., :3] * w[..., None]).sum(axis=1) / np.where(total > 0, total, 1.0)[..., None]
+    return mean.reshape(len(features), -1)
+
+
+def test_views_level_mean_matches_numpy_on_real_features():
+    session = sf.sim.simulate("paper3", "arms", seconds=3, seed=4)
+    feats = sf.mlp_features(session.rig, session.positions, session.confidence)
+    weights = [0.0, 0.05, 1.0, 1.0]
+    ours = sf._core.views_level_mean(feats, weights, 32)
+    np.testing.assert_allclose(ours, views_level_mean_reference(feats, weights, 32), rtol=1e-5, atol=1e-3)
+    with pytest.raises(sf.ShapeError, match="expected shape"):
+        sf._core.views_level_mean(feats[:, :100], weights, 32)
+    with pytest.raises(sf.InputValueError, match="NONE"):
+        sf._core.views_level_mean(feats, [1.0, 1.0, 1.0, 1.0], 32)
+
+
+def test_residual_model_adds_the_views_mean_to_the_numpy_network():
+    """A residual model's Rust forward = NumPy network + the views' level mean, within 1e-5 relative."""
+    session = sf.sim.simulate("paper3", "walk", seconds=2, seed=6)
+    x = sf.mlp_features(session.rig, session.positions, session.confidence)
+    y = np.random.default_rng(0).normal(0, 20, (len(x), 96)).astype(np.float32)
+    data = Dataset(x, y, np.ones_like(y), list(session.rig.camera_ids), sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm))
+    stats = Standardisation.of(data)
+    net = Network.initialised([x.shape[1], 64, 64, 96], np.random.default_rng(3))
+    weights = (0.0, 0.05, 1.0, 1.0)
+    model = to_model(net, stats, data, "{}", offset_level_weights=weights)
+    assert model.output_offset == "views_level_mean_v1" and model.offset_level_weights == pytest.approx(weights)
+    ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + views_level_mean_reference(x, weights, 32)
+    rust = model.forward(x)
+    assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max()
+    # The fuser runs the same model: the normalised output it rebuilds from is the same numbers.
+    _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
+    direct = to_model(net, stats, data, "{}")
+    assert direct.output_offset == "none" and direct.offset_level_weights is None
+    with pytest.raises(sf.InputValueError, match="offset_level_weights"):
+        TrainConfig(offset_level_weights=(0.5, 1.0, 1.0, 1.0)).validate()
+
+
+def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
+    session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
+    model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
+    assert model.output_offset == "views_level_mean_v1"  # the default
+    direct = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, residual=False)
+    assert direct.output_offset == "none" and json.loads(direct.training)["config"]["residual"] is False
+    path = tmp_path / "residual.safetensors"
+    model.save(path)
+    loaded = sf.FusionModel.load(path)
+    assert loaded.output_offset == "views_level_mean_v1" and loaded.offset_level_weights == model.offset_level_weights
+    feats = sf.mlp_features(session.rig, session.positions, session.confidence)
+    np.testing.assert_array_equal(loaded.forward(feats), model.forward(feats))
+
+
 def test_model_file_round_trip_keeps_weights_and_history(tmp_path):
     session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
     model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)

@@ -68,6 +68,7 @@ fn model(t: &Topology) -> FusionModel {
         joints: t.num_joints(),
         camera_ids: (0..K as u32).collect(),
         training: "{}".into(),
+        output_offset: skelfuse_core::offset::OutputOffset::None,
     };
     match FusionModel::from_parts(parts) {
         Ok(m) => m,

@@ -210,7 +210,7 @@ impl Fuser {
             Method::Hand(h) => h.fuse(k, j, &self.normalized, &self.levels, &mut out.normalized, &mut out.confidence),
             Method::Mlp(model) => {
                 features::write_input(&self.normalized, &self.levels, &mut self.input);
-                model.network().forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
+                model.forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
                 max_levels(k, j, &self.normalized, &self.levels, &mut out.confidence);
             }
         }
@@ -260,7 +260,7 @@ impl Fuser {
             lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
         }
         if let Method::Mlp(model) = &self.method {
-            model.network().forward_batch(inputs, frames, out_normalized, &mut self.mlp_scratch);
+            model.forward_batch(inputs, frames, out_normalized, &mut self.mlp_scratch);
         }
         for t in 0..frames {
             let root = [roots[3 * t], roots[3 * t + 1], roots[3 * t + 2]];
@@ -499,6 +499,7 @@ mod tests {
             joints: j,
             camera_ids: vec![0, 1, 2],
             training: "{}".into(),
+            output_offset: crate::offset::OutputOffset::None,
         })
         .unwrap()
     }

@@ -34,6 +34,7 @@ pub mod mirror;
 pub mod mlp;
 pub mod model;
 pub mod normalize;
+pub mod offset;
 pub mod topology;
 pub mod transform;
 pub mod wire;

@@ -9,12 +9,15 @@
 //! | `input_mean`, `input_std` | `[n]` | feature standardisation (std > 0) |
 //! | `output_mean`, `output_std` | `[m]` | target standardisation (std > 0) |
 //! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone parents[j] → j) |
+//! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1`: weight per confidence level |
 //!
 //! Metadata (string → string): `format` = `skelfuse-model`, `format_version` = `1`, `topology`
 //! (e.g. `k4abt_32`), `joints`, `cameras`, `camera_ids` (JSON list), `feature_layout`
 //! (= [`crate::features::LAYOUT`]), `hidden_activation` = `sigmoid`, `output_activation` = `linear`,
-//! and optionally `training` (free JSON describing how it was trained). Hidden layers use the
-//! sigmoid (paper Eq. 5), the last layer is linear (Eq. 6).
+//! and optionally `training` (free JSON describing how it was trained) and `output_offset`
+//! ([`crate::offset`]: `none`, the default and the paper's network, or `views_level_mean_v1`, a
+//! residual network whose output is added to the confidence-level mean of its input views). Hidden
+//! layers use the sigmoid (paper Eq. 5), the last layer is linear (Eq. 6).
 
 use std::collections::HashMap;
 
@@ -24,6 +27,7 @@ use thiserror::Error;
 
 use crate::features;
 use crate::mlp::{Dense, Mlp};
+use crate::offset::{self, OutputOffset};
 use crate::topology::Topology;
 
 /// Value of the `format` metadata key.
@@ -91,6 +95,8 @@ pub struct ModelParts {
     pub camera_ids: Vec<u32>,
     /// Free JSON text on how it was trained ("{}" when unknown).
     pub training: String,
+    /// What the network's output is added to ([`OutputOffset::None`] for the paper's network).
+    pub output_offset: OutputOffset,
 }
 
 /// A loaded fusion model: the parts as stored, and the network with the standardisation folded in.
@@ -113,9 +119,29 @@ impl FusionModel {
         &self.parts
     }
 
-    /// The network, standardisation folded in: raw features in, normalised skeleton (mm) out.
+    /// The network, standardisation folded in: raw features in, the network's output out (the
+    /// normalised skeleton in mm for a direct model, a correction to [`Self::output_offset`] for a
+    /// residual one). [`Self::forward`] is the whole model.
     pub fn network(&self) -> &Mlp {
         &self.network
+    }
+
+    /// What the network's output is added to.
+    pub fn output_offset(&self) -> &OutputOffset {
+        &self.parts.output_offset
+    }
+
+    /// The model on one frame: features `[n]` ([`crate::features`] layout) → fused normalised
+    /// skeleton `[m]` (mm, root at the origin).
+    pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        self.network.forward(input, output, scratch);
+        self.parts.output_offset.add_to(input, 1, self.parts.joints, output);
+    }
+
+    /// The model on `frames` frames: `[frames * n]` → `[frames * m]`.
+    pub fn forward_batch(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        self.network.forward_batch(input, frames, output, scratch);
+        self.parts.output_offset.add_to(input, frames, self.parts.joints, output);
     }
 
     /// Number of cameras K the model takes.
@@ -186,6 +212,22 @@ impl FusionModel {
                 got: format!("{camera_ids:?}"),
             });
         }
+        let output_offset = match meta.get("output_offset").map(String::as_str) {
+            None | Some(offset::NONE) => OutputOffset::None,
+            Some(offset::VIEWS_LEVEL_MEAN) => {
+                let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
+                let level_weights = OutputOffset::check_level_weights(&w)
+                    .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{w:?}")))?;
+                OutputOffset::ViewsLevelMean { level_weights }
+            }
+            Some(other) => {
+                return Err(ModelError::Metadata {
+                    key: "output_offset".into(),
+                    expected: format!("{:?} or {:?} (a newer skelfuse may know more)", offset::NONE, offset::VIEWS_LEVEL_MEAN),
+                    got: format!("{other:?}"),
+                })
+            }
+        };
         let mut layers = Vec::new();
         while st.names().iter().any(|n| *n == format!("layers.{}.weight", layers.len())) {
             let i = layers.len();
@@ -204,6 +246,7 @@ impl FusionModel {
             joints,
             camera_ids,
             training: meta.get("training").cloned().unwrap_or_else(|| "{}".into()),
+            output_offset,
         };
         Self::from_parts(parts)
     }
@@ -225,6 +268,9 @@ impl FusionModel {
         ] {
             tensors.push((name.into(), le_bytes(v), vec![v.len()]));
         }
+        if let OutputOffset::ViewsLevelMean { level_weights } = &p.output_offset {
+            tensors.push(("offset_level_weights".into(), le_bytes(level_weights), vec![level_weights.len()]));
+        }
         let views = tensors
             .iter()
             .map(|(n, b, s)| {
@@ -243,6 +289,7 @@ impl FusionModel {
             ("hidden_activation", "sigmoid".to_string()),
             ("output_activation", "linear".to_string()),
             ("training", p.training.clone()),
+            ("output_offset", p.output_offset.name().to_string()),
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
@@ -299,6 +346,9 @@ fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
 fn validate(p: &ModelParts) -> Result<(), ModelError> {
     let (k, j) = (p.camera_ids.len(), p.joints);
     let (n, m) = (features::input_width(k, j), features::output_width(j));
+    if let OutputOffset::ViewsLevelMean { level_weights } = &p.output_offset {
+        OutputOffset::check_level_weights(level_weights).map_err(|expected| tensor_err("offset_level_weights", expected, format!("{level_weights:?}")))?;
+    }
     if p.layers.is_empty() {
         return Err(tensor_err("layers.0.weight", "at least one layer".into(), "none".into()));
     }
@@ -386,6 +436,7 @@ mod tests {
             joints: j,
             camera_ids: (0..k as u32).collect(),
             training: "{\"epochs\": 1}".into(),
+            output_offset: OutputOffset::None,
         }
     }
 
@@ -414,6 +465,33 @@ mod tests {
             let want = o_raw[i] * parts.output_std[i] + parts.output_mean[i];
             assert!((o[i] - want).abs() < 1e-3 * (1.0 + want.abs()), "{i}: {} vs {want}", o[i]);
         }
+    }
+
+    #[test]
+    fn residual_model_adds_the_views_mean_and_round_trips() {
+        let mut parts = tiny_parts(2, 25);
+        let direct = FusionModel::from_parts(parts.clone()).unwrap();
+        parts.output_offset = OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] };
+        let residual = FusionModel::from_parts(parts.clone()).unwrap();
+        let back = FusionModel::from_bytes(&residual.to_bytes().unwrap()).unwrap();
+        assert_eq!(back, residual);
+        let n = features::input_width(2, 25);
+        let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { (i / 4 % 4) as f32 } else { (i as f32 * 0.3).sin() * 90.0 }).collect();
+        let (mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
+        let mut scratch = [Vec::new(), Vec::new()];
+        direct.forward(&x, &mut a, &mut scratch);
+        residual.forward(&x, &mut b, &mut scratch);
+        parts.output_offset.add_to(&x, 1, 25, &mut offset);
+        for i in 0..75 {
+            assert!((b[i] - a[i] - offset[i]).abs() < 1e-3, "{i}");
+        }
+        // The batch path adds it too.
+        let mut batch = vec![0.0; 150];
+        residual.forward_batch(&[x.clone(), x].concat(), 2, &mut batch, &mut scratch);
+        assert!(batch.iter().zip(b.iter().chain(&b)).all(|(u, v)| (u - v).abs() < 1e-3));
+        // Bad level weights and an unknown offset are refused.
+        parts.output_offset = OutputOffset::ViewsLevelMean { level_weights: [1.0, 1.0, 1.0, 1.0] };
+        assert!(matches!(FusionModel::from_parts(parts), Err(ModelError::Tensor { .. })));
     }
 
     #[test]

@@ -29,6 +29,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<fuser::PyFuser>()?;
     m.add_class::<fuser::PyFusedFrame>()?;
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
+    m.add_function(wrap_pyfunction!(model::views_level_mean, m)?)?;
     matching::register(m)?;
     association::register(m)?;
     delimited::register(m)?;

@@ -4,6 +4,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArr
 use pyo3::prelude::*;
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
+use skelfuse_core::offset::{self, OutputOffset};
 use skelfuse_core::{features, FusionModel};
 
 use crate::arrays::{contiguous, readonly};
@@ -30,6 +31,39 @@ fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<V
     Ok(contiguous(&a).into_owned())
 }
 
+/// The offset named ``name`` (``"none"`` or ``"views_level_mean_v1"``) with these level weights.
+fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>) -> PyResult<OutputOffset> {
+    match (name, level_weights) {
+        (offset::NONE, None) => Ok(OutputOffset::None),
+        (offset::NONE, Some(_)) => Err(error(Kind::Value, "offset_level_weights: only a 'views_level_mean_v1' offset takes them".to_string())),
+        (offset::VIEWS_LEVEL_MEAN, weights) => {
+            let weights = weights.ok_or_else(|| error(Kind::Value, "offset_level_weights: expected 4 weights (NONE, LOW, MEDIUM, HIGH) for 'views_level_mean_v1'".to_string()))?;
+            let level_weights = OutputOffset::check_level_weights(&weights).map_err(|e| error(Kind::Value, format!("offset_level_weights: expected {e}")))?;
+            Ok(OutputOffset::ViewsLevelMean { level_weights })
+        }
+        (other, _) => Err(error(Kind::Value, format!("output_offset: expected 'none' or 'views_level_mean_v1', got {other:?}"))),
+    }
+}
+
+/// The confidence-level mean of the views, per joint, of each row of features: float32[B, n]
+/// (the ``views_normalized_xyzc_v1`` layout of K cameras × ``joints``) → float32[B, joints*3] (mm,
+/// normalised space; 0 for a joint no view reports) — what a residual model adds its output to.
+#[pyfunction]
+#[pyo3(signature = (features, level_weights, joints))]
+pub fn views_level_mean<'py>(py: Python<'py>, features: &Bound<'py, PyAny>, level_weights: Vec<f32>, joints: usize) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let offset = output_offset_of(offset::VIEWS_LEVEL_MEAN, Some(level_weights))?;
+    let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
+    let per_camera = joints * features::VALUES_PER_JOINT;
+    if x.ndim() != 2 || joints == 0 || x.shape()[1] == 0 || x.shape()[1] % per_camera != 0 {
+        return Err(error(Kind::Shape, format!("features: expected shape (B, K*{joints}*4), got {:?}", x.shape())));
+    }
+    let b = x.shape()[0];
+    let input = contiguous(&x);
+    let mut out = vec![0.0f32; b * joints * 3];
+    py.detach(|| offset.add_to(&input, b, joints, &mut out));
+    PyArray1::from_vec(py, out).reshape([b, joints * 3])
+}
+
 #[pymethods]
 impl PyFusionModel {
     /// Read a model file; ``ModelError`` naming the file if it is missing, corrupt or of another version.
@@ -54,10 +88,13 @@ impl PyFusionModel {
     /// Build a model from arrays: ``weights`` list of float32[out_i, in_i] (input layer first),
     /// ``biases`` list of float32[out_i], standardisation vectors float32[n] / float32[m], the
     /// normalised space's bone lengths float32[J] (default: the topology's reference), the rig's
-    /// ``camera_ids`` (order matters) and ``training`` (free JSON text).
+    /// ``camera_ids`` (order matters), ``training`` (free JSON text) and what the network's output is
+    /// added to: ``output_offset="none"`` (the paper's network) or ``"views_level_mean_v1"`` with
+    /// ``offset_level_weights`` (4 weights, NONE's 0: a residual network, see ``views_level_mean``).
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
-                        topology=None, reference_bone_lengths_mm=None, training="{}"))]
+                        topology=None, reference_bone_lengths_mm=None, training="{}", output_offset="none",
+                        offset_level_weights=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         weights: Vec<Bound<'_, PyAny>>,
@@ -70,7 +107,10 @@ impl PyFusionModel {
         topology: Option<PyRef<'_, PyTopology>>,
         reference_bone_lengths_mm: Option<&Bound<'_, PyAny>>,
         training: &str,
+        output_offset: &str,
+        offset_level_weights: Option<Vec<f32>>,
     ) -> PyResult<Self> {
+        let output_offset = output_offset_of(output_offset, offset_level_weights)?;
         let t = topology_or_default(topology);
         if weights.len() != biases.len() || weights.is_empty() {
             return Err(error(Kind::Shape, format!("expected as many biases as weights (at least one), got {} and {}", weights.len(), biases.len())));
@@ -100,12 +140,14 @@ impl PyFusionModel {
             joints: t.num_joints(),
             camera_ids,
             training: training.to_string(),
+            output_offset,
         };
         Ok(Self { inner: FusionModel::from_parts(parts).py()? })
     }
 
-    /// Run the network alone on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout,
-    /// not standardised) → float32[B, m], the fused normalised skeletons (mm) flattened.
+    /// Run the model on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout, not
+    /// standardised) → float32[B, m], the fused normalised skeletons (mm) flattened (a residual
+    /// model's output offset included).
     fn forward<'py>(&self, py: Python<'py>, features: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
         let (n, m) = (self.inner.network().inputs(), self.inner.network().outputs());
@@ -115,7 +157,7 @@ impl PyFusionModel {
         let b = x.shape()[0];
         let input = contiguous(&x);
         let mut out = vec![0.0f32; b * m];
-        py.detach(|| self.inner.network().forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]));
+        py.detach(|| self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]));
         PyArray1::from_vec(py, out).reshape([b, m])
     }
 
@@ -155,6 +197,20 @@ impl PyFusionModel {
     fn feature_layout(&self) -> &'static str {
         features::LAYOUT
     }
+    /// What the network's output is added to: ``"none"`` (the paper's network outputs the skeleton)
+    /// or ``"views_level_mean_v1"`` (a residual network).
+    #[getter]
+    fn output_offset(&self) -> &'static str {
+        self.inner.output_offset().name()
+    }
+    /// The residual offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH), or None.
+    #[getter]
+    fn offset_level_weights(&self) -> Option<Vec<f32>> {
+        match self.inner.output_offset() {
+            OutputOffset::ViewsLevelMean { level_weights } => Some(level_weights.to_vec()),
+            OutputOffset::None => None,
+        }
+    }
     /// Free JSON text describing the training.
     #[getter]
     fn training(&self) -> String {
@@ -188,12 +244,13 @@ impl PyFusionModel {
     fn __repr__(&self) -> String {
         let p = self.inner.parts();
         format!(
-            "FusionModel({} -> {:?} -> {}, topology={}, cameras={:?})",
+            "FusionModel({} -> {:?} -> {}, topology={}, cameras={:?}, output_offset={})",
             self.inner.network().inputs(),
             self.hidden(),
             self.inner.network().outputs(),
             p.topology,
-            p.camera_ids
+            p.camera_ids,
+            self.inner.output_offset().name()
         )
     }
 }

@@ -62,6 +62,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--val-fraction", type=float, default=0.2, help="share of each session held out (last block) for validation"
     )
+    p.add_argument(
+        "--direct",
+        action="store_true",
+        help="the paper's network, which outputs the skeleton itself (default: a residual network that "
+        "corrects the views' confidence mean; it stays near that mean on motions it never saw)",
+    )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(
         "--augment-copies",
@@ -101,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         patience=args.patience,
         weight_decay=args.weight_decay,
         val_fraction=args.val_fraction,
+        residual=not args.direct,
     )
     if args.no_augment:
         options["augment"] = None

@@ -2,7 +2,11 @@
 
 ``train(sessions, target="truth", hidden=(128, 128, 128), seed=0, ...)`` → :class:`skelfuse.FusionModel`.
 The network is the paper's: sigmoid hidden layers, a linear output, masked MSE (Eq. 10) on the
-standardised targets, back-propagation; a held-out validation block per session; training stops
+standardised targets, back-propagation. By default it is *residual*: it learns a correction to the
+confidence-level mean of its input views (``views_level_mean_v1``, computed by the Rust core, which
+adds it back at fusion time), because a network that outputs the skeleton outright learns a pose
+prior and is far off on motions it was not trained on (docs/learning.md); ``residual=False`` is
+the paper's direct network; a held-out validation block per session; training stops
 at ``max_epochs``, when the training loss reaches ``converge_loss``, or when the validation loss
 has not improved for ``patience`` epochs (the best epoch's weights are kept). The training
 history (per epoch: train/validation loss, validation RMSE in mm, seconds) is stored in the model
@@ -37,6 +41,13 @@ class TrainConfig:
 
     #: Hidden layer widths (the paper's Table I: three hidden layers).
     hidden: tuple[int, ...] = (128, 128, 128)
+    #: Learn a correction to the views' confidence-level mean (True) or the skeleton itself (False,
+    #: the paper's network). See the module docs.
+    residual: bool = True
+    #: The residual's weight per confidence level (NONE, LOW, MEDIUM, HIGH): a LOW joint is a guess
+    #: and counts only where nothing better sees it (measured better than the confidence fuser's
+    #: 0, 0.25, 0.6, 1 as the starting point).
+    offset_level_weights: tuple[float, ...] = (0.0, 0.05, 1.0, 1.0)
     #: ``"adam"`` (default: reaches the paper's validation error within a minute on 100k frames)
     #: or ``"sgd"`` (the paper's plain SGD; use ``lr=0.01``, it needs many more epochs).
     optimizer: str = "adam"
@@ -79,6 +90,12 @@ class TrainConfig:
         if self.weight_decay < 0 or self.momentum < 0 or self.augment_copies < 0:
             raise InputValueError("weight_decay, momentum and augment_copies must be >= 0")
         make_optimizer(self.optimizer, self.lr, self.momentum)
+        w = tuple(float(v) for v in self.offset_level_weights)
+        if len(w) != 4 or w[0] != 0.0 or min(w) < 0 or max(w) <= 0 or not np.all(np.isfinite(w)):
+            raise InputValueError(
+                f"offset_level_weights: expected 4 weights >= 0 (NONE, LOW, MEDIUM, HIGH) with NONE's 0 "
+                f"and some > 0, got {self.offset_level_weights}"
+            )
 
 
 @dataclass
@@ -133,9 +150,21 @@ def train(
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
+    if config.residual:
+        train_set, val_set = residual_of(train_set, config), residual_of(val_set, config)
     with blas_threads(config.blas_threads):
         net, stats, history = fit(train_set, val_set, config, progress=progress)
-    return to_model(net, stats, train_set, training_record(config, target, train_set, val_set, history))
+    record = training_record(config, target, train_set, val_set, history)
+    return to_model(net, stats, train_set, record, offset_level_weights=config.offset_level_weights if config.residual else None)
+
+
+def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
+    """The dataset with targets minus the views' confidence-level mean of its features (the Rust
+    core's ``views_level_mean``, the offset a residual model adds back), masked alike."""
+    offset = _core.views_level_mean(data.features, list(config.offset_level_weights), data.topology.num_joints)
+    out = data.subset(np.arange(len(data)))
+    out.targets = ((data.targets - offset) * data.mask).astype(np.float32)
+    return out
 
 
 @contextlib.contextmanager
@@ -269,8 +298,11 @@ def training_record(config: TrainConfig, target: str, train_set: Dataset, val_se
     )
 
 
-def to_model(net: Network, stats: Standardisation, data: Dataset, training: str) -> "_core.FusionModel":
-    """The :class:`~skelfuse.FusionModel` (Rust) for a trained network."""
+def to_model(
+    net: Network, stats: Standardisation, data: Dataset, training: str, *, offset_level_weights=None
+) -> "_core.FusionModel":
+    """The :class:`~skelfuse.FusionModel` (Rust) for a trained network: direct, or residual over the
+    views' confidence-level mean with ``offset_level_weights``."""
     return _core.FusionModel.from_arrays(
         weights=[np.ascontiguousarray(w) for w in net.weights],
         biases=[np.ascontiguousarray(b) for b in net.biases],
@@ -282,6 +314,8 @@ def to_model(net: Network, stats: Standardisation, data: Dataset, training: str)
         topology=data.topology,
         reference_bone_lengths_mm=data.reference_bone_lengths_mm,
         training=training,
+        output_offset="none" if offset_level_weights is None else "views_level_mean_v1",
+        offset_level_weights=None if offset_level_weights is None else [float(w) for w in offset_level_weights],
     )
 
 
