@@ -25,6 +25,8 @@ Positions are world millimetres; confidence the SDK levels.
 
 from __future__ import annotations
 
+import math
+import statistics
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -183,24 +185,25 @@ class PersonTracker:
         self._age(t_s)
         people = list(self.active.values())
         person_of_body = self._match_to(people, bodies)
-        members: dict[int, np.ndarray] = {}
-        matched = np.flatnonzero(person_of_body >= 0)
-        if len(matched):
-            index, first = np.unique(person_of_body[matched], return_index=True)
-            for c in index[np.argsort(first)]:  # in the order of their first body
-                members[people[c].person_id] = matched[person_of_body[matched] == c]
-        leftovers = np.flatnonzero(person_of_body < 0)
-        if len(leftovers):
+        members: dict[int, list[int]] = {}  # body rows per person id, people in the order of their first body
+        leftovers: list[int] = []
+        for row, c in enumerate(person_of_body.tolist()):  # a few bodies: a loop beats array calls here
+            if c >= 0:
+                members.setdefault(people[c].person_id, []).append(row)
+            else:
+                leftovers.append(row)
+        if leftovers:
             group_of_body = _core.group_bodies(bodies.joints_in_world[leftovers], bodies.confidence[leftovers], bodies.camera[leftovers], self.mirror, self.config.gate_mm)
             for g in range(int(group_of_body.max()) + 1):
-                rows = leftovers[group_of_body == g]
+                rows = [leftovers[i] for i in np.flatnonzero(group_of_body == g)]
                 members[self._new_person(t_s, bodies, rows).person_id] = rows
+        cameras, indices = bodies.camera.tolist(), bodies.body.tolist()
         out = []
         for pid, rows in members.items():
             person = self.active[pid]
             if person.hits % SIZE_EVERY_TICKS == 0 or person.size_count < SIZE_EVERY_TICKS:
                 self._update_size(person, self._group_size(bodies, rows))
-            views = dict(zip(bodies.camera[rows].tolist(), bodies.body[rows].tolist()))
+            views = {cameras[r]: indices[r] for r in rows}
             out.append(Assignment(pid, views, confirmed=person.hits >= self.config.confirm_ticks))
         return out
 
@@ -222,12 +225,13 @@ class PersonTracker:
         cost = _core.distance_matrix_mm(bodies.joints_in_world, bodies.confidence, _positions(skeletons), self.mirror)
         return _core.gated_assignment_per_group(cost, bodies.camera, self.config.gate_mm)
 
-    def _group_size(self, bodies: Bodies, rows: np.ndarray) -> float:
+    def _group_size(self, bodies: Bodies, rows: list[int]) -> float:
+        """The median size of a person's views (NaN when none has one)."""
         sizes = _core.body_sizes(bodies.joints_in_world[rows], bodies.confidence[rows], self.bones, self.reference_mm)
-        sizes = sizes[np.isfinite(sizes)]
-        return float(np.median(sizes)) if len(sizes) else float("nan")
+        finite = [s for s in sizes.tolist() if math.isfinite(s)]
+        return statistics.median(finite) if finite else float("nan")  # of a few views: faster than np.median
 
-    def _new_person(self, t_s: float, bodies: Bodies, rows: np.ndarray) -> Person:
+    def _new_person(self, t_s: float, bodies: Bodies, rows: list[int]) -> Person:
         skeleton = bodies.joints_in_world[rows].mean(axis=0).astype(np.float32)
         pid = self._reidentify(self._group_size(bodies, rows))
         if pid is not None:

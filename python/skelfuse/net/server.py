@@ -368,18 +368,20 @@ class FusionServer:
 
     def _bodies(self, present: list[tuple[int, dict[str, Any], int]]) -> Bodies:
         """Every body of the tick in the world frame (one transform per camera), in camera order."""
-        cameras, bodies, joints, confidence = [], [], [], []
+        cameras, counts, joints, confidence = [], [], [], []
         for k, frame, _ in present:
             n = len(frame["body_ids"])
-            if n == 0:
-                continue
-            cameras.append(np.full(n, k, np.int64))
-            bodies.append(np.arange(n, dtype=np.int64))
-            joints.append(_core.transform_points(self.rig.world_from_camera[k], frame["positions"]))
-            confidence.append(frame["confidence"])
+            if n:
+                cameras.append(k)
+                counts.append(n)
+                joints.append(_core.transform_points(self.rig.world_from_camera[k], frame["positions"]))
+                confidence.append(frame["confidence"])
         if not cameras:
             return Bodies.from_observations([], self.num_joints)
-        return Bodies(np.concatenate(cameras), np.concatenate(bodies), np.concatenate(joints), np.concatenate(confidence))
+        camera = np.repeat(np.array(cameras, np.int64), counts)
+        first_row = np.repeat(np.cumsum(counts) - counts, counts)  # row of each body's camera's first body
+        body = np.arange(len(camera), dtype=np.int64) - first_row
+        return Bodies(camera, body, np.concatenate(joints), np.concatenate(confidence))
 
     def _track(self, person_id: int) -> _Track:
         track = self._tracks.get(person_id)
