@@ -63,18 +63,21 @@ class OneEuroFilter:
     def __call__(self, x: np.ndarray, t_s: float) -> np.ndarray:
         """Filter sample ``x`` taken at time ``t_s`` (seconds, increasing); returns float32 like ``x``."""
         x = np.asarray(x, dtype=np.float64)
-        if self._x is None or self._raw is None or self._t_s is None or not (0.0 < t_s - self._t_s <= self.config.max_gap_s) or self._x.shape != x.shape:
+        if self._x is None or self._raw is None or self._dx is None or self._t_s is None or not (0.0 < t_s - self._t_s <= self.config.max_gap_s) or self._x.shape != x.shape:
             self._x, self._raw, self._dx, self._t_s, self.last_lag_s = x.copy(), x.copy(), np.zeros_like(x), t_s, 0.0
             return x.astype(np.float32)
         dt = t_s - self._t_s
         c = self.config
-        fresh = ~np.isfinite(self._x)  # entries that were NaN restart from the new value
-        dx = np.where(fresh | ~np.isfinite(self._raw), 0.0, (x - self._raw) / dt)
+        # Entries that were NaN restart from the new value. The state is NaN exactly where the last
+        # raw sample was (a NaN sample is passed through), so one mask serves the value and the speed.
+        fresh = ~np.isfinite(self._raw)
+        dx = np.where(fresh, 0.0, (x - self._raw) / dt)
         dx_hat = self._dx + _alpha(c.derivative_cutoff_hz, dt) * (dx - self._dx)
         cutoff = c.min_cutoff_hz + c.beta_per_mm_s * np.abs(dx_hat)
         x_hat = self._x + _alpha(cutoff, dt) * (x - self._x)
         x_hat = np.where(fresh | ~np.isfinite(x_hat), x, x_hat)
         self._x, self._raw, self._dx, self._t_s = x_hat, x, np.where(np.isfinite(dx_hat), dx_hat, 0.0), t_s
-        finite = np.isfinite(cutoff)
-        self.last_lag_s = float(np.max(1.0 / (2 * np.pi * cutoff[finite]))) if finite.any() else 0.0
+        # The lag 1 / (2π fc) is largest at the smallest cutoff (NaN cutoffs, of NaN samples, left out).
+        slowest = np.fmin.reduce(cutoff, axis=None)
+        self.last_lag_s = float(1.0 / (2 * np.pi * slowest)) if np.isfinite(slowest) else 0.0
         return x_hat.astype(np.float32)
