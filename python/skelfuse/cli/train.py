@@ -65,8 +65,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--direct",
         action="store_true",
-        help="the paper's network, which outputs the skeleton itself (default: a residual network that "
-        "corrects the views' confidence mean; it stays near that mean on motions it never saw)",
+        help="the paper's network, which outputs the skeleton itself (default for --target consensus; "
+        "otherwise a residual network that corrects the views' confidence mean, which stays near that "
+        "mean on motions it never saw)",
     )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(
@@ -107,8 +108,9 @@ def run(args: argparse.Namespace) -> int:
         patience=args.patience,
         weight_decay=args.weight_decay,
         val_fraction=args.val_fraction,
-        residual=not args.direct,
     )
+    if args.direct:
+        options["residual"] = False
     if args.no_augment:
         options["augment"] = None
     elif target != "consensus":

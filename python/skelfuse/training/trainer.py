@@ -42,7 +42,7 @@ class TrainConfig:
     #: Hidden layer widths (the paper's Table I: three hidden layers).
     hidden: tuple[int, ...] = (128, 128, 128)
     #: Learn a correction to the views' confidence-level mean (True) or the skeleton itself (False,
-    #: the paper's network). See the module docs.
+    #: the paper's network; the default of ``target="consensus"``). See the module docs.
     residual: bool = True
     #: The residual's weight per confidence level (NONE, LOW, MEDIUM, HIGH): a LOW joint is a guess
     #: and counts only where nothing better sees it (measured better than the confidence fuser's
@@ -147,6 +147,9 @@ def train(
         # to rebuild a lost joint from the rest of that view. Measured on the real dual recording.
         options.setdefault("augment", OcclusionAugment(pair_prob=1.0))
         options.setdefault("augment_copies", CONSENSUS_COPIES)
+        # The direct network rebuilds a lost joint from the rest of its view; the residual one,
+        # starting from the lone LOW guess, did not learn to (real-data test: 0.52 vs 0.84 × LOW).
+        options.setdefault("residual", False)
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
