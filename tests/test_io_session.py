@@ -71,6 +71,39 @@ def test_small_session_round_trip(tmp_path):
     assert session.truth is not None and not np.isnan(session.truth[0]).any()
 
 
+def test_person_tracks_round_trip_and_the_fused_track_is_the_lowest_id_at_each_time(tmp_path):
+    """A live recording of several people: one track per person; ``fused`` is the lowest person
+    id's skeleton at each timestamp (what such recordings held before), ``/fused`` when there is one."""
+    path = tmp_path / "people.mcap"
+    rng = np.random.default_rng(2)
+    written: dict[int, dict[int, np.ndarray]] = {1: {}, 2: {}}
+    with SessionWriter(path) as w:
+        for t in range(4):
+            for pid in (1, 2) if t != 1 else (2,):  # person 1 is not seen at t = 1
+                written[pid][t] = rng.normal(0, 500, (J, 3)).astype(np.float32)
+                w.write_fused(t * 33_333, written[pid][t], np.full(J, 1.5), num_cameras_used=pid, person_id=pid)
+        with pytest.raises(InputValueError, match="person_id"):
+            w.write_fused(10**6, np.zeros((J, 3)), np.zeros(J), truth=True, person_id=1)
+        with pytest.raises(InputValueError, match="person_id"):
+            w.write_fused(10**6, np.zeros((J, 3)), np.zeros(J), person_id=0)
+    f = read_session(path)
+    assert sorted(f.fused_people) == [1, 2]
+    for pid, frames in written.items():
+        track = f.fused_people[pid]
+        assert track.timestamps_us.tolist() == [t * 33_333 for t in frames]
+        np.testing.assert_array_equal(track.positions, np.stack(list(frames.values())))
+        assert np.all(track.num_cameras_used == pid)
+    assert f.fused.timestamps_us.tolist() == [0, 33_333, 66_666, 99_999]
+    assert f.fused.num_cameras_used.tolist() == [1, 2, 1, 1]  # person 2 only where person 1 was not seen
+    np.testing.assert_array_equal(f.fused.positions[1], written[2][1])
+
+    with SessionWriter(tmp_path / "both.mcap") as w:  # an explicit /fused track is kept as it is
+        w.write_fused(0, np.zeros((J, 3)), np.zeros(J), num_cameras_used=3)
+        w.write_fused(0, np.ones((J, 3)), np.zeros(J), num_cameras_used=1, person_id=1)
+    both = read_session(tmp_path / "both.mcap")
+    assert both.fused.num_cameras_used.tolist() == [3] and both.fused_people[1].num_cameras_used.tolist() == [1]
+
+
 def test_real_set_01_round_trips_bit_exactly(shared_data, tmp_path):
     master = read_k4abt_csv(shared_data(DUAL, "01_master"))
     sub = read_k4abt_csv(shared_data(DUAL, "01_sub"))

@@ -172,15 +172,24 @@ def test_token_is_required_and_checked(scene):
     assert len(h.received) >= 25
 
 
-def test_two_people_are_fused_separately_with_stable_ids():
+def test_two_people_are_fused_separately_with_stable_ids(tmp_path):
     two = SimScene("paper3", people=2, seconds=4)
-    with Harness(two, seconds=2.5) as h:
+    record = tmp_path / "two.mcap"
+    with Harness(two, seconds=2.5, record=str(record)) as h:
         h.play(50)
         h.drain(300)
     by_person: dict[int, list] = {}
     for m in h.received:
         by_person.setdefault(m.person_id, []).append(m)
     assert set(by_person) == {1, 2} and min(len(v) for v in by_person.values()) >= 30
+    # Both people are recorded, each on its own track, as published.
+    import skelfuse as sf
+
+    recorded = sf.io.read_session(record).fused_people
+    assert sorted(recorded) == [1, 2]
+    for pid, messages in by_person.items():
+        assert recorded[pid].timestamps_us.tolist() == [m.timestamp_us for m in messages]
+        np.testing.assert_array_equal(recorded[pid].positions, np.nan_to_num(np.stack([m.positions for m in messages])))
     for pid, messages in by_person.items():
         errors = [np.nanmean(np.linalg.norm(m.positions - two.truth_in_world(m.timestamp_us // PERIOD_US), axis=-1), axis=-1) for m in messages]
         nearest = {int(np.argmin(e)) for e in errors}

@@ -37,6 +37,7 @@ from .session_writer import (
     TRUTH_TOPIC,
     SessionWriter,
     camera_topic,
+    person_topic,
     write_session,
 )
 
@@ -53,6 +54,7 @@ __all__ = [
     "SessionWriter",
     "write_session",
     "camera_topic",
+    "person_topic",
 ]
 
 
@@ -77,6 +79,9 @@ class SessionFile:
 
     ``cameras`` maps camera id → :class:`Recording` (all bodies); ``frame_info`` maps camera id →
     int64[F, 3] (timestamp_us, host_timestamp_ns, sequence) of every frame, empty ones included.
+    ``fused_people`` maps person id → that person's :class:`FusedTrack` (a live recording of several
+    people); ``fused`` is the ``/fused`` track, or without one the lowest person id's skeleton at
+    each timestamp (what live recordings held before they had a track per person).
     ``truncated`` is True when the file ended before its footer; ``bytes_used`` is the offset of
     the end of the last complete record.
     """
@@ -94,6 +99,7 @@ class SessionFile:
     bytes_used: int
     library: str = ""
     warnings: list[str] = field(default_factory=list)
+    fused_people: dict[int, FusedTrack] = field(default_factory=dict)
 
     @property
     def camera_ids(self) -> list[int]:
@@ -180,6 +186,7 @@ class _SessionReader:
         self.channels: dict[int, Any] = {}
         self.frames: dict[int, list[codec.CameraFrame]] = {}
         self.fused: dict[str, list[codec.FusedFrame]] = {FUSED_TOPIC: [], TRUTH_TOPIC: []}
+        self.people: dict[int, list[codec.FusedFrame]] = {}
         self.truncated = False
         self.bytes_used = 0
         self.warnings: list[str] = []
@@ -307,6 +314,9 @@ class _SessionReader:
             frames.append(frame)
         elif channel.message_encoding == codec.FUSED_FRAME_ENCODING and channel.topic in self.fused:
             self.fused[channel.topic].append(codec.decode_fused_frame(message.data, where))
+        elif channel.message_encoding == codec.FUSED_FRAME_ENCODING and "person_id" in channel.metadata:
+            person_id = _person_id(channel, where)
+            self.people.setdefault(person_id, []).append(codec.decode_fused_frame(message.data, where))
         # Messages of other encodings (a future version's extra channels) are skipped.
 
     # -------------------------------------------------------------- assembly
@@ -342,12 +352,13 @@ class _SessionReader:
             metadata=metadata,
             cameras=cameras,
             frame_info=info,
-            fused=_track(self.fused[FUSED_TOPIC], topology, where),
+            fused=_track(self.fused[FUSED_TOPIC] or _lowest_person_at_each_time(self.people), topology, where),
             truth=_track(self.fused[TRUTH_TOPIC], topology, where),
             truncated=self.truncated,
             bytes_used=self.bytes_used,
             library=self.library,
             warnings=self.warnings,
+            fused_people={pid: track for pid in sorted(self.people) if (track := _track(self.people[pid], topology, where))},
         )
 
 
@@ -410,6 +421,23 @@ def _camera_recording(
     )
     info = np.array([[f.timestamp_us, f.host_timestamp_ns, f.sequence] for f in frames], np.int64).reshape(-1, 3)
     return recording, info
+
+
+def _person_id(channel: Any, where: str) -> int:
+    """The person id of a person track's channel (its ``person_id`` metadata, an integer >= 1)."""
+    text = channel.metadata["person_id"]
+    if not text.isdigit() or int(text) < 1 or channel.topic != person_topic(int(text)):
+        raise RecordingError(f"{where}: channel {channel.topic!r} has person_id {text!r}; expected an integer >= 1 on the topic /fused/person/<person_id>")
+    return int(text)
+
+
+def _lowest_person_at_each_time(people: dict[int, list[codec.FusedFrame]]) -> list[codec.FusedFrame]:
+    """Per timestamp, the frame of the lowest person id that has one, in time order."""
+    at: dict[int, codec.FusedFrame] = {}
+    for pid in sorted(people, reverse=True):  # lower ids overwrite
+        for frame in people[pid]:
+            at[frame.timestamp_us] = frame
+    return [at[t] for t in sorted(at)]
 
 
 def _track(frames: list[codec.FusedFrame], topology: Any, where: str) -> FusedTrack | None:

@@ -33,6 +33,11 @@ def camera_topic(camera_id: int) -> str:
     return f"/camera/{camera_id}/skeletons"
 
 
+def person_topic(person_id: int) -> str:
+    """The channel topic of person ``person_id``'s fused skeletons (live recordings of several people)."""
+    return f"/fused/person/{person_id}"
+
+
 def _topology_doc(topology: Any) -> dict[str, Any]:
     return {"name": topology.name, "names": list(topology.names), "parents": [int(p) for p in topology.parents]}
 
@@ -144,17 +149,23 @@ class SessionWriter:
         num_cameras_used: int = 0,
         *,
         truth: bool = False,
+        person_id: int | None = None,
     ) -> None:
-        """Append one fused skeleton (world mm, float32[J,3]; confidence float32[J]); ``truth=True`` for ground truth."""
+        """Append one fused skeleton (world mm, float32[J,3]; confidence float32[J]); ``truth=True`` for
+        ground truth; ``person_id`` (≥ 1) to put it on that person's own track (:func:`person_topic`)."""
+        if person_id is not None and (truth or int(person_id) < 1):
+            raise InputValueError(f"SessionWriter: person_id must be >= 1 and not given for truth, got {person_id} (truth={truth})")
         positions = np.asarray(positions, np.float32)
         confidence = np.asarray(confidence, np.float32)
         self._check("positions", positions, (self.num_joints, 3))
         self._check("confidence", confidence, (self.num_joints,))
-        topic = TRUTH_TOPIC if truth else FUSED_TOPIC
+        topic, channel_meta = TRUTH_TOPIC if truth else FUSED_TOPIC, {}
+        if person_id is not None:
+            topic, channel_meta = person_topic(int(person_id)), {"person_id": str(int(person_id))}
         payload = codec.encode_fused_frame(
             codec.FusedFrame(int(timestamp_us), int(num_cameras_used), positions, confidence)
         )
-        self._append(topic, codec.FUSED_FRAME_ENCODING, self._fused_schema, int(timestamp_us), payload, {})
+        self._append(topic, codec.FUSED_FRAME_ENCODING, self._fused_schema, int(timestamp_us), payload, channel_meta)
 
     def write_recording(self, camera_id: int, recording: Recording) -> None:
         """Append every frame of ``recording`` (all bodies, empty frames too) as camera ``camera_id``."""

@@ -3,8 +3,8 @@
 A thin layer over :class:`skelfuse.io.SessionWriter` (append-only MCAP, flushed per record, so a
 ``kill -9`` loses nothing written): it turns decoded wire frames into session records and counts,
 rather than raises, what the session format cannot hold in order (a node whose clock went back), so
-that recording never stops fusion. The session format has one fused track: with several people
-the server records the lowest person id's.
+that recording never stops fusion. Every published person's fused skeletons go to that person's
+own track (``/fused/person/<id>``); the reader's ``fused`` is the lowest person id's at each tick.
 """
 
 from __future__ import annotations
@@ -42,9 +42,9 @@ class Recorder:
             sequence=frame["sequence"] % SESSION_SEQUENCE_MODULUS,
         )
 
-    def fused(self, time_us: int, positions: np.ndarray, confidence: np.ndarray, num_cameras: int) -> None:
-        """Record one fused skeleton (world mm; joints nobody saw are stored as 0)."""
-        self._write(self._writer.write_fused, time_us, np.nan_to_num(positions), confidence, num_cameras)
+    def fused(self, time_us: int, person_id: int, positions: np.ndarray, confidence: np.ndarray, num_cameras: int) -> None:
+        """Record one fused skeleton of ``person_id`` (world mm; joints nobody saw are stored as 0)."""
+        self._write(self._writer.write_fused, time_us, np.nan_to_num(positions), confidence, num_cameras, person_id=person_id)
 
     def _write(self, method: Any, *args: Any, **kwargs: Any) -> None:
         try:

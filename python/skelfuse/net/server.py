@@ -338,7 +338,6 @@ class FusionServer:
         send_us = min(frame["host_timestamp_us"] for _, frame, _ in present)
         last_arrival_us = max(arrival for _, _, arrival in present)
         complete = len(present) == len(self.matcher.live)
-        recorded = False
         for a in sorted(assignments, key=lambda a: a.person_id):
             track = self._track(a.person_id)
             self._settle(track, len(a.views), t_s)
@@ -358,10 +357,9 @@ class FusionServer:
             msg = FusedMessage(time_us, a.person_id, out, fused.confidence, len(a.views), publish_us, send_us)
             self._pub.send_multipart([TOPIC, encode_fused(msg)], copy=False)
             self._count_published(publish_us, send_us, last_arrival_us if complete else None)
-            if not recorded and self._recorder is not None:  # one fused track: the lowest person id
-                self._recorder.fused(time_us, out, fused.confidence, len(a.views))
+            if self._recorder is not None:
+                self._recorder.fused(time_us, a.person_id, out, fused.confidence, len(a.views))
                 self.stats.record_errors = self._recorder.errors
-                recorded = True
         self.stats.people = sum(1 for a in assignments if a.confirmed)
         self.stats.reidentified = self.tracker.reidentified
         self._forget_tracks()
