@@ -366,20 +366,19 @@ class FusionServer:
 
     def _bodies(self, present: list[tuple[int, dict[str, Any], int]]) -> Bodies:
         """Every body of the tick in the world frame (one transform per camera), in camera order."""
-        cameras, counts, joints, confidence = [], [], [], []
+        cameras: list[int] = []
+        bodies: list[int] = []
+        joints, confidence = [], []
         for k, frame, _ in present:
             n = len(frame["body_ids"])
             if n:
-                cameras.append(k)
-                counts.append(n)
+                cameras += [k] * n
+                bodies += range(n)
                 joints.append(_core.transform_points(self.rig.world_from_camera[k], frame["positions"]))
                 confidence.append(frame["confidence"])
         if not cameras:
             return Bodies.from_observations([], self.num_joints)
-        camera = np.repeat(np.array(cameras, np.int64), counts)
-        first_row = np.repeat(np.cumsum(counts) - counts, counts)  # row of each body's camera's first body
-        body = np.arange(len(camera), dtype=np.int64) - first_row
-        return Bodies(camera, body, np.concatenate(joints), np.concatenate(confidence))
+        return Bodies(np.array(cameras, np.int64), np.array(bodies, np.int64), np.concatenate(joints), np.concatenate(confidence))
 
     def _track(self, person_id: int) -> _Track:
         track = self._tracks.get(person_id)
