@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 import skelfuse as sf
 from skelfuse.cli import main as cli_main
 from skelfuse.evaluation import (
-    OneEuro,
+    OneEuroConfig,
     bone_length_error,
     evaluate,
     hidden_cases,
@@ -100,7 +100,7 @@ def test_one_euro_follows_a_step_and_restarts_after_gaps():
     x = np.zeros((60, 1, 3), np.float32)
     x[20:] = 500.0
     x[40:43] = np.nan
-    out = one_euro(x, 30.0, OneEuro())
+    out = one_euro(x, 30.0, OneEuroConfig())
     assert abs(out[39, 0, 0] - 500.0) < 5.0  # converged within 2/3 s
     assert np.isnan(out[40:43]).all() and out[43, 0, 0] == pytest.approx(500.0)
     with pytest.raises(sf.ShapeError):
@@ -114,7 +114,7 @@ def test_one_euro_follows_a_step_and_restarts_after_gaps():
 def test_one_euro_stays_within_the_input_range(offset, cutoff, seed):
     rng = np.random.default_rng(seed)
     x = (offset + rng.normal(0, 50, (40, 2, 3))).astype(np.float32)
-    out = one_euro(x, 30.0, OneEuro(min_cutoff_hz=cutoff))
+    out = one_euro(x, 30.0, OneEuroConfig(min_cutoff_hz=cutoff))
     assert out.min() >= x.min() - 1e-2 and out.max() <= x.max() + 1e-2
 
 

@@ -142,7 +142,7 @@ def label_agnostic_error(positions: np.ndarray, truth: np.ndarray, mirror: np.nd
 
 def offline_errors(scene: SimScene, ticks: np.ndarray, without_camera_1: np.ndarray, mirror: np.ndarray) -> np.ndarray:
     """Error of the same fuser and filter on the same ticks and views (camera 1 left out where it was dead)."""
-    from skelfuse.net.filters import OneEuroFilter
+    from skelfuse.one_euro import OneEuroFilter
 
     fuser, filt, errors = sf.Fuser(scene.rig, "robust"), OneEuroFilter(), []
     for n, drop_1 in zip(ticks.tolist(), without_camera_1.tolist()):

@@ -9,11 +9,12 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import skelfuse as sf
+from skelfuse import _core as sf_core
 from skelfuse.net import auth
 from skelfuse.net.assignment import gated_assignment, linear_sum_assignment
 from skelfuse.net.association import Observation, PersonTracker, body_sizes, distance_matrix_mm, mirror_permutation
 from skelfuse.net.clock import ClockEstimator
-from skelfuse.net.filters import OneEuroConfig, OneEuroFilter
+from skelfuse.one_euro import OneEuroConfig, OneEuroFilter
 from skelfuse.net.published import FusedMessage, decode_fused, encode_fused
 
 PERIOD_US = 33_333
@@ -93,6 +94,56 @@ def test_one_euro_passes_nan_joints_and_restarts_them():
     y[1] = np.nan
     assert np.isnan(f(y, 1 / 30)[1]).all()
     np.testing.assert_array_equal(f(np.full((2, 3), 7.0), 2 / 30)[1], [7, 7, 7])
+
+
+class NumpyOneEuro:
+    """Reference: the NumPy One-Euro the live server ran before the Rust one (same semantics)."""
+
+    def __init__(self, c: OneEuroConfig) -> None:
+        self.c, self.state = c, None
+
+    def __call__(self, x: np.ndarray, t_s: float) -> np.ndarray:
+        alpha = lambda fc, dt: 1.0 / (1.0 + 1.0 / (2 * np.pi * fc) / dt)  # noqa: E731
+        x = np.asarray(x, np.float64)
+        if self.state is None or not (0.0 < t_s - self.state[3] <= self.c.max_gap_s):
+            self.state = (x.copy(), x.copy(), np.zeros_like(x), t_s)
+            return x
+        filtered, raw, speed, last = self.state
+        dt = t_s - last
+        fresh = ~np.isfinite(raw)
+        with np.errstate(invalid="ignore"):
+            new_speed = speed + alpha(self.c.derivative_cutoff_hz, dt) * (np.where(fresh, 0.0, (x - raw) / dt) - speed)
+            cutoff = self.c.min_cutoff_hz + self.c.beta_per_mm_s * np.abs(new_speed)
+            out = filtered + alpha(cutoff, dt) * (x - filtered)
+        out = np.where(fresh | ~np.isfinite(out), x, out)
+        self.state = (out, x, np.where(np.isfinite(new_speed), new_speed, 0.0), t_s)
+        return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.5, 5.0), st.floats(0.0, 0.05))
+def test_one_euro_equals_the_numpy_reference(seed, min_cutoff, beta):
+    """Golden: the Rust filter (per sample and per sequence) against NumPy, with NaN joints and gaps."""
+    rng = np.random.default_rng(seed)
+    config = OneEuroConfig(min_cutoff_hz=min_cutoff, beta_per_mm_s=beta)
+    x = np.cumsum(rng.normal(0, 20, (90, 4, 3)), axis=0).astype(np.float32)
+    x[rng.random((90, 4)) < 0.1] = np.nan
+    t = np.cumsum(np.where(rng.random(90) < 0.05, 0.8, 1 / 30))  # a few gaps longer than max_gap_s
+    ref, ours = NumpyOneEuro(config), OneEuroFilter(config)
+    want = np.array([ref(xi, ti) for xi, ti in zip(x, t)])
+    got = np.array([ours(xi, ti) for xi, ti in zip(x, t)])
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-3)
+    whole = sf_core.OneEuroFilter(min_cutoff_hz=min_cutoff, beta_per_mm_s=beta).filter_sequence(x, t.tolist())
+    np.testing.assert_array_equal(whole, got)
+
+
+def test_one_euro_refuses_bad_parameters_and_shapes():
+    with pytest.raises(sf.InputValueError, match="min_cutoff_hz"):
+        OneEuroFilter(OneEuroConfig(min_cutoff_hz=0.0))
+    with pytest.raises(sf.ShapeError, match="timestamps"):
+        sf_core.OneEuroFilter().filter_sequence(np.zeros((3, 2), np.float32), [0.0, 1.0])
+    with pytest.raises(sf.InputValueError, match="finite"):
+        OneEuroFilter()(np.zeros(3), float("nan"))
 
 
 # ----------------------------------------------------------------------------- assignment

@@ -35,6 +35,7 @@ pub mod mlp;
 pub mod model;
 pub mod normalize;
 pub mod offset;
+pub mod one_euro;
 pub mod topology;
 pub mod transform;
 pub mod wire;

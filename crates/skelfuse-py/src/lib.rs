@@ -10,6 +10,7 @@ mod fuser;
 mod geometry;
 mod matching;
 mod model;
+mod one_euro;
 mod topology;
 mod wire;
 
@@ -32,6 +33,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::views_level_mean, m)?)?;
     matching::register(m)?;
     association::register(m)?;
+    one_euro::register(m)?;
     delimited::register(m)?;
     devices::register(m)?;
     wire::register(m)?;

@@ -8,7 +8,7 @@
 from __future__ import annotations
 
 from .evaluate import HAND_METHODS, evaluate, fused, merge, predictions, session_fps, single_view
-from .filters import OneEuro, one_euro
+from ..one_euro import OneEuroConfig, one_euro
 from .metrics import (
     bone_length_error,
     jitter,
@@ -30,7 +30,7 @@ __all__ = [
     "merge",
     "session_fps",
     "HAND_METHODS",
-    "OneEuro",
+    "OneEuroConfig",
     "one_euro",
     "sequence_metrics",
     "joint_errors",

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import _core
 from ..errors import InputValueError
-from .filters import OneEuro, one_euro
+from ..one_euro import OneEuroConfig, one_euro
 from .metrics import sequence_metrics
 
 HAND_METHODS = ("mean", "confidence", "robust")
@@ -53,7 +53,7 @@ def predictions(
     session,
     model=None,
     *,
-    filter_config: OneEuro = OneEuro(),
+    filter_config: OneEuroConfig = OneEuroConfig(),
     cameras: bool = True,
     fuser_options: dict | None = None,
     without_mirror_fix: bool = True,
@@ -82,7 +82,7 @@ def evaluate(
     fuser_or_model=None,
     session=None,
     *,
-    filter_config: OneEuro = OneEuro(),
+    filter_config: OneEuroConfig = OneEuroConfig(),
     cameras: bool = True,
     return_predictions: bool = False,
     fuser_options: dict | None = None,
@@ -127,7 +127,7 @@ def evaluate(
                 if k in session.metadata
             },
         },
-        "filter": {"one_euro": dataclasses.asdict(filter_config), "lag_at_rest_s": filter_config.lag_at_rest_s()},
+        "filter": {"one_euro": dataclasses.asdict(filter_config), "lag_at_rest_s": filter_config.lag_s()},
         "methods": {name: sequence_metrics(p, truth, session.confidence, topology) for name, p in preds.items()},
     }
     return (result, preds) if return_predictions else result

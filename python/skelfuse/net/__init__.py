@@ -4,7 +4,7 @@
 * :class:`FusionServer` / :class:`ServerConfig` — ``skelfuse serve``;
 * :class:`Subscriber` — receive fused skeletons (:class:`FusedMessage`);
 * the pieces: :mod:`.clock` (per-node offset and drift), :mod:`.association` (several people,
-  persistent ids), :mod:`.assignment` (Hungarian), :mod:`.filters` (One-Euro), :mod:`.auth`,
+  persistent ids), :mod:`.assignment` (Hungarian), One-Euro from :mod:`skelfuse.one_euro`, :mod:`.auth`,
   :mod:`.status`, :mod:`.published` (the fused frame's bytes). See ``docs/live.md``.
 """
 

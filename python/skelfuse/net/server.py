@@ -36,7 +36,7 @@ from ..errors import InputValueError, WireError
 from . import auth
 from .association import AssociationConfig, Bodies, PersonTracker
 from .clock import ClockConfig, ClockEstimator
-from .filters import OneEuroConfig, OneEuroFilter
+from ..one_euro import OneEuroConfig, OneEuroFilter
 from .published import TOPIC, FusedMessage, encode_fused
 from .recorder import Recorder
 from .status import ServerStats
