@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import time
+import types
 
 import numpy as np
 import pytest
@@ -73,6 +74,71 @@ def test_k4a_source_says_what_to_install():
             k4a_source(0)
     else:
         pytest.skip("pykinect-azure is installed: needs a camera")
+
+
+class FakePyKinect:
+    """A scripted stand-in for the pykinect-azure module (no camera here): the calls the k4a source
+    makes, with body frames built from a simulated camera's frames and the library's joint objects
+    (``position``/``orientation`` with x, y, z, w attributes and ``confidence_level``)."""
+
+    K4A_DEPTH_MODE_NFOV_UNBINNED = 2
+
+    def __init__(self, frames, fail_start: bool = False) -> None:
+        self.frames, self.fail_start, self.calls = list(frames), fail_start, []
+        self.default_configuration = types.SimpleNamespace(depth_mode=None)
+
+    def initialize_libraries(self, track_body: bool = False) -> None:
+        self.calls.append(("initialize_libraries", track_body))
+
+    def start_device(self, device_index: int = 0, config=None):
+        if self.fail_start:
+            raise Exception("Failed to open device!")  # what the library raises
+        self.calls.append(("start_device", device_index, config.depth_mode))
+        return types.SimpleNamespace(update=lambda: None)
+
+    def start_body_tracker(self):
+        frames = iter(self.frames)
+        return types.SimpleNamespace(update=lambda: FakeBodyFrame(*next(frames)))
+
+
+class FakeBodyFrame:
+    """A pykinect-azure body frame of one simulated camera frame."""
+
+    def __init__(self, device_us, ids, positions, confidence) -> None:
+        self.device_us, self.ids, self.positions, self.confidence = device_us, ids, positions, confidence
+
+    def get_num_bodies(self) -> int:
+        return len(self.ids)
+
+    def get_body_id(self, i: int) -> int:
+        return int(self.ids[i])
+
+    def get_body(self, i: int):
+        xyz = lambda v: types.SimpleNamespace(x=float(v[0]), y=float(v[1]), z=float(v[2]))  # noqa: E731
+        joint = lambda p, c: types.SimpleNamespace(  # noqa: E731
+            position=xyz(p), orientation=types.SimpleNamespace(w=1.0, x=0.0, y=0.0, z=0.0), confidence_level=int(c)
+        )
+        return types.SimpleNamespace(joints=[joint(p, c) for p, c in zip(self.positions[i], self.confidence[i])])
+
+    def get_device_timestamp_usec(self) -> int:
+        return int(self.device_us)
+
+
+def test_k4a_source_reads_the_body_tracker_through_pykinect():
+    from skelfuse.net.sources import _k4a_frames
+
+    scene = SimScene("paper3", people=2, seconds=2)
+    frames = [scene.camera_frame(1, n) for n in range(100, 104)]
+    fake = FakePyKinect(frames)
+    got = [f for _, f in zip(range(4), _k4a_frames(fake, 1))]
+    assert fake.calls == [("initialize_libraries", True), ("start_device", 1, fake.K4A_DEPTH_MODE_NFOV_UNBINNED)]
+    for (device_us, ids, pos, conf), f in zip(frames, got):
+        assert f.device_timestamp_us == device_us and f.body_ids.tolist() == list(ids)
+        np.testing.assert_allclose(f.positions, pos, atol=1e-3)
+        np.testing.assert_array_equal(f.confidence, conf)
+        assert f.orientations.shape == (len(ids), 32, 4) and np.all(f.orientations[..., 0] == 1.0)
+    with pytest.raises(sf.DeviceError, match="could not start the camera.*Failed to open device"):
+        next(_k4a_frames(FakePyKinect([], fail_start=True), 0))
 
 
 def test_cli_help_and_bad_source():

@@ -14,6 +14,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from .. import _core
 from ..errors import DeviceError, InputValueError, RecordingError
 
 #: World offset (mm, +x) between simulated people, so that two people stand side by side.
@@ -205,6 +206,8 @@ def _frame_period_us(frames: list[tuple[int, np.ndarray]]) -> int:
 
 
 # ---------------------------------------------------------------------------- Azure Kinect
+#: Joints per body the Body Tracking SDK reports (K4ABT, KINECT.md §1.1).
+K4ABT_JOINTS = _core.K4ABT_32.num_joints
 K4A_INSTALL_HINT = (
     "the k4a source needs the Azure Kinect Sensor SDK and Body Tracking SDK (Microsoft's installers; "
     "on Linux the k4a-tools and libk4abt packages) and their Python bindings: pip install pykinect-azure"
@@ -223,7 +226,8 @@ def k4a_source(device_index: int = 0) -> Iterator[SourceFrame]:
     return _k4a_frames(pykinect, device_index)
 
 
-def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:  # pragma: no cover - needs a camera
+def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:
+    """Start the camera and the body tracker through the ``pykinect`` module and yield its frames."""
     try:
         pykinect.initialize_libraries(track_body=True)
         config = pykinect.default_configuration
@@ -234,10 +238,30 @@ def _k4a_frames(pykinect: Any, device_index: int) -> Iterator[SourceFrame]:  # p
         raise DeviceError(f"Azure Kinect {device_index}: could not start the camera and body tracker ({e}); {K4A_INSTALL_HINT}") from None
     while True:
         device.update()
-        body_frame = tracker.update()
-        bodies = [body_frame.get_body(i).numpy() for i in range(body_frame.get_num_bodies())]
-        ids = [body_frame.get_body_id(i) for i in range(body_frame.get_num_bodies())]
-        # pykinect's body array per joint: x, y, z (mm), qw, qx, qy, qz, confidence level.
-        arr = np.array(bodies, np.float32).reshape(len(bodies), -1, 8)
-        positions, confidence = sanitize(arr[..., :3], arr[..., 7].astype(np.uint8))
-        yield SourceFrame(int(body_frame.get_device_timestamp_usec()), np.array(ids, np.uint32), positions, confidence, np.ascontiguousarray(arr[..., 3:7]), None)
+        yield body_frame_to_source(tracker.update())
+
+
+def body_frame_to_source(body_frame: Any) -> SourceFrame:
+    """A pykinect-azure body frame → :class:`SourceFrame` (camera depth frame, mm).
+
+    Reads each joint's ``position``, ``orientation`` and ``confidence_level`` attributes rather than
+    ``Body.numpy()``, whose layout changed between pykinect-azure releases (3 values per joint in
+    older ones, 8 in newer)."""
+    count = int(body_frame.get_num_bodies())
+    ids = np.array([body_frame.get_body_id(i) for i in range(count)], np.uint32)
+    values = np.zeros((count, K4ABT_JOINTS, 8), np.float32)
+    for b in range(count):
+        joints = body_frame.get_body(b).joints
+        if len(joints) != K4ABT_JOINTS:
+            raise DeviceError(f"body tracker: expected {K4ABT_JOINTS} joints per body, got {len(joints)}")
+        for j, joint in enumerate(joints):
+            p, q = joint.position, joint.orientation
+            values[b, j] = (p.x, p.y, p.z, q.w, q.x, q.y, q.z, joint.confidence_level)
+    timestamp = body_frame.get_device_timestamp_usec()
+    if not isinstance(timestamp, (int, np.integer)):
+        raise DeviceError(
+            f"body tracker: expected the device timestamp as an integer (µs), got {type(timestamp).__name__}; "
+            "upgrade pykinect-azure (pip install -U pykinect-azure)"
+        )
+    positions, confidence = sanitize(values[..., :3], values[..., 7].astype(np.uint8))
+    return SourceFrame(int(timestamp), ids, positions, confidence, np.ascontiguousarray(values[..., 3:7]), None)
