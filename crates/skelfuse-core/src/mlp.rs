@@ -362,8 +362,12 @@ pub fn exp_approx(x: f32) -> f32 {
     p = p * r + 0.166_666_65;
     p = p * r + 0.5;
     let e = p * r * r + r + 1.0;
-    // 2^n from the exponent bits; n is in [-126, 127] after the clamp.
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from the exponent bits; n is in [-126, 127] after the clamp. `n + 127` is read off the
+    // mantissa of `n + 127 + 2^23` (exact for integers below 2^24) rather than by `as i32`, whose
+    // saturating conversion the compiler does lane by lane (it made the sigmoid 10x slower).
+    const MANTISSA_ONE: f32 = 8_388_608.0; // 2^23: its float has the integer in the low mantissa bits
+    let biased = (n + (127.0 + MANTISSA_ONE)).to_bits().wrapping_sub(MANTISSA_ONE.to_bits());
+    let scale = f32::from_bits(biased << 23);
     e * scale
 }
 
