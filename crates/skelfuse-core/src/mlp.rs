@@ -206,14 +206,22 @@ unsafe fn matvec_avx512(layer: &Dense, wt: &[f32], x: &[f32], y: &mut [f32]) {
         unsafe { avx512_block::<8>(wt, &layer.bias, x, y, n, m, base) };
         base += 128;
     }
-    while base + 64 <= m {
-        unsafe { avx512_block::<4>(wt, &layer.bias, x, y, n, m, base) };
-        base += 64;
+    // The rest of the whole 16-lane groups in one pass over the rows (a 96-wide layer is one
+    // 6-register block, not a 64-wide one and two 16-wide ones, each re-reading every row).
+    let groups = (m - base) / 16;
+    unsafe {
+        match groups {
+            7 => avx512_block::<7>(wt, &layer.bias, x, y, n, m, base),
+            6 => avx512_block::<6>(wt, &layer.bias, x, y, n, m, base),
+            5 => avx512_block::<5>(wt, &layer.bias, x, y, n, m, base),
+            4 => avx512_block::<4>(wt, &layer.bias, x, y, n, m, base),
+            3 => avx512_block::<3>(wt, &layer.bias, x, y, n, m, base),
+            2 => avx512_block::<2>(wt, &layer.bias, x, y, n, m, base),
+            1 => avx512_block::<1>(wt, &layer.bias, x, y, n, m, base),
+            _ => {}
+        }
     }
-    while base + 16 <= m {
-        unsafe { avx512_block::<1>(wt, &layer.bias, x, y, n, m, base) };
-        base += 16;
-    }
+    base += 16 * groups;
     for o in base..m {
         let mut acc = layer.bias[o];
         for (i, xi) in x[..n].iter().enumerate() {
