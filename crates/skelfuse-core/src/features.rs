@@ -46,6 +46,19 @@ pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
     }
 }
 
+/// Per joint, the highest level among the views where it is valid, read off one frame's input:
+/// `input` `[K*J*4]` (as [`write_input`] wrote it, `c` = 0 where invalid) → `out` `[J]`, 0 where no
+/// view carried the joint. Reading the written `c` saves a second pass over the positions.
+pub fn highest_levels(input: &[f32], joints: usize, out: &mut [f32]) {
+    let out = &mut out[..joints];
+    out.fill(0.0);
+    for view in input.chunks_exact(joints * VALUES_PER_JOINT) {
+        for (o, value) in out.iter_mut().zip(view.chunks_exact(VALUES_PER_JOINT)) {
+            *o = o.max(value[3]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,6 +69,12 @@ mod tests {
         let mut out = [9.0; 12];
         write_input(&p, &[2, 1, 0], &mut out);
         assert_eq!(out, [1.0, 2.0, 3.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        // Two views of one joint each: the valid view's level; none valid gives 0.
+        let mut levels = [9.0; 3];
+        highest_levels(&out, 1, &mut levels[..1]);
+        assert_eq!(levels[0], 2.0);
+        highest_levels(&out, 3, &mut levels);
+        assert_eq!(levels, [2.0, 0.0, 0.0]);
         assert_eq!(input_width(3, 32), 384);
         assert_eq!(output_width(32), 96);
     }

@@ -211,7 +211,7 @@ impl Fuser {
             Method::Mlp(model) => {
                 features::write_input(&self.normalized, &self.levels, &mut self.input);
                 model.network().forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
-                max_levels(k, j, &self.normalized, &self.levels, &mut out.confidence);
+                features::highest_levels(&self.input, j, &mut out.confidence);
             }
         }
         self.finish(&out.normalized, &mut out.positions, &out.confidence);
@@ -253,8 +253,9 @@ impl Fuser {
         for t in 0..frames {
             let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
             self.prepare(p, c);
-            features::write_input(&self.normalized, &self.levels, &mut inputs[t * n..(t + 1) * n]);
-            max_levels(k, j, &self.normalized, &self.levels, &mut out_confidence[t * j..(t + 1) * j]);
+            let input = &mut inputs[t * n..(t + 1) * n];
+            features::write_input(&self.normalized, &self.levels, input);
+            features::highest_levels(input, j, &mut out_confidence[t * j..(t + 1) * j]);
             let (root, _) = self.root_fuser.fuse_joint(k, j, self.topology.root(), &self.world, &self.levels);
             roots[t * 3..t * 3 + 3].copy_from_slice(&root);
             lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
@@ -378,22 +379,6 @@ fn mark_unseen(positions: &mut [f32], confidence: &[f32]) {
     for (p, &c) in positions.chunks_exact_mut(3).zip(confidence) {
         if c <= 0.0 {
             p.fill(f32::NAN);
-        }
-    }
-}
-
-/// Per joint, the highest level among the views where it is valid (level > NONE, finite).
-fn max_levels(k: usize, j: usize, normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
-    let out = &mut out[..j];
-    out.fill(0.0);
-    let (points, _) = normalized.as_chunks::<3>();
-    for v in 0..k {
-        let (p, c) = (&points[v * j..(v + 1) * j], &confidence[v * j..(v + 1) * j]);
-        for ((o, &level), q) in out.iter_mut().zip(c).zip(p) {
-            // Finite ⇔ (x·0 == 0) for each coordinate: one test of the sum, no branches per axis.
-            if level > 0 && (q[0] * 0.0 + q[1] * 0.0 + q[2] * 0.0) == 0.0 {
-                *o = o.max(f32::from(level));
-            }
         }
     }
 }
