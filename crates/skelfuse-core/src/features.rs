@@ -17,6 +17,8 @@
 //! `(input − input_mean) / input_std` and its raw output `o` means `o · output_std + output_mean`.
 //! The loader folds both into the first and last layers, so they cost nothing per frame.
 
+use crate::fusion::is_finite3;
+
 /// Name of this layout in the model file's metadata.
 pub const LAYOUT: &str = "views_normalized_xyzc_v1";
 
@@ -36,9 +38,10 @@ pub fn output_width(joints: usize) -> usize {
 /// Write the input of one frame: `normalized` `[K*J*3]` (per-view normalised skeletons), `confidence`
 /// `[K*J]` → `out` `[K*J*4]`.
 pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
-    for ((o, p), &c) in out.chunks_exact_mut(VALUES_PER_JOINT).zip(normalized.chunks_exact(3)).zip(confidence) {
-        if c > 0 && p.iter().all(|v| v.is_finite()) {
-            o[..3].copy_from_slice(p);
+    let (points, _) = normalized.as_chunks::<3>();
+    for ((o, &p), &c) in out.chunks_exact_mut(VALUES_PER_JOINT).zip(points).zip(confidence) {
+        if (c > 0) & is_finite3(p) {
+            o[..3].copy_from_slice(&p);
             o[3] = f32::from(c);
         } else {
             o.fill(0.0);

@@ -15,7 +15,7 @@
 use thiserror::Error;
 
 use crate::features;
-use crate::fusion::{ConfidenceWeights, HandFuser};
+use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, BoneLengthConfig, BoneLengthEstimator};
@@ -309,7 +309,7 @@ impl Fuser {
         let fine = confidence
             .iter()
             .zip(points)
-            .all(|(&c, p)| c <= MAX_LEVEL && (c == 0 || (p[0] * 0.0 + p[1] * 0.0 + p[2] * 0.0) == 0.0));
+            .all(|(&c, &p)| c <= MAX_LEVEL && (c == 0 || is_finite3(p)));
         if fine {
             return Ok(());
         }

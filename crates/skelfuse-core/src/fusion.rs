@@ -75,9 +75,12 @@ fn point(points: &[f32], idx: usize) -> [f32; 3] {
     [points[3 * idx], points[3 * idx + 1], points[3 * idx + 2]]
 }
 
+/// All three coordinates are finite, tested without branches: `x · 0` is 0 for a finite x and NaN
+/// for NaN or ±inf, so the sum is 0 exactly when every coordinate is finite. (A short-circuit test
+/// per coordinate was a third of the mirrored-view fix's time.)
 #[inline]
-fn is_finite3(p: [f32; 3]) -> bool {
-    p[0].is_finite() && p[1].is_finite() && p[2].is_finite()
+pub(crate) fn is_finite3(p: [f32; 3]) -> bool {
+    (p[0] * 0.0 + p[1] * 0.0 + p[2] * 0.0) == 0.0
 }
 
 #[inline]

@@ -20,6 +20,7 @@
 //! Up to [`MAX_EXHAUSTIVE_VIEWS`] views every assignment is tried; beyond that, greedy single-view
 //! flips from the previous decision. Topologies without left/right joint names are left alone.
 
+use crate::fusion::is_finite3;
 use crate::topology::Topology;
 
 /// Views up to which every swap assignment (2^K) is tried.
@@ -161,7 +162,7 @@ impl MirrorFixer {
         let sc = &mut self.scratch;
         let (points, _) = world.as_chunks::<3>();
         sc.seen.clear();
-        sc.seen.extend(confidence.iter().zip(points).map(|(&c, p)| c > 0 && p.iter().all(|v| v.is_finite())));
+        sc.seen.extend(confidence.iter().zip(points).map(|(&c, &p)| (c > 0) & is_finite3(p)));
         sc.facings.clear();
         sc.facings.extend((0..k).map(|v| facing_seen(sides, self.root, &points[v * j..(v + 1) * j], &sc.seen[v * j..(v + 1) * j])));
         sc.unary.clear();
@@ -244,7 +245,7 @@ fn fused_facing(facings: &[Option<[f32; 3]>], decision: &[bool]) -> Option<[f32;
 #[cfg(test)]
 fn facing(sides: &Sides, root: usize, positions: &[f32], confidence: &[u8]) -> Option<[f32; 3]> {
     let (points, _) = positions.as_chunks::<3>();
-    let seen: Vec<bool> = confidence.iter().zip(points).map(|(&c, p)| c > 0 && p.iter().all(|v| v.is_finite())).collect();
+    let seen: Vec<bool> = confidence.iter().zip(points).map(|(&c, &p)| (c > 0) & is_finite3(p)).collect();
     facing_seen(sides, root, points, &seen)
 }
 
