@@ -23,11 +23,11 @@ pub struct PyFusedFrame {
     normalized: Vec<f32>,
 }
 
-/// A float32[rows, 3] array that takes over `data` (no copy).
-fn points_array(py: Python<'_>, data: Vec<f32>) -> PyResult<Bound<'_, PyArray2<f32>>> {
-    let rows = data.len() / 3;
-    let a = numpy::ndarray::Array2::from_shape_vec((rows, 3), data).map_err(|e| error(Kind::Shape, e.to_string()))?;
-    Ok(numpy::IntoPyArray::into_pyarray(a, py))
+/// A new float32[rows, 3] array holding a copy of `data` (one numpy allocation and a memcpy: cheaper,
+/// for a skeleton, than handing numpy a Rust `Vec` behind a container object).
+fn points_array<'py>(py: Python<'py>, data: &[f32]) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let view = numpy::ndarray::ArrayView2::from_shape((data.len() / 3, 3), data).map_err(|e| error(Kind::Shape, e.to_string()))?;
+    Ok(numpy::ToPyArray::to_pyarray(&view, py))
 }
 
 #[pymethods]
@@ -35,7 +35,7 @@ impl PyFusedFrame {
     /// float32[J,3]: the fused skeleton in the normalised space (mm, root at the origin).
     #[getter]
     fn normalized<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        points_array(py, self.normalized.clone())
+        points_array(py, &self.normalized)
     }
 
     fn __repr__(&self) -> String {
@@ -174,7 +174,7 @@ impl PyFuser {
         let (pp, cc) = (contiguous(&p), contiguous(&c));
         self.inner.fuse(&pp, &cc, &mut self.frame).py()?;
         Ok(PyFusedFrame {
-            positions: points_array(py, self.frame.positions.clone())?.unbind(),
+            positions: points_array(py, &self.frame.positions)?.unbind(),
             confidence: PyArray1::from_slice(py, &self.frame.confidence).unbind(),
             normalized: self.frame.normalized.clone(),
         })
