@@ -18,6 +18,7 @@ Nothing here is asserted: this is a measurement, not a test.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import time
 
@@ -181,9 +182,11 @@ def main() -> None:
     np_batch = npipe(pos[:B], conf[:B], lengths)
     agree = float(np.nanmax(np.abs(ours_batch - np_batch)))
 
-    i = iter(range(10**9))
-    n_frames = len(pos)
-    ours1 = p50_us(lambda: fuser.fuse(pos[next(i) % n_frames], conf[next(i) % n_frames]), args.frames)
+    # One (positions, confidence) pair of views per frame, made up front: the timed call is fuse()
+    # itself, on matching frames (not NumPy's indexing, ~0.2 µs a call, nor one frame's positions
+    # with the next frame's levels).
+    frames = itertools.cycle(list(zip(pos, conf)))
+    ours1 = p50_us(lambda: fuser.fuse(*next(frames)), args.frames)
     np1 = p50_us(lambda: npipe(pos[:1], conf[:1], lengths), args.frames)
     oursB = best_us(lambda: fuser.fuse_batch(pos[:B], conf[:B])) / B
     npB = best_us(lambda: npipe(pos[:B], conf[:B], lengths)) / B
