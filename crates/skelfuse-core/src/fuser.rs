@@ -304,12 +304,12 @@ impl Fuser {
                 got: format!("{} and {} values", positions.len(), confidence.len()),
             });
         }
-        // Fast path: one pass that only looks for a problem; the slow pass below names it.
+        // Fast path: one branch-free pass that only looks for a problem; the slow pass below names it.
         let (points, _) = positions.as_chunks::<3>();
         let fine = confidence
             .iter()
             .zip(points)
-            .all(|(&c, &p)| c <= MAX_LEVEL && (c == 0 || is_finite3(p)));
+            .fold(true, |fine, (&c, &p)| fine & (c <= MAX_LEVEL) & ((c == 0) | is_finite3(p)));
         if fine {
             return Ok(());
         }
