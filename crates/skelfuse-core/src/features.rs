@@ -39,13 +39,10 @@ pub fn output_width(joints: usize) -> usize {
 /// `[K*J]` → `out` `[K*J*4]`.
 pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
     let (points, _) = normalized.as_chunks::<3>();
-    for ((o, &p), &c) in out.chunks_exact_mut(VALUES_PER_JOINT).zip(points).zip(confidence) {
-        if (c > 0) & is_finite3(p) {
-            o[..3].copy_from_slice(&p);
-            o[3] = f32::from(c);
-        } else {
-            o.fill(0.0);
-        }
+    let (values, _) = out.as_chunks_mut::<VALUES_PER_JOINT>();
+    for ((o, &p), &c) in values.iter_mut().zip(points).zip(confidence) {
+        // A select, not a branch per joint.
+        *o = if (c > 0) & is_finite3(p) { [p[0], p[1], p[2], f32::from(c)] } else { [0.0; VALUES_PER_JOINT] };
     }
 }
 
