@@ -48,10 +48,15 @@ pub fn denormalize_into(topology: &Topology, normalized: &[f32], bone_lengths_mm
 /// Length (mm) of the bone ending at `child` in one skeleton.
 #[inline]
 pub fn bone_length(positions: &[f32], parent: usize, child: usize) -> f32 {
-    let dx = positions[3 * child] - positions[3 * parent];
-    let dy = positions[3 * child + 1] - positions[3 * parent + 1];
-    let dz = positions[3 * child + 2] - positions[3 * parent + 2];
-    (dx * dx + dy * dy + dz * dz).sqrt()
+    let (points, _) = positions.as_chunks::<3>();
+    length_between(points[child], points[parent])
+}
+
+/// `|child − parent|` in mm.
+#[inline]
+fn length_between(child: [f32; 3], parent: [f32; 3]) -> f32 {
+    let d = [child[0] - parent[0], child[1] - parent[1], child[2] - parent[2]];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
 }
 
 /// Median bone lengths over many skeletons, counting a bone in a skeleton only where both of its
@@ -205,26 +210,27 @@ impl BoneLengthEstimator {
             return;
         }
         let j = topology.num_joints();
-        let views = confidence.len() / j;
+        // Each view's levels and whole points, sliced once per frame rather than once per bone.
+        let (points, _) = positions.as_chunks::<3>();
+        let (bin_mm, bins) = (self.config.bin_mm, self.bins);
         for &(p, c) in topology.bones() {
+            let m = &mut self.medians[c];
             let mut added = false;
-            for k in 0..views {
-                let conf = &confidence[k * j..(k + 1) * j];
+            for (conf, view) in confidence.chunks_exact(j).zip(points.chunks_exact(j)) {
                 if conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL {
-                    let l = bone_length(&positions[k * j * 3..(k + 1) * j * 3], p, c);
+                    let l = length_between(view[c], view[p]);
                     if l.is_finite() && l > DEGENERATE_BONE_MM {
-                        let m = &mut self.medians[c];
                         if m.histogram.is_empty() {
-                            m.histogram = vec![0; self.bins];
-                            m.sums = vec![0.0; self.bins];
+                            m.histogram = vec![0; bins];
+                            m.sums = vec![0.0; bins];
                         }
-                        m.push(((l / self.config.bin_mm) as usize).min(self.bins - 1), l);
+                        m.push(((l / bin_mm) as usize).min(bins - 1), l);
                         added = true;
                     }
                 }
             }
             if added {
-                self.current_mm[c] = self.medians[c].value_mm();
+                self.current_mm[c] = m.value_mm();
             }
         }
         if !self.settled && self.frames % 64 == 0 {
