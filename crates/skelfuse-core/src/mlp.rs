@@ -32,8 +32,36 @@ pub struct Dense {
 pub struct Mlp {
     layers: Vec<Dense>,
     /// Per layer, the weights transposed: `[inputs, outputs]` row-major, for the one-frame kernel.
-    transposed: Vec<Vec<f32>>,
+    transposed: Vec<CacheAligned>,
     kernel: MatVecKernel,
+}
+
+/// f32 values starting on a cache-line (64-byte) boundary, so that with rows of a multiple of 16
+/// values no 64-byte vector load of the one-frame kernel straddles two lines (the allocator's
+/// blocks start 16 bytes into a line).
+#[derive(Debug, Clone)]
+struct CacheAligned {
+    storage: Vec<f32>,
+    start: usize,
+    len: usize,
+}
+
+/// f32 values per cache line.
+const LINE_VALUES: usize = 16;
+
+impl CacheAligned {
+    fn zeros(len: usize) -> Self {
+        let storage = vec![0.0f32; len + LINE_VALUES];
+        let misalignment = (storage.as_ptr() as usize / std::mem::size_of::<f32>()) % LINE_VALUES;
+        let start = (LINE_VALUES - misalignment) % LINE_VALUES;
+        Self { storage, start, len }
+    }
+    fn as_slice(&self) -> &[f32] {
+        &self.storage[self.start..self.start + self.len]
+    }
+    fn as_mut_slice(&mut self) -> &mut [f32] {
+        &mut self.storage[self.start..self.start + self.len]
+    }
 }
 
 /// `y = W x + b` for one frame, given the layer and its transposed weights.
@@ -52,10 +80,11 @@ impl Mlp {
         let transposed = layers
             .iter()
             .map(|l| {
-                let mut t = vec![0.0f32; l.weight.len()];
+                let mut t = CacheAligned::zeros(l.weight.len());
+                let values = t.as_mut_slice();
                 for o in 0..l.outputs {
                     for i in 0..l.inputs {
-                        t[i * l.outputs + o] = l.weight[o * l.inputs + i];
+                        values[i * l.outputs + o] = l.weight[o * l.inputs + i];
                     }
                 }
                 t
@@ -102,7 +131,7 @@ impl Mlp {
         let (mut cur, mut next) = (a, b);
         let last = self.layers.len().saturating_sub(1);
         for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
-            (self.kernel)(layer, wt, &cur[..layer.inputs], &mut next[..layer.outputs]);
+            (self.kernel)(layer, wt.as_slice(), &cur[..layer.inputs], &mut next[..layer.outputs]);
             if i < last {
                 sigmoid_in_place(&mut next[..layer.outputs]);
             }
@@ -450,7 +479,7 @@ mod tests {
         let l = layer(150, 200, 9);
         let x: Vec<f32> = (0..150).map(|i| (i as f32 * 0.37).sin()).collect();
         let mlp = Mlp::new(vec![l.clone()]);
-        let wt = &mlp.transposed[0];
+        let wt = mlp.transposed[0].as_slice();
         let mut want = vec![0.0; 200];
         matvec_portable(&l, wt, &x, &mut want);
         let mut kernels: Vec<MatVecKernel> = vec![select_kernel()];
