@@ -17,6 +17,8 @@
 //! `(input − input_mean) / input_std` and its raw output `o` means `o · output_std + output_mean`.
 //! The loader folds both into the first and last layers, so they cost nothing per frame.
 
+use crate::fusion::is_finite3;
+
 /// Name of this layout in the model file's metadata.
 pub const LAYOUT: &str = "views_normalized_xyzc_v1";
 
@@ -36,12 +38,23 @@ pub fn output_width(joints: usize) -> usize {
 /// Write the input of one frame: `normalized` `[K*J*3]` (per-view normalised skeletons), `confidence`
 /// `[K*J]` → `out` `[K*J*4]`.
 pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
-    for ((o, p), &c) in out.chunks_exact_mut(VALUES_PER_JOINT).zip(normalized.chunks_exact(3)).zip(confidence) {
-        if c > 0 && p.iter().all(|v| v.is_finite()) {
-            o[..3].copy_from_slice(p);
-            o[3] = f32::from(c);
-        } else {
-            o.fill(0.0);
+    let (points, _) = normalized.as_chunks::<3>();
+    let (values, _) = out.as_chunks_mut::<VALUES_PER_JOINT>();
+    for ((o, &p), &c) in values.iter_mut().zip(points).zip(confidence) {
+        // A select, not a branch per joint.
+        *o = if (c > 0) & is_finite3(p) { [p[0], p[1], p[2], f32::from(c)] } else { [0.0; VALUES_PER_JOINT] };
+    }
+}
+
+/// Per joint, the highest level among the views where it is valid, read off one frame's input:
+/// `input` `[K*J*4]` (as [`write_input`] wrote it, `c` = 0 where invalid) → `out` `[J]`, 0 where no
+/// view carried the joint. Reading the written `c` saves a second pass over the positions.
+pub fn highest_levels(input: &[f32], joints: usize, out: &mut [f32]) {
+    let out = &mut out[..joints];
+    out.fill(0.0);
+    for view in input.chunks_exact(joints * VALUES_PER_JOINT) {
+        for (o, value) in out.iter_mut().zip(view.chunks_exact(VALUES_PER_JOINT)) {
+            *o = o.max(value[3]);
         }
     }
 }
@@ -56,6 +69,12 @@ mod tests {
         let mut out = [9.0; 12];
         write_input(&p, &[2, 1, 0], &mut out);
         assert_eq!(out, [1.0, 2.0, 3.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        // Two views of one joint each: the valid view's level; none valid gives 0.
+        let mut levels = [9.0; 3];
+        highest_levels(&out, 1, &mut levels[..1]);
+        assert_eq!(levels[0], 2.0);
+        highest_levels(&out, 3, &mut levels);
+        assert_eq!(levels, [2.0, 0.0, 0.0]);
         assert_eq!(input_width(3, 32), 384);
         assert_eq!(output_width(32), 96);
     }
