@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import skelfuse as sf
@@ -115,6 +115,8 @@ def test_bad_arguments_get_clear_errors(kwargs, error, match):
     st.sampled_from(["wired", "unsynchronised"]),
     st.sampled_from([15, 30]),
 )
+# Found by hypothesis: a free-running camera whose first frame fell before its clock's zero.
+@example("paper3", ["arms"], 6364069, "unsynchronised", 15)
 def test_any_configuration_gives_a_consistent_session(rig, motions, seed, sync, fps):
     s = sf.sim.simulate(rig, motions, seconds=1.5, fps=fps, seed=seed, sync=sync)
     assert set(np.unique(s.confidence)) <= {0, 1, 2}

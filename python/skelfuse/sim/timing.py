@@ -20,9 +20,11 @@ from ..errors import InputValueError
 SYNC_MODES = ("wired", "unsynchronised")
 #: Device clock rate: 90 kHz ticks.
 PTS_HZ = 90_000
-#: Spread of the per-camera clock drift (ppm, 1 sigma) and of the clock offsets (s) when unsynchronised.
+#: Spread of the per-camera clock drift (ppm, 1 sigma) and range of the clock offsets (s) when
+#: unsynchronised. The offset is at least a few frames, so a camera whose first frame falls half a
+#: period before the master's still has a positive device time (negative marks a dropped frame).
 DRIFT_PPM_SIGMA = 100.0
-CLOCK_OFFSET_MAX_S = 30.0
+CLOCK_OFFSET_S = (0.2, 30.0)
 #: Device time at which the shared clock of a wired rig starts counting before the first tick (s).
 WIRED_START_S = (0.2, 2.0)
 
@@ -51,7 +53,7 @@ def capture_schedule(t_count: int, fps: float, depth_delay_us: list[int], sync: 
     if sync in ("unsynchronised", "unsynchronized", "none"):
         phase = np.r_[0.0, rng.uniform(0, period, k_count - 1)]
         rate = np.r_[1.0, 1 + DRIFT_PPM_SIGMA * 1e-6 * rng.standard_normal(k_count - 1)]
-        offset = rng.uniform(0, CLOCK_OFFSET_MAX_S, k_count)
+        offset = rng.uniform(*CLOCK_OFFSET_S, k_count)
         frame = np.round((n * period - phase) * rate / period)
         capture = frame * period / rate + phase
         return capture, device_timestamp_us(offset + frame * period), _clocks(offset, rate, phase)
