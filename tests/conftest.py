@@ -1,4 +1,5 @@
-"""Shared fixtures: where the real recordings of ``../shared/data`` are, and small helpers.
+"""Shared fixtures: where the real recordings of ``../shared/data`` are, small helpers, and the
+hypothesis profile.
 
 Real data is read in place (never copied into the repository). ``SKELFUSE_SHARED_DATA`` overrides
 the location; a test whose file is missing skips with a message naming the path.
@@ -10,6 +11,14 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# `make test` is repeatable: hypothesis draws the same examples on every run and machine, so a red
+# CI run is a real failure, not a rare draw, and no example is timed out on a busy machine.
+# HYPOTHESIS_PROFILE=explore draws new examples each run (hypothesis' own default) to hunt for bugs.
+settings.register_profile("repeatable", derandomize=True, deadline=None, database=None)
+settings.register_profile("explore", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
