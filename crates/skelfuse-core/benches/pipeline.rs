@@ -2,6 +2,9 @@
 //! transform, normalise, bone-length update, each hand-made fuser, the MLP for 1 and 1024 frames,
 //! and the whole `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
 
+// criterion_group! generates an undocumented `benches` function.
+#![allow(missing_docs)]
+
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use nalgebra::{Rotation3, Vector3};
 use skelfuse_core::mlp::Dense;

@@ -60,6 +60,7 @@ pub fn highest_levels(input: &[f32], joints: usize, out: &mut [f32]) {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
 

@@ -384,6 +384,7 @@ fn mark_unseen(positions: &mut [f32], confidence: &[f32]) {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use crate::fusion::RobustConfig;
@@ -447,8 +448,8 @@ mod tests {
             let mut f = Fuser::new(t.clone(), vec![0, 1, 2], &rig(), m, BoneLengthConfig::default()).unwrap();
             let mut out = FusedFrame::new(32);
             f.fuse(&views, &conf, &mut out).unwrap();
-            for i in 0..96 {
-                assert!((out.positions[i] - world[i]).abs() < 0.05, "{name} {i}: {} vs {}", out.positions[i], world[i]);
+            for (i, (got, want)) in out.positions.iter().zip(&world).enumerate() {
+                assert!((got - want).abs() < 0.05, "{name} {i}: {got} vs {want}");
             }
             assert!(out.confidence.iter().all(|&c| c == 2.0));
             // Batch gives the same.

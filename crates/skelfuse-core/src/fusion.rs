@@ -168,8 +168,8 @@ fn weighted_mean(views: &[View], weight: impl Fn(&View) -> f32) -> Option<([f32;
     for v in views {
         let w = weight(v);
         if w > 0.0 {
-            for a in 0..3 {
-                acc[a] += w * v.point[a];
+            for (a, p) in acc.iter_mut().zip(v.point) {
+                *a += w * p;
             }
             total += w;
             level = level.max(v.level);
@@ -199,6 +199,7 @@ fn robust_joint(views: &[View], start: [f32; 3], cfg: &RobustConfig) -> ([f32; 3
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use proptest::prelude::*;

@@ -364,6 +364,7 @@ fn unit(a: [f32; 3]) -> Option<[f32; 3]> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
 
@@ -457,7 +458,7 @@ mod tests {
         let p = person(&t); // faces -z, away from the camera behind them: labelled right
         let cams = [[0.0, -500.0, 2500.0]];
         let mut fixer = MirrorFixer::new(&t, 1, MirrorConfig::default());
-        let (mut world, mut conf) = rig(&[p.clone()]);
+        let (mut world, mut conf) = rig(std::slice::from_ref(&p));
         fixer.fix(&mut world, &mut conf, &cams);
         assert_eq!(fixer.swapped(), &[false]);
         // The tracker suddenly reports the person facing it (left for right): a swap, not a 180° jump.

@@ -409,6 +409,7 @@ pub fn exp_approx(x: f32) -> f32 {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
@@ -448,7 +449,7 @@ mod tests {
             x += 0.0137;
         }
         assert!(worst < 3e-7, "worst relative error {worst}");
-        assert_eq!(exp_approx(-1000.0) > 0.0, true);
+        assert!(exp_approx(-1000.0) > 0.0);
         assert!(exp_approx(1000.0).is_finite());
     }
 

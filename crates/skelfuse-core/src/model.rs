@@ -414,6 +414,7 @@ fn fold_standardisation(p: &ModelParts) -> Vec<Dense> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
 

@@ -206,7 +206,7 @@ impl BoneLengthEstimator {
     /// frame-independent), `confidence` `[K*J]`.
     pub fn observe(&mut self, topology: &Topology, positions: &[f32], confidence: &[u8]) {
         self.frames += 1;
-        if self.settled && self.frames % self.config.settled_stride != 0 {
+        if self.settled && !self.frames.is_multiple_of(self.config.settled_stride) {
             return;
         }
         let j = topology.num_joints();
@@ -233,7 +233,7 @@ impl BoneLengthEstimator {
                 self.current_mm[c] = m.value_mm();
             }
         }
-        if !self.settled && self.frames % 64 == 0 {
+        if !self.settled && self.frames.is_multiple_of(64) {
             let after = self.config.settle_after;
             self.settled = topology.bones().iter().all(|&(_, c)| self.medians[c].count >= after);
         }
@@ -241,6 +241,7 @@ impl BoneLengthEstimator {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use proptest::prelude::*;

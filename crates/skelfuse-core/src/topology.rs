@@ -270,6 +270,7 @@ pub const KINECT_V2_REFERENCE_MM: [f32; 25] = [
 ];
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
 

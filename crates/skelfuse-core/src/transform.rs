@@ -159,6 +159,7 @@ impl RigidTransformF32 {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use nalgebra::{Rotation3, Unit};

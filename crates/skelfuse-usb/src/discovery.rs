@@ -419,7 +419,7 @@ pub(crate) fn open_camera(
     ordered.sort_by_key(|u| serial.is_some() && u.usb_serial().as_deref() != serial);
     for unit in ordered {
         match open_scanned_unit(&mut scanned, unit, config) {
-            Ok(camera) if serial.map_or(true, |s| camera.serial() == s) => return Ok(camera),
+            Ok(camera) if serial.is_none_or(|s| camera.serial() == s) => return Ok(camera),
             Ok(_) => {}
             Err(e) if e.is_permission() => return Err(e),
             Err(e) => errors.push(e.to_string()),
