@@ -7,8 +7,8 @@
 
 from __future__ import annotations
 
-from .evaluate import HAND_METHODS, evaluate, fused, merge, predictions, session_fps, single_view
 from ..one_euro import OneEuroConfig, one_euro
+from .evaluate import HAND_METHODS, evaluate, fused, merge, predictions, session_fps, single_view
 from .metrics import (
     bone_length_error,
     jitter,
