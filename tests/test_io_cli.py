@@ -72,3 +72,19 @@ def test_read_any_by_file_name(shared_data, tmp_path):
         read_any(tmp_path / "s.mcap")
     with pytest.raises(InputValueError, match=r"unknown file type '.txt'"):
         read_any(tmp_path / "notes.txt")
+
+
+def test_info_describes_a_fusion_model(tmp_path, capsys):
+    import skelfuse as sf
+
+    session = sf.sim.simulate("paper3", "arms", seconds=3, seed=2)
+    model = sf.training.train([session], target="truth", hidden=(16, 8), seed=0, progress=False, max_epochs=2)
+    model.save(tmp_path / "m.safetensors")
+    assert run("info", tmp_path / "m.safetensors", "--json") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["format"] == "model" and report["camera_ids"] == list(session.rig.camera_ids)
+    assert report["network"].startswith("384 -> 16 -> 8 -> 96") and report["epochs"] == 2
+    assert report["output_offset"].startswith("views_level_mean_v1") and report["target"] == "truth"
+    (tmp_path / "bad.safetensors").write_bytes(b"not a model")
+    with pytest.raises(sf.ModelError, match="safetensors"):
+        run("info", tmp_path / "bad.safetensors")

@@ -1,4 +1,4 @@
-"""``skelfuse info``: what is in a recording or session file, at a glance."""
+"""``skelfuse info``: what is in a recording, session or model file, at a glance."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "1.5x the median: dropped frames), the tracked body ids, and the share of joints at each "
             "confidence level (NONE / LOW / MEDIUM / HIGH). Session files (.mcap) also show the rig, "
             "fused and truth tracks, whether the file was closed, and how the cameras' frames pair up. "
-            "Reads .mcap sessions, K4ABT CSV (file or folder), offline_processor .json, NTU .skeleton and .bvh."
+            "Reads .mcap sessions, K4ABT CSV (file or folder), offline_processor .json, NTU .skeleton and .bvh. "
+            "A fusion model (.safetensors) shows its rig, network, output offset and training."
         ),
         epilog="Example: skelfuse info ../shared/data/azure_kinect_dual_bodytracking_csv/bjarne_trial/01_master",
     )
@@ -34,6 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..io.formats import detect_format, read_recordings
     from ..io.summary import format_summary, summarize
+
+    if str(args.file).endswith(".safetensors"):
+        return _model_info(args)
 
     recordings = read_recordings(args.file)
     report = {
@@ -105,3 +109,40 @@ def _plot(recordings: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def model_report(model) -> dict[str, object]:
+    """What a fusion model is for and how it was trained (the file's metadata and training JSON)."""
+    from ..training import history_of
+
+    record = json.loads(model.training or "{}")
+    history = history_of(model)
+    return {
+        "topology": model.topology,
+        "camera_ids": list(model.camera_ids),
+        "network": f"{model.num_inputs} -> {' -> '.join(map(str, model.hidden))} -> {model.num_outputs} "
+        f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
+        "feature_layout": model.feature_layout,
+        "output_offset": model.output_offset
+        + ("" if model.offset_level_weights is None else f" (level weights {[round(w, 3) for w in model.offset_level_weights]})"),
+        "target": record.get("target"),
+        "train_frames": record.get("train_frames"),
+        "epochs": len(history),
+        "best_val_rmse_mm": None if record.get("best_val_rmse_mm") is None else round(float(record["best_val_rmse_mm"]), 1),
+    }
+
+
+def _model_info(args: argparse.Namespace) -> int:
+    from .. import FusionModel
+
+    report = {"file": args.file, "format": "model", **model_report(FusionModel.load(args.file))}
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    else:
+        print(f"{args.file}: fusion model")
+        for key, value in report.items():
+            if key not in ("file", "format"):
+                print(f"{key:>16}  {value}")
+    if args.plot:
+        print("--plot: nothing to plot for a model (its loss curves: skelfuse train --plot)")
+    return 0
