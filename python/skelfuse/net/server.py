@@ -33,10 +33,10 @@ import zmq
 
 from .. import _core
 from ..errors import InputValueError, WireError
+from ..one_euro import OneEuroConfig, OneEuroFilter
 from . import auth
 from .association import AssociationConfig, Bodies, PersonTracker
 from .clock import ClockConfig, ClockEstimator
-from ..one_euro import OneEuroConfig, OneEuroFilter
 from .published import TOPIC, FusedMessage, encode_fused
 from .recorder import Recorder
 from .status import ServerStats
