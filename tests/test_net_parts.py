@@ -14,8 +14,8 @@ from skelfuse.net import auth
 from skelfuse.net.assignment import gated_assignment, linear_sum_assignment
 from skelfuse.net.association import Observation, PersonTracker, body_sizes, distance_matrix_mm, mirror_permutation
 from skelfuse.net.clock import ClockEstimator
-from skelfuse.one_euro import OneEuroConfig, OneEuroFilter
 from skelfuse.net.published import FusedMessage, decode_fused, encode_fused
+from skelfuse.one_euro import OneEuroConfig, OneEuroFilter
 
 PERIOD_US = 33_333
 
