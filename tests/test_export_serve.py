@@ -3,24 +3,11 @@ OSC server receiving the avatar's bones."""
 
 from __future__ import annotations
 
-import socket
-import subprocess
-import sys
 import threading
 import time
 
 import pytest
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _skelfuse(*args: str) -> subprocess.Popen:
-    main = "import sys; from skelfuse.cli import main; sys.exit(main(sys.argv[1:]))"
-    return subprocess.Popen([sys.executable, "-c", main, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+from net_helpers import free_port, skelfuse_process
 
 
 def test_serve_sends_vmc_bones_to_an_osc_server():
@@ -32,8 +19,8 @@ def test_serve_sends_vmc_bones_to_an_osc_server():
     d.map("/VMC/Ext/Bone/Pos", lambda address, *args: bones.append(args[0]))
     osc = osc_server.ThreadingOSCUDPServer(("127.0.0.1", 0), d)
     threading.Thread(target=osc.serve_forever, daemon=True).start()
-    ingest, publish = f"tcp://127.0.0.1:{_free_port()}", f"tcp://127.0.0.1:{_free_port()}"
-    server = _skelfuse(
+    ingest, publish = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+    server = skelfuse_process(
         "serve",
         "--rig",
         "single",
@@ -50,7 +37,7 @@ def test_serve_sends_vmc_bones_to_an_osc_server():
     node = None
     try:
         time.sleep(1.0)  # the server binds before the node connects
-        node = _skelfuse(
+        node = skelfuse_process(
             "capture",
             "--camera",
             "0",

@@ -8,16 +8,14 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 import warnings
 
 import numpy as np
 import pytest
-
 import skelfuse as sf
+from net_helpers import free_port, skelfuse_process
 from skelfuse.net import Subscriber
 from skelfuse.net.sources import SimScene
 
@@ -25,19 +23,8 @@ PERIOD_US = 33_333
 SIM_SECONDS = 20.0  # the capture CLI's default scene length; the test's scene must be the same
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def skelfuse(*args: str) -> subprocess.Popen:
-    main = "import sys; from skelfuse.cli import main; sys.exit(main(sys.argv[1:]))"
-    return subprocess.Popen([sys.executable, "-c", main, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-
-
 def capture(camera: int, server: str, seconds: float) -> subprocess.Popen:
-    return skelfuse("capture", "--camera", str(camera), "--server", server, "--source", "sim", "--rig", "paper3", "--seed", "3", "--seconds", str(seconds), "--quiet")
+    return skelfuse_process("capture", "--camera", str(camera), "--server", server, "--source", "sim", "--rig", "paper3", "--seed", "3", "--seconds", str(seconds), "--quiet")
 
 
 def collect_with_restart(sub: Subscriber, kill, restart, *, before: int = 30, down_s: float = 1.0, after: int = 30, timeout_s: float = 30.0) -> tuple[list, int, int]:
@@ -72,7 +59,7 @@ def scene():
 def test_three_nodes_one_killed_and_restarted(tmp_path, scene):
     bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
     record, status = tmp_path / "live.mcap", tmp_path / "status.json"
-    server = skelfuse("serve", "--rig", "paper3", "--bind", bind, "--publish", pub, "--record", str(record), "--status-json", str(status), "--seconds", "40", "--quiet")
+    server = skelfuse_process("serve", "--rig", "paper3", "--bind", bind, "--publish", pub, "--record", str(record), "--status-json", str(status), "--seconds", "40", "--quiet")
     nodes = {k: capture(k, bind, 40) for k in range(3)}
     procs = [server, *nodes.values()]
     try:
@@ -160,7 +147,7 @@ def offline_errors(scene: SimScene, ticks: np.ndarray, without_camera_1: np.ndar
 def test_server_killed_with_sigkill_while_recording_leaves_a_readable_file(tmp_path):
     bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
     record = tmp_path / "crash.mcap"
-    server = skelfuse("serve", "--rig", "paper3", "--bind", bind, "--publish", pub, "--record", str(record), "--seconds", "20", "--quiet")
+    server = skelfuse_process("serve", "--rig", "paper3", "--bind", bind, "--publish", pub, "--record", str(record), "--seconds", "20", "--quiet")
     nodes = [capture(k, bind, 20) for k in range(3)]
     try:
         deadline = time.time() + 15

@@ -2,26 +2,19 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
 import numpy as np
 import pytest
 import zmq
-
+from net_helpers import free_port
 from skelfuse import _core
 from skelfuse.net import FusionServer, ServerConfig, Subscriber, auth
 from skelfuse.net.sources import SimScene
 
 FPS = 30
 PERIOD_US = 33_333
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ dual Azure Kinect recording through capture nodes and the server."""
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,18 +11,10 @@ import types
 
 import numpy as np
 import pytest
-
 import skelfuse as sf
+from net_helpers import CLI_MAIN, free_port
 from skelfuse.net import Subscriber
 from skelfuse.net.sources import SimScene, k4a_source, replay_source, sim_source
-
-MAIN = "import sys; from skelfuse.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_sim_scene_ping_pong_is_continuous_and_cameras_share_the_frame_clock():
@@ -143,9 +134,9 @@ def test_k4a_source_reads_the_body_tracker_through_pykinect():
 
 def test_cli_help_and_bad_source():
     for command in ("capture", "serve"):
-        out = subprocess.run([sys.executable, "-c", MAIN, command, "--help"], capture_output=True, text=True, timeout=60)
+        out = subprocess.run([sys.executable, "-c", CLI_MAIN, command, "--help"], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0 and "--server" in out.stdout or "--bind" in out.stdout
-    out = subprocess.run([sys.executable, "-c", MAIN, "capture", "--camera", "0", "--source", "webcam"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", CLI_MAIN, "capture", "--camera", "0", "--source", "webcam"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "expected sim, replay FILE or k4a" in out.stderr
 
 
@@ -159,12 +150,12 @@ def test_real_dual_recording_replayed_through_nodes_and_server(shared_data, tmp_
     rig_path = tmp_path / "dual.json"
     rig.save(rig_path)
     bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
-    server = subprocess.Popen([sys.executable, "-c", MAIN, "serve", "--rig", str(rig_path), "--bind", bind, "--publish", pub, "--seconds", "30", "--quiet"])
+    server = subprocess.Popen([sys.executable, "-c", CLI_MAIN, "serve", "--rig", str(rig_path), "--bind", bind, "--publish", pub, "--seconds", "30", "--quiet"])
     # Both nodes start together at the later file's first frame (the earlier one's head goes out at once).
     start_at = time.time() + 3.0
     anchor_us = max(int(r.timestamps_us[0]) for r in recs)
     nodes = [
-        subprocess.Popen([sys.executable, "-c", MAIN, "capture", "--camera", str(cid), "--server", bind, "--source", "replay", str(f),
+        subprocess.Popen([sys.executable, "-c", CLI_MAIN, "capture", "--camera", str(cid), "--server", bind, "--source", "replay", str(f),
                           "--start-at", str(start_at), "--anchor-us", str(anchor_us), "--seconds", "8", "--quiet"])
         for cid, f in zip(rig.camera_ids, files)
     ]
