@@ -18,7 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -165,9 +165,8 @@ def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
     """The dataset with targets minus the views' confidence-level mean of its features (the Rust
     core's ``views_level_mean``, the offset a residual model adds back), masked alike."""
     offset = _core.views_level_mean(data.features, list(config.offset_level_weights), data.topology.num_joints)
-    out = data.subset(np.arange(len(data)))
-    out.targets = ((data.targets - offset) * data.mask).astype(np.float32)
-    return out
+    # The features and mask are shared, not copied (100k frames of features are 150 MB).
+    return replace(data, targets=((data.targets - offset) * data.mask).astype(np.float32), info=dict(data.info))
 
 
 @contextlib.contextmanager
