@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 import zmq
-from net_helpers import free_port
+from net_helpers import PinnedScene, free_port
 from skelfuse import _core
 from skelfuse.net import FusionServer, ServerConfig, Subscriber, auth
 from skelfuse.net.sources import SimScene
@@ -26,7 +26,7 @@ class Harness:
     """A server in a thread, a PUSH socket to feed it and a subscriber; everything stops by itself."""
 
     def __init__(self, scene, seconds: float, **config) -> None:
-        self.scene = scene
+        self.scene = PinnedScene.from_now(scene)
         self.bind, self.pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
         self.server = FusionServer(scene.rig, self.bind, self.pub, ServerConfig(**config))
         self.thread = threading.Thread(target=self.server.run, kwargs={"seconds": seconds}, daemon=True)
@@ -127,7 +127,7 @@ def test_full_queue_drops_the_oldest_frames_and_counts_them(scene):
         server._ingest.start()  # the receiving thread alone: the loop is "stuck"
         n0 = int(time.time() * 1e6 // PERIOD_US)
         h = Harness.__new__(Harness)
-        h.scene, h.sequence = scene, {}
+        h.scene, h.sequence = PinnedScene(scene, n0), {}
         for n in range(n0, n0 + 100):
             push.send(h.frame(0, n))
         deadline = time.time() + 5
@@ -184,7 +184,7 @@ def test_two_people_are_fused_separately_with_stable_ids(tmp_path):
         assert recorded[pid].timestamps_us.tolist() == [m.timestamp_us for m in messages]
         np.testing.assert_array_equal(recorded[pid].positions, np.nan_to_num(np.stack([m.positions for m in messages])))
     for pid, messages in by_person.items():
-        errors = [np.nanmean(np.linalg.norm(m.positions - two.truth_in_world(m.timestamp_us // PERIOD_US), axis=-1), axis=-1) for m in messages]
+        errors = [np.nanmean(np.linalg.norm(m.positions - h.scene.truth_in_world(m.timestamp_us // PERIOD_US), axis=-1), axis=-1) for m in messages]
         nearest = {int(np.argmin(e)) for e in errors}
         assert len(nearest) == 1  # always the same true person
         assert np.median([e.min() for e in errors]) < 80
@@ -284,9 +284,10 @@ def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
     errors = []
     try:
         n0 = int(time.time() * 1e6 // PERIOD_US)
+        pinned = PinnedScene(scene, n0)
         for i, n in enumerate(range(n0, n0 + 60)):
             for k in (0,) if i < 6 else (0, 1, 2):
-                device_us, ids, pos, conf = scene.camera_frame(k, n)
+                device_us, ids, pos, conf = pinned.camera_frame(k, n)
                 if i < 6:
                     pos, conf = pos[:, mirror], conf[:, mirror]
                 data = _core.encode_wire_frame(scene.rig.camera_ids[k], n - n0, device_us, 0, np.ascontiguousarray(pos), np.ascontiguousarray(conf), ids)
@@ -294,7 +295,7 @@ def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
             while (tick := server.matcher.pop(None)) is not None:
                 server._fuse_tick(*tick)
                 (person,) = server.tracker.active.values()
-                errors.append(np.nanmean(np.linalg.norm(person.skeleton_in_world - scene.truth_in_world(tick[0] // PERIOD_US)[0], axis=-1)))
+                errors.append(np.nanmean(np.linalg.norm(person.skeleton_in_world - pinned.truth_in_world(tick[0] // PERIOD_US)[0], axis=-1)))
     finally:
         server.close()
     assert np.median(errors[-30:]) < 60  # facing the right way (a backwards fusion is ~300 mm off)
