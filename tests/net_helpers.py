@@ -39,7 +39,7 @@ class PinnedScene:
         self.scene, self.rig, self.shift = scene, scene.rig, (start - n0) % cycle
 
     @classmethod
-    def from_now(cls, scene, start: int = 0) -> "PinnedScene":
+    def from_now(cls, scene, start: int = 0) -> PinnedScene:
         """Pinned at the current wall frame."""
         return cls(scene, int(time.time() * 1e6 // scene.period_us), start)
 
