@@ -57,6 +57,32 @@ class OneEuroFilter:
     @property
     def last_lag_s(self) -> float: ...
 
+class RotationSolver:
+    """Rest-relative joint rotations of one person, frame by frame; see skelfuse.export.rotations.
+
+    ``segments``: per joint None or (from, to, rest direction [3]); ``references``: (joint, "diff" |
+    "cross", 2 or 4 joint indices, rest direction [3]); ``up``, ``back``: unit world directions;
+    ``k4abt_rest``: float64[J,3,3] K4ABT rest axes (world) or None. Directions in world axes.
+    """
+
+    def __init__(
+        self,
+        parents: Sequence[int],
+        segments: Sequence[tuple[int, int, Sequence[float]] | None],
+        references: Sequence[tuple[int, str, Sequence[int], Sequence[float]]],
+        up: Sequence[float],
+        back: Sequence[float],
+        k4abt_rest: F64 | None = None,
+    ) -> None: ...
+    def solve_frame(self, positions: F64, orientations: F64 | None = None, has_orientation: npt.NDArray[np.bool_] | None = None) -> F64: ...
+    def solve_sequence(self, positions: F64, orientations: F64 | None = None, has_orientation: npt.NDArray[np.bool_] | None = None) -> F64: ...
+    def reset(self) -> None: ...
+    @property
+    def num_joints(self) -> int: ...
+
+def quaternions_from_matrices(matrices: F64, previous: F64 | None = None) -> F64: ...
+def continuous_quaternions(quaternions: F64) -> F64: ...
+
 class FusionModel:
     """The BP network (sigmoid hidden layers, linear output) and its rig/topology metadata."""
 

@@ -4,7 +4,7 @@
 //! `ValueError`); this module looks them up by name when an error is raised.
 
 use pyo3::prelude::*;
-use skelfuse_core::{FuseError, ModelError, TopologyError, TransformError};
+use skelfuse_core::{FuseError, ModelError, RotationError, TopologyError, TransformError};
 
 /// The `skelfuse.errors` classes the glue raises.
 #[derive(Debug, Clone, Copy)]
@@ -76,6 +76,16 @@ impl IntoPyErr for FuseError {
 impl IntoPyErr for ModelError {
     fn into_py_err(self) -> PyErr {
         error(Kind::Model, self.to_string())
+    }
+}
+
+impl IntoPyErr for RotationError {
+    fn into_py_err(self) -> PyErr {
+        match self {
+            RotationError::Shape { .. } => error(Kind::Shape, self.to_string()),
+            RotationError::NotFinite { .. } => error(Kind::Value, format!("RotationSolver: {self}")),
+            RotationError::Model(_) => error(Kind::Value, format!("RotationSolver: {self}")),
+        }
     }
 }
 

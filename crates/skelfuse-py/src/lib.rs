@@ -11,6 +11,7 @@ mod geometry;
 mod matching;
 mod model;
 mod one_euro;
+mod rotations;
 mod topology;
 mod wire;
 
@@ -34,6 +35,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     matching::register(m)?;
     association::register(m)?;
     one_euro::register(m)?;
+    rotations::register(m)?;
     delimited::register(m)?;
     devices::register(m)?;
     wire::register(m)?;
