@@ -297,7 +297,8 @@ def test_sinks_wait_for_a_complete_first_frame():
 
 def test_unity_bone_rotation_raises_the_left_arm_forward():
     """Semantics of the Unity conversion: a left arm lifted forward turns Unity's rest arm (-x) to +z."""
-    from skelfuse.export._quat import matrix_from_quat, minimal_rotation
+    from rotations_reference import minimal_rotation
+    from skelfuse.export._quat import matrix_from_quat
     from skelfuse.export.rotations import RotationSolver
     from skelfuse.export.unity import HumanoidMap, UnityFrame
 

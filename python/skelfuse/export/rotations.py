@@ -20,6 +20,10 @@ are (w, x, y, z) and hemisphere-continuous over time (no sign flip between frame
 
 The world's up and the body's forward reference come from :class:`BodyAxes` (estimated from the
 skeleton when not given: world frames here are y-down camera or floor frames, or z-up floor frames).
+
+The per-frame work runs in the Rust core (``skelfuse_core::rotations``, which documents the method
+and its constants); this module builds the body model it needs once per solver from
+:mod:`.humanoid` and the axes, and keeps the sequence-level steps (axes, filling, rest bones).
 """
 
 from __future__ import annotations
@@ -29,20 +33,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import _core
 from ..errors import InputValueError, ShapeError
 from . import humanoid
-from ._quat import axis_angle, continuous, cross3, minimal_rotation, quat_from_matrix
+from ._quat import continuous, quat_from_matrix
 
-#: A twist reference whose component perpendicular to the bone, relative to its length (the sine of
-#: its angle to the bone, or of the bend angle for a bend-plane normal), is below LOW counts for
-#: nothing, above HIGH fully; in between linearly. 0.35 ≈ 20° of elbow/knee bend.
-CONDITIONING_LOW = 0.10
-CONDITIONING_HIGH = 0.35
-#: Weight of a fused K4ABT orientation's twist relative to a fully conditioned position reference.
-ORIENTATION_WEIGHT = 1.0
-#: A camera's orientation is used only if its bone axis is within this angle of the fused bone (deg):
-#: a tracker seen from behind reports mirrored orientations.
-ORIENTATION_AGREEMENT_DEG = 45.0
 #: An axis-snapped up direction is used when the skeleton's up is within this angle of an axis (deg).
 UP_SNAP_DEG = 25.0
 
@@ -159,10 +154,18 @@ def k4abt_frames(rest_relative: np.ndarray, topology: Any, axes: BodyAxes) -> np
 class RotationSolver:
     """Rest-relative joint rotations, frame by frame, with the state that keeps them continuous.
 
-    ``RotationSolver(topology, axes, rest_bones_mm=None)``; :meth:`solve_frame` takes one frame's
-    positions float[J,3] (world mm, finite) and optionally fused K4ABT orientations as world
-    rotation matrices float[J,3,3] with a bool[J] mask of the joints that have one; returns
-    float64[J,3,3]. Use one solver per person and :meth:`reset` when the track is lost.
+    ``RotationSolver(topology, axes)``; :meth:`solve_frame` takes one frame's positions float[J,3]
+    (world mm, finite) and optionally fused K4ABT orientations as world rotation matrices
+    float[J,3,3] with a bool[J] mask of the joints that have one; returns float64[J,3,3].
+    :meth:`solve_sequence` does T frames in one call. Use one solver per person and :meth:`reset`
+    when the track is lost.
+
+    The body model is derived here once (``segment``: per joint the (from, to) joints of the bone
+    its rotation follows, None for leaves; ``rest_direction`` float64[J,3] that bone's rest
+    direction in the world, NaN for leaves; ``references``: per joint its twist references
+    (joint indices, rest direction in the world, ``"diff"`` or ``"cross"``); ``k4abt_rest``
+    float64[J,3,3] the K4ABT rest axes in the world, or None) and handed to the core's solver,
+    which holds the per-frame state.
     """
 
     def __init__(self, topology: Any, axes: BodyAxes) -> None:
@@ -178,12 +181,18 @@ class RotationSolver:
         self.k4abt_rest = None
         if all(n in humanoid.K4ABT_AXES for n in self.names):
             self.k4abt_rest = np.stack([w @ humanoid.K4ABT_AXES[n] for n in self.names])
-        self.reset()
+        self._core = _core.RotationSolver(
+            self.parents.tolist(),
+            [None if seg is None else (seg[0], seg[1], self.rest_direction[j].tolist()) for j, seg in enumerate(self.segment)],
+            [(j, kind, list(idx), rest.tolist()) for j, refs in enumerate(self.references) for idx, rest, kind in refs],
+            axes.up.tolist(),
+            w[:, 2].tolist(),  # the rest pose's back: the twist zero of vertical bones
+            self.k4abt_rest,
+        )
 
     def reset(self) -> None:
         """Forget the previous frame (its twists and rotations)."""
-        self.previous_twist = np.zeros(len(self.names))
-        self.previous: np.ndarray | None = None
+        self._core.reset()
 
     # ------------------------------------------------------------------ set-up
     def _segment(self, j: int) -> tuple[int, int] | None:
@@ -221,98 +230,23 @@ class RotationSolver:
         self, positions: np.ndarray, orientations: np.ndarray | None = None, has_orientation: np.ndarray | None = None
     ) -> np.ndarray:
         """float64[J,3,3] rest-relative rotations of one frame; see the class doc."""
-        p = np.asarray(positions, dtype=np.float64)
-        if p.shape != (len(self.names), 3):
-            raise ShapeError(f"RotationSolver: expected positions of shape ({len(self.names)}, 3), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            raise InputValueError("RotationSolver: positions must be finite (fill missing joints first: fill_missing)")
-        g = np.empty((len(self.names), 3, 3))
-        for j in self.order:
-            parent = self.parents[j]
-            base = np.eye(3) if parent < 0 else g[parent]
-            seg = self.segment[j]
-            bone = None if seg is None else p[seg[1]] - p[seg[0]]
-            if bone is None or np.linalg.norm(bone) < 1e-6:
-                # A leaf (or a zero-length bone) turns with its parent, keeping its last local rotation.
-                g[j] = base if self.previous is None or parent < 0 else base @ self._previous_local(j)
-                continue
-            a = bone / np.linalg.norm(bone)
-            swung = minimal_rotation(base @ self.rest_direction[j], a) @ base
-            twist = self._twist(j, p, a, swung, orientations, has_orientation)
-            g[j] = axis_angle(a, twist) @ swung
-            self.previous_twist[j] = twist
-        self.previous = g
-        return g
+        o, m = self._orientations(orientations, has_orientation)
+        return self._core.solve_frame(np.asarray(positions, dtype=np.float64), o, m)
 
-    def _previous_local(self, j: int) -> np.ndarray:
-        assert self.previous is not None
-        return self.previous[self.parents[j]].T @ self.previous[j]
+    def solve_sequence(
+        self, positions: np.ndarray, orientations: np.ndarray | None = None, has_orientation: np.ndarray | None = None
+    ) -> np.ndarray:
+        """float64[T,J,3,3]: :meth:`solve_frame` of T frames ``positions`` float[T,J,3] in order
+        (``orientations`` float[T,J,3,3], ``has_orientation`` bool[T,J]), in one call to the core."""
+        o, m = self._orientations(orientations, has_orientation)
+        return self._core.solve_sequence(np.asarray(positions, dtype=np.float64), o, m)
 
-    def _twist(
-        self, j: int, p: np.ndarray, a: np.ndarray, swung: np.ndarray, orientations: Any, has_orientation: Any
-    ) -> float:
-        """Twist angle (rad) about bone ``a``: weighted circular mean of the references' angles and the
-        previous frame's (which fills whatever weight the references lack)."""
-        sin_sum = cos_sum = weight_sum = 0.0
-        for idx, rest, kind in self.references[j]:
-            if kind == "diff":
-                v = p[idx[0]] - p[idx[1]]
-                scale = np.linalg.norm(v)
-            else:
-                u1, u2 = p[idx[1]] - p[idx[0]], p[idx[3]] - p[idx[2]]
-                v = cross3(u1, u2)
-                scale = np.linalg.norm(u1) * np.linalg.norm(u2)
-            angle, conditioning = _angle_about(a, swung @ rest, v, scale)
-            weight = np.clip((conditioning - CONDITIONING_LOW) / (CONDITIONING_HIGH - CONDITIONING_LOW), 0.0, 1.0)
-            sin_sum += weight * np.sin(angle)
-            cos_sum += weight * np.cos(angle)
-            weight_sum += weight
-        if (
-            orientations is not None
-            and self.k4abt_rest is not None
-            and has_orientation is not None
-            and has_orientation[j]
-        ):
-            observed = orientations[j] @ self.k4abt_rest[j].T  # the observed rest-relative rotation
-            if (
-                np.degrees(np.arccos(np.clip(np.dot(observed @ self.rest_direction[j], a), -1, 1)))
-                < ORIENTATION_AGREEMENT_DEG
-            ):
-                reference = self._perpendicular_rest(j)
-                angle, _ = _angle_about(a, swung @ reference, observed @ reference, 1.0)
-                sin_sum += ORIENTATION_WEIGHT * np.sin(angle)
-                cos_sum += ORIENTATION_WEIGHT * np.cos(angle)
-                weight_sum += ORIENTATION_WEIGHT
-        previous_weight = max(0.0, 1.0 - weight_sum) if self.previous is not None else 0.0
-        # The previous twist is relative to the previous swing; re-express it for this one.
-        prev = self._previous_twist_now(j, a, swung) if previous_weight > 0 else 0.0
-        sin_sum += previous_weight * np.sin(prev)
-        cos_sum += previous_weight * np.cos(prev)
-        return float(np.arctan2(sin_sum, cos_sum)) if sin_sum or cos_sum else 0.0
-
-    def _perpendicular_rest(self, j: int) -> np.ndarray:
-        d = self.rest_direction[j]
-        helper = self.axes.world_from_anatomical[:, 2] if abs(np.dot(d, self.axes.up)) > 0.7 else self.axes.up
-        v = helper - np.dot(helper, d) * d
-        return v / np.linalg.norm(v)
-
-    def _previous_twist_now(self, j: int, a: np.ndarray, swung: np.ndarray) -> float:
-        """The twist about ``a`` that best keeps the previous frame's rotation of joint j."""
-        assert self.previous is not None
-        reference = self._perpendicular_rest(j)
-        angle, conditioning = _angle_about(a, swung @ reference, self.previous[j] @ reference, 1.0)
-        return angle if conditioning > 1e-3 else float(self.previous_twist[j])
-
-
-def _angle_about(axis: np.ndarray, start: np.ndarray, target: np.ndarray, scale: float) -> tuple[float, float]:
-    """Signed angle (rad) about unit ``axis`` from ``start`` to ``target`` (both projected on the
-    plane perpendicular to it) and the conditioning |target⊥| / scale."""
-    s = start - np.dot(start, axis) * axis
-    t = target - np.dot(target, axis) * axis
-    nt = float(np.linalg.norm(t))
-    if scale <= 0 or nt < 1e-9 or np.linalg.norm(s) < 1e-9:
-        return 0.0, 0.0
-    return float(np.arctan2(np.dot(cross3(s, t), axis), np.dot(s, t))), nt / scale
+    def _orientations(self, orientations: Any, has_orientation: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Both as the core wants them, or (None, None): orientations count only with their mask,
+        and only for a topology with K4ABT axes."""
+        if orientations is None or has_orientation is None or self.k4abt_rest is None:
+            return None, None
+        return np.asarray(orientations, dtype=np.float64), np.asarray(has_orientation, dtype=bool)
 
 
 def _root_first(parents: np.ndarray) -> list[int]:
@@ -370,12 +304,7 @@ def solve_rotations(
     :meth:`BodyAxes.estimate`."""
     p = fill_missing(positions, topology).astype(np.float64)
     axes = axes or BodyAxes.estimate(p, topology, rig)
-    solver = RotationSolver(topology, axes)
-    g = np.empty(p.shape[:2] + (3, 3))
-    for t in range(len(p)):
-        o = None if orientations_world is None else orientations_world[t]
-        m = None if orientation_mask is None else orientation_mask[t]
-        g[t] = solver.solve_frame(p[t], o, m)
+    g = RotationSolver(topology, axes).solve_sequence(p, orientations_world, orientation_mask)
     return JointRotations(g, axes, topology, rest_bones(p, topology, axes))
 
 
