@@ -61,6 +61,9 @@ class LivePoses:
         parents = np.asarray(self.topology.parents)
         previous = state["previous"]
         out = p.copy()
+        if np.isfinite(out).all():  # the usual tick: nothing to hold (and no per-joint loop)
+            state["previous"] = out
+            return out
         for j in state["solver"].order:
             if np.all(np.isfinite(out[j])):
                 continue
