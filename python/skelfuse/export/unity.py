@@ -76,6 +76,13 @@ class HumanoidMap:
         self.joints = [names.index(n) for n in present]
         self.bone_names = [humanoid.UNITY_BONES[n] for n in present]
         self.chains = [self._chain(j) for j in self.joints]
+        # The same as arrays, so a frame is a few array operations (per tick, per person, live):
+        # each bone's parent bone joint (itself for the root) and its chain as a [B, J] selection.
+        self._root = np.array([parent < 0 for parent, _ in self.chains])
+        self._parent_joints = np.array([j if parent < 0 else parent for j, (parent, _) in zip(self.joints, self.chains)])
+        self._chain_selection = np.zeros((len(self.joints), len(names)))
+        for b, (_, chain) in enumerate(self.chains):
+            self._chain_selection[b, chain] = 1.0
 
     def _chain(self, j: int) -> tuple[int, list[int]]:
         """(parent bone's joint or -1, the joints from it (exclusive) down to j)."""
@@ -87,13 +94,12 @@ class HumanoidMap:
 
     def bones(self, positions_mm: np.ndarray, rest_relative: np.ndarray, rest_bones_mm: np.ndarray) -> list[BonePose]:
         """Bone poses of one frame: positions float[J,3] world mm, rest_relative float[J,3,3]."""
-        out = []
-        for name, j, (parent, chain) in zip(self.bone_names, self.joints, self.chains):
-            if parent < 0:
-                position = self.frame.position_m(positions_mm[j])
-                local = rest_relative[j]
-            else:
-                position = self.frame.position_m(np.sum(rest_bones_mm[chain], axis=0))
-                local = rest_relative[parent].T @ rest_relative[j]
-            out.append(BonePose(name, position, quat_xyzw(self.frame.rotation(local))))
-        return out
+        g = np.asarray(rest_relative, dtype=np.float64)
+        joints = np.asarray(self.joints)
+        local = np.einsum("bji,bjk->bik", g[self._parent_joints], g[joints])
+        local[self._root] = g[joints[self._root]]
+        offsets_mm = self._chain_selection @ np.asarray(rest_bones_mm, dtype=np.float64)
+        offsets_mm[self._root] = np.asarray(positions_mm, dtype=np.float64)[joints[self._root]]
+        positions_m = self.frame.position_m(offsets_mm)
+        rotations = quat_xyzw(self.frame.rotation(local))
+        return [BonePose(name, positions_m[b], rotations[b]) for b, name in enumerate(self.bone_names)]
