@@ -2,7 +2,7 @@
 
 Run: ``python benches/bench_export.py [--seconds 4] [--repeat 3]``. On a simulated 3-camera walk,
 prints the per-frame time of: fusing (Rust ``Fuser.fuse_batch``), joint rotations
-(``solve_rotations``, Python), one VMC bundle (solve + encode + UDP send to a closed loopback port),
+(``solve_rotations``, the Rust core; ``bench_rotations.py`` compares it with the former NumPy code), one VMC bundle (solve + encode + UDP send to a closed loopback port),
 one LSL sample (if pylsl is installed), and writing the BVH; then each one's ratio to fusing and
 to the 33.3 ms frame budget at 30 fps. Times are the best of ``--repeat`` runs.
 """
