@@ -214,6 +214,10 @@ def test_quaternion_conversion_matches_the_reference_in_every_branch():
     assert np.all(quat_from_matrix(m)[:, 0] >= 0)
     seq = ref.quat_from_matrix(m).reshape(100, 4, 4)
     assert np.abs(continuous(seq) - ref.continuous(seq)).max() == 0.0
+    # One step of a live stream (the LSL sink): the previous sample's hemisphere, as continuous().
+    previous = -ref.quat_from_matrix(m[:32])
+    step = ref.continuous(np.stack([previous, ref.quat_from_matrix(m[32:64])]))[1]
+    assert np.abs(quat_from_matrix(m[32:64], previous) - step).max() < 1e-12
 
 
 def test_the_extension_checks_its_inputs():

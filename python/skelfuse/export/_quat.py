@@ -11,10 +11,13 @@ import numpy as np
 from .. import _core
 
 
-def quat_from_matrix(m: np.ndarray) -> np.ndarray:
-    """float64[...,4] (w, x, y, z), w ≥ 0, of rotation matrices float[...,3,3] (Shepperd's method, in
-    the core: ``skelfuse_core::quaternion``)."""
-    return _core.quaternions_from_matrices(np.asarray(m, dtype=np.float64))
+def quat_from_matrix(m: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """float64[...,4] (w, x, y, z) of rotation matrices float[...,3,3] (Shepperd's method, in the core:
+    ``skelfuse_core::quaternion``): w ≥ 0, or with ``previous`` float[...,4] each in the hemisphere
+    of its previous quaternion."""
+    if previous is not None:
+        previous = np.asarray(previous, dtype=np.float64)
+    return _core.quaternions_from_matrices(np.asarray(m, dtype=np.float64), previous)
 
 
 def matrix_from_quat(q: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputValueError, ShapeError
 from .live import LivePoses
 from .rotations import BodyAxes, k4abt_frames
-from ._quat import continuous, quat_from_matrix
+from ._quat import quat_from_matrix
 
 STREAM_TYPE = "Mocap"
 
@@ -108,10 +108,8 @@ class LslSink:
             else:
                 g = pose[1] if rotations is None else np.asarray(rotations, dtype=np.float64)
                 axes = self.poses._people[person_id]["solver"].axes
-                q = quat_from_matrix(k4abt_frames(g[None], self.topology, axes)[0])
-                previous = self._previous_quats.get(person_id)
-                if previous is not None:
-                    q = continuous(np.stack([previous, q]))[1]
+                # In the hemisphere of this person's previous sample (no sign flip between samples).
+                q = quat_from_matrix(k4abt_frames(g[None], self.topology, axes)[0], self._previous_quats.get(person_id))
                 self._previous_quats[person_id] = q
             parts.append(q.ravel())
         parts.append(np.array([person_id, timestamp_us / 1e6]))
