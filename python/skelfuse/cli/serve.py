@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--status-json", default=None, help="also write the status as JSON to this file every second")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.add_argument("--vmc", default=None, metavar="HOST:PORT",
-                   help="also drive a VR avatar: VMC protocol over OSC/UDP (receivers listen on 39539; needs skelfuse[vr])")
+                   help="also drive a VR avatar: VMC protocol over OSC/UDP (receivers listen on 39539)")
     p.add_argument("--lsl", default=None, metavar="NAME",
                    help="also publish a Lab Streaming Layer stream NAME (type Mocap; needs skelfuse[lsl])")
     p.set_defaults(func=run)

@@ -3,7 +3,7 @@
 * :mod:`.rotations` — :func:`solve_rotations` / :class:`RotationSolver`: continuous joint rotations
   from fused positions (K4ABT joint axes, parent-relative, Unity-style via :class:`UnityFrame`);
 * :mod:`.bvh` — :func:`write_bvh` of a fused sequence (opens in Blender; FK reproduces it);
-* :mod:`.vmc` — :class:`VmcSink`: the VMC protocol over OSC (python-osc, extra ``vr``);
+* :mod:`.vmc` — :class:`VmcSink`: the VMC protocol over OSC (:mod:`.osc`, no extra package);
 * :mod:`.lsl` — :class:`LslSink`: a Lab Streaming Layer outlet (pylsl, extra ``lsl``);
 * :mod:`.tabular` — :func:`write_csv` / :func:`write_json` of fused skeletons.
 

@@ -119,8 +119,8 @@ class RelayThread:
     ``start()`` connects and starts; ``stop()`` ends the loop, joins the thread, closes the sinks and
     returns a one-line summary (frames relayed, failures per sink). A sink's failures on single frames
     are counted, not fatal (:func:`relay`). What ``skelfuse serve --vmc/--lsl`` uses, so sinks run
-    off the fusion loop's thread (they share the interpreter: a VMC frame costs ~1 ms, mostly
-    python-osc; its rotations ~0.02 ms in the Rust core, ``benches/bench_export.py``).
+    off the fusion loop's thread (they share the interpreter: a VMC frame costs ~0.12 ms, its
+    rotations ~0.02 ms in the Rust core, ``benches/bench_export.py``).
     """
 
     def __init__(self, endpoint: str, sinks: Iterable[Any]) -> None:

@@ -13,7 +13,8 @@ listens on port 39539 by default. Each fused frame goes out as one OSC bundle of
 
 The argument types are those EVMC4U (the reference Unity receiver) checks before it applies a message.
 VMC drives one avatar: the sink follows one person (``person_id``, default the first it sees).
-Needs python-osc (``pip install skelfuse[vr]``).
+The OSC bytes are skelfuse's own (:mod:`.osc`, checked against python-osc in the tests): no extra
+package is needed.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputValueError
+from . import osc
 from .live import LivePoses
 from .rotations import BodyAxes
 from .unity import HumanoidMap, UnityFrame
@@ -33,16 +35,6 @@ ROOT_ADDRESS = "/VMC/Ext/Root/Pos"
 BONE_ADDRESS = "/VMC/Ext/Bone/Pos"
 OK_ADDRESS = "/VMC/Ext/OK"
 TIME_ADDRESS = "/VMC/Ext/T"
-
-
-def _pythonosc() -> Any:
-    try:
-        from pythonosc import osc_bundle_builder, osc_message_builder, udp_client
-    except ImportError:
-        raise InputValueError(
-            "VMC output needs python-osc: pip install 'skelfuse[vr]' (or pip install python-osc)"
-        ) from None
-    return osc_bundle_builder, osc_message_builder, udp_client
 
 
 def parse_address(spec: str) -> tuple[str, int]:
@@ -74,9 +66,9 @@ class VmcSink:
     ) -> None:
         from .. import K4ABT_32
 
-        self._bundle, self._message, udp_client = _pythonosc()
         self.topology = topology or K4ABT_32
-        self.client = udp_client.UDPClient(host, port)
+        self.client = osc.UdpSender(host, port)
+        self._transforms = {address: osc.TransformMessages(address) for address in (ROOT_ADDRESS, BONE_ADDRESS)}
         self.poses = LivePoses(self.topology, axes, rig)
         self.person_id = person_id
         self._humanoid: HumanoidMap | None = None
@@ -105,30 +97,20 @@ class VmcSink:
         if self._humanoid is None:
             axes = self.poses._people[person_id]["solver"].axes
             self._humanoid = HumanoidMap(self.topology, UnityFrame(axes))
-        bundle = self._bundle.OscBundleBuilder(self._bundle.IMMEDIATELY)
-        bundle.add_content(self._transform(ROOT_ADDRESS, "root", np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
+        root, bones = self._transforms[ROOT_ADDRESS], self._transforms[BONE_ADDRESS]
+        elements = [root.element("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)]
         for bone in self._humanoid.bones(filled, rotations, rest_bones):
-            bundle.add_content(self._transform(BONE_ADDRESS, bone.name, bone.position_m, bone.rotation_xyzw))
-        bundle.add_content(self._build(OK_ADDRESS, [(1, "i")]))
-        bundle.add_content(self._build(TIME_ADDRESS, [(timestamp_us / 1e6, "f")]))
-        self.client.send(bundle.build())
+            elements.append(bones.element(bone.name, *bone.position_m.tolist(), *bone.rotation_xyzw.tolist()))
+        elements.append(osc.element(osc.message(OK_ADDRESS, "i", 1)))
+        elements.append(osc.element(osc.message(TIME_ADDRESS, "f", timestamp_us / 1e6)))
+        self.client.send(osc.bundle(elements))
         self.frames_sent += 1
         return True
-
-    def _transform(self, address: str, name: str, position: np.ndarray, rotation_xyzw: np.ndarray) -> Any:
-        values = [(name, "s")] + [(float(v), "f") for v in position] + [(float(v), "f") for v in rotation_xyzw]
-        return self._build(address, values)
-
-    def _build(self, address: str, values: list[tuple[Any, str]]) -> Any:
-        msg = self._message.OscMessageBuilder(address=address)
-        for value, kind in values:
-            msg.add_arg(value, kind)
-        return msg.build()
 
     def close(self) -> None:
         """Tell the receiver the data stopped (``/VMC/Ext/OK 0``) and close the socket."""
         try:
-            self.client.send(self._build(OK_ADDRESS, [(0, "i")]))
+            self.client.send(osc.message(OK_ADDRESS, "i", 0))
         except OSError:
             pass  # the receiver may already be gone; nothing to report at shutdown
         self.client.close()
