@@ -30,6 +30,10 @@ bench-python:  ## fuse() against NumPy and onnxruntime, with the FLOP bound
 demo:  ## the main job, no camera needed
 	skelfuse demo
 
+fuzz:  ## libFuzzer on every parser, 60 s each (needs cargo-fuzz and a nightly toolchain)
+	sh fuzz/run.sh 60
+	crates/skelfuse-usb/fuzz/run.sh 60
+
 clean:
 	cargo clean
 	rm -rf python/skelfuse/_core*.so .pytest_cache

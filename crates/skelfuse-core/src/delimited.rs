@@ -55,7 +55,8 @@ impl Table {
 
 const TOKEN_SHOWN: usize = 40;
 
-/// Parse `text` (lines of `columns` numbers separated by `delimiter`); the first line is `first_line`.
+/// Parse `text` (lines of `columns` numbers separated by `delimiter`); the first line is `first_line`
+/// (line numbers stop at `u64::MAX`).
 pub fn parse_delimited(text: &[u8], delimiter: u8, columns: usize, first_line: u64) -> Result<Table, DelimitedError> {
     if columns == 0 {
         return Err(DelimitedError::NoColumns);
@@ -67,7 +68,7 @@ pub fn parse_delimited(text: &[u8], delimiter: u8, columns: usize, first_line: u
         if line.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
-        let number = first_line + i as u64;
+        let number = first_line.saturating_add(i as u64); // a caller's huge first line must not overflow
         let got = line.iter().filter(|&&b| b == delimiter).count() + 1;
         if got != columns {
             return Err(DelimitedError::FieldCount { line: number, expected: columns, got });
@@ -119,6 +120,16 @@ mod tests {
         assert!(matches!(parse_delimited(b"1;\n", b';', 2, 1), Err(DelimitedError::NotANumber { column: 2, .. })));
         assert!(matches!(parse_delimited(b"\xff;1\n", b';', 2, 1), Err(DelimitedError::NotANumber { column: 1, .. })));
         assert_eq!(parse_delimited(b"", b';', 0, 1).unwrap_err(), DelimitedError::NoColumns);
+    }
+
+    #[test]
+    fn line_numbers_stop_at_the_largest_instead_of_overflowing() {
+        // Found by the fuzz target delimited_parse.
+        let t = parse_delimited(b"1
+2
+3
+", b';', 1, u64::MAX - 1).unwrap();
+        assert_eq!(t.lines, vec![u64::MAX - 1, u64::MAX, u64::MAX]);
     }
 
     proptest! {
