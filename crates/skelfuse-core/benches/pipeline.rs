@@ -29,7 +29,13 @@ fn rig() -> Vec<RigidTransform> {
 
 /// K views of one skeleton, a little noise per view so the fusers have work to do.
 fn views(t: &Topology) -> (Vec<f32>, Vec<u8>) {
+    views_at(t, 0)
+}
+
+/// [`views`] of frame `frame` of a sway: the skeleton drifts a few cm and the noise changes per frame.
+fn views_at(t: &Topology, frame: usize) -> (Vec<f32>, Vec<u8>) {
     let j = t.num_joints();
+    let sway = (frame as f32 * 0.05).sin() * 40.0;
     let mut world = vec![0.0f32; j * 3];
     for &(a, b) in t.bones() {
         let d = [((b * 7) % 5) as f32 - 2.0, -1.0 - (b % 3) as f32, ((b * 3) % 4) as f32 - 1.5];
@@ -39,7 +45,7 @@ fn views(t: &Topology) -> (Vec<f32>, Vec<u8>) {
     }
     let mut out = Vec::with_capacity(K * j * 3);
     for (k, tf) in rig().iter().enumerate() {
-        let mut v: Vec<f32> = world.iter().enumerate().map(|(i, p)| p + ((i * 31 + k * 17) % 13) as f32 - 6.0).collect();
+        let mut v: Vec<f32> = world.iter().enumerate().map(|(i, p)| p + sway + ((i * 31 + k * 17 + frame * 7) % 13) as f32 - 6.0).collect();
         tf.inverse().apply_in_place(&mut v);
         out.extend(v);
     }
@@ -143,6 +149,26 @@ fn stages(c: &mut Criterion) {
         };
         let mut frame = FusedFrame::new(j);
         g.bench_function(name, |b| b.iter(|| f.fuse(black_box(&views), black_box(&conf), &mut frame)));
+    }
+    g.finish();
+
+    const BATCH: usize = 1024;
+    let (mut bp, mut bc) = (Vec::with_capacity(BATCH * K * j * 3), Vec::with_capacity(BATCH * K * j));
+    for frame in 0..BATCH {
+        let (p, c) = views_at(&t, frame);
+        bp.extend(p);
+        bc.extend(c);
+    }
+    let (mut op, mut oc, mut on) = (vec![0.0f32; BATCH * j * 3], vec![0.0f32; BATCH * j], vec![0.0f32; BATCH * j * 3]);
+    let mut g = c.benchmark_group("Fuser::fuse_batch (whole pipeline, 1024 frames)");
+    g.throughput(Throughput::Elements(BATCH as u64));
+    for m in methods(&t).into_iter().filter(|m| matches!(m.name(), "confidence" | "mlp")) {
+        let name = m.name();
+        let mut f = match Fuser::new(t.clone(), (0..K as u32).collect(), &rig(), m, BoneLengthConfig::default()) {
+            Ok(f) => f,
+            Err(e) => unreachable!("bench fuser is valid: {e}"),
+        };
+        g.bench_function(name, |b| b.iter(|| f.fuse_batch(BATCH, black_box(&bp), black_box(&bc), &mut op, &mut oc, &mut on)));
     }
     g.finish();
 }
