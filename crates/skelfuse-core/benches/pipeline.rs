@@ -7,6 +7,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use nalgebra::{Rotation3, Vector3};
+use skelfuse_core::mirror::{MirrorConfig, MirrorFixer};
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
 use skelfuse_core::normalize::{normalize_into, BoneLengthConfig, BoneLengthEstimator};
@@ -115,8 +116,40 @@ fn stages(c: &mut Criterion) {
             }
         })
     });
+    let world: Vec<f32> = rig()
+        .iter()
+        .enumerate()
+        .flat_map(|(k, tf)| {
+            let mut v = views[k * j * 3..(k + 1) * j * 3].to_vec();
+            tf.apply_in_place(&mut v);
+            v
+        })
+        .collect();
+    let centres: Vec<[f32; 3]> = rig().iter().map(|tf| tf.to_f32().translation_mm).collect();
+    let mut fixer = MirrorFixer::new(&t, K, MirrorConfig::default());
+    let (mut w, mut lv) = (world.clone(), conf.clone());
+    g.bench_function("mirror fix K views", |b| {
+        b.iter(|| {
+            w.copy_from_slice(&world);
+            lv.copy_from_slice(&conf);
+            fixer.fix(black_box(&mut w), &mut lv, &centres);
+        })
+    });
     let mut est = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
     g.bench_function("bone lengths update", |b| b.iter(|| est.observe(&t, black_box(&views), black_box(&conf))));
+    // Every frame observed (never settles), over frames whose lengths change: the running median's
+    // pointer moves as it does on a real recording.
+    let frames: Vec<(Vec<f32>, Vec<u8>)> = (0..64).map(|f| views_at(&t, f)).collect();
+    let never_settles = BoneLengthConfig { settle_after: u64::MAX, ..BoneLengthConfig::default() };
+    let mut est = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), never_settles);
+    let mut next = frames.iter().cycle();
+    g.bench_function("bone lengths update, every frame, varying", |b| {
+        b.iter(|| {
+            if let Some((p, c)) = next.next() {
+                est.observe(&t, black_box(p), black_box(c));
+            }
+        })
+    });
     let mut fused = vec![0.0f32; j * 3];
     let mut fc = vec![0.0f32; j];
     for m in methods(&t) {
