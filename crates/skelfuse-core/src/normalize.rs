@@ -136,6 +136,8 @@ pub struct BoneLengthEstimator {
     /// Frames offered to `observe`, and whether every bone has settled.
     frames: u64,
     settled: bool,
+    /// `[B*K]` mm: this frame's observed lengths ([`observed_lengths_into`]), kept between frames.
+    observed_mm: Vec<f32>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -154,25 +156,37 @@ impl RunningMedian {
         if self.histogram.is_empty() {
             return;
         }
-        if self.count == 0 {
-            self.bin = b;
+        // The counters in locals and the bins as slices: written through `self`, every store to a
+        // bin made the compiler reload the counters from memory (it could not rule out aliasing),
+        // a chain of store-to-load round trips per sample that was most of the estimate's cost.
+        let (histogram, sums) = (&mut self.histogram[..], &mut self.sums[..]);
+        let (mut bin, mut below) = (if self.count == 0 { b } else { self.bin }, self.below);
+        histogram[b] += 1;
+        sums[b] += f64::from(value_mm);
+        let count = self.count + 1;
+        below += u64::from(b < bin);
+        // Move the pointer until `below <= rank < below + histogram[bin]` holds again. A sample
+        // moves it by at most one bin unless it crosses empty bins: that step is a select (which side
+        // of the median a noisy sample lands on is a coin toss, a mispredicted branch), the loops
+        // only finish the rare longer moves.
+        let rank = (count - 1) / 2;
+        let down = rank < below;
+        let stepped = bin - usize::from(down);
+        below -= if down { u64::from(histogram[stepped]) } else { 0 };
+        bin = stepped;
+        while rank < below {
+            bin -= 1;
+            below -= u64::from(histogram[bin]);
         }
-        self.histogram[b] += 1;
-        self.sums[b] += f64::from(value_mm);
-        self.count += 1;
-        if b < self.bin {
-            self.below += 1;
+        let here = u64::from(histogram[bin]);
+        let up = rank >= below + here;
+        below += if up { here } else { 0 };
+        bin += usize::from(up);
+        while rank >= below + u64::from(histogram[bin]) {
+            below += u64::from(histogram[bin]);
+            bin += 1;
         }
-        // Move the pointer until `below <= rank < below + histogram[bin]` holds again.
-        let rank = (self.count - 1) / 2;
-        while rank < self.below {
-            self.bin -= 1;
-            self.below -= u64::from(self.histogram[self.bin]);
-        }
-        while rank >= self.below + u64::from(self.histogram[self.bin]) {
-            self.below += u64::from(self.histogram[self.bin]);
-            self.bin += 1;
-        }
+        (self.count, self.bin, self.below) = (count, bin, below);
     }
 
     /// The median in mm: the mean of the observations in the median's bin.
@@ -194,6 +208,7 @@ impl BoneLengthEstimator {
             current_mm: initial_mm.to_vec(),
             frames: 0,
             settled: false,
+            observed_mm: Vec::new(),
         }
     }
 
@@ -209,24 +224,20 @@ impl BoneLengthEstimator {
         if self.settled && !self.frames.is_multiple_of(self.config.settled_stride) {
             return;
         }
-        let j = topology.num_joints();
-        // Each view's levels and whole points, sliced once per frame rather than once per bone.
-        let (points, _) = positions.as_chunks::<3>();
+        observed_lengths_into(topology, positions, confidence, &mut self.observed_mm);
+        let views = confidence.len() / topology.num_joints().max(1);
         let (bin_mm, bins) = (self.config.bin_mm, self.bins);
-        for &(p, c) in topology.bones() {
+        for (&(_, c), lengths) in topology.bones().iter().zip(self.observed_mm.chunks_exact(views.max(1))) {
             let m = &mut self.medians[c];
             let mut added = false;
-            for (conf, view) in confidence.chunks_exact(j).zip(points.chunks_exact(j)) {
-                if conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL {
-                    let l = length_between(view[c], view[p]);
-                    if l.is_finite() && l > DEGENERATE_BONE_MM {
-                        if m.histogram.is_empty() {
-                            m.histogram = vec![0; bins];
-                            m.sums = vec![0.0; bins];
-                        }
-                        m.push(((l / bin_mm) as usize).min(bins - 1), l);
-                        added = true;
+            for &l in lengths {
+                if l.is_finite() && l > DEGENERATE_BONE_MM {
+                    if m.histogram.is_empty() {
+                        m.histogram = vec![0; bins];
+                        m.sums = vec![0.0; bins];
                     }
+                    m.push(((l / bin_mm) as usize).min(bins - 1), l);
+                    added = true;
                 }
             }
             if added {
@@ -236,6 +247,27 @@ impl BoneLengthEstimator {
         if !self.settled && self.frames.is_multiple_of(64) {
             let after = self.config.settle_after;
             self.settled = topology.bones().iter().all(|&(_, c)| self.medians[c].count >= after);
+        }
+    }
+}
+
+/// Every bone's length in every view of one frame, bone-major (`out` `[B*K]` mm, B bones in
+/// [`Topology::bones`] order), NaN where either end is below [`OBSERVED_LEVEL`]: `positions`
+/// `[K*J*3]` mm, `confidence` `[K*J]`.
+///
+/// Computed for the whole frame before any histogram is touched: the square roots then no longer
+/// sit between a histogram update and the next sample's (often mispredicted) median-pointer
+/// branch, which was most of the estimate's cost.
+fn observed_lengths_into(topology: &Topology, positions: &[f32], confidence: &[u8], out: &mut Vec<f32>) {
+    let j = topology.num_joints();
+    // Each view's levels and whole points, sliced once per frame rather than once per bone.
+    let (points, _) = positions.as_chunks::<3>();
+    out.clear();
+    for &(p, c) in topology.bones() {
+        for (conf, view) in confidence.chunks_exact(j).zip(points.chunks_exact(j)) {
+            let observed = conf[p] >= OBSERVED_LEVEL && conf[c] >= OBSERVED_LEVEL;
+            let l = length_between(view[c], view[p]);
+            out.push(if observed { l } else { f32::NAN });
         }
     }
 }
