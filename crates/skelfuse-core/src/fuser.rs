@@ -304,7 +304,13 @@ impl Fuser {
                 got: format!("{} and {} values", positions.len(), confidence.len()),
             });
         }
-        // Fast path: one branch-free pass that only looks for a problem; the slow pass below names it.
+        // Fast path: branch-free passes that only look for a problem; the slow pass below names it.
+        // Every level valid and every coordinate finite is the common case, and both are checked
+        // on the flat arrays, which vectorise (the per-joint test mixes bytes and points and does not).
+        let levels_fine = confidence.iter().fold(0u8, |highest, &c| highest.max(c)) <= MAX_LEVEL;
+        if levels_fine && all_finite(positions) {
+            return Ok(());
+        }
         let (points, _) = positions.as_chunks::<3>();
         let fine = confidence
             .iter()
@@ -372,6 +378,13 @@ impl Fuser {
         denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
         mark_unseen(out_positions, out_confidence);
     }
+}
+
+/// Every value is finite (its exponent bits are not all ones), tested on the bits so the loop
+/// vectorises.
+fn all_finite(values: &[f32]) -> bool {
+    const EXPONENT: u32 = 0x7f80_0000;
+    values.iter().fold(true, |fine, v| fine & (v.to_bits() & EXPONENT != EXPONENT))
 }
 
 /// Joints no view carried get NaN (the network would otherwise invent them from nothing).
