@@ -10,9 +10,7 @@
 //! - **the torso's facing**: the facing direction from a view's labels (`up × (right − left)` of
 //!   hips and shoulders) flips when its labels do. A tracker that reports the person facing *away*
 //!   from its camera saw the back and did not mirror it, so un-mirroring such a view costs
-//!   [`MirrorConfig::facing_away_penalty_mm`], and more when it faces straight away
-//!   ([`MirrorConfig::straight_away_penalty_mm`]): that is where fusion started without history
-//!   most often settled on the mirrored labelling (`benches/bench_mirror.py`);
+//!   [`MirrorConfig::facing_away_penalty_mm`];
 //! - **the previous frames**: a person turns smoothly, so a facing that points against the previous
 //!   frame's fused facing costs up to [`MirrorConfig::facing_flip_mm`] (this is what catches a rig
 //!   whose every camera sees the back), and changing a view's decision costs
@@ -39,11 +37,6 @@ pub struct MirrorConfig {
     /// A view "faces away" when cos(angle between its labelled facing and the direction to its
     /// camera) is below this (−0.3 ≈ 107°).
     pub facing_away_cos: f32,
-    /// Added to `facing_away_penalty_mm` when the view faces straight away: its cos below
-    /// `straight_away_cos`.
-    pub straight_away_penalty_mm: f32,
-    /// "Straight away": cos below this (−0.8 ≈ 143°).
-    pub straight_away_cos: f32,
     /// Cost of a view facing exactly against the previous frame's fused facing (scaled by
     /// `(1 − cos) / 2`).
     pub facing_flip_mm: f32,
@@ -59,8 +52,6 @@ impl Default for MirrorConfig {
             swap_cost_mm: 20.0,
             facing_away_penalty_mm: 150.0,
             facing_away_cos: -0.3,
-            straight_away_penalty_mm: 200.0,
-            straight_away_cos: -0.8,
             facing_flip_mm: 120.0,
             hysteresis_mm: 10.0,
             min_shared_joints: 3,
@@ -211,12 +202,8 @@ fn unary_costs(
     let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
     let Some(f) = facing else { return cost };
     if let Some(to_camera) = unit(sub(camera_mm, root)) {
-        let cos = dot(f, to_camera);
-        if cos < c.facing_away_cos {
+        if dot(f, to_camera) < c.facing_away_cos {
             cost[1] += c.facing_away_penalty_mm;
-        }
-        if cos < c.straight_away_cos {
-            cost[1] += c.straight_away_penalty_mm;
         }
     }
     if let Some(prev) = previous_facing {
@@ -494,19 +481,6 @@ mod tests {
         let mut fixer = MirrorFixer::new(&t, 2, MirrorConfig::default());
         fixer.fix(&mut world, &mut conf, &cams);
         assert_eq!(fixer.swapped(), &[false, true]);
-    }
-
-    #[test]
-    fn a_view_facing_straight_away_costs_more_to_swap_than_an_oblique_one() {
-        let c = MirrorConfig::default();
-        let camera = [0.0, 0.0, 2500.0];
-        let cost = |facing: [f32; 3]| unary_costs(&c, false, None, Some(facing), [0.0; 3], camera);
-        let swap = c.swap_cost_mm + c.hysteresis_mm; // a view not swapped in the previous frame
-        assert_eq!(cost([0.0, 0.0, 1.0]), [0.0, swap], "facing its camera: a plain swap");
-        let oblique = cost([0.8, 0.0, -0.6]); // cos -0.6: away, not straight away
-        assert_eq!(oblique[1], swap + c.facing_away_penalty_mm);
-        let straight = cost([0.0, 0.0, -1.0]);
-        assert_eq!(straight[1], swap + c.facing_away_penalty_mm + c.straight_away_penalty_mm);
     }
 
     #[test]
