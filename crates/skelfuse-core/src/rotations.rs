@@ -290,22 +290,8 @@ impl RotationSolver {
         orientations: Option<Orientations<'_>>,
         rotations_out: &mut [f64],
     ) -> Result<(), RotationError> {
-        let n = self.joints.len();
-        check_len("positions_mm", positions_mm.len(), 3 * n)?;
-        check_len("rotations_out", rotations_out.len(), 9 * n)?;
-        if let Some(o) = orientations {
-            check_len("orientations", o.rotations_in_world.len(), 9 * n)?;
-            check_len("has_orientation", o.present.len(), n)?;
-        }
-        check_finite(positions_mm, "")?;
-        self.solve(positions_mm, orientations);
-        for (m, out) in self.previous.iter().zip(rotations_out.chunks_exact_mut(9)) {
-            for r in 0..3 {
-                for c in 0..3 {
-                    out[3 * r + c] = m[(r, c)];
-                }
-            }
-        }
+        self.check(1, positions_mm, orientations, rotations_out, false)?;
+        self.solve_into(positions_mm, orientations, rotations_out);
         Ok(())
     }
 
@@ -320,6 +306,29 @@ impl RotationSolver {
     ) -> Result<(), RotationError> {
         let n = self.joints.len();
         let frames = if n == 0 { 0 } else { positions_mm.len() / (3 * n) };
+        self.check(frames, positions_mm, orientations, rotations_out, true)?;
+        for t in 0..frames {
+            let frame_orientations = orientations.map(|o| Orientations {
+                rotations_in_world: &o.rotations_in_world[9 * n * t..9 * n * (t + 1)],
+                present: &o.present[n * t..n * (t + 1)],
+            });
+            let out = &mut rotations_out[9 * n * t..9 * n * (t + 1)];
+            self.solve_into(&positions_mm[3 * n * t..3 * n * (t + 1)], frame_orientations, out);
+        }
+        Ok(())
+    }
+
+    /// The lengths of `frames` frames' inputs and output, and finite positions (errors name the
+    /// frame when `sequence`).
+    fn check(
+        &self,
+        frames: usize,
+        positions_mm: &[f64],
+        orientations: Option<Orientations<'_>>,
+        rotations_out: &[f64],
+        sequence: bool,
+    ) -> Result<(), RotationError> {
+        let n = self.joints.len();
         check_len("positions_mm", positions_mm.len(), 3 * n * frames)?;
         check_len("rotations_out", rotations_out.len(), 9 * n * frames)?;
         if let Some(o) = orientations {
@@ -327,17 +336,21 @@ impl RotationSolver {
             check_len("has_orientation", o.present.len(), n * frames)?;
         }
         for (t, frame) in positions_mm.chunks_exact(3 * n.max(1)).enumerate() {
-            check_finite(frame, &format!(" in frame {t}"))?;
-        }
-        for t in 0..frames {
-            let frame_orientations = orientations.map(|o| Orientations {
-                rotations_in_world: &o.rotations_in_world[9 * n * t..9 * n * (t + 1)],
-                present: &o.present[n * t..n * (t + 1)],
-            });
-            let out = &mut rotations_out[9 * n * t..9 * n * (t + 1)];
-            self.solve_frame(&positions_mm[3 * n * t..3 * n * (t + 1)], frame_orientations, out)?;
+            check_finite(frame, &if sequence { format!(" in frame {t}") } else { String::new() })?;
         }
         Ok(())
+    }
+
+    /// One checked frame: solve it and write `self.previous` into `rotations_out` `[J, 3, 3]`.
+    fn solve_into(&mut self, positions_mm: &[f64], orientations: Option<Orientations<'_>>, rotations_out: &mut [f64]) {
+        self.solve(positions_mm, orientations);
+        for (m, out) in self.previous.iter().zip(rotations_out.chunks_exact_mut(9)) {
+            for r in 0..3 {
+                for c in 0..3 {
+                    out[3 * r + c] = m[(r, c)];
+                }
+            }
+        }
     }
 
     /// The frame loop; leaves the result in `self.previous`.

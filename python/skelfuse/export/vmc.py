@@ -68,7 +68,10 @@ class VmcSink:
 
         self.topology = topology or K4ABT_32
         self.client = osc.UdpSender(host, port)
-        self._transforms = {address: osc.TransformMessages(address) for address in (ROOT_ADDRESS, BONE_ADDRESS)}
+        self._bones = osc.TransformMessages(BONE_ADDRESS)
+        # The same every frame: the root at the origin and "an avatar is loaded".
+        self._root = osc.TransformMessages(ROOT_ADDRESS).element("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        self._ok = osc.element(osc.message(OK_ADDRESS, "i", 1))
         self.poses = LivePoses(self.topology, axes, rig)
         self.person_id = person_id
         self._humanoid: HumanoidMap | None = None
@@ -97,11 +100,10 @@ class VmcSink:
         if self._humanoid is None:
             axes = self.poses._people[person_id]["solver"].axes
             self._humanoid = HumanoidMap(self.topology, UnityFrame(axes))
-        root, bones = self._transforms[ROOT_ADDRESS], self._transforms[BONE_ADDRESS]
-        elements = [root.element("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)]
+        elements = [self._root]
         for bone in self._humanoid.bones(filled, rotations, rest_bones):
-            elements.append(bones.element(bone.name, *bone.position_m.tolist(), *bone.rotation_xyzw.tolist()))
-        elements.append(osc.element(osc.message(OK_ADDRESS, "i", 1)))
+            elements.append(self._bones.element(bone.name, *bone.position_m.tolist(), *bone.rotation_xyzw.tolist()))
+        elements.append(self._ok)
         elements.append(osc.element(osc.message(TIME_ADDRESS, "f", timestamp_us / 1e6)))
         self.client.send(osc.bundle(elements))
         self.frames_sent += 1
