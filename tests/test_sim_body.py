@@ -159,3 +159,34 @@ def test_motions_are_deterministic_per_seed_and_vary_between_seeds():
 def test_unknown_motion_is_refused_with_the_list():
     with pytest.raises(InputValueError, match="unknown; expected one of"):
         play(["moonwalk"])
+
+
+def test_piecewise_min_jerk_holds_each_target_and_moves_smoothly():
+    t_s = np.linspace(0.0, 10.0, 1001)
+    starts, lengths = np.array([1.0, 4.0, 7.0]), np.array([1.0, 2.0, 0.5])
+    targets = np.array([[0.0], [10.0], [-5.0], [3.0]])
+    v = motion.piecewise_min_jerk(t_s, starts, lengths, targets)[:, 0]
+    at = lambda s: v[int(round(s * 100))]  # noqa: E731
+    assert at(0.5) == 0.0 and at(2.5) == 10.0 and at(6.5) == -5.0 and at(9.0) == 3.0
+    assert at(1.5) == pytest.approx(5.0) and at(5.0) == pytest.approx(2.5)
+    # no jumps: min-jerk peaks at 1.875 × the mean speed (8 over 0.5 s: 0.30 per 10 ms)
+    assert np.abs(np.diff(v)).max() < 0.31
+
+
+def test_freestyle_stays_in_range_and_reaches_varied_poses():
+    t_s = np.arange(60 * FPS) / FPS
+    ch = motion.sequence_channels(["freestyle"], t_s, np.random.default_rng(5))
+    for name, (lo, hi) in motion.ARM_RANGES_DEG.items():
+        for s, _ in motion.SIDES:
+            deg = np.degrees(ch[f"{name}_{s}"])
+            assert lo - 1e-9 <= deg.min() and deg.max() <= hi + 1e-9, name
+            assert np.ptp(deg) > 0.6 * (hi - lo), name  # it explores the range, not one pose
+    body = scene.play_channels(ch, STAGE, 1750.0)
+    pos, frame = body.joints_in_world_mm, body.world_from_body
+    above_head = pos[:, J["WRIST_RIGHT"], 1] < pos[:, J["HEAD"], 1] - 100
+    behind = np.einsum("tx,tx->t", pos[:, J["WRIST_LEFT"]] - pos[:, J["SPINE_NAVEL"]], frame[:, :, 2]) < -100
+    knee_up = pos[:, J["KNEE_LEFT"], 1] < pos[:, J["HIP_LEFT"], 1] + 150
+    pelvis_drop = pos[:, J["PELVIS"], 1].max() - pos[:, J["PELVIS"], 1].min()
+    assert above_head.any() and behind.any() and knee_up.any() and pelvis_drop > 200
+    heading = np.unwrap(np.arctan2(frame[:, 0, 2], frame[:, 2, 2]))
+    assert np.ptp(heading) > np.pi / 2  # it turns

@@ -244,6 +244,110 @@ def _held_arm_pose(flex: float, abd: float, rot: float, elbow: float, period_s: 
 hands_behind_back = _held_arm_pose(flex=-50, abd=12, rot=45, elbow=75, period_s=7.0)
 hands_chest = _held_arm_pose(flex=35, abd=15, rot=70, elbow=115, period_s=7.0)
 
+# ------------------------------------------------------------------------------- freestyle
+#: Anatomical ranges (degrees) the freestyle motion draws its targets from, per limb.
+ARM_RANGES_DEG = {"shoulder_flex": (-60, 170), "shoulder_abd": (0, 150), "shoulder_horiz": (-20, 100),
+                  "shoulder_rot": (-40, 90), "elbow_flex": (0, 140)}  # fmt: skip
+TRUNK_RANGES_DEG = {"trunk_flex": (-15, 50), "trunk_side": (-20, 20), "trunk_twist": (-35, 35),
+                    "neck_flex": (-30, 40), "head_yaw": (-60, 60)}  # fmt: skip
+#: Seconds a freestyle target is held, and seconds the move to the next one takes (uniform ranges).
+FREESTYLE_HOLD_S, FREESTYLE_MOVE_S = (0.2, 1.5), (0.5, 1.6)
+#: Share of freestyle arm targets drawn near the relaxed pose instead of across the whole range.
+FREESTYLE_REST_SHARE = 0.25
+
+
+def knots(t_s: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random hold-then-move knots covering ``t_s``: (move start s float64[N], move length s float64[N])."""
+    starts, lengths = [], []
+    t = float(t_s[0]) - rng.uniform(0, sum(FREESTYLE_MOVE_S))
+    while t < t_s[-1]:
+        t += rng.uniform(*FREESTYLE_HOLD_S)
+        starts.append(t)
+        lengths.append(rng.uniform(*FREESTYLE_MOVE_S))
+        t += lengths[-1]
+    return np.array(starts), np.array(lengths)
+
+
+def piecewise_min_jerk(t_s: np.ndarray, starts: np.ndarray, lengths: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Values that hold ``targets[i]`` and move to ``targets[i+1]`` over ``[starts[i], starts[i]+lengths[i]]``.
+
+    targets: float64[N+1, C] (row 0 is the value before the first move) → float64[T, C].
+    """
+    i = np.clip(np.searchsorted(starts, t_s, side="right") - 1, -1, len(starts) - 1)
+    before = targets[i + 1 - (i >= 0)]  # the target held before move i (row 0 before any move)
+    after = targets[np.maximum(i, 0) + 1]
+    s = np.where(i >= 0, min_jerk((t_s - starts[np.maximum(i, 0)]) / lengths[np.maximum(i, 0)]), 0.0)
+    return before + (after - before) * s[:, None]
+
+
+def random_track(t_s: np.ndarray, rng: np.random.Generator, ranges_deg: dict[str, tuple[float, float]],
+                 rest_deg: dict[str, float] | None = None) -> Channels:
+    """Channels of one limb moving as a unit between random targets drawn uniformly from ``ranges_deg``.
+
+    A share :data:`FREESTYLE_REST_SHARE` of the targets lie near ``rest_deg`` (±10°) instead.
+    """
+    starts, lengths = knots(t_s, rng)
+    names = list(ranges_deg)
+    lo = np.array([ranges_deg[n][0] for n in names], dtype=float)
+    hi = np.array([ranges_deg[n][1] for n in names], dtype=float)
+    targets = rng.uniform(lo, hi, size=(len(starts) + 1, len(names)))
+    if rest_deg is not None:
+        rest = np.array([rest_deg.get(n, 0.0) for n in names])
+        near = rng.random(len(targets)) < FREESTYLE_REST_SHARE
+        targets[near] = np.clip(rest + rng.uniform(-10, 10, size=(int(near.sum()), len(names))), lo, hi)
+    values = deg(piecewise_min_jerk(t_s, starts, lengths, targets))
+    return {n: values[:, c] for c, n in enumerate(names)}
+
+
+def random_legs(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
+    """Both legs between random standing poses: relaxed stance, squat of random depth, one leg lifted."""
+    starts, lengths = knots(t_s, rng)
+    n = len(starts) + 1
+    names = [f"{c}_{s}" for c in ("hip_flex", "hip_abd", "hip_rot", "knee_flex", "ankle_flex") for s, _ in SIDES] + ["pelvis_tilt"]
+    targets = np.zeros((n, len(names)))
+    col = {c: i for i, c in enumerate(names)}
+    for k in range(n):
+        mode = rng.choice(["stand", "squat", "lift"], p=[0.45, 0.25, 0.30])
+        for s, _ in SIDES:
+            targets[k, col[f"hip_flex_{s}"]] = rng.uniform(-10, 15)
+            targets[k, col[f"hip_abd_{s}"]] = rng.uniform(-15, 20)
+            targets[k, col[f"hip_rot_{s}"]] = rng.uniform(-20, 20)
+            targets[k, col[f"knee_flex_{s}"]] = rng.uniform(0, 15)
+            targets[k, col[f"ankle_flex_{s}"]] = rng.uniform(-5, 10)
+        if mode == "squat":
+            depth, tilt = rng.uniform(0.2, 1.1), rng.uniform(0, 25)
+            for s, _ in SIDES:
+                thigh, shank = 75 * depth, 31 * depth
+                targets[k, col[f"hip_flex_{s}"]] = thigh + tilt
+                targets[k, col[f"knee_flex_{s}"]] = thigh + shank
+                targets[k, col[f"ankle_flex_{s}"]] = shank
+            targets[k, col["pelvis_tilt"]] = tilt
+        elif mode == "lift":
+            s = SIDES[int(rng.integers(2))][0]
+            targets[k, col[f"hip_flex_{s}"]] = rng.uniform(-25, 95)
+            targets[k, col[f"hip_abd_{s}"]] = rng.uniform(-15, 45)
+            targets[k, col[f"knee_flex_{s}"]] = rng.uniform(0, 125)
+            targets[k, col[f"ankle_flex_{s}"]] = rng.uniform(-30, 25)
+    values = deg(piecewise_min_jerk(t_s, starts, lengths, targets))
+    return {c: values[:, i] for i, c in enumerate(names)}
+
+
+def freestyle(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
+    """Random poses in anatomical ranges: each arm, the legs and the trunk move independently between
+    random targets (minimum-jerk moves of 0.5–1.6 s, holds of 0.2–1.5 s), turning on the spot now and
+    then. Not a choreography: training data for a pose prior that is not one motion's."""
+    ch: Channels = {}
+    for s, _ in SIDES:
+        arm = random_track(t_s, rng, ARM_RANGES_DEG, {"shoulder_abd": 8, "shoulder_rot": 10, "elbow_flex": 12})
+        ch.update({f"{c}_{s}": v for c, v in arm.items()})
+    ch.update(random_track(t_s, rng, TRUNK_RANGES_DEG, {}))
+    ch.update(random_legs(t_s, rng))
+    starts, lengths = knots(t_s, rng)
+    turns = np.cumsum(np.concatenate([[rng.uniform(-180, 180)], rng.uniform(-120, 120, size=len(starts))]))
+    ch["heading"] = deg(piecewise_min_jerk(t_s, starts, 2 * lengths, turns[:, None])[:, 0])
+    return ch
+
+
 MOTIONS: dict[str, Motion] = {
     "idle": lambda t, rng: {},
     "walk": walk,
@@ -255,6 +359,7 @@ MOTIONS: dict[str, Motion] = {
     "cross_legs": cross_legs,
     "hands_behind_back": hands_behind_back,
     "hands_chest": hands_chest,
+    "freestyle": freestyle,
 }
 
 
