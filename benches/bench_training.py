@@ -13,10 +13,11 @@
 
 * with ``--goals``: the issue's goals, measured on sessions whose motions or seeds were not trained
   on — train the default network on ~100k simulated frames (paper3 rig), evaluate every method on
-  held-out motions (walk_in_place, hands_behind_back) and on trained motions with new seeds; then the
+  held-out motions (walk_in_place, hands_behind_back), on trained motions with new seeds and on the
+  real motion-capture clips of ``../shared/data/mocap_bvh`` played by the simulator; then the
   real-data test on the real dual recording with a network trained for that rig (simulated on the
   calibrated real geometry) and one trained self-supervised (``consensus``) on real sets 01+02,
-  tested on set 03. Writes ``--out`` (JSON + Markdown + plots). Takes ~10 minutes.
+  tested on set 03. Writes ``--out`` (JSON + Markdown + plots). Takes ~4–10 minutes.
 
 Absolute times on a shared machine drift; ratios much less. Nothing is asserted.
 """
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 import warnings
 
 import numpy as np
@@ -103,6 +105,7 @@ def full_run(frames: int) -> None:
 HELD_OUT_MOTIONS = ["walk_in_place", "hands_behind_back"]
 SEEN_MOTIONS = ["walk", "arms", "squat", "turn", "reach"]
 DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
+DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def training_sessions(rig, frames: int, motions: list[str], seed: int):
@@ -142,6 +145,10 @@ def simulated_goals(out, frames: int) -> dict:
         "held-out motions": [(m, 900 + i) for i, m in enumerate(HELD_OUT_MOTIONS)],
         "trained motions, new seeds": [(m, 500 + i) for i, m in enumerate(SEEN_MOTIONS)],
     }
+    # Real human motion, never trained on: the motion-capture clips of ../shared/data played by the simulator.
+    clips = sorted((DATA_DIR / "mocap_bvh").glob("*.bvh"))
+    if clips:
+        groups["real motion capture (BVH)"] = [(str(c), 700 + i) for i, c in enumerate(clips)]
     summary = {"train_seconds": t2 - t1, "train_frames": record["train_frames"], "epochs": len(record["history"])}
     for name, specs in groups.items():
         results, last = [], None
@@ -151,7 +158,7 @@ def simulated_goals(out, frames: int) -> dict:
             results.append(r)
             last = (preds, session)
         merged = merge(results)
-        folder = out / name.replace(" ", "_").replace(",", "")
+        folder = out / "".join(c if c.isalnum() else "_" for c in name).strip("_")
         write_report(merged, folder, preds=last[0], session=last[1], history=record["history"])
         print(f"\n## {name}\n")
         print(markdown_table(merged))
@@ -225,14 +232,12 @@ def real_goals(out, data_dir, frames: int) -> dict:
 
 def goals(out_dir: str, frames: int) -> None:
     import json
-    from pathlib import Path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = {"simulated": simulated_goals(out, frames)}
-    data_dir = Path(__file__).resolve().parents[2] / "shared" / "data"
-    if (data_dir / DUAL).exists():
-        summary["real"] = real_goals(out, data_dir, frames // 3)
+    if (DATA_DIR / DUAL).exists():
+        summary["real"] = real_goals(out, DATA_DIR, frames // 3)
     (out / "goals.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     print(f"\nwrote {out / 'goals.json'}")
 
