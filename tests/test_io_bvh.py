@@ -122,3 +122,30 @@ def test_unknown_rig_is_refused(tmp_path):
     (tmp_path / "tiny.bvh").write_text(TINY)
     with pytest.raises(RecordingError, match="no K4ABT name map fits this BVH skeleton; tried cmu"):
         bvh_to_k4abt(tmp_path / "tiny.bvh")
+
+
+def test_face_offsets_are_the_simulators_skeleton():
+    """One face geometry for retargeted clips and the simulated body (head frame: forward, up, left)."""
+    from skelfuse.io.bvh_k4abt import FACE_OFFSETS_MM
+    from skelfuse.sim import skeleton
+
+    rest = skeleton.rest_offsets_mm(skeleton.REFERENCE_HEIGHT_MM)
+    for name, (fwd, up, left) in FACE_OFFSETS_MM.items():
+        x, y, z = rest[skeleton.J[name]]  # body frame: +x right, +y down, +z forward
+        np.testing.assert_allclose((z, -y, -x), (fwd, up, left), atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("name", sorted(CLIPS))
+def test_retargeted_face_is_where_the_real_tracker_puts_it(shared_data, name):
+    """HEAD → NOSE / EYE / EAR distances of a retargeted clip match the real dual recording's medians."""
+    names = list(sf.K4ABT_32.names)
+    real = sf.io.read_k4abt_csv(shared_data("azure_kinect_dual_bodytracking_csv", "bjarne_trial", "01_master", "positions_3d.csv"))
+    rp, rc = np.asarray(real.positions, np.float64), np.asarray(real.confidence)
+    p = bvh_to_k4abt(read_bvh(shared_data("mocap_bvh", name)), height_mm=1750.0).positions_mm.astype(np.float64)
+    head = names.index("HEAD")
+    for joint in ("NOSE", "EYE_LEFT", "EAR_RIGHT"):
+        j = names.index(joint)
+        seen = (rc[:, head] >= 2) & (rc[:, j] >= 2)
+        real_mm = np.median(np.linalg.norm(rp[seen, j] - rp[seen, head], axis=-1))
+        clip_mm = np.median(np.linalg.norm(p[:, j] - p[:, head], axis=-1))
+        assert clip_mm == pytest.approx(real_mm, rel=0.1), (joint, clip_mm, real_mm)

@@ -7,7 +7,7 @@ import pytest
 
 import skelfuse as sf
 from skelfuse.sim import bvh as sim_bvh
-from skelfuse.sim.skeleton import PARENTS, J
+from skelfuse.sim.skeleton import PARENTS, J, rest_offsets_mm
 
 CLIPS = ["AV_8Walk_Meredith_HVHA_Rep1.bvh", "npybvh_example_cmu.bvh", "test_freebvh.bvh", "test_mocapbank.bvh"]
 
@@ -32,12 +32,19 @@ def test_walk_clip_moves_and_placement_is_rigid(shared_data):
     s = sf.sim.simulate("paper3", path, seconds=6.0, seed=0)  # shorter than the clip: no cross-fade
     pelvis = s.truth[:, J["PELVIS"]]
     assert np.sum(np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1)) > 2000
-    # placing the clip on the stage moves and turns it, never deforms it: bone lengths vary over
-    # time exactly as much as in the retargeted clip itself
-    clip = sf.io.bvh_to_k4abt(path).positions_mm
+    # the body is the simulator's skeleton: every bone has its length at the session's height ...
     parents = np.asarray(PARENTS)
-    bones = lambda p: np.linalg.norm(p[:, 1:] - p[:, parents[1:]], axis=-1)  # noqa: E731
-    np.testing.assert_array_less(np.std(bones(s.truth), axis=0), np.std(bones(clip[: int(6.0 * 120)]), axis=0) + 1.0)
+    bones = s.truth[:, 1:] - s.truth[:, parents[1:]]
+    lengths = np.linalg.norm(bones, axis=-1)
+    expected = np.linalg.norm(rest_offsets_mm(s.metadata["height_mm"]), axis=-1)[1:]
+    np.testing.assert_allclose(lengths, np.broadcast_to(expected, lengths.shape), rtol=1e-4)
+    # ... and the clip's bone directions: placing it on the stage only turns it about the vertical,
+    # so the angle between two bones is the clip's at the same instant (frame 0: no interpolation)
+    clip = sf.io.bvh_to_k4abt(path).positions_mm.astype(np.float64)
+    clip_bones = clip[:1, 1:] - clip[:1, parents[1:]]
+    unit = lambda b: b / np.linalg.norm(b, axis=-1, keepdims=True)  # noqa: E731
+    a, b = unit(bones[:1]), unit(clip_bones)
+    np.testing.assert_allclose(np.einsum("tbx,tcx->tbc", a, a), np.einsum("tbx,tcx->tbc", b, b), atol=1e-4)
 
 
 def test_long_sessions_loop_the_clip_smoothly(shared_data):

@@ -27,13 +27,16 @@ from .bvh import END_SUFFIX, BvhClip, read_bvh
 DEFAULT_HEIGHT_MM = 1750.0
 
 #: Face points relative to K4ABT HEAD in the head frame (forward, up, left) in mm for a 1750 mm
-#: person: rough adult anthropometry (head breadth ~150 mm, eyes ~30 mm either side of the midline).
+#: person, where the Azure Kinect tracker puts them: |HEAD→NOSE| 172 mm, |HEAD→EYE| 155 mm,
+#: |HEAD→EAR| 110 mm (the real dual recording's medians: 172–174, 154–156, 112–114 mm). The K4ABT
+#: HEAD joint sits low in the skull, so the face is well ahead of and above it — the same geometry as
+#: the simulator's skeleton (``skelfuse.sim.skeleton``; a test keeps the two equal).
 FACE_OFFSETS_MM = {
-    "NOSE": (95.0, -15.0, 0.0),
-    "EYE_LEFT": (75.0, 20.0, 32.0),
-    "EYE_RIGHT": (75.0, 20.0, -32.0),
-    "EAR_LEFT": (0.0, 5.0, 75.0),
-    "EAR_RIGHT": (0.0, 5.0, -75.0),
+    "NOSE": (167.0, 40.0, 0.0),
+    "EYE_LEFT": (130.0, 80.0, 32.0),
+    "EYE_RIGHT": (130.0, 80.0, -32.0),
+    "EAR_LEFT": (0.0, 80.0, 75.0),
+    "EAR_RIGHT": (0.0, 80.0, -75.0),
 }
 
 Rule = tuple  # ("lerp", a, b, f): a + f (b - a); ("extend", a, b, f): b + f (b - a)

@@ -7,7 +7,9 @@ the stage (sideways to the cameras) and one that stays put faces the cameras; a 
 farther than the stage allows (``STAGE_EXTENT_MM``) has its pelvis path shrunk to fit — steps are
 kept, the feet slide a little. A session longer than
 the clip plays it again, cross-fading the end into the start over ``motion.BLEND_S`` seconds (the
-person slides back to the start: a new take, not natural motion).
+person slides back to the start: a new take, not natural motion). The body is the simulator's own
+skeleton in the clip's pose (:func:`with_body_proportions`): the clip gives the bone directions, the
+simulated person their lengths.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from .motion import BLEND_S, min_jerk
 from .scene import BodyMotion, Stage
-from .skeleton import J, rot_y
+from .skeleton import J, feet_on_floor, rest_offsets_mm, rot_y
 
 #: A clip whose pelvis travels farther than this (mm) is turned to walk across the stage.
 TRAVELLING_MM = 500.0
@@ -34,7 +36,27 @@ def bvh_motion(path: str, t_s: np.ndarray, stage: Stage, height_mm: float) -> Bo
     frames = fit_on_stage(clip.positions_mm.astype(np.float64), clip.frame_rate_hz)
     looped = loop_clip(frames, clip.frame_rate_hz, t_s)
     placed = place_on_stage(looped, frames, stage)
-    return BodyMotion(joints_in_world_mm=placed, world_from_body=body_frames(placed))
+    body = with_body_proportions(placed, stage.floor_y_mm, height_mm)
+    return BodyMotion(joints_in_world_mm=body, world_from_body=body_frames(body))
+
+
+def with_body_proportions(positions: np.ndarray, floor_y_mm: float, height_mm: float) -> np.ndarray:
+    """The simulated person's own skeleton in the clip's pose: float64[T,32,3] world mm.
+
+    Every bone keeps the retargeted clip's direction and takes the simulator's length for a person of
+    ``height_mm`` (the proportions the Azure Kinect tracker reports, :mod:`.skeleton`), rebuilt from
+    the clip's pelvis (paper Eq. 2–3 and back); then the lowest foot is put on the floor. A mocap
+    rig's joints sit elsewhere than the tracker's (its neck at the base of the neck, its head joint
+    in the skull: chest → neck 115–177 mm and neck → head 176–220 mm in the four clips, against the
+    tracker's 234 and 88 mm), so without this the simulated views of a clip show a body no real
+    tracker would report.
+    """
+    from .. import normalize
+
+    lengths = np.linalg.norm(rest_offsets_mm(height_mm), axis=-1)
+    pelvis = positions[:, J["PELVIS"]][:, None, :]
+    rebuilt = normalize(np.ascontiguousarray(positions, np.float32), lengths.astype(np.float32)).astype(np.float64) + pelvis
+    return feet_on_floor(rebuilt, floor_y_mm, height_mm)
 
 
 def fit_on_stage(frames: np.ndarray, rate_hz: float) -> np.ndarray:
