@@ -108,12 +108,18 @@ DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
 DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
-def training_sessions(rig, frames: int, motions: list[str], seed: int):
-    """Sessions of single motions and of random motion sequences totalling about ``frames`` frames."""
+def training_sessions(rig, frames: int, motions: list[str], seed: int, freestyle_share: float = 0.0):
+    """Sessions of single motions and of random motion sequences, plus ``freestyle_share`` of the
+    frames as sessions of the random-pose ``freestyle`` motion, totalling about ``frames`` frames."""
     rng = np.random.default_rng(seed)
     plan = [[m] for m in motions] + [list(rng.choice(motions, 3, replace=False)) for _ in range(len(motions))]
-    seconds = frames / 30 / len(plan)
-    return [sf.sim.simulate(rig, p, seconds=seconds, seed=seed + i) for i, p in enumerate(plan)]
+    seconds = frames * (1 - freestyle_share) / 30 / len(plan)
+    sessions = [sf.sim.simulate(rig, p, seconds=seconds, seed=seed + i) for i, p in enumerate(plan)]
+    if freestyle_share > 0:
+        count = len(motions)
+        seconds = frames * freestyle_share / 30 / count
+        sessions += [sf.sim.simulate(rig, "freestyle", seconds=seconds, seed=seed + 1000 + i) for i in range(count)]
+    return sessions
 
 
 def ratio_line(name: str, merged: dict) -> str:
@@ -131,7 +137,9 @@ def simulated_goals(out, frames: int) -> dict:
     from skelfuse.evaluation.report import markdown_table
 
     t0 = time.perf_counter()
-    sessions = training_sessions("paper3", int(frames / 2 / 0.8), MOTIONS, seed=10)
+    # Half the frames random poses: on real motion capture the network trained on the choreographies
+    # alone was 1.3-1.9x the confidence fuser's error, with them 1.2x (docs/learning.md).
+    sessions = training_sessions("paper3", int(frames / 2 / 0.8), MOTIONS, seed=10, freestyle_share=0.5)
     t1 = time.perf_counter()
     model = sf.training.train(sessions, target="truth", seed=0)
     t2 = time.perf_counter()
