@@ -8,6 +8,8 @@ Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128
   MLP → denormalise, from Python;
 * the same pipeline written in NumPy (vectorised: bone vectors at once, the tree as a path matrix);
 * onnxruntime running the MLP alone (one intra-op thread);
+* the same network as a residual model, over each output offset the trainer writes (the views'
+  confidence-level mean, the default, and the ``robust`` fusion of the views): what the offset costs;
 * the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
   measured here with NumPy's BLAS on large matrices.
 
@@ -40,6 +42,15 @@ def random_model(rng, rig):
         output_mean=np.zeros(m, np.float32), output_std=np.full(m, 200.0, np.float32),
     )
     return sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, **std), weights, biases, std
+
+
+def residual_models(rig, weights, biases, std):
+    """The same network as residual models: (name, model) over each output offset the trainer writes."""
+    offsets = {
+        "level mean": dict(output_offset="views_level_mean_v1", offset_level_weights=[0.0, 0.05, 1.0, 1.0]),
+        "robust": dict(output_offset="views_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0]),
+    }
+    return [(name, sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, **std, **o)) for name, o in offsets.items()]
 
 
 class NumpyPipeline:
@@ -203,6 +214,13 @@ def main() -> None:
     except ImportError:
         ort1, ortB = (float("nan"), float("nan")), float("nan")
 
+    # What a residual model's offset adds (the trainer's default is the level mean).
+    residual = []
+    for name, m in residual_models(rig, weights, biases, std):
+        f = sf.Fuser(rig, m)
+        f.fuse_batch(pos, conf)
+        residual.append((name, p50_us(lambda: f.fuse(*next(frames)), args.frames), best_us(lambda: f.fuse_batch(pos[:B], conf[:B])) / B))
+
     rate = matmul_rate_macs_per_s()
     macs = model.multiply_adds
     bound_us = macs / rate * 1e6
@@ -218,6 +236,8 @@ def main() -> None:
     print(f"| NumPy, same pipeline | {np1[0]:.2f} ({np1[1]:.1f}) | {npB:.3f} |")
     print(f"| skelfuse MLP alone (FusionModel.forward) | {mlp1[0]:.2f} ({mlp1[1]:.1f}) | {mlpB:.3f} |")
     print(f"| onnxruntime, MLP alone | {ort1[0]:.2f} ({ort1[1]:.1f}) | {ortB:.3f} |")
+    for name, one, batch in residual:
+        print(f"| skelfuse fuse(), residual model, {name} offset | {one[0]:.2f} ({one[1]:.1f}) | {batch:.3f} |")
     print(f"| FLOP bound (MLP) | {bound_us:.2f} | {bound_us:.3f} |")
     print()
     print(f"ratios: NumPy/skelfuse batch 1 = {np1[0] / ours1[0]:.1f}x, batch {B} = {npB / oursB:.1f}x; "

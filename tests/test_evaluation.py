@@ -193,6 +193,10 @@ def test_cli_train_then_evaluate(tmp_path, capsys):
     assert cli_main(["evaluate", "--model", str(model), "--session", "sim:squat:4:9", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| mlp |" in printed and (out / "results.json").exists()
+    robust = tmp_path / "robust.safetensors"
+    assert cli_main(["train", "sim:freestyle:6:3", "-o", str(robust), "--hidden", "8", "--epochs", "1", "--offset", "robust"]) == 0
+    assert sf.FusionModel.load(robust).output_offset == "views_robust_v1"
+    capsys.readouterr()
     assert cli_main(["train", "nonsense.txt", "-o", str(model)]) == 2
     assert "expected a .mcap session file" in capsys.readouterr().err
 

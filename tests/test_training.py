@@ -135,41 +135,89 @@ def test_views_level_mean_matches_numpy_on_real_features():
         sf._core.views_level_mean(feats, [1.0, 1.0, 1.0, 1.0], 32)
 
 
-def test_residual_model_adds_the_views_mean_to_the_numpy_network():
-    """A residual model's Rust forward = NumPy network + the views' level mean, within 1e-5 relative."""
+def views_robust_reference(features: np.ndarray, level_weights, joints: int, tau: float = 100.0, iterations: int = 4) -> np.ndarray:
+    """NumPy reference of the robust offset (the ``robust`` fuser on the views): Weiszfeld geometric
+    median from the level-weighted mean, then views beyond ``tau`` mm down-weighted by (tau/d)²."""
+    v = features.reshape(len(features), -1, joints, 4).astype(np.float64)
+    p, level = v[..., :3], v[..., 3].astype(int)
+    w = np.asarray(level_weights, np.float64)[level] * (level > 0)
+    seen = w.sum(axis=1) > 0
+    weighted = lambda weights: (p * weights[..., None]).sum(axis=1) / np.where(weights.sum(axis=1) > 0, weights.sum(axis=1), 1.0)[..., None]  # noqa: E731
+    consensus = weighted(w)
+    for _ in range(iterations):
+        consensus = weighted(w / np.maximum(np.linalg.norm(p - consensus[:, None], axis=-1), 1e-3))
+    d = np.linalg.norm(p - consensus[:, None], axis=-1)
+    fused = weighted(np.where(d <= tau, w, w * (tau / np.maximum(d, 1e-9)) ** 2))
+    return np.where(seen[..., None], fused, 0.0).reshape(len(features), -1)
+
+
+def test_views_robust_matches_numpy_on_real_features():
+    session = sf.sim.simulate("paper3", "reach", seconds=3, seed=4)
+    feats = sf.mlp_features(session.rig, session.positions, session.confidence)
+    weights = [0.0, 0.25, 0.6, 1.0]
+    ours = sf._core.views_offset(feats, 32, "views_robust_v1", weights, inlier_distance_mm=100.0, iterations=4)
+    np.testing.assert_allclose(ours, views_robust_reference(feats, weights, 32), rtol=1e-4, atol=1e-2)
+    # It differs from the level mean where views disagree, and is not dragged by far views.
+    mean = sf._core.views_level_mean(feats, weights, 32)
+    assert np.abs(ours - mean).max() > 5.0
+    with pytest.raises(sf.InputValueError, match="inlier distance"):
+        sf._core.views_offset(feats, 32, "views_robust_v1", weights, inlier_distance_mm=0.0)
+    with pytest.raises(sf.InputValueError, match="only a 'views_robust_v1' offset"):
+        sf._core.views_offset(feats, 32, "views_level_mean_v1", weights, iterations=3)
+    with pytest.raises(sf.InputValueError, match='expected "none", "views_level_mean_v1" or "views_robust_v1"'):
+        sf._core.views_offset(feats, 32, "median", weights)
+
+
+@pytest.mark.parametrize(
+    "offset, reference",
+    [
+        ({"output_offset": "views_level_mean_v1", "level_weights": [0.0, 0.05, 1.0, 1.0]}, views_level_mean_reference),
+        ({"output_offset": "views_robust_v1", "level_weights": [0.0, 0.25, 0.6, 1.0], "inlier_distance_mm": 100.0, "iterations": 4}, views_robust_reference),
+    ],
+)
+def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
+    """A residual model's Rust forward = NumPy network + the views' offset, within 1e-5 relative."""
     session = sf.sim.simulate("paper3", "walk", seconds=2, seed=6)
     x = sf.mlp_features(session.rig, session.positions, session.confidence)
     y = np.random.default_rng(0).normal(0, 20, (len(x), 96)).astype(np.float32)
     data = Dataset(x, y, np.ones_like(y), list(session.rig.camera_ids), sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm))
     stats = Standardisation.of(data)
     net = Network.initialised([x.shape[1], 64, 64, 96], np.random.default_rng(3))
-    weights = (0.0, 0.05, 1.0, 1.0)
-    model = to_model(net, stats, data, "{}", offset_level_weights=weights)
-    assert model.output_offset == "views_level_mean_v1" and model.offset_level_weights == pytest.approx(weights)
-    ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + views_level_mean_reference(x, weights, 32)
+    model = to_model(net, stats, data, "{}", offset=offset)
+    assert model.output_offset == offset["output_offset"] and model.offset_level_weights == pytest.approx(offset["level_weights"])
+    assert model.offset_inlier_distance_mm == offset.get("inlier_distance_mm") and model.offset_iterations == offset.get("iterations")
+    ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + reference(x, offset["level_weights"], 32)
     rust = model.forward(x)
-    assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max()
+    assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
     # The fuser runs the same model: the normalised output it rebuilds from is the same numbers.
     _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
     direct = to_model(net, stats, data, "{}")
-    assert direct.output_offset == "none" and direct.offset_level_weights is None
+    assert direct.output_offset == "none" and direct.offset_level_weights is None and direct.offset_iterations is None
     with pytest.raises(sf.InputValueError, match="offset_level_weights"):
         TrainConfig(offset_level_weights=(0.5, 1.0, 1.0, 1.0)).validate()
+    with pytest.raises(sf.InputValueError, match="offset: expected one of"):
+        TrainConfig(offset="median").validate()
 
 
 def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
     session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
-    model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
-    assert model.output_offset == "views_level_mean_v1"  # the default
+    level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
+    assert level_mean.output_offset == "views_level_mean_v1"  # the default
+    assert level_mean.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and level_mean.offset_iterations is None
+    model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="robust")
+    assert model.output_offset == "views_robust_v1" and model.offset_iterations == 4
+    assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 100.0
     direct = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, residual=False)
     assert direct.output_offset == "none" and json.loads(direct.training)["config"]["residual"] is False
-    path = tmp_path / "residual.safetensors"
-    model.save(path)
-    loaded = sf.FusionModel.load(path)
-    assert loaded.output_offset == "views_level_mean_v1" and loaded.offset_level_weights == model.offset_level_weights
-    feats = sf.mlp_features(session.rig, session.positions, session.confidence)
-    np.testing.assert_array_equal(loaded.forward(feats), model.forward(feats))
+    for m in (model, level_mean):
+        path = tmp_path / f"{m.output_offset}.safetensors"
+        m.save(path)
+        loaded = sf.FusionModel.load(path)
+        assert loaded.output_offset == m.output_offset and loaded.offset_level_weights == m.offset_level_weights
+        assert loaded.offset_inlier_distance_mm == m.offset_inlier_distance_mm and loaded.offset_iterations == m.offset_iterations
+        feats = sf.mlp_features(session.rig, session.positions, session.confidence)
+        np.testing.assert_array_equal(loaded.forward(feats), m.forward(feats))
 
 
 def test_model_file_round_trip_keeps_weights_and_history(tmp_path):

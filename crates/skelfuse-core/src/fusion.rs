@@ -110,29 +110,30 @@ impl HandFuser {
 
     /// Fuse one joint of K views laid out as in [`HandFuser::fuse`]; returns (point, fused confidence).
     pub fn fuse_joint(&self, k: usize, j: usize, joint: usize, points: &[f32], confidence: &[u8]) -> ([f32; 3], f32) {
-        let gather = |out: &mut dyn FnMut(View)| {
-            for v in 0..k {
-                let idx = v * j + joint;
-                let (level, p) = (confidence[idx], point(points, idx));
-                let weight = self.base_weight(level);
-                if weight > 0.0 && is_finite3(p) {
-                    out(View { point: p, level, weight });
+        self.fuse_joint_views((0..k).map(|v| (point(points, v * j + joint), confidence[v * j + joint])))
+    }
+
+    /// Fuse one joint from its views' (point, level) pairs, wherever they are stored; views that are
+    /// NONE or not finite take no part, as in [`HandFuser::fuse`].
+    #[inline]
+    pub fn fuse_joint_views(&self, views: impl IntoIterator<Item = ([f32; 3], u8)>) -> ([f32; 3], f32) {
+        let (mut stack, mut n, mut heap) = ([View::default(); STACK_VIEWS], 0, Vec::new());
+        for (p, level) in views {
+            let weight = self.base_weight(level);
+            if weight > 0.0 && is_finite3(p) {
+                let view = View { point: p, level, weight };
+                if n < STACK_VIEWS {
+                    stack[n] = view;
+                    n += 1;
+                } else {
+                    if heap.is_empty() {
+                        heap.extend_from_slice(&stack);
+                    }
+                    heap.push(view);
                 }
             }
-        };
-        if k <= STACK_VIEWS {
-            let mut buf = [View::default(); STACK_VIEWS];
-            let mut n = 0;
-            gather(&mut |v| {
-                buf[n] = v;
-                n += 1;
-            });
-            self.fuse_views(&buf[..n])
-        } else {
-            let mut buf = Vec::with_capacity(k);
-            gather(&mut |v| buf.push(v));
-            self.fuse_views(&buf)
         }
+        if heap.is_empty() { self.fuse_views(&stack[..n]) } else { self.fuse_views(&heap) }
     }
 
     /// Fuse the valid views of one joint.

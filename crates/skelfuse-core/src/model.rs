@@ -9,15 +9,17 @@
 //! | `input_mean`, `input_std` | `[n]` | feature standardisation (std > 0) |
 //! | `output_mean`, `output_std` | `[m]` | target standardisation (std > 0) |
 //! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone parents[j] → j) |
-//! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1`: weight per confidence level |
+//! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1` or `views_robust_v1`: weight per confidence level |
 //!
 //! Metadata (string → string): `format` = `skelfuse-model`, `format_version` = `1`, `topology`
 //! (e.g. `k4abt_32`), `joints`, `cameras`, `camera_ids` (JSON list), `feature_layout`
 //! (= [`crate::features::LAYOUT`]), `hidden_activation` = `sigmoid`, `output_activation` = `linear`,
 //! and optionally `training` (free JSON describing how it was trained) and `output_offset`
-//! ([`crate::offset`]: `none`, the default and the paper's network, or `views_level_mean_v1`, a
-//! residual network whose output is added to the confidence-level mean of its input views). Hidden
-//! layers use the sigmoid (paper Eq. 5), the last layer is linear (Eq. 6).
+//! ([`crate::offset`]: `none`, the default and the paper's network; `views_level_mean_v1`, a
+//! residual network whose output is added to the confidence-level mean of its input views;
+//! `views_robust_v1`, added to the `robust` fusion of its input views, with `offset_inlier_distance_mm`
+//! and `offset_iterations` in the metadata). Hidden layers use the sigmoid (paper Eq. 5), the last
+//! layer is linear (Eq. 6).
 
 use std::collections::HashMap;
 
@@ -220,10 +222,25 @@ impl FusionModel {
                     .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{w:?}")))?;
                 OutputOffset::ViewsLevelMean { level_weights }
             }
+            Some(offset::VIEWS_ROBUST) => {
+                let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
+                let inlier: f32 = parse_meta(meta, "offset_inlier_distance_mm")?;
+                let iterations: usize = parse_meta(meta, "offset_iterations")?;
+                OutputOffset::robust(&w, inlier, iterations).map_err(|expected| ModelError::Metadata {
+                    key: "offset_level_weights, offset_inlier_distance_mm, offset_iterations".into(),
+                    expected,
+                    got: format!("{w:?}, {inlier}, {iterations}"),
+                })?
+            }
             Some(other) => {
                 return Err(ModelError::Metadata {
                     key: "output_offset".into(),
-                    expected: format!("{:?} or {:?} (a newer skelfuse may know more)", offset::NONE, offset::VIEWS_LEVEL_MEAN),
+                    expected: format!(
+                        "{:?}, {:?} or {:?} (a newer skelfuse may know more)",
+                        offset::NONE,
+                        offset::VIEWS_LEVEL_MEAN,
+                        offset::VIEWS_ROBUST
+                    ),
                     got: format!("{other:?}"),
                 })
             }
@@ -268,8 +285,15 @@ impl FusionModel {
         ] {
             tensors.push((name.into(), le_bytes(v), vec![v.len()]));
         }
-        if let OutputOffset::ViewsLevelMean { level_weights } = &p.output_offset {
-            tensors.push(("offset_level_weights".into(), le_bytes(level_weights), vec![level_weights.len()]));
+        match &p.output_offset {
+            OutputOffset::None => {}
+            OutputOffset::ViewsLevelMean { level_weights } => {
+                tensors.push(("offset_level_weights".into(), le_bytes(level_weights), vec![level_weights.len()]));
+            }
+            OutputOffset::ViewsRobust { config } => {
+                let w = &config.weights.per_level;
+                tensors.push(("offset_level_weights".into(), le_bytes(w), vec![w.len()]));
+            }
         }
         let views = tensors
             .iter()
@@ -278,7 +302,7 @@ impl FusionModel {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let ids = serde_json::to_string(&p.camera_ids).map_err(|e| ModelError::Container(e.to_string()))?;
-        let meta: HashMap<String, String> = [
+        let mut meta: HashMap<String, String> = [
             ("format", FORMAT.to_string()),
             ("format_version", FORMAT_VERSION.to_string()),
             ("topology", p.topology.clone()),
@@ -294,6 +318,10 @@ impl FusionModel {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
+        if let OutputOffset::ViewsRobust { config } = &p.output_offset {
+            meta.insert("offset_inlier_distance_mm".into(), config.inlier_distance_mm.to_string());
+            meta.insert("offset_iterations".into(), config.iterations.to_string());
+        }
         safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Container(e.to_string()))
     }
 }
@@ -346,8 +374,15 @@ fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
 fn validate(p: &ModelParts) -> Result<(), ModelError> {
     let (k, j) = (p.camera_ids.len(), p.joints);
     let (n, m) = (features::input_width(k, j), features::output_width(j));
-    if let OutputOffset::ViewsLevelMean { level_weights } = &p.output_offset {
-        OutputOffset::check_level_weights(level_weights).map_err(|expected| tensor_err("offset_level_weights", expected, format!("{level_weights:?}")))?;
+    match &p.output_offset {
+        OutputOffset::None => {}
+        OutputOffset::ViewsLevelMean { level_weights } => {
+            OutputOffset::check_level_weights(level_weights).map_err(|expected| tensor_err("offset_level_weights", expected, format!("{level_weights:?}")))?;
+        }
+        OutputOffset::ViewsRobust { config } => {
+            OutputOffset::robust(&config.weights.per_level, config.inlier_distance_mm, config.iterations)
+                .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{config:?}")))?;
+        }
     }
     if p.layers.is_empty() {
         return Err(tensor_err("layers.0.weight", "at least one layer".into(), "none".into()));
@@ -469,30 +504,42 @@ mod tests {
     }
 
     #[test]
-    fn residual_model_adds_the_views_mean_and_round_trips() {
-        let mut parts = tiny_parts(2, 25);
-        let direct = FusionModel::from_parts(parts.clone()).unwrap();
-        parts.output_offset = OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] };
-        let residual = FusionModel::from_parts(parts.clone()).unwrap();
-        let back = FusionModel::from_bytes(&residual.to_bytes().unwrap()).unwrap();
-        assert_eq!(back, residual);
+    fn residual_models_add_their_offset_and_round_trip() {
+        let base = tiny_parts(2, 25);
+        let direct = FusionModel::from_parts(base.clone()).unwrap();
         let n = features::input_width(2, 25);
         let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { (i / 4 % 4) as f32 } else { (i as f32 * 0.3).sin() * 90.0 }).collect();
-        let (mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
-        let mut scratch = [Vec::new(), Vec::new()];
-        direct.forward(&x, &mut a, &mut scratch);
-        residual.forward(&x, &mut b, &mut scratch);
-        parts.output_offset.add_to(&x, 1, 25, &mut offset);
-        for i in 0..75 {
-            assert!((b[i] - a[i] - offset[i]).abs() < 1e-3, "{i}");
+        let offsets = [
+            OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] },
+            OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap(),
+        ];
+        for output_offset in offsets {
+            let parts = ModelParts { output_offset, ..base.clone() };
+            let residual = FusionModel::from_parts(parts.clone()).unwrap();
+            let back = FusionModel::from_bytes(&residual.to_bytes().unwrap()).unwrap();
+            assert_eq!(back, residual);
+            let (mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
+            let mut scratch = [Vec::new(), Vec::new()];
+            direct.forward(&x, &mut a, &mut scratch);
+            residual.forward(&x, &mut b, &mut scratch);
+            parts.output_offset.add_to(&x, 1, 25, &mut offset);
+            assert!(offset.iter().any(|v| v.abs() > 1.0), "{output_offset:?} added nothing");
+            for i in 0..75 {
+                assert!((b[i] - a[i] - offset[i]).abs() < 1e-3, "{output_offset:?} {i}");
+            }
+            // The batch path adds it too.
+            let mut batch = vec![0.0; 150];
+            residual.forward_batch(&[x.clone(), x.clone()].concat(), 2, &mut batch, &mut scratch);
+            assert!(batch.iter().zip(b.iter().chain(&b)).all(|(u, v)| (u - v).abs() < 1e-3));
         }
-        // The batch path adds it too.
-        let mut batch = vec![0.0; 150];
-        residual.forward_batch(&[x.clone(), x].concat(), 2, &mut batch, &mut scratch);
-        assert!(batch.iter().zip(b.iter().chain(&b)).all(|(u, v)| (u - v).abs() < 1e-3));
-        // Bad level weights and an unknown offset are refused.
-        parts.output_offset = OutputOffset::ViewsLevelMean { level_weights: [1.0, 1.0, 1.0, 1.0] };
+        // Bad offset settings are refused.
+        let parts = ModelParts { output_offset: OutputOffset::ViewsLevelMean { level_weights: [1.0, 1.0, 1.0, 1.0] }, ..base.clone() };
         assert!(matches!(FusionModel::from_parts(parts), Err(ModelError::Tensor { .. })));
+        let mut robust = OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap();
+        if let OutputOffset::ViewsRobust { config } = &mut robust {
+            config.inlier_distance_mm = -1.0;
+        }
+        assert!(FusionModel::from_parts(ModelParts { output_offset: robust, ..base }).is_err());
     }
 
     #[test]

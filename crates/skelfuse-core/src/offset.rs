@@ -2,24 +2,34 @@
 //! is added to.
 //!
 //! A *direct* model (the paper's, [`OutputOffset::None`]) outputs the fused normalised skeleton. A
-//! *residual* model ([`OutputOffset::ViewsLevelMean`]) outputs a correction to, per joint, the mean
-//! of the views' normalised positions weighted by their confidence level — read from the input
-//! itself (the [`crate::features`] layout), so it costs a pass over K·J values and nothing else:
+//! *residual* model outputs a correction to a hand-made fusion of the views' normalised positions,
+//! read from the input itself (the [`crate::features`] layout):
 //!
-//! `output[3j + a] = network(input)[3j + a] + Σ_k w[c_kj] · x_kja / Σ_k w[c_kj]`, and `+ 0` for a
-//! joint no view reports (Σ w = 0), where `x_kj` and `c_kj` are the input's `[x, y, z]` and `c` of
-//! camera k, joint j.
+//! - [`OutputOffset::ViewsLevelMean`]: per joint, the mean of the views weighted by their confidence
+//!   level, a pass over K·J values: `output[3j + a] = network(input)[3j + a] + Σ_k w[c_kj] · x_kja /
+//!   Σ_k w[c_kj]`, where `x_kj` and `c_kj` are the input's `[x, y, z]` and `c` of camera k, joint j;
+//! - [`OutputOffset::ViewsRobust`]: per joint, the `robust` fuser's result ([`crate::fusion`]: the
+//!   weighted geometric median of the views, views beyond the inlier distance down-weighted) on the
+//!   normalised views.
+//!
+//! A joint no view reports gets `+ 0`.
 //!
 //! Why: a network that outputs the skeleton outright learns a pose prior as much as a fusion rule
 //! and is far off on motions it was not trained on; a network that corrects a fusion of the views
 //! starts from that fusion and stays near it where its training says nothing (docs/learning.md).
 
 use crate::features::VALUES_PER_JOINT;
+use crate::fusion::{ConfidenceWeights, HandFuser, RobustConfig};
+
+/// Most Weiszfeld iterations a robust offset may ask for (the `robust` fuser's default is 4).
+pub const MAX_ROBUST_ITERATIONS: usize = 100;
 
 /// Name of a direct model's offset in the model file's `output_offset` metadata.
 pub const NONE: &str = "none";
 /// Name of the confidence-level mean of the views.
 pub const VIEWS_LEVEL_MEAN: &str = "views_level_mean_v1";
+/// Name of the `robust` fusion of the views.
+pub const VIEWS_ROBUST: &str = "views_robust_v1";
 
 /// What a model's network output is added to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,6 +42,11 @@ pub enum OutputOffset {
         /// Weight per confidence level, all finite and ≥ 0, NONE's 0, some > 0.
         level_weights: [f32; 4],
     },
+    /// The `robust` fuser ([`crate::fusion::HandFuser::Robust`]) of the normalised views.
+    ViewsRobust {
+        /// Its level weights, inlier distance (mm, normalised space) and iterations.
+        config: RobustConfig,
+    },
 }
 
 impl OutputOffset {
@@ -40,7 +55,21 @@ impl OutputOffset {
         match self {
             OutputOffset::None => NONE,
             OutputOffset::ViewsLevelMean { .. } => VIEWS_LEVEL_MEAN,
+            OutputOffset::ViewsRobust { .. } => VIEWS_ROBUST,
         }
+    }
+
+    /// A robust offset's settings, checked: level weights as [`Self::check_level_weights`], an
+    /// inlier distance that is finite and > 0, 1 to [`MAX_ROBUST_ITERATIONS`] iterations.
+    pub fn robust(level_weights: &[f32], inlier_distance_mm: f32, iterations: usize) -> Result<OutputOffset, String> {
+        let per_level = Self::check_level_weights(level_weights)?;
+        if !(inlier_distance_mm.is_finite() && inlier_distance_mm > 0.0) {
+            return Err(format!("an inlier distance > 0 mm, got {inlier_distance_mm}"));
+        }
+        if !(1..=MAX_ROBUST_ITERATIONS).contains(&iterations) {
+            return Err(format!("1 to {MAX_ROBUST_ITERATIONS} iterations, got {iterations}"));
+        }
+        Ok(OutputOffset::ViewsRobust { config: RobustConfig { weights: ConfidenceWeights { per_level }, inlier_distance_mm, iterations } })
     }
 
     /// Why these level weights cannot be used, if they cannot.
@@ -55,28 +84,60 @@ impl OutputOffset {
     /// Add the offset of each of `frames` inputs (`input` `[frames * K*J*4]`) to its output
     /// (`output` `[frames * J*3]`); `joints` is J.
     pub fn add_to(&self, input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
-        let OutputOffset::ViewsLevelMean { level_weights } = self else { return };
         if frames == 0 || joints == 0 {
             return;
         }
-        let (frame_in, frame_out) = (input.len() / frames, joints * 3);
-        let cameras = frame_in / (joints * VALUES_PER_JOINT);
-        for (x, out) in input.chunks_exact(frame_in).zip(output.chunks_exact_mut(frame_out)) {
-            for (j, o) in out.chunks_exact_mut(3).enumerate() {
-                let (mut sum, mut weight) = ([0.0f32; 3], 0.0f32);
-                for k in 0..cameras {
-                    let v = &x[VALUES_PER_JOINT * (k * joints + j)..][..VALUES_PER_JOINT];
-                    // The layout writes c as 0..=3; anything else (never written) counts as NONE.
-                    let w = if (0.0..=3.0).contains(&v[3]) { level_weights[v[3] as usize] } else { 0.0 };
-                    for (s, value) in sum.iter_mut().zip(&v[..3]) {
-                        *s += w * value;
-                    }
-                    weight += w;
+        match self {
+            OutputOffset::None => {}
+            OutputOffset::ViewsLevelMean { level_weights } => add_level_mean(level_weights, input, frames, joints, output),
+            OutputOffset::ViewsRobust { config } => add_robust(config, input, frames, joints, output),
+        }
+    }
+}
+
+/// The input's level `c` as a confidence level; anything but 0..=3 (never written) counts as NONE.
+#[inline]
+fn level_of(c: f32) -> u8 {
+    if (0.0..=3.0).contains(&c) { c as u8 } else { 0 }
+}
+
+fn add_robust(config: &RobustConfig, input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
+    let (frame_in, frame_out) = (input.len() / frames, joints * 3);
+    let cameras = frame_in / (joints * VALUES_PER_JOINT);
+    let fuser = HandFuser::Robust(*config);
+    for (x, out) in input.chunks_exact(frame_in).zip(output.chunks_exact_mut(frame_out)) {
+        for (j, o) in out.chunks_exact_mut(3).enumerate() {
+            let views = (0..cameras).map(|k| {
+                let v = &x[VALUES_PER_JOINT * (k * joints + j)..][..VALUES_PER_JOINT];
+                ([v[0], v[1], v[2]], level_of(v[3]))
+            });
+            let (fused, level) = fuser.fuse_joint_views(views);
+            if level > 0.0 {
+                for (o, f) in o.iter_mut().zip(fused) {
+                    *o += f;
                 }
-                if weight > 0.0 {
-                    for (o, s) in o.iter_mut().zip(sum) {
-                        *o += s / weight;
-                    }
+            }
+        }
+    }
+}
+
+fn add_level_mean(level_weights: &[f32; 4], input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
+    let (frame_in, frame_out) = (input.len() / frames, joints * 3);
+    let cameras = frame_in / (joints * VALUES_PER_JOINT);
+    for (x, out) in input.chunks_exact(frame_in).zip(output.chunks_exact_mut(frame_out)) {
+        for (j, o) in out.chunks_exact_mut(3).enumerate() {
+            let (mut sum, mut weight) = ([0.0f32; 3], 0.0f32);
+            for k in 0..cameras {
+                let v = &x[VALUES_PER_JOINT * (k * joints + j)..][..VALUES_PER_JOINT];
+                let w = level_weights[usize::from(level_of(v[3]))];
+                for (s, value) in sum.iter_mut().zip(&v[..3]) {
+                    *s += w * value;
+                }
+                weight += w;
+            }
+            if weight > 0.0 {
+                for (o, s) in o.iter_mut().zip(sum) {
+                    *o += s / weight;
                 }
             }
         }
@@ -116,6 +177,30 @@ mod tests {
         offset.add_to(&two, 2, 1, &mut out);
         assert_eq!(&out[..3], &[4.0, 5.0, 6.0]);
         assert_eq!(&out[3..], &[0.0; 3]);
+    }
+
+    #[test]
+    fn robust_offset_is_the_robust_fuser_on_the_views() {
+        // K = 3, J = 2: joint 0 seen by all three, camera 2 far off; joint 1 seen by none.
+        let input = [
+            10.0, 0.0, 0.0, 2.0, /* */ 0.0, 0.0, 0.0, 0.0, // camera 0
+            14.0, 2.0, 0.0, 2.0, /* */ 0.0, 0.0, 0.0, 0.0, // camera 1
+            400.0, 0.0, 0.0, 1.0, /* */ 0.0, 0.0, 0.0, 0.0, // camera 2
+        ];
+        let offset = OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap();
+        let mut out = [1.0; 6];
+        offset.add_to(&input, 1, 2, &mut out);
+        let points = [10.0, 0.0, 0.0, 14.0, 2.0, 0.0, 400.0, 0.0, 0.0];
+        let OutputOffset::ViewsRobust { config } = offset else { panic!("not robust") };
+        let (expected, _) = HandFuser::Robust(config).fuse_joint(3, 1, 0, &points, &[2, 2, 1]);
+        assert_eq!(&out[..3], &[expected[0] + 1.0, expected[1] + 1.0, expected[2] + 1.0]);
+        assert!(expected[0] < 20.0, "the far LOW view dragged the consensus: {expected:?}");
+        assert_eq!(&out[3..], &[1.0; 3]);
+        assert_eq!(offset.name(), VIEWS_ROBUST);
+        // Bad settings are refused with what was expected.
+        assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 0.0, 4).unwrap_err().contains("inlier distance"));
+        assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 0).unwrap_err().contains("iterations"));
+        assert!(OutputOffset::robust(&[1.0, 0.25, 0.6, 1.0], 100.0, 4).is_err());
     }
 
     #[test]

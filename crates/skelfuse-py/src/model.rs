@@ -31,27 +31,55 @@ fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<V
     Ok(contiguous(&a).into_owned())
 }
 
-/// The offset named ``name`` (``"none"`` or ``"views_level_mean_v1"``) with these level weights.
-fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>) -> PyResult<OutputOffset> {
-    match (name, level_weights) {
-        (offset::NONE, None) => Ok(OutputOffset::None),
-        (offset::NONE, Some(_)) => Err(error(Kind::Value, "offset_level_weights: only a 'views_level_mean_v1' offset takes them".to_string())),
-        (offset::VIEWS_LEVEL_MEAN, weights) => {
-            let weights = weights.ok_or_else(|| error(Kind::Value, "offset_level_weights: expected 4 weights (NONE, LOW, MEDIUM, HIGH) for 'views_level_mean_v1'".to_string()))?;
-            let level_weights = OutputOffset::check_level_weights(&weights).map_err(|e| error(Kind::Value, format!("offset_level_weights: expected {e}")))?;
+/// The offset named ``name`` (``"none"``, ``"views_level_mean_v1"`` or ``"views_robust_v1"``) with
+/// its settings: level weights for both residual offsets, inlier distance (mm) and iterations for
+/// the robust one.
+fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inlier_distance_mm: Option<f32>, iterations: Option<usize>) -> PyResult<OutputOffset> {
+    let value = |msg: String| error(Kind::Value, msg);
+    if name != offset::VIEWS_ROBUST && (inlier_distance_mm.is_some() || iterations.is_some()) {
+        return Err(value(format!("offset_inlier_distance_mm, offset_iterations: only a '{}' offset takes them", offset::VIEWS_ROBUST)));
+    }
+    let weights = |level_weights: Option<Vec<f32>>| {
+        level_weights.ok_or_else(|| value(format!("offset_level_weights: expected 4 weights (NONE, LOW, MEDIUM, HIGH) for {name:?}")))
+    };
+    match name {
+        offset::NONE if level_weights.is_some() => Err(value("offset_level_weights: only a residual offset takes them".to_string())),
+        offset::NONE => Ok(OutputOffset::None),
+        offset::VIEWS_LEVEL_MEAN => {
+            let level_weights = OutputOffset::check_level_weights(&weights(level_weights)?).map_err(|e| value(format!("offset_level_weights: expected {e}")))?;
             Ok(OutputOffset::ViewsLevelMean { level_weights })
         }
-        (other, _) => Err(error(Kind::Value, format!("output_offset: expected 'none' or 'views_level_mean_v1', got {other:?}"))),
+        offset::VIEWS_ROBUST => OutputOffset::robust(&weights(level_weights)?, inlier_distance_mm.unwrap_or(100.0), iterations.unwrap_or(4))
+            .map_err(|e| value(format!("robust offset: expected {e}"))),
+        other => Err(value(format!(
+            "output_offset: expected {:?}, {:?} or {:?}, got {other:?}",
+            offset::NONE,
+            offset::VIEWS_LEVEL_MEAN,
+            offset::VIEWS_ROBUST
+        ))),
     }
 }
 
-/// The confidence-level mean of the views, per joint, of each row of features: float32[B, n]
-/// (the ``views_normalized_xyzc_v1`` layout of K cameras × ``joints``) → float32[B, joints*3] (mm,
-/// normalised space; 0 for a joint no view reports) — what a residual model adds its output to.
+/// What a residual model adds its output to, for each row of features: float32[B, n] (the
+/// ``views_normalized_xyzc_v1`` layout of K cameras × ``joints``) → float32[B, joints*3] (mm,
+/// normalised space; 0 for a joint no view reports). ``output_offset``: ``"views_level_mean_v1"``
+/// (the confidence-level mean of the views) or ``"views_robust_v1"`` (the ``robust`` fuser on them,
+/// with ``inlier_distance_mm``, default 100, and ``iterations``, default 4).
 #[pyfunction]
-#[pyo3(signature = (features, level_weights, joints))]
-pub fn views_level_mean<'py>(py: Python<'py>, features: &Bound<'py, PyAny>, level_weights: Vec<f32>, joints: usize) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let offset = output_offset_of(offset::VIEWS_LEVEL_MEAN, Some(level_weights))?;
+#[pyo3(signature = (features, joints, output_offset, level_weights, inlier_distance_mm=None, iterations=None))]
+pub fn views_offset<'py>(
+    py: Python<'py>,
+    features: &Bound<'py, PyAny>,
+    joints: usize,
+    output_offset: &str,
+    level_weights: Vec<f32>,
+    inlier_distance_mm: Option<f32>,
+    iterations: Option<usize>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let offset = output_offset_of(output_offset, Some(level_weights), inlier_distance_mm, iterations)?;
+    if offset == OutputOffset::None {
+        return Err(error(Kind::Value, "output_offset: expected a residual offset, got 'none'".to_string()));
+    }
     let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
     let per_camera = joints * features::VALUES_PER_JOINT;
     if x.ndim() != 2 || joints == 0 || x.shape()[1] == 0 || x.shape()[1] % per_camera != 0 {
@@ -62,6 +90,13 @@ pub fn views_level_mean<'py>(py: Python<'py>, features: &Bound<'py, PyAny>, leve
     let mut out = vec![0.0f32; b * joints * 3];
     py.detach(|| offset.add_to(&input, b, joints, &mut out));
     PyArray1::from_vec(py, out).reshape([b, joints * 3])
+}
+
+/// ``views_offset(features, joints, "views_level_mean_v1", level_weights)``.
+#[pyfunction]
+#[pyo3(signature = (features, level_weights, joints))]
+pub fn views_level_mean<'py>(py: Python<'py>, features: &Bound<'py, PyAny>, level_weights: Vec<f32>, joints: usize) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    views_offset(py, features, joints, offset::VIEWS_LEVEL_MEAN, level_weights, None, None)
 }
 
 #[pymethods]
@@ -89,12 +124,14 @@ impl PyFusionModel {
     /// ``biases`` list of float32[out_i], standardisation vectors float32[n] / float32[m], the
     /// normalised space's bone lengths float32[J] (default: the topology's reference), the rig's
     /// ``camera_ids`` (order matters), ``training`` (free JSON text) and what the network's output is
-    /// added to: ``output_offset="none"`` (the paper's network) or ``"views_level_mean_v1"`` with
-    /// ``offset_level_weights`` (4 weights, NONE's 0: a residual network, see ``views_level_mean``).
+    /// added to: ``output_offset="none"`` (the paper's network), ``"views_level_mean_v1"`` or
+    /// ``"views_robust_v1"`` with ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust
+    /// one, ``offset_inlier_distance_mm`` (default 100) and ``offset_iterations`` (default 4): a
+    /// residual network, see ``views_offset``.
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
                         topology=None, reference_bone_lengths_mm=None, training="{}", output_offset="none",
-                        offset_level_weights=None))]
+                        offset_level_weights=None, offset_inlier_distance_mm=None, offset_iterations=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         weights: Vec<Bound<'_, PyAny>>,
@@ -109,8 +146,10 @@ impl PyFusionModel {
         training: &str,
         output_offset: &str,
         offset_level_weights: Option<Vec<f32>>,
+        offset_inlier_distance_mm: Option<f32>,
+        offset_iterations: Option<usize>,
     ) -> PyResult<Self> {
-        let output_offset = output_offset_of(output_offset, offset_level_weights)?;
+        let output_offset = output_offset_of(output_offset, offset_level_weights, offset_inlier_distance_mm, offset_iterations)?;
         let t = topology_or_default(topology);
         if weights.len() != biases.len() || weights.is_empty() {
             return Err(error(Kind::Shape, format!("expected as many biases as weights (at least one), got {} and {}", weights.len(), biases.len())));
@@ -197,8 +236,8 @@ impl PyFusionModel {
     fn feature_layout(&self) -> &'static str {
         features::LAYOUT
     }
-    /// What the network's output is added to: ``"none"`` (the paper's network outputs the skeleton)
-    /// or ``"views_level_mean_v1"`` (a residual network).
+    /// What the network's output is added to: ``"none"`` (the paper's network outputs the skeleton),
+    /// ``"views_level_mean_v1"`` or ``"views_robust_v1"`` (a residual network).
     #[getter]
     fn output_offset(&self) -> &'static str {
         self.inner.output_offset().name()
@@ -208,7 +247,24 @@ impl PyFusionModel {
     fn offset_level_weights(&self) -> Option<Vec<f32>> {
         match self.inner.output_offset() {
             OutputOffset::ViewsLevelMean { level_weights } => Some(level_weights.to_vec()),
+            OutputOffset::ViewsRobust { config } => Some(config.weights.per_level.to_vec()),
             OutputOffset::None => None,
+        }
+    }
+    /// A robust offset's inlier distance (mm, normalised space), or None.
+    #[getter]
+    fn offset_inlier_distance_mm(&self) -> Option<f32> {
+        match self.inner.output_offset() {
+            OutputOffset::ViewsRobust { config } => Some(config.inlier_distance_mm),
+            _ => None,
+        }
+    }
+    /// A robust offset's Weiszfeld iterations, or None.
+    #[getter]
+    fn offset_iterations(&self) -> Option<usize> {
+        match self.inner.output_offset() {
+            OutputOffset::ViewsRobust { config } => Some(config.iterations),
+            _ => None,
         }
     }
     /// Free JSON text describing the training.

@@ -124,7 +124,9 @@ def model_report(model) -> dict[str, object]:
         f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
         "feature_layout": model.feature_layout,
         "output_offset": model.output_offset
-        + ("" if model.offset_level_weights is None else f" (level weights {[round(w, 3) for w in model.offset_level_weights]})"),
+        + ("" if model.offset_level_weights is None else f" (level weights {[round(w, 3) for w in model.offset_level_weights]}")
+        + ("" if model.offset_iterations is None else f", inlier distance {model.offset_inlier_distance_mm:g} mm, {model.offset_iterations} iterations")
+        + ("" if model.offset_level_weights is None else ")"),
         "target": record.get("target"),
         "train_frames": record.get("train_frames"),
         "epochs": len(history),

@@ -66,8 +66,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--direct",
         action="store_true",
         help="the paper's network, which outputs the skeleton itself (default for --target consensus; "
-        "otherwise a residual network that corrects the views' confidence mean, which stays near that "
-        "mean on motions it never saw)",
+        "otherwise a residual network that corrects a hand-made fusion of the views, which stays near "
+        "that fusion on motions it never saw)",
+    )
+    p.add_argument(
+        "--offset",
+        choices=["level_mean", "robust"],
+        default="level_mean",
+        help="what a residual network corrects: the views' confidence-level mean (default, ~0.1 us per "
+        "frame) or the robust fuser on them (a few percent better on new motions, ~4-5 us per frame)",
     )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(
@@ -111,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.direct:
         options["residual"] = False
+    options["offset"] = args.offset
     if args.no_augment:
         options["augment"] = None
     elif target != "consensus":

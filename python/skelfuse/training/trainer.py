@@ -3,8 +3,9 @@
 ``train(sessions, target="truth", hidden=(128, 128, 128), seed=0, ...)`` → :class:`skelfuse.FusionModel`.
 The network is the paper's: sigmoid hidden layers, a linear output, masked MSE (Eq. 10) on the
 standardised targets, back-propagation. By default it is *residual*: it learns a correction to the
-confidence-level mean of its input views (``views_level_mean_v1``, computed by the Rust core, which
-adds it back at fusion time), because a network that outputs the skeleton outright learns a pose
+confidence-level mean of its input views (``views_level_mean_v1``, or with ``offset="robust"`` their
+``robust`` fusion, ``views_robust_v1``; computed by the Rust core, which adds it back at fusion
+time), because a network that outputs the skeleton outright learns a pose
 prior and is far off on motions it was not trained on (docs/learning.md); ``residual=False`` is
 the paper's direct network; a held-out validation block per session; training stops
 at ``max_epochs``, when the training loss reaches ``converge_loss``, or when the validation loss
@@ -44,10 +45,20 @@ class TrainConfig:
     #: Learn a correction to the views' confidence-level mean (True) or the skeleton itself (False,
     #: the paper's network; the default of ``target="consensus"``). See the module docs.
     residual: bool = True
-    #: The residual's weight per confidence level (NONE, LOW, MEDIUM, HIGH): a LOW joint is a guess
-    #: and counts only where nothing better sees it (measured better than the confidence fuser's
-    #: 0, 0.25, 0.6, 1 as the starting point).
-    offset_level_weights: tuple[float, ...] = (0.0, 0.05, 1.0, 1.0)
+    #: What a residual network corrects: ``"level_mean"`` (the views' confidence-level mean, ~0.1 µs
+    #: per frame) or ``"robust"`` (the ``robust`` fuser on the normalised views: weighted geometric
+    #: median, far views down-weighted; ~4–5 µs per frame for 3 cameras). Robust measured 0.03–0.08
+    #: better ratios to ``confidence`` overall on trained motions and real motion capture, 0.01–0.02
+    #: worse on occluded joints (docs/learning.md).
+    offset: str = "level_mean"
+    #: The offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH); None = the offset's own:
+    #: the ``robust`` fuser's 0, 0.25, 0.6, 1, or for the level mean 0, 0.05, 1, 1 (a LOW joint is a
+    #: guess and counts only where nothing better sees it; measured better than 0, 0.25, 0.6, 1 there).
+    offset_level_weights: tuple[float, ...] | None = None
+    #: The robust offset's inlier distance (mm, normalised space) and Weiszfeld iterations (the
+    #: ``robust`` fuser's defaults).
+    offset_inlier_distance_mm: float = 100.0
+    offset_iterations: int = 4
     #: ``"adam"`` (default: reaches the paper's validation error within a minute on 100k frames)
     #: or ``"sgd"`` (the paper's plain SGD; use ``lr=0.01``, it needs many more epochs).
     optimizer: str = "adam"
@@ -90,12 +101,40 @@ class TrainConfig:
         if self.weight_decay < 0 or self.momentum < 0 or self.augment_copies < 0:
             raise InputValueError("weight_decay, momentum and augment_copies must be >= 0")
         make_optimizer(self.optimizer, self.lr, self.momentum)
-        w = tuple(float(v) for v in self.offset_level_weights)
+        if self.offset not in OFFSETS:
+            raise InputValueError(f"offset: expected one of {sorted(OFFSETS)}, got {self.offset!r}")
+        w = tuple(float(v) for v in self.offset_settings_or_default()["level_weights"])
         if len(w) != 4 or w[0] != 0.0 or min(w) < 0 or max(w) <= 0 or not np.all(np.isfinite(w)):
             raise InputValueError(
                 f"offset_level_weights: expected 4 weights >= 0 (NONE, LOW, MEDIUM, HIGH) with NONE's 0 "
                 f"and some > 0, got {self.offset_level_weights}"
             )
+        if not (np.isfinite(self.offset_inlier_distance_mm) and self.offset_inlier_distance_mm > 0):
+            raise InputValueError(f"offset_inlier_distance_mm: expected a distance > 0, got {self.offset_inlier_distance_mm}")
+        if not 1 <= int(self.offset_iterations) <= 100:
+            raise InputValueError(f"offset_iterations: expected 1 to 100, got {self.offset_iterations}")
+
+    def offset_settings_or_default(self) -> dict:
+        """The residual offset as the Rust core takes it (``views_offset``, ``FusionModel.from_arrays``)."""
+        name, default_weights = OFFSETS[self.offset]
+        settings = {
+            "output_offset": name,
+            "level_weights": [float(v) for v in (self.offset_level_weights or default_weights)],
+        }
+        if name == "views_robust_v1":
+            settings.update(inlier_distance_mm=float(self.offset_inlier_distance_mm), iterations=int(self.offset_iterations))
+        return settings
+
+    def offset_settings(self) -> dict | None:
+        """:meth:`offset_settings_or_default` for a residual network, None for a direct one."""
+        return self.offset_settings_or_default() if self.residual else None
+
+
+#: ``TrainConfig.offset`` → (the model file's ``output_offset``, its default level weights).
+OFFSETS = {
+    "robust": ("views_robust_v1", (0.0, 0.25, 0.6, 1.0)),
+    "level_mean": ("views_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
+}
 
 
 @dataclass
@@ -158,13 +197,13 @@ def train(
     with blas_threads(config.blas_threads):
         net, stats, history = fit(train_set, val_set, config, progress=progress)
     record = training_record(config, target, train_set, val_set, history)
-    return to_model(net, stats, train_set, record, offset_level_weights=config.offset_level_weights if config.residual else None)
+    return to_model(net, stats, train_set, record, offset=config.offset_settings())
 
 
 def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
-    """The dataset with targets minus the views' confidence-level mean of its features (the Rust
-    core's ``views_level_mean``, the offset a residual model adds back), masked alike."""
-    offset = _core.views_level_mean(data.features, list(config.offset_level_weights), data.topology.num_joints)
+    """The dataset with targets minus the residual offset of its features (the Rust core's
+    ``views_offset``, what a residual model adds back), masked alike."""
+    offset = views_offset(data.features, data.topology.num_joints, config.offset_settings_or_default())
     # The features and mask are shared, not copied (100k frames of features are 150 MB).
     return replace(data, targets=((data.targets - offset) * data.mask).astype(np.float32), info=dict(data.info))
 
@@ -300,11 +339,17 @@ def training_record(config: TrainConfig, target: str, train_set: Dataset, val_se
     )
 
 
+def views_offset(features: np.ndarray, joints: int, offset: dict) -> np.ndarray:
+    """float32[B, J*3]: the residual ``offset`` (:meth:`TrainConfig.offset_settings`) of features float32[B, n]."""
+    settings = dict(offset)
+    return _core.views_offset(features, joints, settings.pop("output_offset"), **settings)
+
+
 def to_model(
-    net: Network, stats: Standardisation, data: Dataset, training: str, *, offset_level_weights=None
+    net: Network, stats: Standardisation, data: Dataset, training: str, *, offset: dict | None = None
 ) -> "_core.FusionModel":
-    """The :class:`~skelfuse.FusionModel` (Rust) for a trained network: direct, or residual over the
-    views' confidence-level mean with ``offset_level_weights``."""
+    """The :class:`~skelfuse.FusionModel` (Rust) for a trained network: direct (``offset`` None), or
+    residual over ``offset`` (:meth:`TrainConfig.offset_settings`)."""
     return _core.FusionModel.from_arrays(
         weights=[np.ascontiguousarray(w) for w in net.weights],
         biases=[np.ascontiguousarray(b) for b in net.biases],
@@ -316,8 +361,10 @@ def to_model(
         topology=data.topology,
         reference_bone_lengths_mm=data.reference_bone_lengths_mm,
         training=training,
-        output_offset="none" if offset_level_weights is None else "views_level_mean_v1",
-        offset_level_weights=None if offset_level_weights is None else [float(w) for w in offset_level_weights],
+        output_offset="none" if offset is None else offset["output_offset"],
+        offset_level_weights=None if offset is None else offset["level_weights"],
+        offset_inlier_distance_mm=None if offset is None else offset.get("inlier_distance_mm"),
+        offset_iterations=None if offset is None else offset.get("iterations"),
     )
 
 
