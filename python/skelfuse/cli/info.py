@@ -111,6 +111,16 @@ def _plot(recordings: dict, path: str) -> None:
     plt.close(fig)
 
 
+def offset_description(model) -> str:
+    """``views_robust_v1 (level weights [...], inlier distance 100 mm, 4 iterations)``, or just the name."""
+    if model.offset_level_weights is None:
+        return model.output_offset
+    settings = [f"level weights {[round(w, 3) for w in model.offset_level_weights]}"]
+    if model.offset_iterations is not None:
+        settings.append(f"inlier distance {model.offset_inlier_distance_mm:g} mm, {model.offset_iterations} iterations")
+    return f"{model.output_offset} ({', '.join(settings)})"
+
+
 def model_report(model) -> dict[str, object]:
     """What a fusion model is for and how it was trained (the file's metadata and training JSON)."""
     from ..training import history_of
@@ -123,10 +133,7 @@ def model_report(model) -> dict[str, object]:
         "network": f"{model.num_inputs} -> {' -> '.join(map(str, model.hidden))} -> {model.num_outputs} "
         f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
         "feature_layout": model.feature_layout,
-        "output_offset": model.output_offset
-        + ("" if model.offset_level_weights is None else f" (level weights {[round(w, 3) for w in model.offset_level_weights]}")
-        + ("" if model.offset_iterations is None else f", inlier distance {model.offset_inlier_distance_mm:g} mm, {model.offset_iterations} iterations")
-        + ("" if model.offset_level_weights is None else ")"),
+        "output_offset": offset_description(model),
         "target": record.get("target"),
         "train_frames": record.get("train_frames"),
         "epochs": len(history),

@@ -42,8 +42,8 @@ class TrainConfig:
 
     #: Hidden layer widths (the paper's Table I: three hidden layers).
     hidden: tuple[int, ...] = (128, 128, 128)
-    #: Learn a correction to the views' confidence-level mean (True) or the skeleton itself (False,
-    #: the paper's network; the default of ``target="consensus"``). See the module docs.
+    #: Learn a correction to a hand-made fusion of the views (True; which one: ``offset``) or the
+    #: skeleton itself (False, the paper's network; the default of ``target="consensus"``).
     residual: bool = True
     #: What a residual network corrects: ``"level_mean"`` (the views' confidence-level mean, ~0.1 µs
     #: per frame) or ``"robust"`` (the ``robust`` fuser on the normalised views: weighted geometric
