@@ -192,8 +192,21 @@ def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
     # The fuser runs the same model: the normalised output it rebuilds from is the same numbers.
     _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
+    # With a trust region every joint's correction is shortened to at most 5 mm, direction kept.
+    limited = to_model(net, stats, data, "{}", offset=offset, max_correction_mm=5.0)
+    correction = (net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean).reshape(len(x), 32, 3)
+    length = np.linalg.norm(correction, axis=-1, keepdims=True)
+    shortened = correction * np.minimum(1.0, 5.0 / np.maximum(length, 1e-9))
+    expected = shortened.reshape(len(x), -1) + reference(x, offset["level_weights"], 32)
+    assert limited.max_correction_mm == 5.0 and length.max() > 5.0
+    np.testing.assert_allclose(limited.forward(x), expected, rtol=0, atol=2e-2)
     direct = to_model(net, stats, data, "{}")
     assert direct.output_offset == "none" and direct.offset_level_weights is None and direct.offset_iterations is None
+    assert direct.max_correction_mm is None
+    with pytest.raises(sf.SkelfuseError, match="max_correction_mm"):
+        to_model(net, stats, data, "{}", max_correction_mm=5.0)  # a direct model has nothing to limit
+    with pytest.raises(sf.InputValueError, match="max_correction_mm"):
+        TrainConfig(max_correction_mm=-1.0).validate()
     with pytest.raises(sf.InputValueError, match="offset_level_weights"):
         TrainConfig(offset_level_weights=(0.5, 1.0, 1.0, 1.0)).validate()
     with pytest.raises(sf.InputValueError, match="offset: expected one of"):
@@ -205,6 +218,7 @@ def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
     level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
     assert level_mean.output_offset == "views_level_mean_v1"  # the default
     assert level_mean.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and level_mean.offset_iterations is None
+    assert level_mean.max_correction_mm == 10.0  # the default trust region
     model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="robust")
     assert model.output_offset == "views_robust_v1" and model.offset_iterations == 4
     assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 100.0
@@ -216,6 +230,7 @@ def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
         loaded = sf.FusionModel.load(path)
         assert loaded.output_offset == m.output_offset and loaded.offset_level_weights == m.offset_level_weights
         assert loaded.offset_inlier_distance_mm == m.offset_inlier_distance_mm and loaded.offset_iterations == m.offset_iterations
+        assert loaded.max_correction_mm == m.max_correction_mm
         feats = sf.mlp_features(session.rig, session.positions, session.confidence)
         np.testing.assert_array_equal(loaded.forward(feats), m.forward(feats))
 

@@ -79,6 +79,7 @@ fn model(t: &Topology) -> FusionModel {
         camera_ids: (0..K as u32).collect(),
         training: "{}".into(),
         output_offset: skelfuse_core::offset::OutputOffset::None,
+        max_correction_mm: None,
     };
     match FusionModel::from_parts(parts) {
         Ok(m) => m,

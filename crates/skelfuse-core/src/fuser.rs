@@ -499,6 +499,7 @@ mod tests {
             camera_ids: vec![0, 1, 2],
             training: "{}".into(),
             output_offset: crate::offset::OutputOffset::None,
+            max_correction_mm: None,
         })
         .unwrap()
     }

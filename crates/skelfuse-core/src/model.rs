@@ -99,6 +99,10 @@ pub struct ModelParts {
     pub training: String,
     /// What the network's output is added to ([`OutputOffset::None`] for the paper's network).
     pub output_offset: OutputOffset,
+    /// A residual network's trust region: the most (mm, normalised space) its correction may move a
+    /// joint from the offset; a longer correction is shortened to this length, its direction kept.
+    /// `None`: no limit (and always for a direct model).
+    pub max_correction_mm: Option<f32>,
 }
 
 /// A loaded fusion model: the parts as stored, and the network with the standardisation folded in.
@@ -137,12 +141,20 @@ impl FusionModel {
     /// skeleton `[m]` (mm, root at the origin).
     pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.network.forward(input, output, scratch);
-        self.parts.output_offset.add_to(input, 1, self.parts.joints, output);
+        self.finish(input, 1, output);
     }
 
     /// The model on `frames` frames: `[frames * n]` → `[frames * m]`.
     pub fn forward_batch(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.network.forward_batch(input, frames, output, scratch);
+        self.finish(input, frames, output);
+    }
+
+    /// From the network's output to the model's: limit the corrections, add the offset.
+    fn finish(&self, input: &[f32], frames: usize, output: &mut [f32]) {
+        if let Some(limit) = self.parts.max_correction_mm {
+            limit_corrections(output, limit);
+        }
         self.parts.output_offset.add_to(input, frames, self.parts.joints, output);
     }
 
@@ -245,6 +257,10 @@ impl FusionModel {
                 })
             }
         };
+        let max_correction_mm = match meta.get("max_correction_mm") {
+            None => None,
+            Some(_) => Some(parse_meta::<f32>(meta, "max_correction_mm")?),
+        };
         let mut layers = Vec::new();
         while st.names().iter().any(|n| *n == format!("layers.{}.weight", layers.len())) {
             let i = layers.len();
@@ -264,6 +280,7 @@ impl FusionModel {
             camera_ids,
             training: meta.get("training").cloned().unwrap_or_else(|| "{}".into()),
             output_offset,
+            max_correction_mm,
         };
         Self::from_parts(parts)
     }
@@ -318,6 +335,9 @@ impl FusionModel {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
+        if let Some(limit) = p.max_correction_mm {
+            meta.insert("max_correction_mm".into(), limit.to_string());
+        }
         if let OutputOffset::ViewsRobust { config } = &p.output_offset {
             meta.insert("offset_inlier_distance_mm".into(), config.inlier_distance_mm.to_string());
             meta.insert("offset_iterations".into(), config.iterations.to_string());
@@ -367,6 +387,21 @@ fn read_tensor(st: &SafeTensors<'_>, name: &str, rank: usize) -> Result<(Vec<f32
     Ok((values, t.shape().to_vec()))
 }
 
+/// Shorten every joint's correction (`corrections` `[.. * 3]`, mm) longer than `limit_mm` to that
+/// length, keeping its direction.
+fn limit_corrections(corrections: &mut [f32], limit_mm: f32) {
+    let (joints, _) = corrections.as_chunks_mut::<3>();
+    for c in joints {
+        let length = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        if length > limit_mm {
+            let scale = limit_mm / length;
+            for v in c.iter_mut() {
+                *v *= scale;
+            }
+        }
+    }
+}
+
 fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
     ModelError::Tensor { name: name.into(), expected, got }
 }
@@ -374,6 +409,15 @@ fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
 fn validate(p: &ModelParts) -> Result<(), ModelError> {
     let (k, j) = (p.camera_ids.len(), p.joints);
     let (n, m) = (features::input_width(k, j), features::output_width(j));
+    if let Some(limit) = p.max_correction_mm {
+        if p.output_offset == OutputOffset::None || !(limit.is_finite() && limit > 0.0) {
+            return Err(ModelError::Metadata {
+                key: "max_correction_mm".into(),
+                expected: "a limit > 0 mm, on a residual model only".into(),
+                got: format!("{limit} on output offset {:?}", p.output_offset.name()),
+            });
+        }
+    }
     match &p.output_offset {
         OutputOffset::None => {}
         OutputOffset::ViewsLevelMean { level_weights } => {
@@ -473,6 +517,7 @@ mod tests {
             camera_ids: (0..k as u32).collect(),
             training: "{\"epochs\": 1}".into(),
             output_offset: OutputOffset::None,
+            max_correction_mm: None,
         }
     }
 
@@ -540,6 +585,32 @@ mod tests {
             config.inlier_distance_mm = -1.0;
         }
         assert!(FusionModel::from_parts(ModelParts { output_offset: robust, ..base }).is_err());
+    }
+
+    #[test]
+    fn corrections_are_limited_in_length_not_direction() {
+        let base = ModelParts { output_offset: OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] }, ..tiny_parts(2, 25) };
+        let free = FusionModel::from_parts(base.clone()).unwrap();
+        let limited = FusionModel::from_parts(ModelParts { max_correction_mm: Some(5.0), ..base.clone() }).unwrap();
+        assert_eq!(FusionModel::from_bytes(&limited.to_bytes().unwrap()).unwrap(), limited);
+        let n = features::input_width(2, 25);
+        let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { 2.0 } else { (i as f32 * 0.3).sin() * 90.0 }).collect();
+        let (mut raw, mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
+        let mut scratch = [Vec::new(), Vec::new()];
+        free.network().forward(&x, &mut raw, &mut scratch);
+        free.forward(&x, &mut a, &mut scratch);
+        limited.forward(&x, &mut b, &mut scratch);
+        base.output_offset.add_to(&x, 1, 25, &mut offset);
+        for j in 0..25 {
+            let (c, l) = (&raw[3 * j..3 * j + 3], [b[3 * j] - offset[3 * j], b[3 * j + 1] - offset[3 * j + 1], b[3 * j + 2] - offset[3 * j + 2]]);
+            let (nc, nl) = ((c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(), (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt());
+            assert!((nl - nc.min(5.0)).abs() < 1e-3, "joint {j}: {nl} vs {nc}");
+            assert!(c.iter().zip(&l).all(|(c, l)| (c * nl - l * nc).abs() < 1e-2 * nc.max(1.0)), "joint {j} turned");
+        }
+        assert!(a.iter().zip(&b).any(|(a, b)| (a - b).abs() > 1.0), "nothing was limited");
+        // Only a residual model takes a limit, and only a positive one.
+        assert!(FusionModel::from_parts(ModelParts { max_correction_mm: Some(5.0), ..tiny_parts(2, 25) }).is_err());
+        assert!(FusionModel::from_parts(ModelParts { max_correction_mm: Some(0.0), ..base }).is_err());
     }
 
     #[test]

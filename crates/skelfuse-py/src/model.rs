@@ -127,11 +127,13 @@ impl PyFusionModel {
     /// added to: ``output_offset="none"`` (the paper's network), ``"views_level_mean_v1"`` or
     /// ``"views_robust_v1"`` with ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust
     /// one, ``offset_inlier_distance_mm`` (default 100) and ``offset_iterations`` (default 4): a
-    /// residual network, see ``views_offset``.
+    /// residual network, see ``views_offset``. ``max_correction_mm`` (residual models only): the most
+    /// the network may move a joint from the offset (a longer correction is shortened to it).
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
                         topology=None, reference_bone_lengths_mm=None, training="{}", output_offset="none",
-                        offset_level_weights=None, offset_inlier_distance_mm=None, offset_iterations=None))]
+                        offset_level_weights=None, offset_inlier_distance_mm=None, offset_iterations=None,
+                        max_correction_mm=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         weights: Vec<Bound<'_, PyAny>>,
@@ -148,6 +150,7 @@ impl PyFusionModel {
         offset_level_weights: Option<Vec<f32>>,
         offset_inlier_distance_mm: Option<f32>,
         offset_iterations: Option<usize>,
+        max_correction_mm: Option<f32>,
     ) -> PyResult<Self> {
         let output_offset = output_offset_of(output_offset, offset_level_weights, offset_inlier_distance_mm, offset_iterations)?;
         let t = topology_or_default(topology);
@@ -180,6 +183,7 @@ impl PyFusionModel {
             camera_ids,
             training: training.to_string(),
             output_offset,
+            max_correction_mm,
         };
         Ok(Self { inner: FusionModel::from_parts(parts).py()? })
     }
@@ -250,6 +254,11 @@ impl PyFusionModel {
             OutputOffset::ViewsRobust { config } => Some(config.weights.per_level.to_vec()),
             OutputOffset::None => None,
         }
+    }
+    /// The most (mm, normalised space) a residual network may move a joint from its offset, or None.
+    #[getter]
+    fn max_correction_mm(&self) -> Option<f32> {
+        self.inner.parts().max_correction_mm
     }
     /// A robust offset's inlier distance (mm, normalised space), or None.
     #[getter]

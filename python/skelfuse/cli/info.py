@@ -118,6 +118,8 @@ def offset_description(model) -> str:
     settings = [f"level weights {[round(w, 3) for w in model.offset_level_weights]}"]
     if model.offset_iterations is not None:
         settings.append(f"inlier distance {model.offset_inlier_distance_mm:g} mm, {model.offset_iterations} iterations")
+    if model.max_correction_mm is not None:
+        settings.append(f"corrections at most {model.max_correction_mm:g} mm")
     return f"{model.output_offset} ({', '.join(settings)})"
 
 

@@ -76,6 +76,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="what a residual network corrects: the views' confidence-level mean (default, ~0.1 us per "
         "frame) or the robust fuser on them (a few percent better on new motions, ~4-5 us per frame)",
     )
+    p.add_argument(
+        "--max-correction-mm",
+        type=float,
+        default=10.0,
+        help="a residual network moves a joint at most this far (mm) from the fusion it corrects "
+        "(default 10: all of its gain on simulated motions, none of its loss on real motion); 0 = no limit",
+    )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(
         "--augment-copies",
@@ -119,6 +126,9 @@ def run(args: argparse.Namespace) -> int:
     if args.direct:
         options["residual"] = False
     options["offset"] = args.offset
+    if args.max_correction_mm < 0:
+        raise InputValueError(f"--max-correction-mm: expected a limit >= 0 mm (0 = none), got {args.max_correction_mm}")
+    options["max_correction_mm"] = args.max_correction_mm or None
     if args.no_augment:
         options["augment"] = None
     elif target != "consensus":

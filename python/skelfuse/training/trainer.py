@@ -59,6 +59,11 @@ class TrainConfig:
     #: ``robust`` fuser's defaults).
     offset_inlier_distance_mm: float = 100.0
     offset_iterations: int = 4
+    #: A residual network's trust region (mm, normalised space): at fusion time its correction moves
+    #: a joint at most this far from the offset (longer ones are shortened, direction kept); None =
+    #: no limit. 10 mm kept all of its gain on the simulated motions and removed its loss on real
+    #: motion capture (docs/learning.md). Training itself is unlimited.
+    max_correction_mm: float | None = 10.0
     #: ``"adam"`` (default: reaches the paper's validation error within a minute on 100k frames)
     #: or ``"sgd"`` (the paper's plain SGD; use ``lr=0.01``, it needs many more epochs).
     optimizer: str = "adam"
@@ -111,6 +116,8 @@ class TrainConfig:
             )
         if not (np.isfinite(self.offset_inlier_distance_mm) and self.offset_inlier_distance_mm > 0):
             raise InputValueError(f"offset_inlier_distance_mm: expected a distance > 0, got {self.offset_inlier_distance_mm}")
+        if self.max_correction_mm is not None and not (np.isfinite(self.max_correction_mm) and self.max_correction_mm > 0):
+            raise InputValueError(f"max_correction_mm: expected a limit > 0 mm or None, got {self.max_correction_mm}")
         if not 1 <= int(self.offset_iterations) <= 100:
             raise InputValueError(f"offset_iterations: expected 1 to 100, got {self.offset_iterations}")
 
@@ -124,6 +131,10 @@ class TrainConfig:
         if name == "views_robust_v1":
             settings.update(inlier_distance_mm=float(self.offset_inlier_distance_mm), iterations=int(self.offset_iterations))
         return settings
+
+    def limit_or_none(self) -> float | None:
+        """The trust region a residual model is written with (None for a direct one)."""
+        return None if not self.residual or self.max_correction_mm is None else float(self.max_correction_mm)
 
     def offset_settings(self) -> dict | None:
         """:meth:`offset_settings_or_default` for a residual network, None for a direct one."""
@@ -197,7 +208,7 @@ def train(
     with blas_threads(config.blas_threads):
         net, stats, history = fit(train_set, val_set, config, progress=progress)
     record = training_record(config, target, train_set, val_set, history)
-    return to_model(net, stats, train_set, record, offset=config.offset_settings())
+    return to_model(net, stats, train_set, record, offset=config.offset_settings(), max_correction_mm=config.limit_or_none())
 
 
 def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
@@ -346,10 +357,17 @@ def views_offset(features: np.ndarray, joints: int, offset: dict) -> np.ndarray:
 
 
 def to_model(
-    net: Network, stats: Standardisation, data: Dataset, training: str, *, offset: dict | None = None
+    net: Network,
+    stats: Standardisation,
+    data: Dataset,
+    training: str,
+    *,
+    offset: dict | None = None,
+    max_correction_mm: float | None = None,
 ) -> "_core.FusionModel":
     """The :class:`~skelfuse.FusionModel` (Rust) for a trained network: direct (``offset`` None), or
-    residual over ``offset`` (:meth:`TrainConfig.offset_settings`)."""
+    residual over ``offset`` (:meth:`TrainConfig.offset_settings`) with its corrections limited to
+    ``max_correction_mm``."""
     return _core.FusionModel.from_arrays(
         weights=[np.ascontiguousarray(w) for w in net.weights],
         biases=[np.ascontiguousarray(b) for b in net.biases],
@@ -365,6 +383,7 @@ def to_model(
         offset_level_weights=None if offset is None else offset["level_weights"],
         offset_inlier_distance_mm=None if offset is None else offset.get("inlier_distance_mm"),
         offset_iterations=None if offset is None else offset.get("iterations"),
+        max_correction_mm=max_correction_mm,
     )
 
 
