@@ -132,14 +132,15 @@ def ratio_line(name: str, merged: dict) -> str:
     )
 
 
-def simulated_goals(out, frames: int) -> dict:
+def simulated_goals(out, frames: int, freestyle_share: float = 0.0) -> dict:
     from skelfuse.evaluation import evaluate, merge, write_report
     from skelfuse.evaluation.report import markdown_table
 
     t0 = time.perf_counter()
-    # Half the frames random poses: on real motion capture the network trained on the choreographies
-    # alone was 1.3-1.9x the confidence fuser's error, with them 1.2x (docs/learning.md).
-    sessions = training_sessions("paper3", int(frames / 2 / 0.8), MOTIONS, seed=10, freestyle_share=0.5)
+    # The choreographies alone: with the trust region (max_correction_mm) they measured better on the
+    # held-out and trained motions than half random poses, and 0.01 worse on real motion capture
+    # (three training seeds, docs/learning.md); --freestyle-share trains with them.
+    sessions = training_sessions("paper3", int(frames / 2 / 0.8), MOTIONS, seed=10, freestyle_share=freestyle_share)
     t1 = time.perf_counter()
     model = sf.training.train(sessions, target="truth", seed=0)
     t2 = time.perf_counter()
@@ -238,12 +239,12 @@ def real_goals(out, data_dir, frames: int) -> dict:
     return summary
 
 
-def goals(out_dir: str, frames: int) -> None:
+def goals(out_dir: str, frames: int, freestyle_share: float = 0.0) -> None:
     import json
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = {"simulated": simulated_goals(out, frames)}
+    summary = {"simulated": simulated_goals(out, frames, freestyle_share)}
     if (DATA_DIR / DUAL).exists():
         summary["real"] = real_goals(out, DATA_DIR, frames // 3)
     (out / "goals.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
@@ -258,9 +259,10 @@ def main() -> None:
     ap.add_argument("--full-frames", type=int, default=100_000)
     ap.add_argument("--goals", action="store_true", help="measure the issue's goals (several minutes)")
     ap.add_argument("--out", default="goals_report", help="output folder of --goals")
+    ap.add_argument("--freestyle-share", type=float, default=0.0, help="share of --goals' training frames of random poses (freestyle)")
     args = ap.parse_args()
     if args.goals:
-        goals(args.out, args.full_frames)
+        goals(args.out, args.full_frames, args.freestyle_share)
         return
     data = training_data(args.frames)
     stats = Standardisation.of(data)
