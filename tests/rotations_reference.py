@@ -2,8 +2,9 @@
 (``skelfuse_core::rotations`` / ``quaternion``, wrapped by ``skelfuse.export.rotations``).
 
 This is ``skelfuse/export/rotations.py``'s ``RotationSolver`` and ``_quat.py``'s helpers as they
-were before the per-frame work moved into the core, unchanged but for names; the body-model tables
-(:mod:`skelfuse.export.humanoid`) and :class:`~skelfuse.export.rotations.BodyAxes` are the package's.
+were before the per-frame work moved into the core, unchanged but for names; the body model (the
+package's ``RotationSolver`` derives it once from :mod:`skelfuse.export.humanoid`) and
+:class:`~skelfuse.export.rotations.BodyAxes` are the package's.
 Test-only: nothing in the package imports it.
 """
 
@@ -14,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from skelfuse.errors import InputValueError, ShapeError
-from skelfuse.export import humanoid
-from skelfuse.export.rotations import BodyAxes, fill_missing
+from skelfuse.export.rotations import BodyAxes, RotationSolver, fill_missing
 
 CONDITIONING_LOW = 0.10
 CONDITIONING_HIGH = 0.35
@@ -87,60 +87,24 @@ def continuous(quats: np.ndarray) -> np.ndarray:
 
 
 class ReferenceRotationSolver:
-    """The NumPy ``RotationSolver`` as it was before it moved into the core (verbatim but for the
-    name): ``solve_frame(positions float[J,3], orientations float[J,3,3] | None, has_orientation
+    """The NumPy ``RotationSolver``'s per-frame solving as it was before it moved into the core
+    (verbatim but for the name; the body model is the package solver's): ``solve_frame(positions float[J,3], orientations float[J,3,3] | None, has_orientation
     bool[J] | None)`` → float64[J,3,3] rest-relative rotations."""
 
     def __init__(self, topology: Any, axes: BodyAxes) -> None:
-        self.topology = topology
-        self.axes = axes
-        self.names = humanoid.canonical_names(topology)
-        self.parents = np.asarray(topology.parents, dtype=np.int64)
-        self.order = _root_first(self.parents)
-        w = axes.world_from_anatomical
-        self.segment = [self._segment(j) for j in range(len(self.names))]
-        self.rest_direction = self._rest_directions(w)
-        self.references = [self._references(j, w) for j in range(len(self.names))]
-        self.k4abt_rest = None
-        if all(n in humanoid.K4ABT_AXES for n in self.names):
-            self.k4abt_rest = np.stack([w @ humanoid.K4ABT_AXES[n] for n in self.names])
+        # The body model (segments, rest directions, twist references, K4ABT rest axes, tree order)
+        # is the package's, derived once there; what this reference checks is the per-frame solving.
+        body = RotationSolver(topology, axes)
+        self.topology, self.axes = topology, axes
+        self.names, self.parents, self.order = body.names, body.parents, body.order
+        self.segment, self.rest_direction = body.segment, body.rest_direction
+        self.references, self.k4abt_rest = body.references, body.k4abt_rest
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous frame (its twists and rotations)."""
         self.previous_twist = np.zeros(len(self.names))
         self.previous: np.ndarray | None = None
-
-    # ------------------------------------------------------------------ set-up
-    def _segment(self, j: int) -> tuple[int, int] | None:
-        name = self.names[j]
-        if name in humanoid.SEGMENT_OVERRIDES:
-            a, b = humanoid.SEGMENT_OVERRIDES[name]
-            return self.names.index(a), self.names.index(b)
-        children = np.flatnonzero(self.parents == j)
-        return (j, int(children[0])) if len(children) else None
-
-    def _rest_directions(self, w: np.ndarray) -> np.ndarray:
-        """float64[J,3] rest direction (world) of each joint's segment; NaN for leaves."""
-        out = np.full((len(self.names), 3), np.nan)
-        for j, seg in enumerate(self.segment):
-            if seg is None:
-                continue
-            child = self.names[seg[1]]
-            if child not in humanoid.REST_DIRECTIONS:
-                raise InputValueError(
-                    f"RotationSolver: no rest direction for joint {child!r} of topology {self.topology.name} "
-                    f"(known: the K4ABT joints)"
-                )
-            out[j] = w @ humanoid.REST_DIRECTIONS[child]
-        return out
-
-    def _references(self, j: int, w: np.ndarray) -> list[tuple[tuple[int, ...], np.ndarray, str]]:
-        out = []
-        for spec, rest in humanoid.TWIST_REFERENCES.get(self.names[j], []):
-            if all(n in self.names for n in spec[1:]):
-                out.append((tuple(self.names.index(n) for n in spec[1:]), w @ rest, spec[0]))
-        return out
 
     # ------------------------------------------------------------------ solving
     def solve_frame(
@@ -239,19 +203,6 @@ def _angle_about(axis: np.ndarray, start: np.ndarray, target: np.ndarray, scale:
     if scale <= 0 or nt < 1e-9 or np.linalg.norm(s) < 1e-9:
         return 0.0, 0.0
     return float(np.arctan2(np.dot(cross3(s, t), axis), np.dot(s, t))), nt / scale
-
-
-def _root_first(parents: np.ndarray) -> list[int]:
-    order, frontier = [], list(np.flatnonzero(parents < 0))
-    while frontier:
-        j = int(frontier.pop(0))
-        order.append(j)
-        frontier.extend(int(c) for c in np.flatnonzero(parents == j))
-    if len(order) != len(parents):
-        raise InputValueError("topology: parents do not form one tree")
-    return order
-
-
 
 
 def solve_sequence(positions: np.ndarray, topology: Any, axes: BodyAxes, orientations_world=None, orientation_mask=None) -> np.ndarray:

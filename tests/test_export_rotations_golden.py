@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 import skelfuse as sf
 from skelfuse import _core
+from skelfuse.export import humanoid
 from skelfuse.export._quat import continuous, matrix_from_quat, quat_from_matrix
 from skelfuse.export.rotations import (
     BodyAxes,
@@ -141,7 +142,7 @@ def _random_sequence(seed: int, topology, axes: BodyAxes, frames: int) -> np.nda
     axis /= np.linalg.norm(axis)
     speed = rng.uniform(0.02, 0.15)  # rad per frame
     base = rest_pose(topology, axes)
-    names = ref.humanoid.canonical_names(topology)
+    names = humanoid.canonical_names(topology)
     out = np.empty((frames, len(names), 3))
     for t in range(frames):
         pose = base.copy()
