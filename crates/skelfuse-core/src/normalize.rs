@@ -113,13 +113,15 @@ pub struct BoneLengthConfig {
     /// samples moves by well under a bin per new sample), and only one frame in `settled_stride`
     /// is observed: it saves most of the estimate's per-frame cost.
     pub settle_after: u64,
-    /// See `settle_after`; 4 still adds 7 observations per second per view at 30 fps.
+    /// See `settle_after`; 16 still adds about 2 observations per second per view at 30 fps (a
+    /// settled median of ≥ 512 samples barely moves for them), and makes the estimate's share of the
+    /// per-frame cost small: an observation is a square root and a histogram step per bone and view.
     pub settled_stride: u64,
 }
 
 impl Default for BoneLengthConfig {
     fn default() -> Self {
-        Self { bin_mm: 1.0, max_mm: 1024.0, settle_after: 512, settled_stride: 4 }
+        Self { bin_mm: 1.0, max_mm: 1024.0, settle_after: 512, settled_stride: 16 }
     }
 }
 
