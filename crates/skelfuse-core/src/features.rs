@@ -39,8 +39,15 @@ pub fn output_width(joints: usize) -> usize {
 /// `[K*J]` → `out` `[K*J*4]`.
 pub fn write_input(normalized: &[f32], confidence: &[u8], out: &mut [f32]) {
     let (points, _) = normalized.as_chunks::<3>();
+    write_input_points(points.iter().copied(), confidence.iter().copied(), out);
+}
+
+/// [`write_input`] from the normalised points `[K*J]` and their levels `[K*J]` one by one, wherever
+/// they are stored (e.g. a lane of a [`crate::lanes`] tile).
+#[inline]
+pub fn write_input_points(points: impl IntoIterator<Item = [f32; 3]>, levels: impl IntoIterator<Item = u8>, out: &mut [f32]) {
     let (values, _) = out.as_chunks_mut::<VALUES_PER_JOINT>();
-    for ((o, &p), &c) in values.iter_mut().zip(points).zip(confidence) {
+    for ((o, p), c) in values.iter_mut().zip(points).zip(levels) {
         // A select, not a branch per joint.
         *o = if (c > 0) & is_finite3(p) { [p[0], p[1], p[2], f32::from(c)] } else { [0.0; VALUES_PER_JOINT] };
     }

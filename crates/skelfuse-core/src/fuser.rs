@@ -17,8 +17,9 @@ use thiserror::Error;
 use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
 use crate::mirror::{MirrorConfig, MirrorFixer};
+use crate::lanes::{self, LANES};
 use crate::model::{FusionModel, ModelError};
-use crate::normalize::{denormalize_into, normalize_into, BoneLengthConfig, BoneLengthEstimator};
+use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{RigidTransform, RigidTransformF32};
 
@@ -110,6 +111,12 @@ pub struct Fuser {
 /// Per-batch buffers of the network path of [`Fuser::fuse_batch`], kept between calls.
 #[derive(Debug, Clone, Default)]
 struct BatchScratch {
+    /// `[K*J*3]` rows ([`lanes`]): the world views of a tile of frames, after the mirrored-view fix.
+    world: Vec<[f32; LANES]>,
+    /// `[K*J]` rows: the tile's levels after the mirrored-view fix.
+    levels: Vec<[u8; LANES]>,
+    /// `[K*J*3]` rows: the tile's views normalised.
+    normalized: Vec<[f32; LANES]>,
     /// `[T*n]` network inputs.
     inputs: Vec<f32>,
     /// `[T*3]` fused roots (world mm).
@@ -220,7 +227,9 @@ impl Fuser {
 
     /// Fuse T frames: `positions` `[T*K*J*3]`, `confidence` `[T*K*J]` → `out_positions` `[T*J*3]`,
     /// `out_confidence` `[T*J]`, `out_normalized` `[T*J*3]`. Frames are taken in order (the bone-length
-    /// estimate follows them); the network runs once over the whole batch.
+    /// estimate follows them). For the network, the views are prepared [`LANES`] frames at a time as
+    /// vector lanes ([`crate::lanes`]; bit for bit as [`Fuser::fuse`] frame by frame), and the network
+    /// runs once over the whole batch.
     pub fn fuse_batch(
         &mut self,
         frames: usize,
@@ -246,19 +255,47 @@ impl Fuser {
         let n = features::input_width(k, j);
         // Kept between calls: a fresh megabyte-sized buffer per batch costs page faults.
         let mut batch = std::mem::take(&mut self.batch);
+        batch.world.resize(kj3, [0.0; LANES]);
+        batch.levels.resize(kj, [0; LANES]);
+        batch.normalized.resize(kj3, [0.0; LANES]);
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let BatchScratch { inputs, roots, lengths } = &mut batch;
-        for t in 0..frames {
-            let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
-            self.prepare(p, c);
-            let input = &mut inputs[t * n..(t + 1) * n];
-            features::write_input(&self.normalized, &self.levels, input);
-            features::highest_levels(input, j, &mut out_confidence[t * j..(t + 1) * j]);
-            let (root, _) = self.root_fuser.fuse_joint(k, j, self.topology.root(), &self.world, &self.levels);
-            roots[t * 3..t * 3 + 3].copy_from_slice(&root);
-            lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths } = &mut batch;
+        let root = self.topology.root();
+        // Tiles of LANES frames as vector lanes: the steps that carry state from frame to frame (the
+        // bone lengths, the mirrored-view decisions) go frame by frame inside the tile, the rest runs
+        // on the whole tile at once; bit for bit as `prepare` frame by frame.
+        for first in (0..frames).step_by(LANES) {
+            let tile = first..frames.min(first + LANES);
+            for (lane, t) in tile.clone().enumerate() {
+                let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
+                self.bones.observe(&self.topology, p, c);
+                lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
+                for (v, tf) in self.world_from_camera.iter().enumerate() {
+                    let (camera, _) = p[v * j * 3..(v + 1) * j * 3].as_chunks::<3>();
+                    let (rows, _) = world[v * j * 3..(v + 1) * j * 3].as_chunks_mut::<3>();
+                    for (row, &q) in rows.iter_mut().zip(camera) {
+                        let w = tf.apply(q);
+                        (0..3).for_each(|axis| row[axis][lane] = w[axis]);
+                    }
+                }
+                for (row, &level) in levels.iter_mut().zip(c) {
+                    row[lane] = level;
+                }
+            }
+            if let Some(m) = self.mirror.as_mut() {
+                m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
+            }
+            normalize_lanes_into(&self.topology, world, &self.reference_mm, normalized);
+            for (lane, t) in tile.enumerate() {
+                let input = &mut inputs[t * n..(t + 1) * n];
+                features::write_input_points(lanes::points(normalized, lane), levels.iter().map(|row| row[lane]), input);
+                features::highest_levels(input, j, &mut out_confidence[t * j..(t + 1) * j]);
+                let root_views = (0..k).map(|v| (lanes::point(world, v * j + root, lane), levels[v * j + root][lane]));
+                let (fused_root, _) = self.root_fuser.fuse_joint_views(root_views);
+                roots[t * 3..t * 3 + 3].copy_from_slice(&fused_root);
+            }
         }
         if let Method::Mlp(model) = &self.method {
             model.forward_batch(inputs, frames, out_normalized, &mut self.mlp_scratch);
@@ -478,13 +515,20 @@ mod tests {
 
     /// A network that copies camera 0's normalised joints: checks the MLP path end to end.
     fn copy_camera0_model(t: &Topology) -> FusionModel {
+        weighted_views_model(t, [1.0, 0.0, 0.0])
+    }
+
+    /// A network whose output is the weighted sum of the three cameras' normalised joints.
+    fn weighted_views_model(t: &Topology, camera_weights: [f32; 3]) -> FusionModel {
         let j = t.num_joints();
         let n = features::input_width(3, j);
         let m = j * 3;
         let mut w = vec![0.0f32; m * n];
-        for joint in 0..j {
-            for a in 0..3 {
-                w[(3 * joint + a) * n + 4 * joint + a] = 1.0;
+        for (camera, &weight) in camera_weights.iter().enumerate() {
+            for joint in 0..j {
+                for a in 0..3 {
+                    w[(3 * joint + a) * n + 4 * (camera * j + joint) + a] = weight;
+                }
             }
         }
         FusionModel::from_parts(ModelParts {
@@ -521,6 +565,63 @@ mod tests {
         // A model for another rig is refused.
         let e = Fuser::new(t, vec![0, 1, 5], &rig(), Method::Mlp(Box::new(model)), BoneLengthConfig::default()).unwrap_err();
         assert!(e.to_string().contains("[0, 1, 2]"), "{e}");
+    }
+
+    #[test]
+    fn the_batch_path_is_bit_for_bit_the_single_frame_path() {
+        // 19 frames (two tiles and part of a third) of a moving skeleton; view 2 comes mirrored for a
+        // stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s bits frame by frame.
+        let t = Topology::k4abt_32();
+        let names = t.names().to_vec();
+        let twin: Vec<usize> = names
+            .iter()
+            .map(|n| {
+                let other = if n.contains("LEFT") { n.replace("LEFT", "RIGHT") } else { n.replace("RIGHT", "LEFT") };
+                names.iter().position(|m| *m == other).unwrap_or(0)
+            })
+            .enumerate()
+            .map(|(i, tw)| if names[i].contains("LEFT") || names[i].contains("RIGHT") { tw } else { i })
+            .collect();
+        let base = skeleton(&t);
+        let (mut positions, mut confidence) = (Vec::new(), Vec::new());
+        for frame in 0..19 {
+            let world: Vec<f32> = base.iter().enumerate().map(|(i, v)| v + 30.0 * ((frame * 3 + i) as f32 * 0.37).sin()).collect();
+            let mut views = views_of(&world, &rig());
+            let mut conf = vec![2u8; 96];
+            if (5..13).contains(&frame) {
+                let view: Vec<f32> = views[192..288].to_vec();
+                for (joint, &tw) in twin.iter().enumerate() {
+                    views[192 + 3 * joint..192 + 3 * joint + 3].copy_from_slice(&view[3 * tw..3 * tw + 3]);
+                }
+            }
+            let hidden = (frame * 11) % 96;
+            conf[hidden] = 0;
+            views[3 * hidden] = f32::NAN;
+            conf[(frame * 7 + 3) % 96] = 1;
+            positions.extend(views);
+            confidence.extend(conf);
+        }
+        // Every view counts in the output, so a swap decided differently would show.
+        let model = weighted_views_model(&t, [0.25, 0.25, 0.5]);
+        let make = || Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
+        let (mut one, mut batch) = (make(), make());
+        let mut out = FusedFrame::new(32);
+        let (mut want_p, mut want_c, mut want_n, mut swapped) = (Vec::new(), Vec::new(), Vec::new(), false);
+        for frame in 0..19 {
+            one.fuse(&positions[frame * 288..(frame + 1) * 288], &confidence[frame * 96..(frame + 1) * 96], &mut out).unwrap();
+            swapped |= one.mirrored_views()[2];
+            want_p.extend(&out.positions);
+            want_c.extend(&out.confidence);
+            want_n.extend(&out.normalized);
+        }
+        assert!(swapped, "the mirrored view must be swapped back");
+        let (mut bp, mut bc, mut bn) = (vec![0.0; 19 * 96], vec![0.0; 19 * 32], vec![0.0; 19 * 96]);
+        batch.fuse_batch(19, &positions, &confidence, &mut bp, &mut bc, &mut bn).unwrap();
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&bn), bits(&want_n));
+        assert_eq!(bits(&bc), bits(&want_c));
+        assert_eq!(bits(&bp), bits(&want_p));
+        assert_eq!(batch.mirrored_views(), one.mirrored_views());
     }
 
     #[test]

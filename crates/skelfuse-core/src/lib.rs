@@ -29,6 +29,7 @@ pub mod delimited;
 pub mod features;
 pub mod fuser;
 pub mod fusion;
+pub mod lanes;
 pub mod matching;
 pub mod mirror;
 pub mod mlp;

@@ -20,7 +20,7 @@
 //! Up to [`MAX_EXHAUSTIVE_VIEWS`] views every assignment is tried; beyond that, greedy single-view
 //! flips from the previous decision. Topologies without left/right joint names are left alone.
 
-use crate::fusion::is_finite3;
+use crate::lanes::{point, rows_mut, LANES};
 use crate::topology::Topology;
 
 /// Views up to which every swap assignment (2^K) is tried.
@@ -64,8 +64,8 @@ impl Default for MirrorConfig {
 struct Sides {
     /// For each joint, its left/right twin (itself on the midline).
     twin: Vec<usize>,
-    /// Joints that have a twin.
-    paired: Vec<usize>,
+    /// `(joint, twin)` for each joint that has a twin.
+    paired_twins: Vec<(usize, usize)>,
     /// (left hip, right hip, left shoulder, right shoulder).
     torso: Option<[usize; 4]>,
     /// Joint whose direction from the root is "up" along the spine.
@@ -89,8 +89,8 @@ impl Sides {
                 twin[i] = j;
             }
         }
-        let paired: Vec<usize> = (0..twin.len()).filter(|&i| twin[i] != i).collect();
-        if paired.is_empty() {
+        let paired_twins: Vec<(usize, usize)> = (0..twin.len()).filter(|&i| twin[i] != i).map(|i| (i, twin[i])).collect();
+        if paired_twins.is_empty() {
             return None;
         }
         let side = |part: &str, side: &str| upper.iter().position(|n| n.contains(part) && n.contains(side));
@@ -99,7 +99,7 @@ impl Sides {
             _ => None,
         };
         let neck = upper.iter().position(|n| n.contains("NECK"));
-        Some(Self { twin, paired, torso, neck })
+        Some(Self { twin, paired_twins, torso, neck })
     }
 }
 
@@ -118,14 +118,28 @@ pub struct MirrorFixer {
 /// Per-frame buffers, kept between frames so the fix allocates nothing.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    /// `[K*J]`: the joint is above NONE and finite in that view.
-    seen: Vec<bool>,
-    facings: Vec<Option<[f32; 3]>>,
+    /// `[K*J]` rows: 1 where the joint is above NONE and finite in that view (per lane), else 0.
+    seen: Vec<f32>,
+    /// The same for a tile of [`LANES`] frames.
+    seen_lanes: Vec<[f32; LANES]>,
+    /// One frame's evidence, or a tile's (one per lane).
+    evidence: Vec<Evidence>,
     unary: Vec<[f32; 2]>,
-    pair: Vec<Option<[f32; 2]>>,
     decision: Vec<bool>,
     points: Vec<[f32; 3]>,
     levels: Vec<u8>,
+}
+
+/// What the views of one frame say about mirroring before the previous frames are consulted
+/// (it depends on that frame alone, so a tile's frames get theirs at once).
+#[derive(Debug, Clone, Default)]
+struct Evidence {
+    /// Per view: the facing from its labels ([`facing`]), None where the torso is not seen.
+    facings: Vec<Option<[f32; 3]>>,
+    /// Per view: its root point (world mm).
+    roots: Vec<[f32; 3]>,
+    /// `[K*K]`: per view pair a < b, their agreement as labelled and mirrored ([`pairwise_lanes`]).
+    pair: Vec<Option<[f32; 2]>>,
 }
 
 impl MirrorFixer {
@@ -160,32 +174,196 @@ impl MirrorFixer {
         let Some(sides) = self.sides.as_ref() else { return };
         let (k, j) = (self.swapped.len(), self.joints);
         let sc = &mut self.scratch;
-        let (points, _) = world.as_chunks::<3>();
-        sc.seen.clear();
-        sc.seen.extend(confidence.iter().zip(points).map(|(&c, &p)| (c > 0) & is_finite3(p)));
-        sc.facings.clear();
-        sc.facings.extend((0..k).map(|v| facing_seen(sides, self.root, &points[v * j..(v + 1) * j], &sc.seen[v * j..(v + 1) * j])));
-        sc.unary.clear();
-        for v in 0..k {
-            let root = points[v * j + self.root];
-            sc.unary.push(unary_costs(&self.config, self.swapped[v], self.facing, sc.facings[v], root, camera_centres_mm[v]));
+        let (world, levels) = (rows_mut(world), confidence.as_chunks_mut::<1>().0);
+        sc.seen.resize(k * j, 0.0);
+        sc.evidence.resize_with(1, Evidence::default);
+        let seen = rows_mut(&mut sc.seen);
+        seen_into(world, levels, seen);
+        evidence_into(sides, self.root, k, j, world, seen, 1, &mut sc.evidence);
+        pairwise_lanes(sides, k, j, world, seen, 1, self.config.min_shared_joints, &mut sc.evidence);
+        self.decide_and_swap(world, levels, 0, camera_centres_mm);
+    }
+
+    /// [`Self::fix`] for the first `frames` (≤ [`LANES`]) frames of a tile, in order: `world`
+    /// `[K*J*3]` rows and `levels` `[K*J]` rows ([`crate::lanes`]). The evidence of all
+    /// frames is gathered at once, frames as vector lanes; the decisions, which depend on the previous
+    /// frame's, follow frame by frame. Bit for bit as [`Self::fix`] on each frame in turn.
+    pub fn fix_tile(&mut self, world: &mut [[f32; LANES]], levels: &mut [[u8; LANES]], frames: usize, camera_centres_mm: &[[f32; 3]]) {
+        let Some(sides) = self.sides.as_ref() else { return };
+        let (k, j) = (self.swapped.len(), self.joints);
+        let sc = &mut self.scratch;
+        sc.seen_lanes.resize(k * j, [0.0; LANES]);
+        sc.evidence.resize_with(LANES, Evidence::default);
+        evidence_of_tile(sides, self.root, k, j, world, levels, &mut sc.seen_lanes, frames, self.config.min_shared_joints, &mut sc.evidence);
+        for lane in 0..frames {
+            self.decide_and_swap(world, levels, lane, camera_centres_mm);
         }
-        pairwise_into(sides, k, j, points, &sc.seen, self.config.min_shared_joints, &mut sc.pair);
+    }
+
+    /// Decide one frame (lane `lane` of `world` `[K*J*3]` rows and `levels` `[K*J]` rows) from its
+    /// evidence and the previous frame, swap back the views decided mirrored, and remember the decision.
+    fn decide_and_swap<const N: usize>(&mut self, world: &mut [[f32; N]], levels: &mut [[u8; N]], lane: usize, camera_centres_mm: &[[f32; 3]]) {
+        let Some(sides) = self.sides.as_ref() else { return };
+        let (k, j) = (self.swapped.len(), self.joints);
+        let sc = &mut self.scratch;
+        let ev = &sc.evidence[lane];
+        sc.unary.clear();
+        let views = self.swapped.iter().zip(&ev.facings).zip(&ev.roots).zip(camera_centres_mm);
+        sc.unary.extend(views.map(|(((&was, &facing), &root), &camera)| unary_costs(&self.config, was, self.facing, facing, root, camera)));
         if k <= MAX_EXHAUSTIVE_VIEWS {
-            exhaustive_into(k, &sc.unary, &sc.pair, &mut sc.decision);
+            exhaustive_into(k, &sc.unary, &ev.pair, &mut sc.decision);
         } else {
             sc.decision.clear();
-            sc.decision.extend(greedy(&self.swapped, &sc.unary, &sc.pair));
+            sc.decision.extend(greedy(&self.swapped, &sc.unary, &ev.pair));
         }
         for v in 0..k {
             if sc.decision[v] {
-                swap_view(sides, j, v, world, confidence, &mut sc.points, &mut sc.levels);
+                swap_view(sides, j, v, lane, world, levels, &mut sc.points, &mut sc.levels);
             }
         }
-        if let Some(f) = fused_facing(&sc.facings, &sc.decision) {
+        if let Some(f) = fused_facing(&ev.facings, &sc.decision) {
             self.facing = Some(f);
         }
         self.swapped.copy_from_slice(&sc.decision);
+    }
+}
+
+/// [`seen_into`] and [`evidence_into`] on a tile of [`LANES`] frames, in AVX2 where the CPU has it
+/// (the same arithmetic, bit for bit: the lanes only add, multiply and take square roots, which are
+/// exact in every instruction set; with SSE2 alone the compiler's 4-wide code measured several times
+/// slower, shuffling half-filled registers).
+#[allow(clippy::too_many_arguments)]
+fn evidence_of_tile(
+    sides: &Sides,
+    root: usize,
+    k: usize,
+    j: usize,
+    world: &[[f32; LANES]],
+    levels: &[[u8; LANES]],
+    seen: &mut [[f32; LANES]],
+    lanes: usize,
+    min_shared: usize,
+    out: &mut [Evidence],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU reported AVX2 just above.
+            unsafe { evidence_of_tile_avx2(sides, root, k, j, world, levels, seen, lanes, min_shared, out) };
+            return;
+        }
+    }
+    seen_into(world, levels, seen);
+    evidence_into(sides, root, k, j, world, seen, lanes, out);
+    pairwise_lanes(sides, k, j, world, seen, lanes, min_shared, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn evidence_of_tile_avx2(
+    sides: &Sides,
+    root: usize,
+    k: usize,
+    j: usize,
+    world: &[[f32; LANES]],
+    levels: &[[u8; LANES]],
+    seen: &mut [[f32; LANES]],
+    lanes: usize,
+    min_shared: usize,
+    out: &mut [Evidence],
+) {
+    seen_into(world, levels, seen);
+    evidence_into(sides, root, k, j, world, seen, lanes, out);
+    // SAFETY: this function runs only where the CPU has AVX2.
+    unsafe { pairwise_avx2(sides, k, j, world, seen, lanes, min_shared, out) };
+}
+
+/// [`pairwise_lanes`] on a tile of [`LANES`] = 8 frames in AVX2 intrinsics, one vector per row: the
+/// same sums in the same order, bit for bit (a joint not shared adds +0 through a mask, as the
+/// portable code's select does).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pairwise_avx2(sides: &Sides, k: usize, j: usize, points: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, min_shared: usize, out: &mut [Evidence]) {
+    use std::arch::x86_64::{
+        _mm256_add_ps, _mm256_and_ps, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_sqrt_ps,
+        _mm256_storeu_ps, _mm256_sub_ps, __m256, _CMP_NEQ_OQ,
+    };
+    const _: () = assert!(LANES == 8, "one AVX2 vector per row");
+    // SAFETY (every load and store below): a row is [f32; 8], exactly one unaligned 256-bit access.
+    let load = |row: &[f32; LANES]| unsafe { _mm256_loadu_ps(row.as_ptr()) };
+    let distance = |x: &[[f32; LANES]; 3], y: &[[f32; LANES]; 3]| -> __m256 {
+        let d: [__m256; 3] = std::array::from_fn(|axis| _mm256_sub_ps(load(&x[axis]), load(&y[axis])));
+        _mm256_sqrt_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])), _mm256_mul_ps(d[2], d[2])))
+    };
+    let (p, _) = points.as_chunks::<3>();
+    let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+    for a in 0..k {
+        for b in a + 1..k {
+            let (mut same, mut cross, mut shared) = (zero, zero, zero);
+            for &(i, t) in &sides.paired_twins {
+                let (ai, bi, bt) = (a * j + i, b * j + i, b * j + t);
+                let used = _mm256_cmp_ps::<_CMP_NEQ_OQ>(_mm256_mul_ps(_mm256_mul_ps(load(&seen[ai]), load(&seen[bi])), load(&seen[bt])), zero);
+                same = _mm256_add_ps(same, _mm256_and_ps(used, distance(&p[ai], &p[bi])));
+                cross = _mm256_add_ps(cross, _mm256_and_ps(used, distance(&p[ai], &p[bt])));
+                shared = _mm256_add_ps(shared, _mm256_and_ps(used, one));
+            }
+            let mut sums = [[0.0f32; LANES]; 3];
+            for (row, v) in sums.iter_mut().zip([same, cross, shared]) {
+                // SAFETY: see above.
+                unsafe { _mm256_storeu_ps(row.as_mut_ptr(), v) };
+            }
+            let [same, cross, shared] = sums;
+            for (l, ev) in out.iter_mut().enumerate().take(lanes) {
+                if shared[l] >= min_shared as f32 {
+                    ev.pair[a * k + b] = Some([same[l] / shared[l], cross[l] / shared[l]]);
+                }
+            }
+        }
+    }
+}
+
+/// Per joint and lane, 1 where the joint is above NONE and finite, else 0: `world` `[K*J*3]` rows,
+/// `levels` `[K*J]` rows → `seen` `[K*J]` rows.
+#[inline(always)]
+fn seen_into<const N: usize>(world: &[[f32; N]], levels: &[[u8; N]], seen: &mut [[f32; N]]) {
+    let (points, _) = world.as_chunks::<3>();
+    for ((s, level), [x, y, z]) in seen.iter_mut().zip(levels).zip(points) {
+        for l in 0..N {
+            // `fusion::is_finite3`'s test (0 · inf and NaN are NaN), in a form whose lanes vectorise.
+            let finite = x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0 == 0.0;
+            s[l] = if (level[l] > 0) & finite { 1.0 } else { 0.0 };
+        }
+    }
+}
+
+/// The evidence of the first `lanes` lanes of a tile but the view pairs' ([`pairwise_lanes`]):
+/// `world` `[K*J*3]` rows, `seen` `[K*J]` rows ([`seen_into`]) → `out[lane]`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn evidence_into<const N: usize>(
+    sides: &Sides,
+    root: usize,
+    k: usize,
+    j: usize,
+    world: &[[f32; N]],
+    seen: &[[f32; N]],
+    lanes: usize,
+    out: &mut [Evidence],
+) {
+    for (lane, ev) in out.iter_mut().enumerate().take(lanes) {
+        ev.facings.clear();
+        ev.roots.clear();
+        ev.roots.extend((0..k).map(|v| point(world, v * j + root, lane)));
+        ev.pair.clear();
+        ev.pair.resize(k * k, None);
+    }
+    for v in 0..k {
+        let facings = facing_lanes(sides, root, &world[v * j * 3..(v + 1) * j * 3], &seen[v * j..(v + 1) * j]);
+        for (ev, f) in out.iter_mut().zip(facings).take(lanes) {
+            ev.facings.push(f);
+        }
     }
 }
 
@@ -214,17 +392,30 @@ fn unary_costs(
     cost
 }
 
-/// Relabel one view left ↔ right (positions and levels), through two scratch buffers.
-fn swap_view(sides: &Sides, j: usize, view: usize, world: &mut [f32], confidence: &mut [u8], points: &mut Vec<[f32; 3]>, levels: &mut Vec<u8>) {
+/// Relabel view `view` of lane `lane` left ↔ right (its positions in `world` `[K*J*3]` rows and its
+/// levels in `levels` `[K*J]` rows), through two scratch buffers.
+#[allow(clippy::too_many_arguments)]
+fn swap_view<const N: usize>(
+    sides: &Sides,
+    j: usize,
+    view: usize,
+    lane: usize,
+    world: &mut [[f32; N]],
+    levels: &mut [[u8; N]],
+    points: &mut Vec<[f32; 3]>,
+    scratch_levels: &mut Vec<u8>,
+) {
     let (all, _) = world.as_chunks_mut::<3>();
-    let (p, c) = (&mut all[view * j..(view + 1) * j], &mut confidence[view * j..(view + 1) * j]);
+    let (p, c) = (&mut all[view * j..(view + 1) * j], &mut levels[view * j..(view + 1) * j]);
     points.clear();
-    points.extend_from_slice(p);
-    levels.clear();
-    levels.extend_from_slice(c);
+    points.extend(p.iter().map(|[x, y, z]| [x[lane], y[lane], z[lane]]));
+    scratch_levels.clear();
+    scratch_levels.extend(c.iter().map(|row| row[lane]));
     for (joint, &t) in sides.twin.iter().enumerate() {
-        p[joint] = points[t];
-        c[joint] = levels[t];
+        for axis in 0..3 {
+            p[joint][axis][lane] = points[t][axis];
+        }
+        c[joint][lane] = scratch_levels[t];
     }
 }
 
@@ -244,47 +435,75 @@ fn fused_facing(facings: &[Option<[f32; 3]>], decision: &[bool]) -> Option<[f32;
 /// spine are seen. `positions` `[J*3]`, `confidence` `[J]`.
 #[cfg(test)]
 fn facing(sides: &Sides, root: usize, positions: &[f32], confidence: &[u8]) -> Option<[f32; 3]> {
-    let (points, _) = positions.as_chunks::<3>();
-    let seen: Vec<bool> = confidence.iter().zip(points).map(|(&c, &p)| (c > 0) & is_finite3(p)).collect();
-    facing_seen(sides, root, points, &seen)
+    use crate::lanes::rows;
+    let mut seen = vec![0.0; confidence.len()];
+    seen_into(rows(positions), confidence.as_chunks::<1>().0, rows_mut(&mut seen));
+    facing_lanes(sides, root, rows(positions), rows(&seen))[0]
 }
 
-/// [`facing`] on one view's points `[J]` and seen mask `[J]`.
-fn facing_seen(sides: &Sides, root: usize, points: &[[f32; 3]], seen: &[bool]) -> Option<[f32; 3]> {
-    let [lh, rh, ls, rs] = sides.torso?;
-    let neck = sides.neck?;
-    if ![lh, rh, ls, rs, neck, root].iter().all(|&i| seen[i]) {
-        return None;
-    }
-    let right_from_left = add(sub(points[rh], points[lh]), sub(points[rs], points[ls]));
-    let up = sub(points[neck], points[root]);
-    unit(cross(up, right_from_left))
+/// Per lane, the facing of one view from its labels: `up × (right − left)` of hips and shoulders,
+/// `up` from the root to the neck (unit, world), None unless all six joints are seen. `points`
+/// `[J*3]` rows, `seen` `[J]` rows.
+#[inline(always)]
+fn facing_lanes<const N: usize>(sides: &Sides, root: usize, points: &[[f32; N]], seen: &[[f32; N]]) -> [Option<[f32; 3]>; N] {
+    let (Some([lh, rh, ls, rs]), Some(neck)) = (sides.torso, sides.neck) else { return [None; N] };
+    let (p, _) = points.as_chunks::<3>();
+    let (l_hip, r_hip, l_shoulder, r_shoulder, top, bottom) = (&p[lh], &p[rh], &p[ls], &p[rs], &p[neck], &p[root]);
+    let right_from_left: [[f32; N]; 3] =
+        std::array::from_fn(|a| std::array::from_fn(|l| (r_hip[a][l] - l_hip[a][l]) + (r_shoulder[a][l] - l_shoulder[a][l])));
+    let up: [[f32; N]; 3] = std::array::from_fn(|a| std::array::from_fn(|l| top[a][l] - bottom[a][l]));
+    std::array::from_fn(|l| {
+        let all_seen = [lh, rh, ls, rs, neck, root].iter().all(|&i| seen[i][l] != 0.0);
+        let at = |v: &[[f32; N]; 3]| [v[0][l], v[1][l], v[2][l]];
+        if all_seen { unit(cross(at(&up), at(&right_from_left))) } else { None }
+    })
 }
 
-/// Per view pair `(a, b)`, a < b: mean distance of their left/right joints as labelled (`[0]`) and
-/// with one of them mirrored (`[1]`); None where they share too few joints. `points` `[K*J]`,
-/// `seen` `[K*J]`; written into `out` `[K*K]`.
-fn pairwise_into(sides: &Sides, k: usize, j: usize, points: &[[f32; 3]], seen: &[bool], min_shared: usize, out: &mut Vec<Option<[f32; 2]>>) {
-    out.clear();
-    out.resize(k * k, None);
+/// Per view pair `(a, b)`, a < b, and lane: the mean distance of their left/right joints as
+/// labelled (`[0]`) and with one of them mirrored (`[1]`), over the joints seen in `a` and, with
+/// their twins, in `b`; None where they share fewer than `min_shared`. `points` `[K*J*3]` rows,
+/// `seen` `[K*J]` rows; written into `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
+/// not shared adds an exact 0), so a tile's frames are summed in vector instructions, each lane in
+/// the same order as one frame alone.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn pairwise_lanes<const N: usize>(sides: &Sides, k: usize, j: usize, points: &[[f32; N]], seen: &[[f32; N]], lanes: usize, min_shared: usize, out: &mut [Evidence]) {
+    let (p, _) = points.as_chunks::<3>();
     for a in 0..k {
-        let (pa, sa) = (&points[a * j..(a + 1) * j], &seen[a * j..(a + 1) * j]);
         for b in a + 1..k {
-            let (pb, sb) = (&points[b * j..(b + 1) * j], &seen[b * j..(b + 1) * j]);
-            let (mut same, mut cross, mut n) = (0.0f32, 0.0f32, 0usize);
-            for &i in &sides.paired {
-                let t = sides.twin[i];
-                if sa[i] && sb[i] && sb[t] {
-                    same += norm(sub(pa[i], pb[i]));
-                    cross += norm(sub(pa[i], pb[t]));
-                    n += 1;
+            let (mut same, mut cross, mut shared) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
+            for &(i, t) in &sides.paired_twins {
+                // Whole rows, indexed once: the lane loop below then has no bounds checks and vectorises.
+                let (pa, pb, pt) = (&p[a * j + i], &p[b * j + i], &p[b * j + t]);
+                let (sa, sb, st) = (&seen[a * j + i], &seen[b * j + i], &seen[b * j + t]);
+                let (to_same, to_twin) = (lane_distances(pa, pb), lane_distances(pa, pt));
+                // Plain loops over the lanes: the form the compiler vectorises best (closures and
+                // per-lane branches left it half scalar).
+                for l in 0..N {
+                    let used = sa[l] * sb[l] * st[l] != 0.0;
+                    same[l] += if used { to_same[l] } else { 0.0 };
+                    cross[l] += if used { to_twin[l] } else { 0.0 };
+                    shared[l] += if used { 1.0 } else { 0.0 };
                 }
             }
-            if n >= min_shared {
-                out[a * k + b] = Some([same / n as f32, cross / n as f32]);
+            for (l, ev) in out.iter_mut().enumerate().take(lanes) {
+                if shared[l] >= min_shared as f32 {
+                    ev.pair[a * k + b] = Some([same[l] / shared[l], cross[l] / shared[l]]);
+                }
             }
         }
     }
+}
+
+/// Per lane, the distance between two points given as xyz rows.
+#[inline(always)]
+fn lane_distances<const N: usize>(x: &[[f32; N]; 3], y: &[[f32; N]; 3]) -> [f32; N] {
+    let mut out = [0.0f32; N];
+    for (l, o) in out.iter_mut().enumerate() {
+        let (dx, dy, dz) = (x[0][l] - y[0][l], x[1][l] - y[1][l], x[2][l] - y[2][l]);
+        *o = (dx * dx + dy * dy + dz * dz).sqrt();
+    }
+    out
 }
 
 fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> f32 {
@@ -300,19 +519,26 @@ fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) 
     cost
 }
 
-/// The cheapest of all 2^K assignments, written into `decision` `[K]`.
+/// The cheapest of all 2^K assignments, written into `decision` `[K]`: [`total_cost`] of each,
+/// summed in the same order, on the assignment's bits.
 fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], decision: &mut Vec<bool>) {
-    decision.clear();
-    decision.resize(k, false);
-    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0u32);
-    for bits in 0u32..(1u32 << k) {
-        decision.iter_mut().enumerate().for_each(|(v, d)| *d = bits & (1 << v) != 0);
-        let c = total_cost(decision, unary, pair);
-        if c < best_cost {
-            (best_cost, best_bits) = (c, bits);
+    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0usize);
+    for bits in 0usize..(1 << k) {
+        let bit = |v: usize| (bits >> v) & 1;
+        let mut cost: f32 = unary.iter().enumerate().map(|(v, u)| u[bit(v)]).sum();
+        for a in 0..k {
+            for b in a + 1..k {
+                if let Some(d) = pair[a * k + b] {
+                    cost += d[bit(a) ^ bit(b)];
+                }
+            }
+        }
+        if cost < best_cost {
+            (best_cost, best_bits) = (cost, bits);
         }
     }
-    decision.iter_mut().enumerate().for_each(|(v, d)| *d = best_bits & (1 << v) != 0);
+    decision.clear();
+    decision.extend((0..k).map(|v| best_bits & (1 << v) != 0));
 }
 
 #[cfg(test)]
@@ -345,9 +571,6 @@ fn greedy(previous: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> V
 
 fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn add(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -481,6 +704,129 @@ mod tests {
         let mut fixer = MirrorFixer::new(&t, 2, MirrorConfig::default());
         fixer.fix(&mut world, &mut conf, &cams);
         assert_eq!(fixer.swapped(), &[false, true]);
+    }
+
+    #[test]
+    fn a_tile_is_fixed_bit_for_bit_as_its_frames_one_by_one() {
+        use crate::lanes::{put, LANES};
+        let t = Topology::k4abt_32();
+        let p = person(&t);
+        let m = mirrored(&t, &p);
+        let cams = [[0.0, -500.0, -2500.0], [2000.0, -500.0, -1500.0], [0.0, -500.0, 2500.0]];
+        // Eleven frames (a full tile and part of one): views that come mirrored now and then, noise,
+        // NONE joints holding NaN, a view without its torso.
+        let frames: Vec<(Vec<f32>, Vec<u8>)> = (0..11)
+            .map(|f| {
+                let mut world = Vec::new();
+                for v in 0..3 {
+                    let base = if (f + v) % 4 == 3 { &m } else { &p };
+                    world.extend(base.iter().enumerate().map(|(i, x)| x + ((i * 31 + f * 7 + v * 13) % 17) as f32 - 8.0));
+                }
+                let mut conf = vec![2u8; 96];
+                conf[(f * 5) % 96] = 0;
+                world[3 * ((f * 5) % 96)] = f32::NAN;
+                if f == 6 {
+                    for i in [1, 4, 5, 11, 12, 18, 22] {
+                        conf[32 + i] = 0;
+                    }
+                }
+                (world, conf)
+            })
+            .collect();
+        let mut one = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        let mut want = Vec::new();
+        for (world, conf) in &frames {
+            let (mut w, mut c) = (world.clone(), conf.clone());
+            one.fix(&mut w, &mut c, &cams);
+            want.push((w, c, one.swapped().to_vec()));
+        }
+        assert!(want.iter().any(|(_, _, s)| s.contains(&true)), "the frames must exercise a swap");
+        let mut tiled = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        for first in (0..frames.len()).step_by(LANES) {
+            let count = (frames.len() - first).min(LANES);
+            let mut tile = vec![[0.0f32; LANES]; 288];
+            let mut levels = vec![[0u8; LANES]; 96];
+            for lane in 0..count {
+                put(&frames[first + lane].0, lane, &mut tile);
+                for (row, &c) in levels.iter_mut().zip(&frames[first + lane].1) {
+                    row[lane] = c;
+                }
+            }
+            tiled.fix_tile(&mut tile, &mut levels, count, &cams);
+            for lane in 0..count {
+                let (w, c, _) = &want[first + lane];
+                let got: Vec<u32> = crate::lanes::points(&tile, lane).flatten().map(f32::to_bits).collect();
+                assert_eq!(got, w.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "frame {}", first + lane);
+                assert_eq!(levels.iter().map(|row| row[lane]).collect::<Vec<_>>(), *c, "frame {}", first + lane);
+            }
+            assert_eq!(tiled.swapped(), &want[first + count - 1].2[..]);
+        }
+    }
+
+    /// The pairwise costs as the module docs define them, one joint at a time, with branches.
+    fn pairwise_reference(sides: &Sides, k: usize, j: usize, points: &[[f32; 3]], seen: &[bool], min_shared: usize) -> Vec<Option<[f32; 2]>> {
+        let mut out = vec![None; k * k];
+        for a in 0..k {
+            for b in a + 1..k {
+                let (mut same, mut cross, mut n) = (0.0f32, 0.0f32, 0usize);
+                for &(i, t) in &sides.paired_twins {
+                    if seen[a * j + i] && seen[b * j + i] && seen[b * j + t] {
+                        same += norm(sub(points[a * j + i], points[b * j + i]));
+                        cross += norm(sub(points[a * j + i], points[b * j + t]));
+                        n += 1;
+                    }
+                }
+                if n >= min_shared {
+                    out[a * k + b] = Some([same / n as f32, cross / n as f32]);
+                }
+            }
+        }
+        out
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn pairwise_costs_are_their_definition_one_frame_and_a_tile(
+            coords in proptest::collection::vec(-2000.0f32..2000.0, LANES * 4 * 32 * 3),
+            levels in proptest::collection::vec(0u8..=3, LANES * 4 * 32),
+            k in 1usize..=4,
+        ) {
+            use crate::lanes::put;
+            let t = Topology::k4abt_32();
+            let sides = Sides::of(&t).unwrap();
+            let n = k * 32;
+            // Frame f: its points (NaN where NONE, as the tracker may send) and levels.
+            let frame = |f: usize| -> (Vec<f32>, Vec<u8>) {
+                let c = levels[f * 128..f * 128 + n].to_vec();
+                let p = (0..n * 3).map(|i| if c[i / 3] == 0 { f32::NAN } else { coords[f * 384 + i] }).collect();
+                (p, c)
+            };
+            let mut tile = vec![[0.0f32; LANES]; n * 3];
+            let mut tile_levels = vec![[0u8; LANES]; n];
+            for f in 0..LANES {
+                let (p, c) = frame(f);
+                put(&p, f, &mut tile);
+                for (row, &l) in tile_levels.iter_mut().zip(&c) { row[f] = l; }
+            }
+            let mut seen_tile = vec![[0.0f32; LANES]; n];
+            let mut tile_evidence = vec![Evidence::default(); LANES];
+            evidence_of_tile(&sides, t.root(), k, 32, &tile, &tile_levels, &mut seen_tile, LANES, 3, &mut tile_evidence);
+            for (f, in_tile) in tile_evidence.iter().enumerate() {
+                let (mut p, mut c) = frame(f);
+                let (points, _) = p.as_chunks::<3>();
+                let seen: Vec<bool> = c.iter().zip(points).map(|(&l, q)| l > 0 && q.iter().all(|v| v.is_finite())).collect();
+                let want = pairwise_reference(&sides, k, 32, points, &seen, 3);
+                let mut seen_rows = vec![0.0f32; n];
+                let mut one = vec![Evidence::default()];
+                let (world, frame_levels) = (rows_mut(&mut p), c.as_chunks_mut::<1>().0);
+                seen_into(world, frame_levels, rows_mut(&mut seen_rows));
+                evidence_into(&sides, t.root(), k, 32, world, rows_mut(&mut seen_rows), 1, &mut one);
+                pairwise_lanes(&sides, k, 32, world, rows_mut(&mut seen_rows), 1, 3, &mut one);
+                let bits = |v: &[Option<[f32; 2]>]| v.iter().map(|o| o.map(|c| c.map(f32::to_bits))).collect::<Vec<_>>();
+                proptest::prop_assert_eq!(bits(&one[0].pair), bits(&want), "frame {}", f);
+                proptest::prop_assert_eq!(bits(&in_tile.pair), bits(&want), "tile lane {}", f);
+            }
+        }
     }
 
     #[test]

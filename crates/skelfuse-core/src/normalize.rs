@@ -33,10 +33,48 @@ fn rebuild(topology: &Topology, source: &[f32], bone_lengths_mm: &[f32], root_mm
     }
 }
 
+/// [`rebuild`] for every lane of a tile at once ([`crate::lanes`]): `source` and `out` are `[S*J*3]`
+/// rows (S skeletons, then joints, then xyz), every skeleton's root goes to `root_mm`. Each lane gets
+/// exactly [`rebuild`]'s arithmetic; only the order of the work differs (each bone for every lane at
+/// once, in vector instructions). Kept beside [`rebuild`] rather than instead of it: as a one-lane
+/// tile this code measured 20 % slower than the scalar walk, which `fuse()` on one frame uses.
+#[inline]
+fn rebuild_lanes<const N: usize>(topology: &Topology, source: &[[f32; N]], bone_lengths_mm: &[f32], root_mm: [[f32; N]; 3], out: &mut [[f32; N]]) {
+    let j3 = topology.num_joints() * 3;
+    if j3 == 0 {
+        return;
+    }
+    for (src, dst) in source.chunks_exact(j3).zip(out.chunks_exact_mut(j3)) {
+        // Whole points ([row; 3]) per index: one bounds check per access instead of three.
+        let (src, _) = src.as_chunks::<3>();
+        let (dst, _) = dst.as_chunks_mut::<3>();
+        dst[topology.root()] = root_mm;
+        for &(p, c) in topology.bones() {
+            let (a, b) = (&src[c], &src[p]);
+            let d: [[f32; N]; 3] = std::array::from_fn(|axis| std::array::from_fn(|l| a[axis][l] - b[axis][l]));
+            let length = bone_lengths_mm[c];
+            let scale: [f32; N] = std::array::from_fn(|l| {
+                let n = (d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]).sqrt();
+                // NaN stays on the scaling path, so it propagates to the child; `|`, not `||`: a
+                // select per lane, not a branch.
+                if (n > DEGENERATE_BONE_MM) | n.is_nan() { length / n } else { 0.0 }
+            });
+            let base = dst[p];
+            dst[c] = std::array::from_fn(|axis| std::array::from_fn(|l| base[axis][l] + scale[l] * d[axis][l]));
+        }
+    }
+}
+
 /// Paper Eq. 2–3 for one skeleton: `positions` and `out` are `[J*3]` mm, `bone_lengths_mm` is `[J]`
 /// (entry j = length of the bone parents[j] → j; the root entry is ignored). The root lands at the origin.
 pub fn normalize_into(topology: &Topology, positions: &[f32], bone_lengths_mm: &[f32], out: &mut [f32]) {
     rebuild(topology, positions, bone_lengths_mm, [0.0; 3], out);
+}
+
+/// [`normalize_into`] for S skeletons in each lane of a tile ([`crate::lanes`]): `positions` and
+/// `out` are `[S*J*3]` rows, `bone_lengths_mm` `[J]`. Bit for bit as one skeleton at a time.
+pub fn normalize_lanes_into<const N: usize>(topology: &Topology, positions: &[[f32; N]], bone_lengths_mm: &[f32], out: &mut [[f32; N]]) {
+    rebuild_lanes(topology, positions, bone_lengths_mm, [[0.0; N]; 3], out);
 }
 
 /// The inverse step: a skeleton with the directions of `normalized` (`[J*3]`), the bone lengths
@@ -314,6 +352,41 @@ mod tests {
             let mut back = vec![0.0; 75];
             denormalize_into(&t, &n, &own, [p[0], p[1], p[2]], &mut back);
             for i in 0..75 { prop_assert!((back[i] - p[i]).abs() < 0.05, "{i}: {} vs {}", back[i], p[i]); }
+        }
+    }
+
+    #[test]
+    fn frames_as_lanes_normalise_bit_for_bit_as_one_at_a_time() {
+        use crate::lanes::{put, LANES};
+        // Two views per frame, LANES frames; NaN, a degenerate bone and a zero bone in some frames.
+        let t = Topology::k4abt_32();
+        let (j3, views) = (96, 2);
+        let frames: Vec<Vec<f32>> = (0..LANES)
+            .map(|f| {
+                let mut p: Vec<f32> = (0..views * j3).map(|i| ((i * 37 + f * 101) % 997) as f32 * 1.37 - 600.0).collect();
+                match f {
+                    1 => p[3 * 19] = f32::NAN,
+                    2 => p.copy_within(3 * 5..3 * 6, 3 * 6), // ELBOW_LEFT on SHOULDER_LEFT: zero bone
+                    3 => p[3 * 7 + 1] = p[3 * 6 + 1] + 1e-7, // WRIST_LEFT next to ELBOW_LEFT
+                    _ => {}
+                }
+                p
+            })
+            .collect();
+        let mut tile = vec![[0.0; LANES]; views * j3];
+        for (lane, p) in frames.iter().enumerate() {
+            put(p, lane, &mut tile);
+        }
+        let mut out = vec![[0.0; LANES]; views * j3];
+        normalize_lanes_into(&t, &tile, t.reference_bone_lengths_mm(), &mut out);
+        for (lane, p) in frames.iter().enumerate() {
+            let mut want = vec![0.0; views * j3];
+            for v in 0..views {
+                normalize_into(&t, &p[v * j3..(v + 1) * j3], t.reference_bone_lengths_mm(), &mut want[v * j3..(v + 1) * j3]);
+            }
+            let got: Vec<f32> = crate::lanes::points(&out, lane).flatten().collect();
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "frame {lane}");
         }
     }
 
