@@ -26,6 +26,11 @@ use crate::transform::{RigidTransform, RigidTransformF32};
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
 
+/// Frames per network call in [`Fuser::fuse_batch`]: the buffers of the network path stay at a
+/// chunk's size (384 KB of inputs for 3 cameras × 32 joints) however long the batch, and the network
+/// runs as fast on 256 frames as on 1024 (measured).
+pub const NETWORK_CHUNK: usize = 256;
+
 /// Errors of the per-frame pipeline.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum FuseError {
@@ -108,7 +113,7 @@ pub struct Fuser {
     batch: BatchScratch,
 }
 
-/// Per-batch buffers of the network path of [`Fuser::fuse_batch`], kept between calls.
+/// Per-chunk buffers of the network path of [`Fuser::fuse_batch`], kept between calls.
 #[derive(Debug, Clone, Default)]
 struct BatchScratch {
     /// `[K*J*3]` rows ([`lanes`]): the world views of a tile of frames, after the mirrored-view fix.
@@ -252,20 +257,46 @@ impl Fuser {
             }
             return Ok(());
         }
-        let n = features::input_width(k, j);
-        // Kept between calls: a fresh megabyte-sized buffer per batch costs page faults.
+        // Kept between calls: fresh buffers per batch cost page faults.
         let mut batch = std::mem::take(&mut self.batch);
+        // The network runs on chunks of frames whose inputs and activations stay in the cache
+        // between being written and read (1024 frames of inputs alone are 1.5 MB).
+        for first in (0..frames).step_by(NETWORK_CHUNK) {
+            let chunk = first..frames.min(first + NETWORK_CHUNK);
+            let (c3, c1) = (chunk.start * j3..chunk.end * j3, chunk.start * j..chunk.end * j);
+            let (p, c) = (&positions[chunk.start * kj3..chunk.end * kj3], &confidence[chunk.start * kj..chunk.end * kj]);
+            self.prepare_network_inputs(chunk.len(), p, c, &mut batch, &mut out_confidence[c1.clone()]);
+            if let Method::Mlp(model) = &self.method {
+                model.forward_batch(&batch.inputs, chunk.len(), &mut out_normalized[c3.clone()], &mut self.mlp_scratch);
+            }
+            let (normalized, positions, confidence) = (&out_normalized[c3.clone()], &mut out_positions[c3], &out_confidence[c1]);
+            for t in 0..chunk.len() {
+                let root = [batch.roots[3 * t], batch.roots[3 * t + 1], batch.roots[3 * t + 2]];
+                let out = &mut positions[t * j3..(t + 1) * j3];
+                denormalize_into(&self.topology, &normalized[t * j3..(t + 1) * j3], &batch.lengths[t * j..(t + 1) * j], root, out);
+                mark_unseen(out, &confidence[t * j..(t + 1) * j]);
+            }
+        }
+        self.batch = batch;
+        Ok(())
+    }
+
+    /// Steps 2–4 and the network's input for T frames (already checked), in tiles of [`LANES`]
+    /// frames as vector lanes: the steps that carry state from frame to frame (the bone lengths, the
+    /// mirrored-view decisions) go frame by frame inside a tile, the rest runs on the whole tile at
+    /// once; bit for bit as [`Self::prepare`] and [`features::write_input`] frame by frame. Fills
+    /// `batch.inputs` `[T*n]`, `batch.roots` `[T*3]`, `batch.lengths` `[T*J]` and `out_confidence` `[T*J]`.
+    fn prepare_network_inputs(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        let (kj3, kj, n) = (k * j * 3, k * j, features::input_width(k, j));
         batch.world.resize(kj3, [0.0; LANES]);
         batch.levels.resize(kj, [0; LANES]);
         batch.normalized.resize(kj3, [0.0; LANES]);
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths } = &mut batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths } = batch;
         let root = self.topology.root();
-        // Tiles of LANES frames as vector lanes: the steps that carry state from frame to frame (the
-        // bone lengths, the mirrored-view decisions) go frame by frame inside the tile, the rest runs
-        // on the whole tile at once; bit for bit as `prepare` frame by frame.
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
             for (lane, t) in tile.clone().enumerate() {
@@ -297,17 +328,6 @@ impl Fuser {
                 roots[t * 3..t * 3 + 3].copy_from_slice(&fused_root);
             }
         }
-        if let Method::Mlp(model) = &self.method {
-            model.forward_batch(inputs, frames, out_normalized, &mut self.mlp_scratch);
-        }
-        for t in 0..frames {
-            let root = [roots[3 * t], roots[3 * t + 1], roots[3 * t + 2]];
-            let on = &out_normalized[t * j3..(t + 1) * j3];
-            denormalize_into(&self.topology, on, &lengths[t * j..(t + 1) * j], root, &mut out_positions[t * j3..(t + 1) * j3]);
-            mark_unseen(&mut out_positions[t * j3..(t + 1) * j3], &out_confidence[t * j..(t + 1) * j]);
-        }
-        self.batch = batch;
-        Ok(())
     }
 
     /// The network's input for T frames (`[T*n]`, the [`crate::features`] layout), computed by the same
@@ -569,8 +589,10 @@ mod tests {
 
     #[test]
     fn the_batch_path_is_bit_for_bit_the_single_frame_path() {
-        // 19 frames (two tiles and part of a third) of a moving skeleton; view 2 comes mirrored for a
-        // stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s bits frame by frame.
+        // A network chunk and 19 frames (two tiles and part of a third) of a moving skeleton; view 2
+        // comes mirrored for a stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s
+        // bits frame by frame.
+        let frames = NETWORK_CHUNK + 19;
         let t = Topology::k4abt_32();
         let names = t.names().to_vec();
         let twin: Vec<usize> = names
@@ -584,11 +606,11 @@ mod tests {
             .collect();
         let base = skeleton(&t);
         let (mut positions, mut confidence) = (Vec::new(), Vec::new());
-        for frame in 0..19 {
+        for frame in 0..frames {
             let world: Vec<f32> = base.iter().enumerate().map(|(i, v)| v + 30.0 * ((frame * 3 + i) as f32 * 0.37).sin()).collect();
             let mut views = views_of(&world, &rig());
             let mut conf = vec![2u8; 96];
-            if (5..13).contains(&frame) {
+            if (5..13).contains(&frame) || (NETWORK_CHUNK + 3..NETWORK_CHUNK + 9).contains(&frame) {
                 let view: Vec<f32> = views[192..288].to_vec();
                 for (joint, &tw) in twin.iter().enumerate() {
                     views[192 + 3 * joint..192 + 3 * joint + 3].copy_from_slice(&view[3 * tw..3 * tw + 3]);
@@ -607,7 +629,7 @@ mod tests {
         let (mut one, mut batch) = (make(), make());
         let mut out = FusedFrame::new(32);
         let (mut want_p, mut want_c, mut want_n, mut swapped) = (Vec::new(), Vec::new(), Vec::new(), false);
-        for frame in 0..19 {
+        for frame in 0..frames {
             one.fuse(&positions[frame * 288..(frame + 1) * 288], &confidence[frame * 96..(frame + 1) * 96], &mut out).unwrap();
             swapped |= one.mirrored_views()[2];
             want_p.extend(&out.positions);
@@ -615,8 +637,8 @@ mod tests {
             want_n.extend(&out.normalized);
         }
         assert!(swapped, "the mirrored view must be swapped back");
-        let (mut bp, mut bc, mut bn) = (vec![0.0; 19 * 96], vec![0.0; 19 * 32], vec![0.0; 19 * 96]);
-        batch.fuse_batch(19, &positions, &confidence, &mut bp, &mut bc, &mut bn).unwrap();
+        let (mut bp, mut bc, mut bn) = (vec![0.0; frames * 96], vec![0.0; frames * 32], vec![0.0; frames * 96]);
+        batch.fuse_batch(frames, &positions, &confidence, &mut bp, &mut bc, &mut bn).unwrap();
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&bn), bits(&want_n));
         assert_eq!(bits(&bc), bits(&want_c));
