@@ -137,7 +137,7 @@ def p50_us(fn, repeats):
     return float(np.median(ticks) / 1e3), float(np.quantile(ticks, 0.99) / 1e3)
 
 
-def best_us(fn, repeats=7):
+def best_us(fn, repeats=25):
     fn()
     return min(_timed(fn) for _ in range(repeats))
 
@@ -155,7 +155,7 @@ def matmul_rate_macs_per_s():
     for m, k, n in [(1024, 384, 128), (1024, 1024, 1024), (2048, 512, 512)]:
         a = rng.normal(size=(m, k)).astype(np.float32)
         b = rng.normal(size=(k, n)).astype(np.float32)
-        us = best_us(lambda: a @ b, repeats=5)
+        us = best_us(lambda: a @ b, repeats=15)
         best = max(best, m * k * n / (us * 1e-6))
     return best
 
