@@ -287,6 +287,27 @@ impl Fuser {
     /// once; bit for bit as [`Self::prepare`] and [`features::write_input`] frame by frame. Fills
     /// `batch.inputs` `[T*n]`, `batch.roots` `[T*3]`, `batch.lengths` `[T*J]` and `out_confidence` `[T*J]`.
     fn prepare_network_inputs(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU reported AVX2 just above.
+                unsafe { self.prepare_network_inputs_avx2(frames, positions, confidence, batch, out_confidence) };
+                return;
+            }
+        }
+        self.prepare_network_inputs_portable(frames, positions, confidence, batch, out_confidence);
+    }
+
+    /// [`Self::prepare_network_inputs`] compiled for AVX2: the lane loops run 8 wide in one
+    /// instruction instead of two (the same arithmetic, bit for bit).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn prepare_network_inputs_avx2(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
+        self.prepare_network_inputs_portable(frames, positions, confidence, batch, out_confidence);
+    }
+
+    #[inline(always)]
+    fn prepare_network_inputs_portable(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
         let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
         let (kj3, kj, n) = (k * j * 3, k * j, features::input_width(k, j));
         batch.world.resize(kj3, [0.0; LANES]);
@@ -644,6 +665,15 @@ mod tests {
         assert_eq!(bits(&bc), bits(&want_c));
         assert_eq!(bits(&bp), bits(&want_p));
         assert_eq!(batch.mirrored_views(), one.mirrored_views());
+        // The portable build of the batch preparation (what a CPU without AVX2 runs) gives the same.
+        let (mut dispatched, mut portable) = (make(), make());
+        let (mut scratch_d, mut scratch_p) = (BatchScratch::default(), BatchScratch::default());
+        let (mut conf_d, mut conf_p) = (vec![0.0; frames * 32], vec![0.0; frames * 32]);
+        dispatched.prepare_network_inputs(frames, &positions, &confidence, &mut scratch_d, &mut conf_d);
+        portable.prepare_network_inputs_portable(frames, &positions, &confidence, &mut scratch_p, &mut conf_p);
+        assert_eq!(bits(&scratch_d.inputs), bits(&scratch_p.inputs));
+        assert_eq!(bits(&scratch_d.roots), bits(&scratch_p.roots));
+        assert_eq!(bits(&conf_d), bits(&conf_p));
     }
 
     #[test]

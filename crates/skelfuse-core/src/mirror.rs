@@ -811,6 +811,11 @@ mod tests {
             let mut seen_tile = vec![[0.0f32; LANES]; n];
             let mut tile_evidence = vec![Evidence::default(); LANES];
             evidence_of_tile(&sides, t.root(), k, 32, &tile, &tile_levels, &mut seen_tile, LANES, 3, &mut tile_evidence);
+            // The portable tile code (what a CPU without AVX2 runs) gives the same.
+            let mut portable = vec![Evidence::default(); LANES];
+            seen_into(&tile, &tile_levels, &mut seen_tile);
+            evidence_into(&sides, t.root(), k, 32, &tile, &seen_tile, LANES, &mut portable);
+            pairwise_lanes(&sides, k, 32, &tile, &seen_tile, LANES, 3, &mut portable);
             for (f, in_tile) in tile_evidence.iter().enumerate() {
                 let (mut p, mut c) = frame(f);
                 let (points, _) = p.as_chunks::<3>();
@@ -825,6 +830,9 @@ mod tests {
                 let bits = |v: &[Option<[f32; 2]>]| v.iter().map(|o| o.map(|c| c.map(f32::to_bits))).collect::<Vec<_>>();
                 proptest::prop_assert_eq!(bits(&one[0].pair), bits(&want), "frame {}", f);
                 proptest::prop_assert_eq!(bits(&in_tile.pair), bits(&want), "tile lane {}", f);
+                proptest::prop_assert_eq!(bits(&portable[f].pair), bits(&want), "portable tile lane {}", f);
+                proptest::prop_assert_eq!(&portable[f].facings, &in_tile.facings);
+                proptest::prop_assert_eq!(&one[0].facings, &in_tile.facings);
             }
         }
     }

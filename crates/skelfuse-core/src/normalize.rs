@@ -38,7 +38,7 @@ fn rebuild(topology: &Topology, source: &[f32], bone_lengths_mm: &[f32], root_mm
 /// exactly [`rebuild`]'s arithmetic; only the order of the work differs (each bone for every lane at
 /// once, in vector instructions). Kept beside [`rebuild`] rather than instead of it: as a one-lane
 /// tile this code measured 20 % slower than the scalar walk, which `fuse()` on one frame uses.
-#[inline]
+#[inline(always)]
 fn rebuild_lanes<const N: usize>(topology: &Topology, source: &[[f32; N]], bone_lengths_mm: &[f32], root_mm: [[f32; N]; 3], out: &mut [[f32; N]]) {
     let j3 = topology.num_joints() * 3;
     if j3 == 0 {
@@ -73,6 +73,7 @@ pub fn normalize_into(topology: &Topology, positions: &[f32], bone_lengths_mm: &
 
 /// [`normalize_into`] for S skeletons in each lane of a tile ([`crate::lanes`]): `positions` and
 /// `out` are `[S*J*3]` rows, `bone_lengths_mm` `[J]`. Bit for bit as one skeleton at a time.
+#[inline(always)]
 pub fn normalize_lanes_into<const N: usize>(topology: &Topology, positions: &[[f32; N]], bone_lengths_mm: &[f32], out: &mut [[f32; N]]) {
     rebuild_lanes(topology, positions, bone_lengths_mm, [[0.0; N]; 3], out);
 }
