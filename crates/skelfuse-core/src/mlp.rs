@@ -167,15 +167,14 @@ impl Mlp {
             let x = MatRef::from_row_major_slice(x_data, batch, layer.inputs);
             let w = MatRef::from_row_major_slice(&layer.weight, layer.outputs, layer.inputs);
             let out: &mut [f32] = if i == last { &mut output[..batch * layer.outputs] } else { &mut next[..batch * layer.outputs] };
-            for row in out.chunks_exact_mut(layer.outputs) {
-                row.copy_from_slice(&layer.bias);
-            }
             let y = MatMut::from_row_major_slice_mut(out, batch, layer.outputs);
-            matmul(y, Accum::Add, x, w.transpose(), 1.0f32, Par::Seq);
+            matmul(y, Accum::Replace, x, w.transpose(), 1.0f32, Par::Seq);
             clear_upper_vector_state();
             if i < last {
-                sigmoid_in_place(&mut next[..batch * layer.outputs]);
+                sigmoid_with_bias_in_place(&mut next[..batch * layer.outputs], &layer.bias);
                 std::mem::swap(&mut cur, &mut next);
+            } else {
+                add_bias_in_place(&mut output[..batch * layer.outputs], &layer.bias);
             }
         }
     }
@@ -347,32 +346,61 @@ fn output_block<const FMA: bool, const W: usize>(wt: &[f32], bias: &[f32], outpu
 
 /// `1 / (1 + e^-x)` element-wise, in a form the compiler vectorises (no libm calls).
 pub fn sigmoid_in_place(values: &mut [f32]) {
+    with_widest_vectors(|| sigmoid_portable(values));
+}
+
+/// `sigmoid(v + bias[i])` for each value v in column i of the row-major rows `values`
+/// (`[rows * bias.len()]`): the batch path adds the bias here, in the pass the sigmoid makes anyway,
+/// instead of copying it into every row before the matrix product.
+pub fn sigmoid_with_bias_in_place(values: &mut [f32], bias: &[f32]) {
+    with_widest_vectors(|| {
+        for row in values.chunks_exact_mut(bias.len().max(1)) {
+            for (v, &b) in row.iter_mut().zip(bias) {
+                *v = 1.0 / (1.0 + exp_approx(-(*v + b)));
+            }
+        }
+    });
+}
+
+/// `values[i] += bias[i % bias.len()]`, row by row: the output layer's bias in the batch path.
+fn add_bias_in_place(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_exact_mut(bias.len().max(1)) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+}
+
+/// Run `f` compiled for the widest vector instructions this CPU has (AVX-512, else AVX2 with FMA,
+/// else the baseline): `f` is inlined into each variant, so its loops vectorise for that set.
+#[inline(always)]
+fn with_widest_vectors(f: impl FnOnce()) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU reported AVX-512F just above.
-            unsafe { sigmoid_avx512(values) };
+            unsafe { run_avx512(f) };
             return;
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU reported AVX2 and FMA just above.
-            unsafe { sigmoid_avx2(values) };
+            unsafe { run_avx2(f) };
             return;
         }
     }
-    sigmoid_portable(values);
+    f();
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn sigmoid_avx2(values: &mut [f32]) {
-    sigmoid_portable(values);
+unsafe fn run_avx2(f: impl FnOnce()) {
+    f();
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn sigmoid_avx512(values: &mut [f32]) {
-    sigmoid_portable(values);
+unsafe fn run_avx512(f: impl FnOnce()) {
+    f();
 }
 
 #[inline(always)]
