@@ -1,16 +1,18 @@
 //! Criterion benches of each pipeline stage on a 3-camera rig with K4ABT's 32 joints:
-//! transform, normalise, bone-length update, each hand-made fuser, the MLP for 1 and 1024 frames,
-//! and the whole `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
+//! transform, normalise, the mirrored-view fix (one frame, and an 8-frame tile of the batch path),
+//! bone-length update, each hand-made fuser, the MLP for 1 and 1024 frames, and the whole
+//! `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
 
 // criterion_group! generates an undocumented `benches` function.
 #![allow(missing_docs)]
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use nalgebra::{Rotation3, Vector3};
+use skelfuse_core::lanes::{self, LANES};
 use skelfuse_core::mirror::{MirrorConfig, MirrorFixer};
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
-use skelfuse_core::normalize::{normalize_into, BoneLengthConfig, BoneLengthEstimator};
+use skelfuse_core::normalize::{normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, FusionModel, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
 const K: usize = 3;
@@ -135,6 +137,26 @@ fn stages(c: &mut Criterion) {
             lv.copy_from_slice(&conf);
             fixer.fix(black_box(&mut w), &mut lv, &centres);
         })
+    });
+    // The batch path's tiles: 8 copies of the frame as lanes (per tile; ÷ 8 for per frame).
+    let mut tile = vec![[0.0f32; LANES]; K * j * 3];
+    let mut tile_levels = vec![[0u8; LANES]; K * j];
+    for lane in 0..LANES {
+        lanes::put(&world, lane, &mut tile);
+        tile_levels.iter_mut().zip(&conf).for_each(|(row, &c)| row[lane] = c);
+    }
+    let mut tiled = MirrorFixer::new(&t, K, MirrorConfig::default());
+    let (mut wt, mut lt) = (tile.clone(), tile_levels.clone());
+    g.bench_function("mirror fix K views, 8-frame tile", |b| {
+        b.iter(|| {
+            wt.copy_from_slice(&tile);
+            lt.copy_from_slice(&tile_levels);
+            tiled.fix_tile(black_box(&mut wt), &mut lt, LANES, &centres);
+        })
+    });
+    let mut tile_out = tile.clone();
+    g.bench_function("normalise K views, 8-frame tile", |b| {
+        b.iter(|| normalize_lanes_into(&t, black_box(&tile), t.reference_bone_lengths_mm(), &mut tile_out))
     });
     let mut est = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
     g.bench_function("bone lengths update", |b| b.iter(|| est.observe(&t, black_box(&views), black_box(&conf))));
