@@ -125,6 +125,8 @@ struct Scratch {
     /// One frame's evidence, or a tile's (one per lane).
     evidence: Vec<Evidence>,
     unary: Vec<[f32; 2]>,
+    /// `[2^K]`: the cost of every swap assignment ([`exhaustive_into`]).
+    costs: Vec<f32>,
     decision: Vec<bool>,
     points: Vec<[f32; 3]>,
     levels: Vec<u8>,
@@ -211,7 +213,7 @@ impl MirrorFixer {
         let views = self.swapped.iter().zip(&ev.facings).zip(&ev.roots).zip(camera_centres_mm);
         sc.unary.extend(views.map(|(((&was, &facing), &root), &camera)| unary_costs(&self.config, was, self.facing, facing, root, camera)));
         if k <= MAX_EXHAUSTIVE_VIEWS {
-            exhaustive_into(k, &sc.unary, &ev.pair, &mut sc.decision);
+            exhaustive_into(k, &sc.unary, &ev.pair, &mut sc.costs, &mut sc.decision);
         } else {
             sc.decision.clear();
             sc.decision.extend(greedy(&self.swapped, &sc.unary, &ev.pair));
@@ -519,22 +521,31 @@ fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) 
     cost
 }
 
-/// The cheapest of all 2^K assignments, written into `decision` `[K]`: [`total_cost`] of each,
-/// summed in the same order, on the assignment's bits.
-fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], decision: &mut Vec<bool>) {
-    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0usize);
-    for bits in 0usize..(1 << k) {
-        let bit = |v: usize| (bits >> v) & 1;
-        let mut cost: f32 = unary.iter().enumerate().map(|(v, u)| u[bit(v)]).sum();
-        for a in 0..k {
-            for b in a + 1..k {
-                if let Some(d) = pair[a * k + b] {
-                    cost += d[bit(a) ^ bit(b)];
+/// The cheapest of all 2^K assignments, written into `decision` `[K]`: [`total_cost`] of each (the
+/// same terms summed in the same order), all assignments at once as lanes of `costs` (a scratch
+/// buffer), so the sums are independent and vectorise instead of forming one long chain; the first
+/// cheapest wins, as one at a time.
+fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], costs: &mut Vec<f32>, decision: &mut Vec<bool>) {
+    costs.clear();
+    costs.resize(1 << k, 0.0);
+    for (v, u) in unary.iter().enumerate() {
+        for (bits, c) in costs.iter_mut().enumerate() {
+            *c += u[(bits >> v) & 1];
+        }
+    }
+    for a in 0..k {
+        for b in a + 1..k {
+            if let Some(d) = pair[a * k + b] {
+                for (bits, c) in costs.iter_mut().enumerate() {
+                    *c += d[((bits >> a) ^ (bits >> b)) & 1];
                 }
             }
         }
-        if cost < best_cost {
-            (best_cost, best_bits) = (cost, bits);
+    }
+    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0usize);
+    for (bits, &c) in costs.iter().enumerate() {
+        if c < best_cost {
+            (best_cost, best_bits) = (c, bits);
         }
     }
     decision.clear();
@@ -544,7 +555,7 @@ fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], deci
 #[cfg(test)]
 fn exhaustive(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {
     let mut decision = Vec::new();
-    exhaustive_into(k, unary, pair, &mut decision);
+    exhaustive_into(k, unary, pair, &mut Vec::new(), &mut decision);
     decision
 }
 
@@ -834,6 +845,28 @@ mod tests {
                 proptest::prop_assert_eq!(&portable[f].facings, &in_tile.facings);
                 proptest::prop_assert_eq!(&one[0].facings, &in_tile.facings);
             }
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn exhaustive_picks_the_cheapest_total_cost(
+            k in 1usize..=6,
+            unary in proptest::collection::vec((0.0f32..200.0, 0.0f32..200.0), 6),
+            pair in proptest::collection::vec(proptest::option::weighted(0.8, (0.0f32..400.0, 0.0f32..400.0)), 36),
+        ) {
+            let unary: Vec<[f32; 2]> = unary[..k].iter().map(|&(a, b)| [a, b]).collect();
+            let pair: Vec<Option<[f32; 2]>> = pair[..k * k].iter().map(|p| p.map(|(a, b)| [a, b])).collect();
+            let got = exhaustive(k, &unary, &pair);
+            let (mut best, mut best_cost) = (Vec::new(), f32::INFINITY);
+            for bits in 0..1usize << k {
+                let d: Vec<bool> = (0..k).map(|v| bits & (1 << v) != 0).collect();
+                let c = total_cost(&d, &unary, &pair);
+                if c < best_cost {
+                    (best, best_cost) = (d, c);
+                }
+            }
+            proptest::prop_assert_eq!(got, best);
         }
     }
 
