@@ -610,12 +610,18 @@ mod tests {
 
     #[test]
     fn the_batch_path_is_bit_for_bit_the_single_frame_path() {
-        // A network chunk and 19 frames (two tiles and part of a third) of a moving skeleton; view 2
-        // comes mirrored for a stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s
-        // bits frame by frame.
+        batch_matches_single_frames(Topology::k4abt_32());
+        batch_matches_single_frames(Topology::kinect_v2_25());
+    }
+
+    /// A network chunk and 19 frames (two tiles and part of a third) of a moving skeleton; view 2
+    /// comes mirrored for a stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s
+    /// bits frame by frame.
+    fn batch_matches_single_frames(t: Topology) {
         let frames = NETWORK_CHUNK + 19;
-        let t = Topology::k4abt_32();
-        let names = t.names().to_vec();
+        let (j, j3) = (t.num_joints(), t.num_joints() * 3);
+        let (kj, kj3) = (3 * j, 3 * j3);
+        let names: Vec<String> = t.names().iter().map(|n| n.to_uppercase()).collect();
         let twin: Vec<usize> = names
             .iter()
             .map(|n| {
@@ -630,17 +636,17 @@ mod tests {
         for frame in 0..frames {
             let world: Vec<f32> = base.iter().enumerate().map(|(i, v)| v + 30.0 * ((frame * 3 + i) as f32 * 0.37).sin()).collect();
             let mut views = views_of(&world, &rig());
-            let mut conf = vec![2u8; 96];
+            let mut conf = vec![2u8; kj];
             if (5..13).contains(&frame) || (NETWORK_CHUNK + 3..NETWORK_CHUNK + 9).contains(&frame) {
-                let view: Vec<f32> = views[192..288].to_vec();
+                let view: Vec<f32> = views[2 * j3..kj3].to_vec();
                 for (joint, &tw) in twin.iter().enumerate() {
-                    views[192 + 3 * joint..192 + 3 * joint + 3].copy_from_slice(&view[3 * tw..3 * tw + 3]);
+                    views[2 * j3 + 3 * joint..2 * j3 + 3 * joint + 3].copy_from_slice(&view[3 * tw..3 * tw + 3]);
                 }
             }
-            let hidden = (frame * 11) % 96;
+            conf[(frame * 7 + 3) % kj] = 1;
+            let hidden = (frame * 11) % kj;
             conf[hidden] = 0;
             views[3 * hidden] = f32::NAN;
-            conf[(frame * 7 + 3) % 96] = 1;
             positions.extend(views);
             confidence.extend(conf);
         }
@@ -648,17 +654,17 @@ mod tests {
         let model = weighted_views_model(&t, [0.25, 0.25, 0.5]);
         let make = || Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
         let (mut one, mut batch) = (make(), make());
-        let mut out = FusedFrame::new(32);
+        let mut out = FusedFrame::new(j);
         let (mut want_p, mut want_c, mut want_n, mut swapped) = (Vec::new(), Vec::new(), Vec::new(), false);
         for frame in 0..frames {
-            one.fuse(&positions[frame * 288..(frame + 1) * 288], &confidence[frame * 96..(frame + 1) * 96], &mut out).unwrap();
+            one.fuse(&positions[frame * kj3..(frame + 1) * kj3], &confidence[frame * kj..(frame + 1) * kj], &mut out).unwrap();
             swapped |= one.mirrored_views()[2];
             want_p.extend(&out.positions);
             want_c.extend(&out.confidence);
             want_n.extend(&out.normalized);
         }
-        assert!(swapped, "the mirrored view must be swapped back");
-        let (mut bp, mut bc, mut bn) = (vec![0.0; frames * 96], vec![0.0; frames * 32], vec![0.0; frames * 96]);
+        assert!(swapped, "{}: the mirrored view must be swapped back", t.name());
+        let (mut bp, mut bc, mut bn) = (vec![0.0; frames * j3], vec![0.0; frames * j], vec![0.0; frames * j3]);
         batch.fuse_batch(frames, &positions, &confidence, &mut bp, &mut bc, &mut bn).unwrap();
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&bn), bits(&want_n));
@@ -668,7 +674,7 @@ mod tests {
         // The portable build of the batch preparation (what a CPU without AVX2 runs) gives the same.
         let (mut dispatched, mut portable) = (make(), make());
         let (mut scratch_d, mut scratch_p) = (BatchScratch::default(), BatchScratch::default());
-        let (mut conf_d, mut conf_p) = (vec![0.0; frames * 32], vec![0.0; frames * 32]);
+        let (mut conf_d, mut conf_p) = (vec![0.0; frames * j], vec![0.0; frames * j]);
         dispatched.prepare_network_inputs(frames, &positions, &confidence, &mut scratch_d, &mut conf_d);
         portable.prepare_network_inputs_portable(frames, &positions, &confidence, &mut scratch_p, &mut conf_p);
         assert_eq!(bits(&scratch_d.inputs), bits(&scratch_p.inputs));
