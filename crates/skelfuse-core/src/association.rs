@@ -158,7 +158,7 @@ pub fn distance_matrix_mm(bodies: &Bodies<'_>, skeletons_in_world: &[f64], mirro
     Ok(out)
 }
 
-/// Mean over the joints i with `seen[source(i)]` of |joints[source(i)] − skeleton[i]|.
+/// Mean over the joints i with `seen[source(i)]` of `|joints[source(i)] − skeleton[i]|`.
 fn mean_distance_mm(joints: &[f64], seen: &[bool], skeleton: &[f64], source: impl Fn(usize) -> usize) -> f64 {
     let (mut sum, mut count) = (0.0f64, 0usize);
     for (i, target) in skeleton.chunks_exact(3).enumerate() {

@@ -16,8 +16,8 @@ use thiserror::Error;
 
 use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
-use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::lanes::{self, LANES};
+use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
@@ -234,7 +234,7 @@ impl Fuser {
     /// `out_confidence` `[T*J]`, `out_normalized` `[T*J*3]`. Frames are taken in order (the bone-length
     /// estimate follows them). For the network, the views are prepared [`LANES`] frames at a time as
     /// vector lanes ([`crate::lanes`]; bit for bit as [`Fuser::fuse`] frame by frame), and the network
-    /// runs once over the whole batch.
+    /// runs on chunks of [`NETWORK_CHUNK`] frames.
     pub fn fuse_batch(
         &mut self,
         frames: usize,
@@ -259,8 +259,7 @@ impl Fuser {
         }
         // Kept between calls: fresh buffers per batch cost page faults.
         let mut batch = std::mem::take(&mut self.batch);
-        // The network runs on chunks of frames whose inputs and activations stay in the cache
-        // between being written and read (1024 frames of inputs alone are 1.5 MB).
+        // Chunks of frames: the buffers stay at a chunk's size however long the batch.
         for first in (0..frames).step_by(NETWORK_CHUNK) {
             let chunk = first..frames.min(first + NETWORK_CHUNK);
             let (c3, c1) = (chunk.start * j3..chunk.end * j3, chunk.start * j..chunk.end * j);

@@ -136,7 +136,7 @@ struct Scratch {
 /// (it depends on that frame alone, so a tile's frames get theirs at once).
 #[derive(Debug, Clone, Default)]
 struct Evidence {
-    /// Per view: the facing from its labels ([`facing`]), None where the torso is not seen.
+    /// Per view: the facing from its labels ([`facing_lanes`]), None where the torso is not seen.
     facings: Vec<Option<[f32; 3]>>,
     /// Per view: its root point (world mm).
     roots: Vec<[f32; 3]>,
@@ -230,10 +230,10 @@ impl MirrorFixer {
     }
 }
 
-/// [`seen_into`] and [`evidence_into`] on a tile of [`LANES`] frames, in AVX2 where the CPU has it
-/// (the same arithmetic, bit for bit: the lanes only add, multiply and take square roots, which are
-/// exact in every instruction set; with SSE2 alone the compiler's 4-wide code measured several times
-/// slower, shuffling half-filled registers).
+/// [`seen_into`], [`evidence_into`] and [`pairwise_lanes`] on a tile of [`LANES`] frames, in AVX2
+/// where the CPU has it (the same arithmetic, bit for bit: the lanes only add, multiply and take
+/// square roots, which are exact in every instruction set; with SSE2 alone the compiler's 4-wide code
+/// measured several times slower, shuffling half-filled registers).
 #[allow(clippy::too_many_arguments)]
 fn evidence_of_tile(
     sides: &Sides,

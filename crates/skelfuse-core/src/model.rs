@@ -8,7 +8,7 @@
 //! | `layers.{i}.bias` | `[out_i]` | layer i's bias |
 //! | `input_mean`, `input_std` | `[n]` | feature standardisation (std > 0) |
 //! | `output_mean`, `output_std` | `[m]` | target standardisation (std > 0) |
-//! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone parents[j] → j) |
+//! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone `parents[j] → j`) |
 //! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1` or `views_robust_v1`: weight per confidence level |
 //!
 //! Metadata (string → string): `format` = `skelfuse-model`, `format_version` = `1`, `topology`

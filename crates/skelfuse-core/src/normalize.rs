@@ -66,7 +66,7 @@ fn rebuild_lanes<const N: usize>(topology: &Topology, source: &[[f32; N]], bone_
 }
 
 /// Paper Eq. 2–3 for one skeleton: `positions` and `out` are `[J*3]` mm, `bone_lengths_mm` is `[J]`
-/// (entry j = length of the bone parents[j] → j; the root entry is ignored). The root lands at the origin.
+/// (entry j = length of the bone `parents[j] → j`; the root entry is ignored). The root lands at the origin.
 pub fn normalize_into(topology: &Topology, positions: &[f32], bone_lengths_mm: &[f32], out: &mut [f32]) {
     rebuild(topology, positions, bone_lengths_mm, [0.0; 3], out);
 }

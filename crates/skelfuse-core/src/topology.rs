@@ -241,7 +241,7 @@ pub const K4ABT_NAMES: &[&str] = &[
 pub const K4ABT_PARENTS: [i32; 32] =
     [-1, 0, 1, 2, 2, 4, 5, 6, 7, 8, 7, 2, 11, 12, 13, 14, 15, 14, 0, 18, 19, 20, 0, 22, 23, 24, 3, 26, 26, 26, 26, 26];
 
-/// Reference bone lengths (mm), entry j = bone parents[j] -> j: the medians of the real dual Azure
+/// Reference bone lengths (mm), entry j = bone `parents[j] -> j`: the medians of the real dual Azure
 /// Kinect recording (`shared/data/azure_kinect_dual_bodytracking_csv`, sets 01-03, both cameras, bones
 /// whose two joints are MEDIUM), rounded to 1 mm. They only fix the scale of the normalised space
 /// (paper Eq. 2); the user's own lengths are estimated online.
@@ -262,7 +262,7 @@ pub const KINECT_V2_NAMES: &[&str] = &[
 pub const KINECT_V2_PARENTS: [i32; 25] =
     [-1, 0, 20, 2, 20, 4, 5, 6, 20, 8, 9, 10, 0, 12, 13, 14, 0, 16, 17, 18, 1, 7, 7, 11, 11];
 
-/// Kinect v2 reference bone lengths (mm), entry j = bone parents[j] -> j: typical adult values
+/// Kinect v2 reference bone lengths (mm), entry j = bone `parents[j] -> j`: typical adult values
 /// (anthropometric tables), since no 25-joint recording with confidences ships with the project.
 pub const KINECT_V2_REFERENCE_MM: [f32; 25] = [
     0.0, 300.0, 80.0, 130.0, 170.0, 270.0, 250.0, 80.0, 170.0, 270.0, 250.0, 80.0, 80.0, 400.0, 390.0, 120.0,
