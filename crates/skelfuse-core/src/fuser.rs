@@ -27,9 +27,9 @@ use crate::transform::{RigidTransform, RigidTransformF32};
 pub const MAX_LEVEL: u8 = 3;
 
 /// Frames per network call in [`Fuser::fuse_batch`]: the buffers of the network path stay at a
-/// chunk's size (384 KB of inputs for 3 cameras × 32 joints) however long the batch, and the network
-/// runs as fast on 256 frames as on 1024 (measured).
-pub const NETWORK_CHUNK: usize = 256;
+/// chunk's size (1.5 MB of inputs for 3 cameras × 32 joints) however long the batch. The network
+/// runs 2 % faster per frame on 1024 frames than on 256 (measured: 1.83 vs 1.86 µs).
+pub const NETWORK_CHUNK: usize = 1024;
 
 /// Errors of the per-frame pipeline.
 #[derive(Debug, Error, Clone, PartialEq)]
