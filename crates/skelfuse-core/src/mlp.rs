@@ -346,20 +346,32 @@ fn output_block<const FMA: bool, const W: usize>(wt: &[f32], bias: &[f32], outpu
 
 /// `1 / (1 + e^-x)` element-wise, in a form the compiler vectorises (no libm calls).
 pub fn sigmoid_in_place(values: &mut [f32]) {
-    with_widest_vectors(|| sigmoid_portable(values));
+    with_widest_vectors(|fma| if fma { sigmoid_values::<true>(values) } else { sigmoid_values::<false>(values) });
+}
+
+/// The sigmoid in place, e^x by [`exp_with`].
+#[inline(always)]
+fn sigmoid_values<const FMA: bool>(values: &mut [f32]) {
+    for v in values.iter_mut() {
+        *v = 1.0 / (1.0 + exp_with::<FMA>(-*v));
+    }
 }
 
 /// `sigmoid(v + bias[i])` for each value v in column i of the row-major rows `values`
 /// (`[rows * bias.len()]`): the batch path adds the bias here, in the pass the sigmoid makes anyway,
 /// instead of copying it into every row before the matrix product.
 pub fn sigmoid_with_bias_in_place(values: &mut [f32], bias: &[f32]) {
-    with_widest_vectors(|| {
-        for row in values.chunks_exact_mut(bias.len().max(1)) {
-            for (v, &b) in row.iter_mut().zip(bias) {
-                *v = 1.0 / (1.0 + exp_approx(-(*v + b)));
-            }
+    with_widest_vectors(|fma| if fma { sigmoid_rows::<true>(values, bias) } else { sigmoid_rows::<false>(values, bias) });
+}
+
+/// The sigmoid of `v + bias[i % bias.len()]` in place, e^x by [`exp_with`].
+#[inline(always)]
+fn sigmoid_rows<const FMA: bool>(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_mut(bias.len().max(1)) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            *v = 1.0 / (1.0 + exp_with::<FMA>(-(*v + b)));
         }
-    });
+    }
 }
 
 /// `values[i] += bias[i % bias.len()]`, row by row: the output layer's bias in the batch path.
@@ -372,13 +384,14 @@ fn add_bias_in_place(values: &mut [f32], bias: &[f32]) {
 }
 
 /// Run `f` compiled for the widest vector instructions this CPU has (AVX-512, else AVX2 with FMA,
-/// else the baseline): `f` is inlined into each variant, so its loops vectorise for that set.
+/// else the baseline), telling it whether fused multiply–adds are native: `f` is inlined into each
+/// variant, so its loops vectorise for that set (and `mul_add` is one instruction, not a libm call).
 #[inline(always)]
-fn with_widest_vectors(f: impl FnOnce()) {
+fn with_widest_vectors(f: impl FnOnce(bool)) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU reported AVX-512F just above.
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU reported AVX-512F and FMA just above.
             unsafe { run_avx512(f) };
             return;
         }
@@ -388,45 +401,47 @@ fn with_widest_vectors(f: impl FnOnce()) {
             return;
         }
     }
-    f();
+    f(false);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2(f: impl FnOnce()) {
-    f();
+unsafe fn run_avx2(f: impl FnOnce(bool)) {
+    f(true);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512(f: impl FnOnce()) {
-    f();
-}
-
-#[inline(always)]
-fn sigmoid_portable(values: &mut [f32]) {
-    for v in values.iter_mut() {
-        *v = 1.0 / (1.0 + exp_approx(-*v));
-    }
+unsafe fn run_avx512(f: impl FnOnce(bool)) {
+    f(true);
 }
 
 /// e^x for f32 by Cephes' range reduction and degree-6 polynomial (relative error < 2e-7 on
 /// [-87, 88]); inputs are clamped to that range, so the sigmoid saturates cleanly to 0 and 1.
 #[inline(always)]
 pub fn exp_approx(x: f32) -> f32 {
+    exp_with::<false>(x)
+}
+
+/// [`exp_approx`], its polynomial and range reduction in fused multiply–adds when `FMA` (a third
+/// fewer instructions, and no less accurate; only where the CPU has them, or `mul_add` is a libm call).
+#[inline(always)]
+pub fn exp_with<const FMA: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const C1: f32 = 0.693_359_4;
     const C2: f32 = -2.121_944_4e-4;
+    // a * b + c, fused or not.
+    let madd = |a: f32, b: f32, c: f32| if FMA { a.mul_add(b, c) } else { a * b + c };
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + 0.5).floor();
-    let r = x - n * C1 - n * C2;
+    let n = madd(x, LOG2E, 0.5).floor();
+    let r = if FMA { n.mul_add(-C2, n.mul_add(-C1, x)) } else { x - n * C1 - n * C2 };
     let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 0.166_666_65;
-    p = p * r + 0.5;
-    let e = p * r * r + r + 1.0;
+    p = madd(p, r, 1.398_199_9e-3);
+    p = madd(p, r, 8.333_452e-3);
+    p = madd(p, r, 4.166_579_6e-2);
+    p = madd(p, r, 0.166_666_65);
+    p = madd(p, r, 0.5);
+    let e = if FMA { (p * r).mul_add(r, r + 1.0) } else { p * r * r + r + 1.0 };
     // 2^n from the exponent bits; n is in [-126, 127] after the clamp. `n + 127` is read off the
     // mantissa of `n + 127 + 2^23` (exact for integers below 2^24) rather than by `as i32`, whose
     // saturating conversion the compiler does lane by lane (it made the sigmoid 10x slower).
@@ -469,14 +484,17 @@ mod tests {
 
     #[test]
     fn exp_is_accurate() {
-        let mut worst = 0.0f64;
-        let mut x = -87.0f32;
-        while x < 88.0 {
-            let rel = ((f64::from(exp_approx(x)) - f64::from(x).exp()) / f64::from(x).exp()).abs();
-            worst = worst.max(rel);
-            x += 0.0137;
+        for fused in [false, true] {
+            let mut worst = 0.0f64;
+            let mut x = -87.0f32;
+            while x < 88.0 {
+                let e = if fused { exp_with::<true>(x) } else { exp_approx(x) };
+                let rel = ((f64::from(e) - f64::from(x).exp()) / f64::from(x).exp()).abs();
+                worst = worst.max(rel);
+                x += 0.0137;
+            }
+            assert!(worst < 3e-7, "fused {fused}: worst relative error {worst}");
         }
-        assert!(worst < 3e-7, "worst relative error {worst}");
         assert!(exp_approx(-1000.0) > 0.0);
         assert!(exp_approx(1000.0).is_finite());
     }
