@@ -117,6 +117,9 @@ impl HandFuser {
     /// NONE or not finite take no part, as in [`HandFuser::fuse`].
     #[inline]
     pub fn fuse_joint_views(&self, views: impl IntoIterator<Item = ([f32; 3], u8)>) -> ([f32; 3], f32) {
+        if !matches!(self, HandFuser::Robust(_)) {
+            return self.mean_of_views(views);
+        }
         let (mut stack, mut n, mut heap) = ([View::default(); STACK_VIEWS], 0, Vec::new());
         for (p, level) in views {
             let weight = self.base_weight(level);
@@ -134,6 +137,24 @@ impl HandFuser {
             }
         }
         if heap.is_empty() { self.fuse_views(&stack[..n]) } else { self.fuse_views(&heap) }
+    }
+
+    /// `mean` and `confidence` on one joint's views as they come: [`weighted_mean`]'s sums in the
+    /// same order, without first listing the views (which `robust` needs and these do not).
+    #[inline]
+    fn mean_of_views(&self, views: impl IntoIterator<Item = ([f32; 3], u8)>) -> ([f32; 3], f32) {
+        let (mut acc, mut total, mut level) = ([0.0f32; 3], 0.0f32, 0u8);
+        for (p, l) in views {
+            let w = self.base_weight(l);
+            if w > 0.0 && is_finite3(p) {
+                for (a, v) in acc.iter_mut().zip(p) {
+                    *a += w * v;
+                }
+                total += w;
+                level = level.max(l);
+            }
+        }
+        if total > 0.0 { ([acc[0] / total, acc[1] / total, acc[2] / total], f32::from(level)) } else { ([f32::NAN; 3], 0.0) }
     }
 
     /// Fuse the valid views of one joint.
