@@ -103,6 +103,17 @@ impl Sides {
     }
 }
 
+/// What the evidence steps need to know of the rig and topology: the left/right structure, the
+/// root joint, K views of J joints, and the fewest left/right joints a view pair must share.
+#[derive(Debug, Clone, Copy)]
+struct Layout<'a> {
+    sides: &'a Sides,
+    root: usize,
+    views: usize,
+    joints: usize,
+    min_shared: usize,
+}
+
 /// The per-frame mirrored-view fixer of one rig; keeps the previous frame's decisions and facing.
 #[derive(Debug, Clone)]
 pub struct MirrorFixer {
@@ -174,15 +185,12 @@ impl MirrorFixer {
     /// `confidence` `[K*J]`, `camera_centres_mm` `[K]` (each camera's position in the world).
     pub fn fix(&mut self, world: &mut [f32], confidence: &mut [u8], camera_centres_mm: &[[f32; 3]]) {
         let Some(sides) = self.sides.as_ref() else { return };
-        let (k, j) = (self.swapped.len(), self.joints);
+        let layout = Layout { sides, root: self.root, views: self.swapped.len(), joints: self.joints, min_shared: self.config.min_shared_joints };
         let sc = &mut self.scratch;
         let (world, levels) = (rows_mut(world), confidence.as_chunks_mut::<1>().0);
-        sc.seen.resize(k * j, 0.0);
+        sc.seen.resize(layout.views * layout.joints, 0.0);
         sc.evidence.resize_with(1, Evidence::default);
-        let seen = rows_mut(&mut sc.seen);
-        seen_into(world, levels, seen);
-        evidence_into(sides, self.root, k, j, world, seen, 1, &mut sc.evidence);
-        pairwise_lanes(sides, k, j, world, seen, 1, self.config.min_shared_joints, &mut sc.evidence);
+        evidence(layout, world, levels, rows_mut(&mut sc.seen), 1, &mut sc.evidence);
         self.decide_and_swap(world, levels, 0, camera_centres_mm);
     }
 
@@ -192,11 +200,11 @@ impl MirrorFixer {
     /// frame's, follow frame by frame. Bit for bit as [`Self::fix`] on each frame in turn.
     pub fn fix_tile(&mut self, world: &mut [[f32; LANES]], levels: &mut [[u8; LANES]], frames: usize, camera_centres_mm: &[[f32; 3]]) {
         let Some(sides) = self.sides.as_ref() else { return };
-        let (k, j) = (self.swapped.len(), self.joints);
+        let layout = Layout { sides, root: self.root, views: self.swapped.len(), joints: self.joints, min_shared: self.config.min_shared_joints };
         let sc = &mut self.scratch;
-        sc.seen_lanes.resize(k * j, [0.0; LANES]);
+        sc.seen_lanes.resize(layout.views * layout.joints, [0.0; LANES]);
         sc.evidence.resize_with(LANES, Evidence::default);
-        evidence_of_tile(sides, self.root, k, j, world, levels, &mut sc.seen_lanes, frames, self.config.min_shared_joints, &mut sc.evidence);
+        evidence_of_tile(layout, world, levels, &mut sc.seen_lanes, frames, &mut sc.evidence);
         for lane in 0..frames {
             self.decide_and_swap(world, levels, lane, camera_centres_mm);
         }
@@ -220,7 +228,7 @@ impl MirrorFixer {
         }
         for v in 0..k {
             if sc.decision[v] {
-                swap_view(sides, j, v, lane, world, levels, &mut sc.points, &mut sc.levels);
+                swap_view(sides, j * v..j * (v + 1), lane, world, levels, &mut sc.points, &mut sc.levels);
             }
         }
         if let Some(f) = fused_facing(&ev.facings, &sc.decision) {
@@ -230,55 +238,40 @@ impl MirrorFixer {
     }
 }
 
-/// [`seen_into`], [`evidence_into`] and [`pairwise_lanes`] on a tile of [`LANES`] frames, in AVX2
-/// where the CPU has it (the same arithmetic, bit for bit: the lanes only add, multiply and take
-/// square roots, which are exact in every instruction set; with SSE2 alone the compiler's 4-wide code
-/// measured several times slower, shuffling half-filled registers).
-#[allow(clippy::too_many_arguments)]
-fn evidence_of_tile(
-    sides: &Sides,
-    root: usize,
-    k: usize,
-    j: usize,
-    world: &[[f32; LANES]],
-    levels: &[[u8; LANES]],
-    seen: &mut [[f32; LANES]],
-    lanes: usize,
-    min_shared: usize,
-    out: &mut [Evidence],
-) {
+/// A frame's or a tile's evidence ([`Evidence`]) for its first `lanes` lanes: the seen masks
+/// ([`seen_into`], into `seen`), the facings and roots ([`evidence_into`]) and the view pairs
+/// ([`pairwise_lanes`]). `world` `[K*J*3]` rows, `levels` `[K*J]` rows.
+#[inline(always)]
+fn evidence<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], levels: &[[u8; N]], seen: &mut [[f32; N]], lanes: usize, out: &mut [Evidence]) {
+    seen_into(world, levels, seen);
+    evidence_into(layout, world, seen, lanes, out);
+    pairwise_lanes(layout, world, seen, lanes, out);
+}
+
+/// [`evidence`] on a tile of [`LANES`] frames, in AVX2 where the CPU has it (the same arithmetic,
+/// bit for bit: the lanes only add, multiply and take square roots, which are exact in every
+/// instruction set; with SSE2 alone the compiler's 4-wide code measured several times slower,
+/// shuffling half-filled registers).
+fn evidence_of_tile(layout: Layout<'_>, world: &[[f32; LANES]], levels: &[[u8; LANES]], seen: &mut [[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU reported AVX2 just above.
-            unsafe { evidence_of_tile_avx2(sides, root, k, j, world, levels, seen, lanes, min_shared, out) };
+            unsafe { evidence_of_tile_avx2(layout, world, levels, seen, lanes, out) };
             return;
         }
     }
-    seen_into(world, levels, seen);
-    evidence_into(sides, root, k, j, world, seen, lanes, out);
-    pairwise_lanes(sides, k, j, world, seen, lanes, min_shared, out);
+    evidence(layout, world, levels, seen, lanes, out);
 }
 
+/// [`evidence`] built for AVX2, the view pairs in intrinsics ([`pairwise_avx2`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn evidence_of_tile_avx2(
-    sides: &Sides,
-    root: usize,
-    k: usize,
-    j: usize,
-    world: &[[f32; LANES]],
-    levels: &[[u8; LANES]],
-    seen: &mut [[f32; LANES]],
-    lanes: usize,
-    min_shared: usize,
-    out: &mut [Evidence],
-) {
+unsafe fn evidence_of_tile_avx2(layout: Layout<'_>, world: &[[f32; LANES]], levels: &[[u8; LANES]], seen: &mut [[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
     seen_into(world, levels, seen);
-    evidence_into(sides, root, k, j, world, seen, lanes, out);
+    evidence_into(layout, world, seen, lanes, out);
     // SAFETY: this function runs only where the CPU has AVX2.
-    unsafe { pairwise_avx2(sides, k, j, world, seen, lanes, min_shared, out) };
+    unsafe { pairwise_avx2(layout, world, seen, lanes, out) };
 }
 
 /// [`pairwise_lanes`] on a tile of [`LANES`] = 8 frames in AVX2 intrinsics, one vector per row: the
@@ -286,8 +279,8 @@ unsafe fn evidence_of_tile_avx2(
 /// portable code's select does).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn pairwise_avx2(sides: &Sides, k: usize, j: usize, points: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, min_shared: usize, out: &mut [Evidence]) {
+unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
+    let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     use std::arch::x86_64::{
         _mm256_add_ps, _mm256_and_ps, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_sqrt_ps,
         _mm256_storeu_ps, _mm256_sub_ps, __m256, _CMP_NEQ_OQ,
@@ -342,18 +335,9 @@ fn seen_into<const N: usize>(world: &[[f32; N]], levels: &[[u8; N]], seen: &mut 
 
 /// The evidence of the first `lanes` lanes of a tile but the view pairs' ([`pairwise_lanes`]):
 /// `world` `[K*J*3]` rows, `seen` `[K*J]` rows ([`seen_into`]) → `out[lane]`.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn evidence_into<const N: usize>(
-    sides: &Sides,
-    root: usize,
-    k: usize,
-    j: usize,
-    world: &[[f32; N]],
-    seen: &[[f32; N]],
-    lanes: usize,
-    out: &mut [Evidence],
-) {
+fn evidence_into<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
+    let Layout { sides, root, views: k, joints: j, .. } = layout;
     for (lane, ev) in out.iter_mut().enumerate().take(lanes) {
         ev.facings.clear();
         ev.roots.clear();
@@ -394,13 +378,11 @@ fn unary_costs(
     cost
 }
 
-/// Relabel view `view` of lane `lane` left ↔ right (its positions in `world` `[K*J*3]` rows and its
-/// levels in `levels` `[K*J]` rows), through two scratch buffers.
-#[allow(clippy::too_many_arguments)]
+/// Relabel one view of lane `lane` left ↔ right: the joints `view` (that view's range of the `[K*J]`
+/// joints) of `world` `[K*J*3]` rows and `levels` `[K*J]` rows, through two scratch buffers.
 fn swap_view<const N: usize>(
     sides: &Sides,
-    j: usize,
-    view: usize,
+    view: std::ops::Range<usize>,
     lane: usize,
     world: &mut [[f32; N]],
     levels: &mut [[u8; N]],
@@ -408,7 +390,7 @@ fn swap_view<const N: usize>(
     scratch_levels: &mut Vec<u8>,
 ) {
     let (all, _) = world.as_chunks_mut::<3>();
-    let (p, c) = (&mut all[view * j..(view + 1) * j], &mut levels[view * j..(view + 1) * j]);
+    let (p, c) = (&mut all[view.clone()], &mut levels[view]);
     points.clear();
     points.extend(p.iter().map(|[x, y, z]| [x[lane], y[lane], z[lane]]));
     scratch_levels.clear();
@@ -467,9 +449,9 @@ fn facing_lanes<const N: usize>(sides: &Sides, root: usize, points: &[[f32; N]],
 /// `seen` `[K*J]` rows; written into `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
 /// not shared adds an exact 0), so a tile's frames are summed in vector instructions, each lane in
 /// the same order as one frame alone.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn pairwise_lanes<const N: usize>(sides: &Sides, k: usize, j: usize, points: &[[f32; N]], seen: &[[f32; N]], lanes: usize, min_shared: usize, out: &mut [Evidence]) {
+fn pairwise_lanes<const N: usize>(layout: Layout<'_>, points: &[[f32; N]], seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
+    let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     let (p, _) = points.as_chunks::<3>();
     for a in 0..k {
         for b in a + 1..k {
@@ -821,12 +803,11 @@ mod tests {
             }
             let mut seen_tile = vec![[0.0f32; LANES]; n];
             let mut tile_evidence = vec![Evidence::default(); LANES];
-            evidence_of_tile(&sides, t.root(), k, 32, &tile, &tile_levels, &mut seen_tile, LANES, 3, &mut tile_evidence);
+            let layout = Layout { sides: &sides, root: t.root(), views: k, joints: 32, min_shared: 3 };
+            evidence_of_tile(layout, &tile, &tile_levels, &mut seen_tile, LANES, &mut tile_evidence);
             // The portable tile code (what a CPU without AVX2 runs) gives the same.
             let mut portable = vec![Evidence::default(); LANES];
-            seen_into(&tile, &tile_levels, &mut seen_tile);
-            evidence_into(&sides, t.root(), k, 32, &tile, &seen_tile, LANES, &mut portable);
-            pairwise_lanes(&sides, k, 32, &tile, &seen_tile, LANES, 3, &mut portable);
+            evidence(layout, &tile, &tile_levels, &mut seen_tile, LANES, &mut portable);
             for (f, in_tile) in tile_evidence.iter().enumerate() {
                 let (mut p, mut c) = frame(f);
                 let (points, _) = p.as_chunks::<3>();
@@ -835,9 +816,7 @@ mod tests {
                 let mut seen_rows = vec![0.0f32; n];
                 let mut one = vec![Evidence::default()];
                 let (world, frame_levels) = (rows_mut(&mut p), c.as_chunks_mut::<1>().0);
-                seen_into(world, frame_levels, rows_mut(&mut seen_rows));
-                evidence_into(&sides, t.root(), k, 32, world, rows_mut(&mut seen_rows), 1, &mut one);
-                pairwise_lanes(&sides, k, 32, world, rows_mut(&mut seen_rows), 1, 3, &mut one);
+                evidence(layout, world, frame_levels, rows_mut(&mut seen_rows), 1, &mut one);
                 let bits = |v: &[Option<[f32; 2]>]| v.iter().map(|o| o.map(|c| c.map(f32::to_bits))).collect::<Vec<_>>();
                 proptest::prop_assert_eq!(bits(&one[0].pair), bits(&want), "frame {}", f);
                 proptest::prop_assert_eq!(bits(&in_tile.pair), bits(&want), "tile lane {}", f);
