@@ -117,9 +117,9 @@ impl HandFuser {
     /// NONE or not finite take no part, as in [`HandFuser::fuse`].
     #[inline]
     pub fn fuse_joint_views(&self, views: impl IntoIterator<Item = ([f32; 3], u8)>) -> ([f32; 3], f32) {
-        if !matches!(self, HandFuser::Robust(_)) {
+        let HandFuser::Robust(cfg) = self else {
             return self.mean_of_views(views);
-        }
+        };
         let (mut stack, mut n, mut heap) = ([View::default(); STACK_VIEWS], 0, Vec::new());
         for (p, level) in views {
             let weight = self.base_weight(level);
@@ -136,11 +136,12 @@ impl HandFuser {
                 }
             }
         }
-        if heap.is_empty() { self.fuse_views(&stack[..n]) } else { self.fuse_views(&heap) }
+        robust_views(if heap.is_empty() { &stack[..n] } else { &heap }, cfg)
     }
 
     /// `mean` and `confidence` on one joint's views as they come: [`weighted_mean`]'s sums in the
-    /// same order, without first listing the views (which `robust` needs and these do not).
+    /// same order, without first listing the views (which `robust` needs and these do not). Written
+    /// out rather than feeding [`weighted_mean`] an iterator of views: that measured 2.5× slower.
     #[inline]
     fn mean_of_views(&self, views: impl IntoIterator<Item = ([f32; 3], u8)>) -> ([f32; 3], f32) {
         let (mut acc, mut total, mut level) = ([0.0f32; 3], 0.0f32, 0u8);
@@ -156,16 +157,13 @@ impl HandFuser {
         }
         if total > 0.0 { ([acc[0] / total, acc[1] / total, acc[2] / total], f32::from(level)) } else { ([f32::NAN; 3], 0.0) }
     }
+}
 
-    /// Fuse the valid views of one joint.
-    fn fuse_views(&self, views: &[View]) -> ([f32; 3], f32) {
-        let Some((mean, any_level)) = weighted_mean(views, |v| v.weight) else {
-            return ([f32::NAN; 3], 0.0);
-        };
-        match self {
-            HandFuser::Mean | HandFuser::Confidence(_) => (mean, f32::from(any_level)),
-            HandFuser::Robust(cfg) => robust_joint(views, mean, cfg),
-        }
+/// `robust` on the valid views of one joint, starting from their weighted mean.
+fn robust_views(views: &[View], cfg: &RobustConfig) -> ([f32; 3], f32) {
+    match weighted_mean(views, |v| v.weight) {
+        Some((mean, _)) => robust_joint(views, mean, cfg),
+        None => ([f32::NAN; 3], 0.0),
     }
 }
 
