@@ -194,6 +194,16 @@ fn stages(c: &mut Criterion) {
     let x: Vec<f32> = (0..1024 * n).map(|i| (i % 23) as f32 * 10.0).collect();
     g.throughput(Throughput::Elements(1024));
     g.bench_function("1024 frames", |b| b.iter(|| net.forward_batch(black_box(&x), 1024, &mut y, &mut scratch)));
+    // The hidden layers' activation alone, on one 1024 x 128 layer output (a third of the batch's).
+    let bias: Vec<f32> = (0..128).map(|i| (i % 7) as f32 * 0.1).collect();
+    let pre: Vec<f32> = (0..1024 * 128).map(|i| ((i % 29) as f32 - 14.0) * 0.5).collect();
+    let mut act = pre.clone();
+    g.bench_function("sigmoid + bias, 1024 x 128", |b| {
+        b.iter(|| {
+            act.copy_from_slice(&pre);
+            skelfuse_core::sigmoid::sigmoid_with_bias_in_place(black_box(&mut act), &bias);
+        })
+    });
     g.finish();
 
     let mut g = c.benchmark_group("Fuser::fuse (whole pipeline, 1 frame)");

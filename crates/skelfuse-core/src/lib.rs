@@ -39,6 +39,7 @@ pub mod offset;
 pub mod one_euro;
 pub mod quaternion;
 pub mod rotations;
+pub mod sigmoid;
 pub mod topology;
 pub mod transform;
 pub mod wire;

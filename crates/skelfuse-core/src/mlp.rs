@@ -3,11 +3,13 @@
 //! One frame runs through a hand-written matrix–vector kernel over the transposed weights (each input
 //! adds `x_i · W[:, i]` to a block of outputs held in registers: no horizontal sums), selected at run
 //! time: AVX-512, AVX2+FMA, or portable code. Batches run through faer's matrix products. Both use
-//! the same vectorisable sigmoid, accurate to about 2e-7 relative, so they agree with a NumPy
-//! reference to well under 1e-5.
+//! the same sigmoid ([`crate::sigmoid`]), so they agree with each other and with a NumPy reference
+//! to well under 1e-5.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
+
+use crate::sigmoid::{sigmoid_in_place, sigmoid_with_bias_in_place};
 
 /// Batches up to this size run through the one-frame kernel row by row (faster than a matrix
 /// product for so few rows on this network's sizes).
@@ -344,36 +346,6 @@ fn output_block<const FMA: bool, const W: usize>(wt: &[f32], bias: &[f32], outpu
     y[base..base + W].copy_from_slice(&acc);
 }
 
-/// `1 / (1 + e^-x)` element-wise, in a form the compiler vectorises (no libm calls).
-pub fn sigmoid_in_place(values: &mut [f32]) {
-    with_widest_vectors(|fma| if fma { sigmoid_values::<true>(values) } else { sigmoid_values::<false>(values) });
-}
-
-/// The sigmoid in place, e^x by [`exp_with`].
-#[inline(always)]
-fn sigmoid_values<const FMA: bool>(values: &mut [f32]) {
-    for v in values.iter_mut() {
-        *v = 1.0 / (1.0 + exp_with::<FMA>(-*v));
-    }
-}
-
-/// `sigmoid(v + bias[i])` for each value v in column i of the row-major rows `values`
-/// (`[rows * bias.len()]`): the batch path adds the bias here, in the pass the sigmoid makes anyway,
-/// instead of copying it into every row before the matrix product.
-pub fn sigmoid_with_bias_in_place(values: &mut [f32], bias: &[f32]) {
-    with_widest_vectors(|fma| if fma { sigmoid_rows::<true>(values, bias) } else { sigmoid_rows::<false>(values, bias) });
-}
-
-/// The sigmoid of `v + bias[i % bias.len()]` in place, e^x by [`exp_with`].
-#[inline(always)]
-fn sigmoid_rows<const FMA: bool>(values: &mut [f32], bias: &[f32]) {
-    for row in values.chunks_mut(bias.len().max(1)) {
-        for (v, &b) in row.iter_mut().zip(bias) {
-            *v = 1.0 / (1.0 + exp_with::<FMA>(-(*v + b)));
-        }
-    }
-}
-
 /// `values[i] += bias[i % bias.len()]`, row by row: the output layer's bias in the batch path.
 fn add_bias_in_place(values: &mut [f32], bias: &[f32]) {
     for row in values.chunks_exact_mut(bias.len().max(1)) {
@@ -381,74 +353,6 @@ fn add_bias_in_place(values: &mut [f32], bias: &[f32]) {
             *v += b;
         }
     }
-}
-
-/// Run `f` compiled for the widest vector instructions this CPU has (AVX-512, else AVX2 with FMA,
-/// else the baseline), telling it whether fused multiply–adds are native: `f` is inlined into each
-/// variant, so its loops vectorise for that set (and `mul_add` is one instruction, not a libm call).
-#[inline(always)]
-fn with_widest_vectors(f: impl FnOnce(bool)) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU reported AVX-512F and FMA just above.
-            unsafe { run_avx512(f) };
-            return;
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU reported AVX2 and FMA just above.
-            unsafe { run_avx2(f) };
-            return;
-        }
-    }
-    f(false);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2(f: impl FnOnce(bool)) {
-    f(true);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-unsafe fn run_avx512(f: impl FnOnce(bool)) {
-    f(true);
-}
-
-/// e^x for f32 by Cephes' range reduction and degree-6 polynomial (relative error < 2e-7 on
-/// [-87, 88]); inputs are clamped to that range, so the sigmoid saturates cleanly to 0 and 1.
-#[inline(always)]
-pub fn exp_approx(x: f32) -> f32 {
-    exp_with::<false>(x)
-}
-
-/// [`exp_approx`], its polynomial and range reduction in fused multiply–adds when `FMA` (a third
-/// fewer instructions, and no less accurate; only where the CPU has them, or `mul_add` is a libm call).
-#[inline(always)]
-pub fn exp_with<const FMA: bool>(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const C1: f32 = 0.693_359_4;
-    const C2: f32 = -2.121_944_4e-4;
-    // a * b + c, fused or not.
-    let madd = |a: f32, b: f32, c: f32| if FMA { a.mul_add(b, c) } else { a * b + c };
-    let x = x.clamp(-87.0, 88.0);
-    let n = madd(x, LOG2E, 0.5).floor();
-    let r = if FMA { n.mul_add(-C2, n.mul_add(-C1, x)) } else { x - n * C1 - n * C2 };
-    let mut p = 1.987_569_1e-4f32;
-    p = madd(p, r, 1.398_199_9e-3);
-    p = madd(p, r, 8.333_452e-3);
-    p = madd(p, r, 4.166_579_6e-2);
-    p = madd(p, r, 0.166_666_65);
-    p = madd(p, r, 0.5);
-    let e = if FMA { (p * r).mul_add(r, r + 1.0) } else { p * r * r + r + 1.0 };
-    // 2^n from the exponent bits; n is in [-126, 127] after the clamp. `n + 127` is read off the
-    // mantissa of `n + 127 + 2^23` (exact for integers below 2^24) rather than by `as i32`, whose
-    // saturating conversion the compiler does lane by lane (it made the sigmoid 10x slower).
-    const MANTISSA_ONE: f32 = 8_388_608.0; // 2^23: its float has the integer in the low mantissa bits
-    let biased = (n + (127.0 + MANTISSA_ONE)).to_bits().wrapping_sub(MANTISSA_ONE.to_bits());
-    let scale = f32::from_bits(biased << 23);
-    e * scale
 }
 
 #[cfg(test)]
@@ -480,23 +384,6 @@ mod tests {
             cur = next;
         }
         cur
-    }
-
-    #[test]
-    fn exp_is_accurate() {
-        for fused in [false, true] {
-            let mut worst = 0.0f64;
-            let mut x = -87.0f32;
-            while x < 88.0 {
-                let e = if fused { exp_with::<true>(x) } else { exp_approx(x) };
-                let rel = ((f64::from(e) - f64::from(x).exp()) / f64::from(x).exp()).abs();
-                worst = worst.max(rel);
-                x += 0.0137;
-            }
-            assert!(worst < 3e-7, "fused {fused}: worst relative error {worst}");
-        }
-        assert!(exp_approx(-1000.0) > 0.0);
-        assert!(exp_approx(1000.0).is_finite());
     }
 
     proptest! {
