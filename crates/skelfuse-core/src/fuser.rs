@@ -128,6 +128,8 @@ struct BatchScratch {
     roots: Vec<f32>,
     /// `[T*J]` the user's bone lengths at each frame.
     lengths: Vec<f32>,
+    /// `[J]` rows: per joint, the tile's highest valid level (AVX2 input writer's scratch).
+    highest: Vec<[f32; LANES]>,
 }
 
 impl Fuser {
@@ -294,19 +296,21 @@ impl Fuser {
                 return;
             }
         }
-        self.prepare_network_inputs_portable(frames, positions, confidence, batch, out_confidence);
+        self.prepare_network_inputs_with::<false>(frames, positions, confidence, batch, out_confidence);
     }
 
     /// [`Self::prepare_network_inputs`] compiled for AVX2: the lane loops run 8 wide in one
-    /// instruction instead of two (the same arithmetic, bit for bit).
+    /// instruction instead of two, and the network's input is transposed out of the tile in
+    /// registers (the same values, bit for bit).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn prepare_network_inputs_avx2(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
-        self.prepare_network_inputs_portable(frames, positions, confidence, batch, out_confidence);
+        self.prepare_network_inputs_with::<true>(frames, positions, confidence, batch, out_confidence);
     }
 
+    /// The work of [`Self::prepare_network_inputs`]; `AVX2` only when the CPU has it.
     #[inline(always)]
-    fn prepare_network_inputs_portable(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
+    fn prepare_network_inputs_with<const AVX2: bool>(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
         let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
         let (kj3, kj, n) = (k * j * 3, k * j, features::input_width(k, j));
         batch.world.resize(kj3, [0.0; LANES]);
@@ -315,7 +319,7 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths } = batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, highest: best } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -339,10 +343,20 @@ impl Fuser {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
             }
             normalize_lanes_into(&self.topology, world, &self.reference_mm, normalized);
+            let (tile_inputs, highest) = (&mut inputs[first * n..tile.end * n], &mut out_confidence[first * j..tile.end * j]);
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 {
+                // SAFETY: AVX2 is set only by `prepare_network_inputs_avx2`, entered after the CPU reported it.
+                unsafe { features::write_tile_inputs_avx2(normalized, levels, tile.len(), j, tile_inputs, highest, best) };
+            } else {
+                features::write_tile_inputs(normalized, levels, tile.len(), j, tile_inputs, highest);
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            {
+                let _ = (AVX2, &best);
+                features::write_tile_inputs(normalized, levels, tile.len(), j, tile_inputs, highest);
+            }
             for (lane, t) in tile.enumerate() {
-                let input = &mut inputs[t * n..(t + 1) * n];
-                features::write_input_points(lanes::points(normalized, lane), levels.iter().map(|row| row[lane]), input);
-                features::highest_levels(input, j, &mut out_confidence[t * j..(t + 1) * j]);
                 let root_views = (0..k).map(|v| (lanes::point(world, v * j + root, lane), levels[v * j + root][lane]));
                 let (fused_root, _) = self.root_fuser.fuse_joint_views(root_views);
                 roots[t * 3..t * 3 + 3].copy_from_slice(&fused_root);
@@ -675,7 +689,7 @@ mod tests {
         let (mut scratch_d, mut scratch_p) = (BatchScratch::default(), BatchScratch::default());
         let (mut conf_d, mut conf_p) = (vec![0.0; frames * j], vec![0.0; frames * j]);
         dispatched.prepare_network_inputs(frames, &positions, &confidence, &mut scratch_d, &mut conf_d);
-        portable.prepare_network_inputs_portable(frames, &positions, &confidence, &mut scratch_p, &mut conf_p);
+        portable.prepare_network_inputs_with::<false>(frames, &positions, &confidence, &mut scratch_p, &mut conf_p);
         assert_eq!(bits(&scratch_d.inputs), bits(&scratch_p.inputs));
         assert_eq!(bits(&scratch_d.roots), bits(&scratch_p.roots));
         assert_eq!(bits(&conf_d), bits(&conf_p));
