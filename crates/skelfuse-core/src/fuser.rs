@@ -21,7 +21,7 @@ use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
-use crate::transform::{RigidTransform, RigidTransformF32};
+use crate::transform::{self, RigidTransform, RigidTransformF32};
 
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
@@ -327,18 +327,20 @@ impl Fuser {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
                 self.bones.observe(&self.topology, p, c);
                 lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
-                for (v, tf) in self.world_from_camera.iter().enumerate() {
-                    let (camera, _) = p[v * j * 3..(v + 1) * j * 3].as_chunks::<3>();
-                    let (rows, _) = world[v * j * 3..(v + 1) * j * 3].as_chunks_mut::<3>();
-                    for (row, &q) in rows.iter_mut().zip(camera) {
-                        let w = tf.apply(q);
-                        (0..3).for_each(|axis| row[axis][lane] = w[axis]);
-                    }
-                }
                 for (row, &level) in levels.iter_mut().zip(c) {
                     row[lane] = level;
                 }
             }
+            let frames_in_tile = &positions[first * kj3..tile.end * kj3];
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 {
+                // SAFETY: AVX2 is set only by `prepare_network_inputs_avx2`, entered after the CPU reported it.
+                unsafe { transform::views_into_tile_avx2(&self.world_from_camera, frames_in_tile, tile.len(), world) };
+            } else {
+                transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
             }

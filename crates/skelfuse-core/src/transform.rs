@@ -158,6 +158,66 @@ impl RigidTransformF32 {
     }
 }
 
+/// Map the views of up to N frames into a tile ([`crate::lanes`]): `frames` is `[lanes * V*3]`
+/// camera-frame xyz, frame after frame, where V = `world_from_camera.len()` × joints and view k of
+/// a frame is its k-th `V/K` points; `world` gets `[V*3]` rows, view k of every frame through
+/// `world_from_camera[k]` ([`RigidTransformF32::apply`]). Lanes from `lanes` on hold no frame: their
+/// values are unspecified.
+pub fn views_into_tile<const N: usize>(world_from_camera: &[RigidTransformF32], frames: &[f32], lanes: usize, world: &mut [[f32; N]]) {
+    let v3 = world.len();
+    let per_view = v3 / world_from_camera.len().max(1);
+    for lane in 0..lanes.min(N) {
+        let frame = &frames[lane * v3..(lane + 1) * v3];
+        for (tf, (camera, rows)) in world_from_camera.iter().zip(frame.chunks_exact(per_view).zip(world.chunks_exact_mut(per_view))) {
+            let (points, _) = camera.as_chunks::<3>();
+            let (rows, _) = rows.as_chunks_mut::<3>();
+            for (row, &q) in rows.iter_mut().zip(points) {
+                let w = tf.apply(q);
+                (0..3).for_each(|axis| row[axis][lane] = w[axis]);
+            }
+        }
+    }
+}
+
+/// [`views_into_tile`] for 8-lane tiles in AVX2: each point of the eight frames is loaded whole,
+/// transposed in registers into x, y and z rows, and mapped 8 lanes at once (the same arithmetic,
+/// bit for bit).
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub unsafe fn views_into_tile_avx2(world_from_camera: &[RigidTransformF32], frames: &[f32], lanes: usize, world: &mut [[f32; 8]]) {
+    use std::arch::x86_64::*;
+    let v3 = world.len();
+    let lanes = lanes.min(8);
+    let per_view = v3 / world_from_camera.len().max(1);
+    assert!(per_view * world_from_camera.len() == v3 && v3.is_multiple_of(3) && frames.len() >= lanes * v3, "tile of {v3} rows: {} values for {lanes} frames", frames.len());
+    // x, y, z of a point; the fourth lane is never read from memory.
+    let xyz = _mm_setr_epi32(-1, -1, -1, 0);
+    for (tf, (view, rows)) in world_from_camera.iter().zip(world.chunks_exact_mut(per_view).enumerate().map(|(k, r)| (k * per_view, r))) {
+        let r = tf.rotation.map(|row| row.map(|v| _mm256_set1_ps(v)));
+        let t = tf.translation_mm.map(|v| _mm256_set1_ps(v));
+        for (p, row) in rows.chunks_exact_mut(3).enumerate() {
+            let at = view + 3 * p;
+            // SAFETY: lane < lanes, so at + 3 <= v3 and each masked load reads frames[lane*v3 + at..+3].
+            let point = |lane: usize| if lane < lanes { unsafe { _mm_maskload_ps(frames.as_ptr().add(lane * v3 + at), xyz) } } else { _mm_setzero_ps() };
+            // Lanes l and l+4 share a register; then a 4 x 4 transpose in each half.
+            let pair = |l: usize| _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(point(l)), point(l + 4));
+            let (a0, a1, a2, a3) = (pair(0), pair(1), pair(2), pair(3));
+            let (t0, t1) = (_mm256_unpacklo_ps(a0, a1), _mm256_unpackhi_ps(a0, a1));
+            let (t2, t3) = (_mm256_unpacklo_ps(a2, a3), _mm256_unpackhi_ps(a2, a3));
+            let q = [_mm256_shuffle_ps::<0x44>(t0, t2), _mm256_shuffle_ps::<0xEE>(t0, t2), _mm256_shuffle_ps::<0x44>(t1, t3)];
+            for axis in 0..3 {
+                let ra = &r[axis];
+                let w = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(ra[0], q[0]), _mm256_mul_ps(ra[1], q[1])), _mm256_mul_ps(ra[2], q[2])), t[axis]);
+                // SAFETY: a row is 8 f32.
+                unsafe { _mm256_storeu_ps(row[axis].as_mut_ptr(), w) };
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
@@ -217,5 +277,38 @@ mod tests {
         // Six significant digits, as in a YAML file, are accepted.
         let a = transform([0.3, 0.2, 0.9], 0.7, [1.0, 2.0, 3.0]).to_matrix4().map(|v| (v * 1e6).round() / 1e6);
         assert!(RigidTransform::from_matrix4(&a).is_ok());
+    }
+
+    /// Every frame's views in the tile are its views mapped one by one, in both builds.
+    #[test]
+    fn views_into_tile_is_apply_per_point() {
+        let tfs = [transform([0.3, 0.2, 0.9], 0.7, [10.0, -2.0, 3.5]).to_f32(), transform([-0.5, 1.0, 0.1], 2.4, [-900.0, 40.0, 2500.0]).to_f32()];
+        let (joints, v3) = (5, 2 * 5 * 3);
+        for lanes in [1, 5, 8] {
+            let frames: Vec<f32> = (0..lanes * v3).map(|i| (i as f32 * 0.61).sin() * 1000.0 + if i % 17 == 3 { f32::NAN } else { 0.0 }).collect();
+            let mut tile = vec![[0.0f32; 8]; v3];
+            views_into_tile(&tfs, &frames, lanes, &mut tile);
+            for lane in 0..lanes {
+                for (k, tf) in tfs.iter().enumerate() {
+                    let mut want = vec![0.0; joints * 3];
+                    let view = &frames[lane * v3 + k * joints * 3..lane * v3 + (k + 1) * joints * 3];
+                    tf.apply_slice(view, &mut want);
+                    for (i, w) in want.iter().enumerate() {
+                        assert_eq!(tile[k * joints * 3 + i][lane].to_bits(), w.to_bits(), "lane {lane}, view {k}, value {i}");
+                    }
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    let mut fast = vec![[0.0f32; 8]; v3];
+                    // SAFETY: the CPU reported AVX2 just above.
+                    unsafe { views_into_tile_avx2(&tfs, &frames, lanes, &mut fast) };
+                    for (a, b) in fast.iter().zip(&tile) {
+                        assert_eq!(a[..lanes].iter().map(|v| v.to_bits()).collect::<Vec<_>>(), b[..lanes].iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+                    }
+                }
+            }
+        }
     }
 }
