@@ -57,6 +57,8 @@ impl PyFusedFrame {
 pub struct PyFuser {
     inner: Fuser,
     frame: FusedFrame,
+    /// `fuse_batch`'s per-joint confidence and normalised skeleton when the caller does not want them.
+    unrequested: (Vec<f32>, Vec<f32>),
 }
 
 /// Read `rig.world_from_camera` and `rig.camera_ids`.
@@ -108,6 +110,11 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
 }
 
 impl PyFuser {
+    fn wrap(inner: Fuser) -> Self {
+        let j = inner.topology().num_joints();
+        Self { inner, frame: FusedFrame::new(j), unrequested: (Vec::new(), Vec::new()) }
+    }
+
     fn dims(&self) -> (usize, usize) {
         (self.inner.camera_ids().len(), self.inner.topology().num_joints())
     }
@@ -159,12 +166,11 @@ impl PyFuser {
             None => Method::Hand(HandFuser::Confidence(ConfidenceWeights { per_level: weights.unwrap_or(ConfidenceWeights::default().per_level) })),
         };
         let topology: Topology = topology_or_default(topology);
-        let j = topology.num_joints();
         let mut inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
         if !fix_mirrored {
             inner.set_mirror_fix(None);
         }
-        Ok(Self { inner, frame: FusedFrame::new(j) })
+        Ok(Self::wrap(inner))
     }
 
     /// Fuse one frame: ``positions`` float32[K,J,3] (each camera's depth frame, mm), ``confidence``
@@ -195,14 +201,20 @@ impl PyFuser {
         let (pp, cc) = (contiguous(&p), contiguous(&c));
         let j = self.dims().1;
         let mut op = vec![0.0f32; t * j * 3];
+        if !with_confidence {
+            let (oc, on) = &mut self.unrequested;
+            oc.resize(t * j, 0.0);
+            on.resize(t * j * 3, 0.0);
+            let inner = &mut self.inner;
+            py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc[..t * j], &mut on[..t * j * 3])).py()?;
+            let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
+            return Ok(positions.into_any().unbind());
+        }
         let mut oc = vec![0.0f32; t * j];
         let mut on = vec![0.0f32; t * j * 3];
         let inner = &mut self.inner;
         py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc, &mut on)).py()?;
         let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
-        if !with_confidence {
-            return Ok(positions.into_any().unbind());
-        }
         let conf = PyArray1::from_vec(py, oc).reshape([t, j])?;
         let norm = PyArray1::from_vec(py, on).reshape([t, j, 3])?;
         Ok((positions, conf, norm).into_pyobject(py)?.into_any().unbind())
@@ -283,8 +295,7 @@ pub fn mlp_features<'py>(
         let fixed: Vec<f32> = lengths.iter().enumerate().map(|(i, &l)| if i == t.root() { 0.0 } else { l }).collect();
         t = Topology::new(t.name(), t.names().to_vec(), t.parents().to_vec(), fixed).py()?;
     }
-    let j = t.num_joints();
     let inner = Fuser::new(t, ids, &transforms, Method::Hand(HandFuser::Mean), BoneLengthConfig::default()).py()?;
-    let mut f = PyFuser { inner, frame: FusedFrame::new(j) };
+    let mut f = PyFuser::wrap(inner);
     f.features(py, positions, confidence)
 }
