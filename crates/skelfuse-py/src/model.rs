@@ -20,6 +20,26 @@ use crate::topology::{topology_or_default, PyTopology};
 pub struct PyFusionModel {
     /// The core model.
     pub inner: FusionModel,
+    /// `forward`'s layer buffers, kept between calls (fresh ones for a 1024-frame batch are 3 MB of
+    /// page faults and zeroing per call).
+    scratch: Scratch,
+}
+
+/// Layer buffers behind a lock (the model is shared between threads); a copy of the model starts
+/// with its own.
+#[derive(Default)]
+struct Scratch(std::sync::Mutex<[Vec<f32>; 2]>);
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PyFusionModel {
+    fn wrap(inner: FusionModel) -> Self {
+        Self { inner, scratch: Scratch::default() }
+    }
 }
 
 fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<Vec<f32>> {
@@ -108,7 +128,7 @@ impl PyFusionModel {
         let inner = py
             .detach(|| FusionModel::from_bytes(&bytes))
             .map_err(|e| error(Kind::Model, format!("{}: {e}", path.display())))?;
-        Ok(Self { inner })
+        Ok(Self::wrap(inner))
     }
 
     /// Write the model file (safetensors), atomically.
@@ -185,7 +205,7 @@ impl PyFusionModel {
             output_offset,
             max_correction_mm,
         };
-        Ok(Self { inner: FusionModel::from_parts(parts).py()? })
+        Ok(Self::wrap(FusionModel::from_parts(parts).py()?))
     }
 
     /// Run the model on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout, not
@@ -200,7 +220,11 @@ impl PyFusionModel {
         let b = x.shape()[0];
         let input = contiguous(&x);
         let mut out = vec![0.0f32; b * m];
-        py.detach(|| self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]));
+        py.detach(|| match self.scratch.0.try_lock() {
+            Ok(mut scratch) => self.inner.forward_batch(&input, b, &mut out, &mut scratch),
+            // Another thread is in `forward` (or one panicked in it): buffers of this call's own.
+            Err(_) => self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]),
+        });
         PyArray1::from_vec(py, out).reshape([b, m])
     }
 
