@@ -11,7 +11,9 @@ Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128
 * the same network as a residual model, over each output offset the trainer writes (the views'
   confidence-level mean, the default, and the ``robust`` fusion of the views): what the offset costs;
 * the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
-  measured here with NumPy's BLAS on large matrices.
+  measured here with NumPy's BLAS on large matrices. The 1024-frame batch and the bound are timed
+  in alternating blocks, each keeping its best, and the ratio of every block is printed too: the
+  spread says how busy the machine was.
 
 It prints µs/frame and the ratios; absolute times on a shared machine drift, ratios much less.
 Nothing here is asserted: this is a measurement, not a test.
@@ -30,6 +32,8 @@ import skelfuse as sf
 
 K, J = 3, 32
 HIDDEN = (128, 128, 128)
+# Alternating blocks of the batch timing against the FLOP bound.
+BLOCKS = 5
 
 
 def random_model(rng, rig):
@@ -148,16 +152,36 @@ def _timed(fn):
     return (time.perf_counter_ns() - t0) / 1e3
 
 
-def matmul_rate_macs_per_s():
+def matmul_rate_macs_per_s(matrices=None):
     """Single-thread f32 GEMM rate of this machine (NumPy's BLAS, best of several sizes)."""
-    rng = np.random.default_rng(0)
     best = 0.0
-    for m, k, n in [(1024, 384, 128), (1024, 1024, 1024), (2048, 512, 512)]:
-        a = rng.normal(size=(m, k)).astype(np.float32)
-        b = rng.normal(size=(k, n)).astype(np.float32)
+    for a, b in matrices or gemm_operands():
         us = best_us(lambda: a @ b, repeats=15)
-        best = max(best, m * k * n / (us * 1e-6))
+        best = max(best, a.shape[0] * a.shape[1] * b.shape[1] / (us * 1e-6))
     return best
+
+
+def gemm_operands():
+    """The matrix pairs the rate is measured on: the network's first layer at batch 1024, and two
+    large products (where BLAS runs closest to the machine's peak)."""
+    rng = np.random.default_rng(0)
+    return [(rng.normal(size=(m, k)).astype(np.float32), rng.normal(size=(k, n)).astype(np.float32))
+            for m, k, n in [(1024, 384, 128), (1024, 1024, 1024), (2048, 512, 512)]]
+
+
+def batch_against_bound(batch_fn, frames, macs, blocks=BLOCKS):
+    """µs/frame of ``batch_fn`` and the FLOP bound, timed in alternating blocks (ours best of 25,
+    then the bound's matmuls best of 15): both see the same spells of a busy neighbour, and each keeps
+    its best over all blocks. A block runs its contender back to back, so neither evicts the other's
+    data between the runs that count. Returns (ours, bound, per-block ratios)."""
+    operands = gemm_operands()
+    ours, rate, ratios = float("inf"), 0.0, []
+    for _ in range(blocks):
+        block_ours = best_us(batch_fn) / frames
+        block_rate = matmul_rate_macs_per_s(operands)
+        ours, rate = min(ours, block_ours), max(rate, block_rate)
+        ratios.append(block_ours / (macs / block_rate * 1e6))
+    return ours, macs / rate * 1e6, ratios
 
 
 def main() -> None:
@@ -199,7 +223,7 @@ def main() -> None:
     frames = itertools.cycle(list(zip(pos, conf)))
     ours1 = p50_us(lambda: fuser.fuse(*next(frames)), args.frames)
     np1 = p50_us(lambda: npipe(pos[:1], conf[:1], lengths), args.frames)
-    oursB = best_us(lambda: fuser.fuse_batch(pos[:B], conf[:B])) / B
+    oursB, bound_us, block_ratios = batch_against_bound(lambda: fuser.fuse_batch(pos[:B], conf[:B]), B, model.multiply_adds)
     npB = best_us(lambda: npipe(pos[:B], conf[:B], lengths)) / B
     features = fuser.features(pos[:B], conf[:B])
     mlpB = best_us(lambda: model.forward(features)) / B
@@ -221,9 +245,8 @@ def main() -> None:
         f.fuse_batch(pos, conf)
         residual.append((name, p50_us(lambda: f.fuse(*next(frames)), args.frames), best_us(lambda: f.fuse_batch(pos[:B], conf[:B])) / B))
 
-    rate = matmul_rate_macs_per_s()
     macs = model.multiply_adds
-    bound_us = macs / rate * 1e6
+    rate = macs / (bound_us * 1e-6)
 
     print(f"skelfuse fusion benchmark: K={K}, J={J}, MLP {model.num_inputs}→{'→'.join(map(str, model.hidden))}→{model.num_outputs} "
           f"({macs} multiply-adds), f32, 1 thread; BLAS: {blas}; cpu count {os.cpu_count()}")
@@ -243,6 +266,8 @@ def main() -> None:
     print(f"ratios: NumPy/skelfuse batch 1 = {np1[0] / ours1[0]:.1f}x, batch {B} = {npB / oursB:.1f}x; "
           f"onnxruntime MLP / skelfuse whole pipeline batch 1 = {ort1[0] / ours1[0]:.2f}x; "
           f"skelfuse batch {B} / FLOP bound = {oursB / bound_us:.2f}x (MLP alone {mlpB / bound_us:.2f}x)")
+    print(f"batch {B} / FLOP bound in each of {len(block_ratios)} alternating blocks: "
+          + ", ".join(f"{r:.2f}" for r in block_ratios) + " (the ratio above: best of all blocks each)")
 
 
 if __name__ == "__main__":
