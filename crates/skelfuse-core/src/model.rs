@@ -137,6 +137,22 @@ impl FusionModel {
         &self.parts.output_offset
     }
 
+    /// A residual model's offset alone: this model with its network's output layer zeroed, so every
+    /// correction is 0 and the model outputs the hand-made fusion it would correct, through the same
+    /// pipeline (features, root, rebuild). Compared with the model, it shows what the network learned.
+    /// `None` for a direct model, which has no offset.
+    pub fn offset_only(&self) -> Option<FusionModel> {
+        if self.parts.output_offset == OutputOffset::None {
+            return None;
+        }
+        let mut parts = self.parts.clone();
+        let last = parts.layers.last_mut()?;
+        last.weight.fill(0.0);
+        last.bias.fill(0.0);
+        parts.output_mean.fill(0.0);
+        FusionModel::from_parts(parts).ok()
+    }
+
     /// The model on one frame: features `[n]` ([`crate::features`] layout) → fused normalised
     /// skeleton `[m]` (mm, root at the origin).
     pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
@@ -590,6 +606,16 @@ mod tests {
     #[test]
     fn corrections_are_limited_in_length_not_direction() {
         let base = ModelParts { output_offset: OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] }, ..tiny_parts(2, 25) };
+        // The offset alone is the model with zero corrections: exactly the offset of its input.
+        let model = FusionModel::from_parts(base.clone()).unwrap();
+        let alone = model.offset_only().unwrap();
+        let n = model.network().inputs();
+        let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { (i % 3) as f32 } else { (i as f32 * 0.7).sin() * 300.0 }).collect();
+        let (mut got, mut want) = (vec![0.0; 75], vec![0.0; 75]);
+        alone.forward(&x, &mut got, &mut [Vec::new(), Vec::new()]);
+        base.output_offset.add_to(&x, 1, 25, &mut want);
+        assert_eq!(got, want);
+        assert!(FusionModel::from_parts(tiny_parts(2, 25)).unwrap().offset_only().is_none(), "a direct model has no offset");
         let free = FusionModel::from_parts(base.clone()).unwrap();
         let limited = FusionModel::from_parts(ModelParts { max_correction_mm: Some(5.0), ..base.clone() }).unwrap();
         assert_eq!(FusionModel::from_bytes(&limited.to_bytes().unwrap()).unwrap(), limited);

@@ -228,6 +228,13 @@ impl PyFusionModel {
         PyArray1::from_vec(py, out).reshape([b, m])
     }
 
+    /// A residual model's offset alone: the same model with every correction zero (its network's
+    /// output layer zeroed), i.e. the hand-made fusion it corrects through the same pipeline; None
+    /// for a direct model. Compared with the model, it shows what the network learned.
+    fn offset_only(&self) -> Option<Self> {
+        self.inner.offset_only().map(Self::wrap)
+    }
+
     /// Camera ids of the rig the model was trained for (rig order).
     #[getter]
     fn camera_ids(&self) -> Vec<u32> {

@@ -10,7 +10,7 @@ from ._sessions import SPEC_HELP, load_session
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate",
-        help="measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter) against the truth",
+        help="measure every fuser (single cameras, mean, confidence, robust, mlp, mlp+filter, and a residual model's offset alone) against the truth",
         description=(
             "Fuse sessions with every method and measure the errors: MPJPE overall, per joint group, on joints "
             "occluded in at least one / in every view, bone-length error, jitter and left/right swap rate. "

@@ -2,8 +2,10 @@
 
 Methods: each single camera (its view mapped into the world, nothing fused), the hand-made fusers
 ``mean``, ``confidence`` and ``robust``, the network ``mlp`` (when a model is given) and
-``mlp+filter`` (the network's output through a One-Euro filter), and — to show what the mirrored-view
-fix buys — ``confidence, no mirror fix`` and ``mlp, no mirror fix``. Metrics: see :mod:`.metrics`.
+``mlp+filter`` (the network's output through a One-Euro filter), for a residual model
+``mlp offset alone`` (the same model with every correction zero, :meth:`FusionModel.offset_only`:
+the hand-made fusion it corrects; what the network learned is the difference to ``mlp``), and — to show what the mirrored-view fix buys —
+``confidence, no mirror fix`` and ``mlp, no mirror fix``. Metrics: see :mod:`.metrics`.
 """
 
 from __future__ import annotations
@@ -71,6 +73,9 @@ def predictions(
     if model is not None:
         out["mlp"] = fused(session, model, **opts)
         out["mlp+filter"] = one_euro(out["mlp"], session_fps(session), filter_config)
+        offset = model.offset_only()
+        if offset is not None:
+            out["mlp offset alone"] = fused(session, offset, **opts)
     if without_mirror_fix:
         out["confidence, no mirror fix"] = fused(session, "confidence", **{**opts, "fix_mirrored": False})
         if model is not None:
@@ -90,8 +95,8 @@ def evaluate(
 ):
     """Metrics of every method on ``session`` (which must have ``truth``) → dict (JSON-able).
 
-    ``fuser_or_model``: a :class:`~skelfuse.FusionModel` (adds ``mlp`` and ``mlp+filter``), a path to
-    a model file, or None (baselines only). Returns ``{"session": …, "methods": {name: metrics}}``;
+    ``fuser_or_model``: a :class:`~skelfuse.FusionModel` (adds ``mlp``, ``mlp+filter`` and, if
+    residual, ``mlp offset alone``), a path to a model file, or None (baselines only). Returns ``{"session": …, "methods": {name: metrics}}``;
     with ``return_predictions=True`` a tuple (that dict, {name: float32[T,J,3]}).
     """
     if session is None:
