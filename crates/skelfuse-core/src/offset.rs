@@ -122,24 +122,94 @@ fn add_robust(config: &RobustConfig, input: &[f32], frames: usize, joints: usize
 }
 
 fn add_level_mean(level_weights: &[f32; 4], input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU reported AVX2 just above.
+            unsafe { add_level_mean_avx2(level_weights, input, frames, joints, output) };
+            return;
+        }
+    }
+    add_level_mean_portable(level_weights, input, frames, joints, output);
+}
+
+fn add_level_mean_portable(level_weights: &[f32; 4], input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
     let (frame_in, frame_out) = (input.len() / frames, joints * 3);
-    let cameras = frame_in / (joints * VALUES_PER_JOINT);
     for (x, out) in input.chunks_exact(frame_in).zip(output.chunks_exact_mut(frame_out)) {
         for (j, o) in out.chunks_exact_mut(3).enumerate() {
-            let (mut sum, mut weight) = ([0.0f32; 3], 0.0f32);
-            for k in 0..cameras {
-                let v = &x[VALUES_PER_JOINT * (k * joints + j)..][..VALUES_PER_JOINT];
-                let w = level_weights[usize::from(level_of(v[3]))];
-                for (s, value) in sum.iter_mut().zip(&v[..3]) {
-                    *s += w * value;
-                }
-                weight += w;
+            add_joint_level_mean(level_weights, x, joints, j, o);
+        }
+    }
+}
+
+/// One joint of [`add_level_mean`]: `x` is one frame's input, `o` joint j's `[x, y, z]` output.
+#[inline]
+fn add_joint_level_mean(level_weights: &[f32; 4], x: &[f32], joints: usize, j: usize, o: &mut [f32]) {
+    let (mut sum, mut weight) = ([0.0f32; 3], 0.0f32);
+    for view in x.chunks_exact(joints * VALUES_PER_JOINT) {
+        let v = &view[VALUES_PER_JOINT * j..][..VALUES_PER_JOINT];
+        let w = level_weights[usize::from(level_of(v[3]))];
+        for (s, value) in sum.iter_mut().zip(&v[..3]) {
+            *s += w * value;
+        }
+        weight += w;
+    }
+    if weight > 0.0 {
+        for (o, s) in o.iter_mut().zip(sum) {
+            *o += s / weight;
+        }
+    }
+}
+
+/// [`add_level_mean_portable`] in AVX2, two joints' `[x, y, z, c]` per register: each joint's
+/// weight looked up from its level by a lane permute, the weighted sums kept in the same layout
+/// (the fourth lane sums the weights) over the views in camera order, then one division per value.
+/// The same operations on every value in the same order, so the same bits. An odd last joint goes
+/// through the scalar code.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_level_mean_avx2(level_weights: &[f32; 4], input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let (frame_in, frame_out) = (input.len() / frames, joints * 3);
+    let view_in = joints * VALUES_PER_JOINT;
+    let pairs = joints / 2;
+    let table = _mm256_setr_ps(level_weights[0], level_weights[1], level_weights[2], level_weights[3], 0.0, 0.0, 0.0, 0.0);
+    let (zero, three) = (_mm256_setzero_ps(), _mm256_set1_ps(3.0));
+    let mut sums = vec![zero; pairs];
+    for (x, out) in input.chunks_exact(frame_in).zip(output.chunks_exact_mut(frame_out)) {
+        sums.fill(zero);
+        for view in x.chunks_exact(view_in) {
+            for (p, s) in sums.iter_mut().enumerate() {
+                // SAFETY: the 8 values of joints 2p and 2p + 1 < joints, within the view.
+                let v = unsafe { _mm256_loadu_ps(view.as_ptr().add(8 * p)) };
+                // Each joint's level in its four lanes, and its weight as `level_of` gives it: the
+                // table entry of the level's whole part, 0 outside [0, 3] (NaN included).
+                let c = _mm256_permute_ps::<0xFF>(v);
+                let known = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(c, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(c, three));
+                let w = _mm256_and_ps(_mm256_permutevar8x32_ps(table, _mm256_cvttps_epi32(c)), known);
+                // [w·x, w·y, w·z, w] onto the sums.
+                *s = _mm256_add_ps(*s, _mm256_blend_ps::<0x88>(_mm256_mul_ps(w, v), w));
             }
-            if weight > 0.0 {
-                for (o, s) in o.iter_mut().zip(sum) {
-                    *o += s / weight;
+        }
+        let (points, _) = out.as_chunks_mut::<3>();
+        for (pair, s) in points.chunks_exact_mut(2).zip(&sums) {
+            let (mut sum, mut mean) = ([0.0f32; 8], [0.0f32; 8]);
+            // SAFETY: 8 f32 into 8-f32 arrays.
+            unsafe {
+                _mm256_storeu_ps(sum.as_mut_ptr(), *s);
+                _mm256_storeu_ps(mean.as_mut_ptr(), _mm256_div_ps(*s, _mm256_permute_ps::<0xFF>(*s)));
+            }
+            for ((o, sum), mean) in pair.iter_mut().zip(sum.chunks_exact(4)).zip(mean.chunks_exact(4)) {
+                if sum[3] > 0.0 {
+                    o.iter_mut().zip(mean).for_each(|(o, m)| *o += m);
                 }
             }
+        }
+        if joints % 2 == 1 {
+            add_joint_level_mean(level_weights, x, joints, joints - 1, &mut out[3 * (joints - 1)..]);
         }
     }
 }
@@ -201,6 +271,27 @@ mod tests {
         assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 0.0, 4).unwrap_err().contains("inlier distance"));
         assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 0).unwrap_err().contains("iterations"));
         assert!(OutputOffset::robust(&[1.0, 0.25, 0.6, 1.0], 100.0, 4).is_err());
+    }
+
+    /// The AVX2 level mean is the scalar one, bit for bit, for odd and even joint counts and any
+    /// level value (fractions, out of range, NaN).
+    #[test]
+    fn level_mean_builds_agree() {
+        let w = [0.0, 0.05, 1.0, 0.7];
+        let levels = [0.0, 1.0, 2.0, 3.0, 0.5, 2.99, 3.01, -1.0, f32::NAN, f32::INFINITY, 1.0, 2.0, 2.0];
+        for joints in [1, 2, 25, 32] {
+            let (frames, cameras) = (3, 3);
+            let input: Vec<f32> = (0..frames * cameras * joints * 4)
+                .map(|i| if i % 4 == 3 { levels[(i / 4 * 7 + i / 13) % levels.len()] } else { (i as f32 * 0.37).sin() * 500.0 })
+                .collect();
+            let mut want = vec![1.5; frames * joints * 3];
+            add_level_mean_portable(&w, &input, frames, joints, &mut want);
+            let mut got = vec![1.5; frames * joints * 3];
+            add_level_mean(&w, &input, frames, joints, &mut got);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{joints} joints");
+            assert!(want.iter().any(|&v| v != 1.5));
+        }
     }
 
     #[test]
