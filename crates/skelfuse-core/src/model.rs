@@ -409,12 +409,10 @@ fn limit_corrections(corrections: &mut [f32], limit_mm: f32) {
     let (joints, _) = corrections.as_chunks_mut::<3>();
     for c in joints {
         let length = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-        if length > limit_mm {
-            let scale = limit_mm / length;
-            for v in c.iter_mut() {
-                *v *= scale;
-            }
-        }
+        // A select and a multiply by 1 for the short ones (the same bits): whether a correction is
+        // over the limit is a coin toss the branch mispredicted.
+        let scale = if length > limit_mm { limit_mm / length } else { 1.0 };
+        *c = [c[0] * scale, c[1] * scale, c[2] * scale];
     }
 }
 
