@@ -158,6 +158,28 @@ def test_rust_forward_matches_numpy_single_and_batch():
     assert c.shape == (3, 32) and p.shape == (3, 32, 3)
 
 
+def test_repeated_calls_of_any_size_give_the_same_answers():
+    """fuse_batch and FusionModel.forward keep buffers between calls below a size and not above it:
+    neither may show in the results, with or without with_confidence. (Close, not equal: how a batch
+    is split may change which matrix kernel a row goes through.)"""
+    same = dict(rtol=1e-6, atol=1e-3)
+    session = sf.sim.simulate("paper3", "walk", seconds=150, seed=2)  # 4500 frames: past the kept size
+    model = random_model(np.random.default_rng(3), session.rig)[0]
+    pos, conf = session.positions, session.confidence
+    want = sf.Fuser(session.rig, model).fuse_batch(pos, conf, with_confidence=True)
+    fuser = sf.Fuser(session.rig, model)
+    got = [fuser.fuse_batch(pos[a:b], conf[a:b]) for a, b in [(0, 40), (40, 4500)]]
+    np.testing.assert_allclose(np.concatenate(got), want[0], **same)
+    fuser = sf.Fuser(session.rig, model)
+    for (a, b), wc in zip([(0, 10), (10, 4500)], [False, True]):
+        out = fuser.fuse_batch(pos[a:b], conf[a:b], with_confidence=wc)
+        np.testing.assert_allclose(out[0] if wc else out, want[0][a:b], **same)
+    features = sf.Fuser(session.rig, model).features(pos, conf)
+    whole = model.forward(features)
+    for a, b in [(0, 7), (7, 4500), (0, 4500), (100, 200)]:
+        np.testing.assert_allclose(model.forward(features[a:b]), whole[a:b], **same)
+
+
 def test_features_layout_is_normalised_views_and_levels():
     _, rig, world, views = scene(6)
     conf = np.full((1, 3, 32), 2, np.uint8)

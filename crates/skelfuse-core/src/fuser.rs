@@ -129,7 +129,7 @@ struct BatchScratch {
     /// `[T*J]` the user's bone lengths at each frame.
     lengths: Vec<f32>,
     /// `[J]` rows: per joint, the tile's highest valid level (AVX2 input writer's scratch).
-    highest: Vec<[f32; LANES]>,
+    best_levels: Vec<[f32; LANES]>,
 }
 
 impl Fuser {
@@ -319,7 +319,7 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, highest: best } = batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -349,13 +349,13 @@ impl Fuser {
             #[cfg(target_arch = "x86_64")]
             if AVX2 {
                 // SAFETY: AVX2 is set only by `prepare_network_inputs_avx2`, entered after the CPU reported it.
-                unsafe { features::write_tile_inputs_avx2(normalized, levels, tile.len(), j, tile_inputs, highest, best) };
+                unsafe { features::write_tile_inputs_avx2(normalized, levels, tile.len(), j, tile_inputs, highest, best_levels) };
             } else {
                 features::write_tile_inputs(normalized, levels, tile.len(), j, tile_inputs, highest);
             }
             #[cfg(not(target_arch = "x86_64"))]
             {
-                let _ = (AVX2, &best);
+                let _ = (AVX2, &best_levels);
                 features::write_tile_inputs(normalized, levels, tile.len(), j, tile_inputs, highest);
             }
             for (lane, t) in tile.enumerate() {

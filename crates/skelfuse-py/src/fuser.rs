@@ -61,6 +61,11 @@ pub struct PyFuser {
     unrequested: (Vec<f32>, Vec<f32>),
 }
 
+/// Batches up to this many frames reuse buffers kept between calls (`fuse_batch`'s unrequested
+/// outputs, `FusionModel.forward`'s layers); longer ones get their own, so that one long offline
+/// batch does not leave hundreds of MB behind.
+pub const KEPT_BUFFER_FRAMES: usize = 4096;
+
 /// Read `rig.world_from_camera` and `rig.camera_ids`.
 pub fn rig_arg(rig: &Bound<'_, PyAny>) -> PyResult<(Vec<u32>, Vec<RigidTransform>)> {
     let w = rig.getattr("world_from_camera").map_err(|_| error(Kind::Rig, "rig: expected a skelfuse.Rig (an object with world_from_camera and camera_ids)"))?;
@@ -201,20 +206,22 @@ impl PyFuser {
         let (pp, cc) = (contiguous(&p), contiguous(&c));
         let j = self.dims().1;
         let mut op = vec![0.0f32; t * j * 3];
+        // The confidence and normalised skeleton go to the caller, or (unless the batch is long)
+        // to buffers kept for the next call.
+        let keep = !with_confidence && t <= KEPT_BUFFER_FRAMES;
+        let (mut oc, mut on) = if keep { std::mem::take(&mut self.unrequested) } else { (Vec::new(), Vec::new()) };
+        oc.resize(t * j, 0.0);
+        on.resize(t * j * 3, 0.0);
+        let inner = &mut self.inner;
+        let fused = py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc[..t * j], &mut on[..t * j * 3]));
+        if keep {
+            self.unrequested = (std::mem::take(&mut oc), std::mem::take(&mut on));
+        }
+        fused.py()?;
+        let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
         if !with_confidence {
-            let (oc, on) = &mut self.unrequested;
-            oc.resize(t * j, 0.0);
-            on.resize(t * j * 3, 0.0);
-            let inner = &mut self.inner;
-            py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc[..t * j], &mut on[..t * j * 3])).py()?;
-            let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
             return Ok(positions.into_any().unbind());
         }
-        let mut oc = vec![0.0f32; t * j];
-        let mut on = vec![0.0f32; t * j * 3];
-        let inner = &mut self.inner;
-        py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc, &mut on)).py()?;
-        let positions: Bound<'py, PyArray3<f32>> = PyArray1::from_vec(py, op).reshape([t, j, 3])?;
         let conf = PyArray1::from_vec(py, oc).reshape([t, j])?;
         let norm = PyArray1::from_vec(py, on).reshape([t, j, 3])?;
         Ok((positions, conf, norm).into_pyobject(py)?.into_any().unbind())

@@ -221,9 +221,10 @@ impl PyFusionModel {
         let input = contiguous(&x);
         let mut out = vec![0.0f32; b * m];
         py.detach(|| match self.scratch.0.try_lock() {
-            Ok(mut scratch) => self.inner.forward_batch(&input, b, &mut out, &mut scratch),
-            // Another thread is in `forward` (or one panicked in it): buffers of this call's own.
-            Err(_) => self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]),
+            Ok(mut scratch) if b <= crate::fuser::KEPT_BUFFER_FRAMES => self.inner.forward_batch(&input, b, &mut out, &mut scratch),
+            // A long batch, or another thread is in `forward` (or one panicked in it): buffers of
+            // this call's own.
+            _ => self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]),
         });
         PyArray1::from_vec(py, out).reshape([b, m])
     }
