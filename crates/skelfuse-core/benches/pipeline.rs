@@ -1,6 +1,7 @@
 //! Criterion benches of each pipeline stage on a 3-camera rig with K4ABT's 32 joints:
 //! transform, normalise, the mirrored-view fix (one frame, and an 8-frame tile of the batch path),
-//! bone-length update, each hand-made fuser, the MLP for 1 and 1024 frames, and the whole
+//! the views into and the network's input out of an 8-frame tile (portable and AVX2), bone-length
+//! update, the sigmoid, each hand-made fuser, the MLP for 1 and 1024 frames, and the whole
 //! `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
 
 // criterion_group! generates an undocumented `benches` function.
@@ -13,7 +14,7 @@ use skelfuse_core::mirror::{MirrorConfig, MirrorFixer};
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
 use skelfuse_core::normalize::{normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
-use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, FusionModel, HandFuser, Method, RigidTransform, RobustConfig, Topology};
+use skelfuse_core::{features, transform, ConfidenceWeights, FusedFrame, Fuser, FusionModel, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
 const K: usize = 3;
 const HIDDEN: usize = 128;
@@ -158,6 +159,27 @@ fn stages(c: &mut Criterion) {
     g.bench_function("normalise K views, 8-frame tile", |b| {
         b.iter(|| normalize_lanes_into(&t, black_box(&tile), t.reference_bone_lengths_mm(), &mut tile_out))
     });
+    // The tile's way in and out: 8 frames' views transformed into lanes, the network's input out.
+    let eight: Vec<f32> = (0..LANES).flat_map(|_| views.iter().copied()).collect();
+    let transforms: Vec<_> = rig().iter().map(RigidTransform::to_f32).collect();
+    let mut into = tile.clone();
+    g.bench_function("views into an 8-frame tile", |b| b.iter(|| transform::views_into_tile(&transforms, black_box(&eight), LANES, &mut into)));
+    let n = features::input_width(K, j);
+    let (mut inputs, mut highest) = (vec![0.0f32; LANES * n], vec![0.0f32; LANES * j]);
+    g.bench_function("network input from an 8-frame tile", |b| {
+        b.iter(|| features::write_tile_inputs(black_box(&tile_out), &tile_levels, LANES, j, &mut inputs, &mut highest))
+    });
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY (both): the CPU reported AVX2 just above.
+        g.bench_function("views into an 8-frame tile, AVX2", |b| {
+            b.iter(|| unsafe { transform::views_into_tile_avx2(&transforms, black_box(&eight), LANES, &mut into) })
+        });
+        let mut best = Vec::new();
+        g.bench_function("network input from an 8-frame tile, AVX2", |b| {
+            b.iter(|| unsafe { features::write_tile_inputs_avx2(black_box(&tile_out), &tile_levels, LANES, j, &mut inputs, &mut highest, &mut best) })
+        });
+    }
     let mut est = BoneLengthEstimator::new(t.reference_bone_lengths_mm(), BoneLengthConfig::default());
     g.bench_function("bone lengths update", |b| b.iter(|| est.observe(&t, black_box(&views), black_box(&conf))));
     // Every frame observed (never settles), over frames whose lengths change: the running median's
