@@ -84,12 +84,17 @@ def rig_errors(estimated, true_world_from_camera: np.ndarray) -> list[tuple[floa
 
 
 def time_fuse_us(fuser, session, frames: int = 500) -> float:
-    """p50 µs of one ``fuse()`` call from Python, over the session's first ``frames`` frames."""
+    """p50 µs of one ``fuse()`` call from Python, over the session's first ``frames`` frames (each
+    frame's arrays picked out before the clock starts, after a warm-up pass: the call, not NumPy's
+    indexing or a cold cache, as benches/bench_fuse.py times it)."""
     n = min(frames, session.num_frames)
+    views = [(session.positions[t], session.confidence[t]) for t in range(n)]
+    for positions, confidence in views[:100]:
+        fuser.fuse(positions, confidence)
     ticks = np.empty(n)
-    for t in range(n):
+    for t, (positions, confidence) in enumerate(views):
         t0 = time.perf_counter_ns()
-        fuser.fuse(session.positions[t], session.confidence[t])
+        fuser.fuse(positions, confidence)
         ticks[t] = time.perf_counter_ns() - t0
     return float(np.median(ticks) / 1e3)
 
