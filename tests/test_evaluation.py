@@ -145,6 +145,10 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
     result, preds = evaluate(residual, walk, cameras=False, without_mirror_fix=False, return_predictions=True)
     assert set(result["methods"]) == {"mean", "confidence", "robust", "mlp", "mlp+filter", "mlp offset alone"}
     assert not np.allclose(preds["mlp offset alone"], preds["mlp"], equal_nan=True), "the random network corrects"
+    from skelfuse.evaluation.report import markdown_table
+
+    gain = result["methods"]["mlp"]["mpjpe_mm"] - result["methods"]["mlp offset alone"]["mpjpe_mm"]
+    assert f"The network's corrections: {gain:+.1f} mm overall" in markdown_table(result)
     alone = residual.offset_only()
     assert alone.offset_level_weights == residual.offset_level_weights and alone.output_offset == residual.output_offset
     features = sf.Fuser(walk.rig, residual).features(walk.positions, walk.confidence)

@@ -63,6 +63,9 @@ def markdown_table(result: dict, baseline: str = "confidence") -> str:
         ):
             ratio = f"{m['mpjpe_mm'] / base['mpjpe_mm']:.2f} / {m['mpjpe_occluded_any_mm'] / base['mpjpe_occluded_any_mm']:.2f}"
         lines.append("| " + " | ".join([name] + [_fmt(m.get(k), k) for _, k in TABLE_COLUMNS] + [ratio]) + " |")
+    learned = _what_the_network_adds(methods)
+    if learned:
+        lines += ["", learned]
     groups = list(next(iter(methods.values()))["groups_mm"])
     lines += [
         "",
@@ -74,6 +77,17 @@ def markdown_table(result: dict, baseline: str = "confidence") -> str:
     for name, m in methods.items():
         lines.append("| " + " | ".join([name] + [_fmt(m["groups_mm"][g]) for g in groups]) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _what_the_network_adds(methods: dict) -> str | None:
+    """One line: a residual network's MPJPE against its offset alone (its corrections' worth), or None."""
+    mlp, alone = methods.get("mlp"), methods.get("mlp offset alone")
+    keys = ("mpjpe_mm", "mpjpe_occluded_any_mm")
+    if not mlp or not alone or any(mlp.get(k) is None or alone.get(k) is None for k in keys):
+        return None
+    gain = [mlp[k] - alone[k] for k in keys]
+    return (f"The network's corrections: {gain[0]:+.1f} mm overall, {gain[1]:+.1f} mm on joints occluded in a view "
+            "(mlp against mlp offset alone; negative is better).")
 
 
 def plot_loss_curves(history: list[dict], path) -> None:
