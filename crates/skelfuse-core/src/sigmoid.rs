@@ -5,43 +5,40 @@
 /// `1 / (1 + e^-x)` element-wise: the AVX-512 kernel where the CPU has it, else a form the
 /// compiler vectorises (no libm calls).
 pub fn sigmoid_in_place(values: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU reported AVX-512F just above.
-            unsafe { sigmoid_avx512::<false>(values, &[]) };
-            return;
-        }
-    }
-    with_fma_vectors(|fma| if fma { sigmoid_values::<true>(values) } else { sigmoid_values::<false>(values) });
-}
-
-/// The sigmoid in place, e^x by [`exp_with`].
-#[inline(always)]
-fn sigmoid_values<const FMA: bool>(values: &mut [f32]) {
-    for v in values.iter_mut() {
-        *v = 1.0 / (1.0 + exp_with::<FMA>(-*v));
-    }
+    sigmoid::<false>(values, &[]);
 }
 
 /// `sigmoid(v + bias[i])` for each value v in column i of the row-major rows `values`
 /// (`[rows * bias.len()]`): the batch path adds the bias here, in the pass the sigmoid makes anyway,
 /// instead of copying it into every row before the matrix product.
 pub fn sigmoid_with_bias_in_place(values: &mut [f32], bias: &[f32]) {
+    sigmoid::<true>(values, bias);
+}
+
+/// Both of the above: the sigmoid of `v + bias[i % bias.len()]`, or of `v` when not `BIAS`, in the
+/// widest code this CPU runs.
+fn sigmoid<const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU reported AVX-512F just above.
-            unsafe { sigmoid_avx512::<true>(values, bias) };
+            unsafe { sigmoid_avx512::<BIAS>(values, bias) };
             return;
         }
     }
-    with_fma_vectors(|fma| if fma { sigmoid_rows::<true>(values, bias) } else { sigmoid_rows::<false>(values, bias) });
+    with_fma_vectors(|fma| if fma { sigmoid_portable::<true, BIAS>(values, bias) } else { sigmoid_portable::<false, BIAS>(values, bias) });
 }
 
-/// The sigmoid of `v + bias[i % bias.len()]` in place, e^x by [`exp_with`].
+/// [`sigmoid`] without intrinsics, e^x by [`exp_with`]: one loop over the values, or over each row's
+/// values beside the bias.
 #[inline(always)]
-fn sigmoid_rows<const FMA: bool>(values: &mut [f32], bias: &[f32]) {
+fn sigmoid_portable<const FMA: bool, const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
+    if !BIAS {
+        for v in values.iter_mut() {
+            *v = 1.0 / (1.0 + exp_with::<FMA>(-*v));
+        }
+        return;
+    }
     for row in values.chunks_mut(bias.len().max(1)) {
         for (v, &b) in row.iter_mut().zip(bias) {
             *v = 1.0 / (1.0 + exp_with::<FMA>(-(*v + b)));
@@ -229,7 +226,7 @@ mod tests {
         let mut variants = vec![];
         for fma in [false, true] {
             let mut v = values.clone();
-            if fma { sigmoid_rows::<true>(&mut v, &bias) } else { sigmoid_rows::<false>(&mut v, &bias) }
+            if fma { sigmoid_portable::<true, true>(&mut v, &bias) } else { sigmoid_portable::<false, true>(&mut v, &bias) }
             variants.push((if fma { "portable, fma" } else { "portable" }, v));
         }
         #[cfg(target_arch = "x86_64")]
@@ -244,6 +241,14 @@ mod tests {
         for (name, got) in variants {
             for (i, (&g, &v)) in got.iter().zip(&values).enumerate() {
                 assert!(close_to_sigmoid(g, v + bias[i % 40]), "{name} {i}: sigmoid({}) = {g}", v + bias[i % 40]);
+            }
+        }
+        // Without a bias, the portable loops (what a CPU without AVX-512 runs for one frame).
+        for fma in [false, true] {
+            let mut v = values.clone();
+            if fma { sigmoid_portable::<true, false>(&mut v, &[]) } else { sigmoid_portable::<false, false>(&mut v, &[]) }
+            for (&g, &x) in v.iter().zip(&values) {
+                assert!(close_to_sigmoid(g, x), "portable, fma {fma}: sigmoid({x}) = {g}");
             }
         }
     }
