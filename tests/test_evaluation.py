@@ -132,16 +132,19 @@ def test_evaluate_runs_every_method_and_fusers_beat_the_worst_camera(walk):
 
 
 def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
-    """``mlp offset alone`` is the model with its output layer zeroed: the level mean of the views,
-    the same numbers as the confidence fuser with the offset's weights in normalised space; a direct
-    model has none."""
+    """``mlp offset alone`` is the model with its output layer zeroed: the level mean of the views
+    (normalised views, or world views as the confidence fuser with the offset's weights fuses them,
+    the same numbers in normalised space); a direct model has none."""
     from test_fuser import random_model
 
-    residual = sf.FusionModel.from_arrays(
-        *random_model(np.random.default_rng(5), walk.rig)[1:3], camera_ids=walk.rig.camera_ids,
-        input_mean=np.zeros(384, np.float32), input_std=np.ones(384, np.float32),
-        output_mean=np.zeros(96, np.float32), output_std=np.ones(96, np.float32),
-        output_offset="views_level_mean_v1", offset_level_weights=[0, 0.05, 1, 1])
+    def residual_model(output_offset: str):
+        return sf.FusionModel.from_arrays(
+            *random_model(np.random.default_rng(5), walk.rig)[1:3], camera_ids=walk.rig.camera_ids,
+            input_mean=np.zeros(384, np.float32), input_std=np.ones(384, np.float32),
+            output_mean=np.zeros(96, np.float32), output_std=np.ones(96, np.float32),
+            output_offset=output_offset, offset_level_weights=[0, 0.05, 1, 1])
+
+    residual = residual_model("views_level_mean_v1")
     result, preds = evaluate(residual, walk, cameras=False, without_mirror_fix=False, return_predictions=True)
     assert set(result["methods"]) == {"mean", "confidence", "robust", "mlp", "mlp+filter", "mlp offset alone"}
     assert not np.allclose(preds["mlp offset alone"], preds["mlp"], equal_nan=True), "the random network corrects"
@@ -152,8 +155,11 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
     alone = residual.offset_only()
     assert alone.offset_level_weights == residual.offset_level_weights and alone.output_offset == residual.output_offset
     features = sf.Fuser(walk.rig, residual).features(walk.positions, walk.confidence)
+    np.testing.assert_allclose(alone.forward(features), sf._core.views_level_mean(features, [0, 0.05, 1, 1], 32), atol=1e-3)
+    world_alone = residual_model("world_level_mean_v1").offset_only()
+    got = sf.Fuser(walk.rig, world_alone).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
     want = sf.Fuser(walk.rig, "confidence", weights=[0, 0.05, 1, 1]).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
-    np.testing.assert_allclose(alone.forward(features).reshape(-1, 32, 3), want, atol=1e-3)
+    np.testing.assert_allclose(got, want, atol=1e-3)
     direct = random_model(np.random.default_rng(6), walk.rig)[0]
     assert direct.offset_only() is None
     assert "mlp offset alone" not in evaluate(direct, walk, cameras=False, without_mirror_fix=False)["methods"]

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import skelfuse as sf
+from reference import normalize_reference
 from skelfuse.training import Dataset, Network, TrainConfig, fit, to_model
 from skelfuse.training.network import POINT_DIM, Adam, Sgd, make_optimizer
 from skelfuse.training.trainer import Standardisation
@@ -164,8 +165,80 @@ def test_views_robust_matches_numpy_on_real_features():
         sf._core.views_offset(feats, 32, "views_robust_v1", weights, inlier_distance_mm=0.0)
     with pytest.raises(sf.InputValueError, match="only a 'views_robust_v1' offset"):
         sf._core.views_offset(feats, 32, "views_level_mean_v1", weights, iterations=3)
-    with pytest.raises(sf.InputValueError, match='expected "none", "views_level_mean_v1" or "views_robust_v1"'):
+    with pytest.raises(sf.InputValueError, match='expected "none", "views_level_mean_v1", "world_level_mean_v1" or "views_robust_v1"'):
         sf._core.views_offset(feats, 32, "median", weights)
+
+
+def world_level_mean_reference(session, level_weights) -> np.ndarray:
+    """NumPy reference of the world offset, for a session without mirrored views: per joint the
+    world views weighted by level; a joint no view reports at the plain mean of the views that track
+    a body; then normalised (paper Eq. 2-3)."""
+    w_fc = np.asarray(session.rig.world_from_camera, np.float64)
+    world = np.einsum("kab,tkjb->tkja", w_fc[:, :3, :3], session.positions.astype(np.float64)) + w_fc[None, :, None, :3, 3]
+    w = np.asarray(level_weights, np.float64)[session.confidence]
+    total = w.sum(axis=1)
+    mean = (world * w[..., None]).sum(axis=1) / np.where(total > 0, total, 1.0)[..., None]
+    tracked = (session.confidence > 0).any(axis=2)[..., None, None]  # [T, K, 1, 1]
+    fallback = (world * tracked).sum(axis=1) / np.maximum(tracked.sum(axis=1), 1)
+    fused = np.where((total > 0)[..., None], mean, fallback)
+    ref = np.asarray(sf.K4ABT_32.reference_bone_lengths_mm, np.float64)
+    return normalize_reference(fused, ref, np.asarray(sf.K4ABT_32.parents)).reshape(len(fused), -1)
+
+
+def test_world_level_mean_matches_numpy_and_is_the_fusers_own():
+    """The world offset is the views' world level mean, normalised (NumPy golden on a rig whose
+    cameras both face the person, so no view is mirrored), and the `confidence` fuser's own
+    normalised output with its weights: the code live fusion runs."""
+    session = sf.sim.simulate("dual_real", "squat", seconds=3, seed=2)
+    assert (session.confidence == 0).any() and (session.confidence == 1).any()
+    weights = [0.0, 0.05, 1.0, 1.0]
+    ours = sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+    np.testing.assert_allclose(ours, world_level_mean_reference(session, weights), rtol=0, atol=0.05)
+    fuser_weights = [0.0, 0.25, 0.6, 1.0]
+    _, _, normalized = sf.Fuser(session.rig, "confidence").fuse_batch(session.positions, session.confidence, with_confidence=True)
+    fused = sf._core.world_level_mean(session.rig, session.positions, session.confidence, fuser_weights)
+    np.testing.assert_array_equal(fused, normalized.reshape(len(fused), -1))
+    with pytest.raises(sf.InputValueError, match="level_weights: expected"):
+        sf._core.world_level_mean(session.rig, session.positions, session.confidence, [1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(sf.ShapeError):
+        sf._core.world_level_mean(session.rig, session.positions[:, :1], session.confidence, weights)
+
+
+def test_world_offset_model_adds_the_offset_it_is_given():
+    """A ``world_level_mean_v1`` model: Rust forward = NumPy network + the world offset handed to it,
+    and the fuser computes that offset itself; without it the model refuses, and the features-only
+    offset function refuses the name."""
+    session = sf.sim.simulate("paper3", "walk", seconds=2, seed=6)
+    x = sf.mlp_features(session.rig, session.positions, session.confidence)
+    weights = [0.0, 0.05, 1.0, 1.0]
+    world = sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+    y = np.random.default_rng(0).normal(0, 20, (len(x), 96)).astype(np.float32)
+    data = Dataset(x, y, np.ones_like(y), list(session.rig.camera_ids), sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm))
+    stats = Standardisation.of(data)
+    net = Network.initialised([x.shape[1], 64, 64, 96], np.random.default_rng(3))
+    model = to_model(net, stats, data, "{}", offset={"output_offset": "world_level_mean_v1", "level_weights": weights})
+    assert model.output_offset == "world_level_mean_v1" and model.offset_level_weights == pytest.approx(weights)
+    ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + world
+    rust = model.forward(x, offset=world)
+    assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
+    _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
+    alone = model.offset_only()
+    _, _, normalized = sf.Fuser(session.rig, alone).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    np.testing.assert_allclose(normalized.reshape(len(x), -1), world, rtol=0, atol=1e-3)
+    with pytest.raises(sf.InputValueError, match="pass offset=world_level_mean"):
+        model.forward(x)
+    with pytest.raises(sf.ShapeError, match="offset: expected shape"):
+        model.forward(x, offset=world[:3])
+    with pytest.raises(sf.InputValueError, match="read from the features"):
+        to_model(net, stats, data, "{}", offset={"output_offset": "views_level_mean_v1", "level_weights": weights}).forward(x, offset=world)
+    with pytest.raises(sf.InputValueError, match="fused from the world views"):
+        sf._core.views_offset(x, 32, "world_level_mean_v1", weights)
+    # Saved and loaded, it is the same model.
+    path = __import__("tempfile").mkdtemp() + "/world.safetensors"
+    model.save(path)
+    assert sf.FusionModel.load(path).output_offset == "world_level_mean_v1"
+    np.testing.assert_array_equal(sf.FusionModel.load(path).forward(x, offset=world), rust)
 
 
 @pytest.mark.parametrize(
@@ -215,24 +288,26 @@ def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
 
 def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
     session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
-    level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
-    assert level_mean.output_offset == "views_level_mean_v1"  # the default
-    assert level_mean.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and level_mean.offset_iterations is None
-    assert level_mean.max_correction_mm == 10.0  # the default trust region
+    world = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
+    assert world.output_offset == "world_level_mean_v1"  # the default
+    assert world.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and world.offset_iterations is None
+    assert world.max_correction_mm == 10.0  # the default trust region
+    level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="level_mean")
+    assert level_mean.output_offset == "views_level_mean_v1" and level_mean.max_correction_mm == 10.0
     model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="robust")
     assert model.output_offset == "views_robust_v1" and model.offset_iterations == 4
     assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 100.0
     direct = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, residual=False)
     assert direct.output_offset == "none" and json.loads(direct.training)["config"]["residual"] is False
-    for m in (model, level_mean):
+    for m in (model, level_mean, world):
         path = tmp_path / f"{m.output_offset}.safetensors"
         m.save(path)
         loaded = sf.FusionModel.load(path)
         assert loaded.output_offset == m.output_offset and loaded.offset_level_weights == m.offset_level_weights
         assert loaded.offset_inlier_distance_mm == m.offset_inlier_distance_mm and loaded.offset_iterations == m.offset_iterations
         assert loaded.max_correction_mm == m.max_correction_mm
-        feats = sf.mlp_features(session.rig, session.positions, session.confidence)
-        np.testing.assert_array_equal(loaded.forward(feats), m.forward(feats))
+        fused = [sf.Fuser(session.rig, f).fuse_batch(session.positions, session.confidence) for f in (loaded, m)]
+        np.testing.assert_array_equal(*fused)
 
 
 def test_model_file_round_trip_keeps_weights_and_history(tmp_path):
@@ -245,7 +320,8 @@ def test_model_file_round_trip_keeps_weights_and_history(tmp_path):
     record = json.loads(loaded.training)
     assert record["target"] == "truth" and len(record["history"]) == 2 and record["config"]["optimizer"] == "adam"
     feats = sf.mlp_features(session.rig, session.positions, session.confidence)
-    np.testing.assert_allclose(loaded.forward(feats), model.forward(feats), rtol=0, atol=1e-4)
+    world = sf._core.world_level_mean(session.rig, session.positions, session.confidence, model.offset_level_weights)
+    np.testing.assert_allclose(loaded.forward(feats, offset=world), model.forward(feats, offset=world), rtol=0, atol=1e-4)
     fused = sf.Fuser(session.rig, loaded).fuse_batch(session.positions, session.confidence)
     assert fused.shape == (session.num_frames, 32, 3)
 

@@ -1,4 +1,4 @@
-//! The per-frame pipeline (DESIGN §4): transform → normalise → fuse → denormalise.
+//! The per-frame pipeline (DESIGN §4): transform → fuse and normalise → denormalise.
 //!
 //! A [`Fuser`] holds the rig (camera ids and `world_from_camera`), the topology, the method and the
 //! running estimate of the user's bone lengths. For each frame of K views it
@@ -6,10 +6,11 @@
 //! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
 //! 3. maps every view into the world (`p_world = R_k p_camera + t_k`) and swaps back views whose
 //!    left and right are mirrored ([`crate::mirror`]; on by default, [`Fuser::set_mirror_fix`]),
-//! 4. normalises every view on the kinematic tree with the reference bone lengths (Eq. 2–3),
-//! 5. fuses the normalised views (a hand-made fuser, or the BP network on the
-//!    [`crate::features`] layout),
-//! 6. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
+//! 4. fuses the views: a hand-made fuser fuses the world views and normalises the fused skeleton on
+//!    the kinematic tree with the reference bone lengths (Eq. 2–3; [`crate::world_fusion`] says why
+//!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
+//!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
+//! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
 //!    fused in the world by the hand-made fuser; the `confidence` one for the network).
 
 use thiserror::Error;
@@ -22,6 +23,7 @@ use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
+use crate::world_fusion::fuse_and_normalize;
 
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
@@ -110,6 +112,11 @@ pub struct Fuser {
     normalized: Vec<f32>,
     input: Vec<f32>,
     mlp_scratch: [Vec<f32>; 2],
+    /// `[J*3]` world mm, `[J*3]` normalised mm and `[J]` levels: a world fusion's scratch (the
+    /// hand-made fusers' skeleton before normalising; a world offset and its levels).
+    fused_world: Vec<f32>,
+    world_offset: Vec<f32>,
+    offset_levels: Vec<f32>,
     batch: BatchScratch,
 }
 
@@ -130,6 +137,8 @@ struct BatchScratch {
     lengths: Vec<f32>,
     /// `[J]` rows: per joint, the tile's highest valid level (AVX2 input writer's scratch).
     best_levels: Vec<[f32; LANES]>,
+    /// `[T*J*3]` a world offset per frame (models with one; else empty).
+    offsets: Vec<f32>,
 }
 
 impl Fuser {
@@ -167,6 +176,9 @@ impl Fuser {
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
             mlp_scratch: [Vec::new(), Vec::new()],
+            fused_world: vec![0.0; j * 3],
+            world_offset: vec![0.0; j * 3],
+            offset_levels: vec![0.0; j],
             batch: BatchScratch::default(),
             world_from_camera: world_from_camera.iter().map(RigidTransform::to_f32).collect(),
             topology,
@@ -219,12 +231,18 @@ impl Fuser {
     pub fn fuse(&mut self, positions: &[f32], confidence: &[u8], out: &mut FusedFrame) -> Result<(), FuseError> {
         self.check(1, positions, confidence)?;
         self.prepare(positions, confidence);
-        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        let j = self.topology.num_joints();
         match &self.method {
-            Method::Hand(h) => h.fuse(k, j, &self.normalized, &self.levels, &mut out.normalized, &mut out.confidence),
-            Method::Mlp(model) => {
+            Method::Hand(h) => {
+                let h = *h;
+                self.fuse_world(&h, &mut out.normalized, &mut out.confidence);
+            }
+            Method::Mlp(_) => {
+                self.normalize_views();
                 features::write_input(&self.normalized, &self.levels, &mut self.input);
-                model.forward(&self.input, &mut out.normalized, &mut self.mlp_scratch);
+                let world_offset = self.world_offset_of_frame();
+                let Method::Mlp(model) = &self.method else { unreachable!("matched Mlp above") };
+                model.forward_with(&self.input, world_offset.then_some(&self.world_offset[..]), &mut out.normalized, &mut self.mlp_scratch);
                 features::highest_levels(&self.input, j, &mut out.confidence);
             }
         }
@@ -254,7 +272,7 @@ impl Fuser {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
                 self.prepare(p, c);
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
-                h.fuse(k, j, &self.normalized, &self.levels, on, oc);
+                self.fuse_world(&h, on, oc);
                 self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
             }
             return Ok(());
@@ -268,7 +286,8 @@ impl Fuser {
             let (p, c) = (&positions[chunk.start * kj3..chunk.end * kj3], &confidence[chunk.start * kj..chunk.end * kj]);
             self.prepare_network_inputs(chunk.len(), p, c, &mut batch, &mut out_confidence[c1.clone()]);
             if let Method::Mlp(model) = &self.method {
-                model.forward_batch(&batch.inputs, chunk.len(), &mut out_normalized[c3.clone()], &mut self.mlp_scratch);
+                let offsets = (!batch.offsets.is_empty()).then_some(&batch.offsets[..]);
+                model.forward_batch_with(&batch.inputs, chunk.len(), offsets, &mut out_normalized[c3.clone()], &mut self.mlp_scratch);
             }
             let (normalized, positions, confidence) = (&out_normalized[c3.clone()], &mut out_positions[c3], &out_confidence[c1]);
             for t in 0..chunk.len() {
@@ -319,7 +338,12 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels } = batch;
+        let world_fuser = match &self.method {
+            Method::Mlp(model) => model.output_offset().world_fuser(),
+            Method::Hand(_) => None,
+        };
+        batch.offsets.resize(if world_fuser.is_some() { frames * j * 3 } else { 0 }, 0.0);
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -343,6 +367,13 @@ impl Fuser {
             transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
+            }
+            if let Some(wf) = &world_fuser {
+                for (lane, t) in tile.clone().enumerate() {
+                    let view_point = |v: usize, joint: usize| (lanes::point(world, v * j + joint, lane), levels[v * j + joint][lane]);
+                    let out = &mut offsets[t * j * 3..(t + 1) * j * 3];
+                    fuse_and_normalize(wf, &self.topology, &self.reference_mm, k, view_point, &mut self.fused_world, out, &mut self.offset_levels);
+                }
             }
             normalize_lanes_into(&self.topology, world, &self.reference_mm, normalized);
             let (tile_inputs, highest) = (&mut inputs[first * n..tile.end * n], &mut out_confidence[first * j..tile.end * j]);
@@ -456,12 +487,29 @@ impl Fuser {
         }
     }
 
-    /// Steps 2–4 for one frame (already checked).
+    /// Steps 2–3 for one frame (already checked): bone lengths, world views, mirrored-view fix.
     fn prepare(&mut self, positions: &[f32], confidence: &[u8]) {
         self.bones.observe(&self.topology, positions, confidence);
         self.world_views(positions);
         self.fix_mirrored(confidence);
-        self.normalize_views();
+    }
+
+    /// A hand-made fusion of this frame's world views, normalised ([`crate::world_fusion`]).
+    fn fuse_world(&mut self, fuser: &HandFuser, out_normalized: &mut [f32], out_confidence: &mut [f32]) {
+        let j = self.topology.num_joints();
+        let (world, levels) = (&self.world, &self.levels);
+        let view_point = |v: usize, joint: usize| (point_at(world, v * j + joint), levels[v * j + joint]);
+        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, self.camera_ids.len(), view_point, &mut self.fused_world, out_normalized, out_confidence);
+    }
+
+    /// For a model with a world offset, compute this frame's into `world_offset`; whether it did.
+    fn world_offset_of_frame(&mut self) -> bool {
+        let Method::Mlp(model) = &self.method else { return false };
+        let Some(fuser) = model.output_offset().world_fuser() else { return false };
+        let (mut offset, mut levels) = (std::mem::take(&mut self.world_offset), std::mem::take(&mut self.offset_levels));
+        self.fuse_world(&fuser, &mut offset, &mut levels);
+        (self.world_offset, self.offset_levels) = (offset, levels);
+        true
     }
 
     /// Step 6: rebuild at the fused root with the user's bone lengths.
@@ -471,6 +519,12 @@ impl Fuser {
         denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
         mark_unseen(out_positions, out_confidence);
     }
+}
+
+/// Point `index` of a flat `[.., 3]` slice.
+#[inline]
+fn point_at(points: &[f32], index: usize) -> [f32; 3] {
+    [points[3 * index], points[3 * index + 1], points[3 * index + 2]]
 }
 
 /// Every value is finite (its exponent bits are not all ones), tested on the bits so the loop
@@ -576,6 +630,11 @@ mod tests {
 
     /// A network whose output is the weighted sum of the three cameras' normalised joints.
     fn weighted_views_model(t: &Topology, camera_weights: [f32; 3]) -> FusionModel {
+        with_offset(t, camera_weights, crate::offset::OutputOffset::None, None)
+    }
+
+    /// [`weighted_views_model`] adding its output to `output_offset`, limited to `max_correction_mm`.
+    fn with_offset(t: &Topology, camera_weights: [f32; 3], output_offset: crate::offset::OutputOffset, max_correction_mm: Option<f32>) -> FusionModel {
         let j = t.num_joints();
         let n = features::input_width(3, j);
         let m = j * 3;
@@ -598,10 +657,15 @@ mod tests {
             joints: j,
             camera_ids: vec![0, 1, 2],
             training: "{}".into(),
-            output_offset: crate::offset::OutputOffset::None,
-            max_correction_mm: None,
+            output_offset,
+            max_correction_mm,
         })
         .unwrap()
+    }
+
+    fn world_offset_model(t: &Topology) -> FusionModel {
+        let offset = crate::offset::OutputOffset::WorldLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] };
+        with_offset(t, [0.25, 0.25, 0.5], offset, Some(10.0))
     }
 
     #[test]
@@ -625,14 +689,38 @@ mod tests {
 
     #[test]
     fn the_batch_path_is_bit_for_bit_the_single_frame_path() {
-        batch_matches_single_frames(Topology::k4abt_32());
-        batch_matches_single_frames(Topology::kinect_v2_25());
+        for t in [Topology::k4abt_32(), Topology::kinect_v2_25()] {
+            // Every view counts in the output, so a swap decided differently would show.
+            batch_matches_single_frames(&t, weighted_views_model(&t, [0.25, 0.25, 0.5]));
+            // A residual model over the world level mean, which the fuser computes for it.
+            batch_matches_single_frames(&t, world_offset_model(&t));
+        }
+    }
+
+    /// A world-level-mean model with its corrections zeroed is the `confidence` fuser with the
+    /// offset's weights: the same world fusion, normalised the same way.
+    #[test]
+    fn a_world_offset_alone_is_the_hand_made_world_fusion() {
+        let t = Topology::k4abt_32();
+        let views = views_of(&skeleton(&t), &rig());
+        let mut views_noisy: Vec<f32> = views.iter().enumerate().map(|(i, v)| v + 20.0 * (i as f32 * 0.71).sin()).collect();
+        views_noisy[3 * 40] = f32::NAN;
+        let mut conf = vec![2u8; 96];
+        (conf[40], conf[7], conf[71]) = (0, 1, 0);
+        let offset = world_offset_model(&t).offset_only().unwrap();
+        let hand = Method::Hand(HandFuser::Confidence(ConfidenceWeights { per_level: [0.0, 0.05, 1.0, 1.0] }));
+        let (mut a, mut b) = (FusedFrame::new(32), FusedFrame::new(32));
+        Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(offset)), BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut a).unwrap();
+        Fuser::new(t, vec![0, 1, 2], &rig(), hand, BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut b).unwrap();
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.normalized), bits(&b.normalized));
+        assert!(a.normalized.iter().all(|v| v.is_finite()));
     }
 
     /// A network chunk and 19 frames (two tiles and part of a third) of a moving skeleton; view 2
     /// comes mirrored for a stretch, some joints are NONE and NaN: `fuse_batch` must give `fuse`'s
     /// bits frame by frame.
-    fn batch_matches_single_frames(t: Topology) {
+    fn batch_matches_single_frames(t: &Topology, model: FusionModel) {
         let frames = NETWORK_CHUNK + 19;
         let (j, j3) = (t.num_joints(), t.num_joints() * 3);
         let (kj, kj3) = (3 * j, 3 * j3);
@@ -646,7 +734,7 @@ mod tests {
             .enumerate()
             .map(|(i, tw)| if names[i].contains("LEFT") || names[i].contains("RIGHT") { tw } else { i })
             .collect();
-        let base = skeleton(&t);
+        let base = skeleton(t);
         let (mut positions, mut confidence) = (Vec::new(), Vec::new());
         for frame in 0..frames {
             let world: Vec<f32> = base.iter().enumerate().map(|(i, v)| v + 30.0 * ((frame * 3 + i) as f32 * 0.37).sin()).collect();
@@ -665,8 +753,6 @@ mod tests {
             positions.extend(views);
             confidence.extend(conf);
         }
-        // Every view counts in the output, so a swap decided differently would show.
-        let model = weighted_views_model(&t, [0.25, 0.25, 0.5]);
         let make = || Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
         let (mut one, mut batch) = (make(), make());
         let mut out = FusedFrame::new(j);
@@ -695,6 +781,7 @@ mod tests {
         assert_eq!(bits(&scratch_d.inputs), bits(&scratch_p.inputs));
         assert_eq!(bits(&scratch_d.roots), bits(&scratch_p.roots));
         assert_eq!(bits(&conf_d), bits(&conf_p));
+        assert_eq!(bits(&scratch_d.offsets), bits(&scratch_p.offsets));
     }
 
     #[test]

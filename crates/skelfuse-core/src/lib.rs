@@ -1,9 +1,10 @@
 //! skelfuse-core: per-frame multi-view skeleton fusion.
 //!
 //! Implements the per-frame pipeline of "A Multi-view Skeleton Data Fusion Method Based on BP Neural
-//! Network" (Li, Su, Xu, 2023), extended: transform each camera's skeleton into the world, normalise it
-//! on the kinematic tree (paper Eq. 2–3), fuse the views (hand-made fusers or the BP network, Eq. 4–6),
-//! and rebuild the fused skeleton with the user's own bone lengths at the fused root.
+//! Network" (Li, Su, Xu, 2023), extended: transform each camera's skeleton into the world, fuse the
+//! views and normalise on the kinematic tree (paper Eq. 2–3; the hand-made fusers fuse the world views
+//! and normalise the result, the BP network of Eq. 4–6 takes every view normalised), and rebuild the
+//! fused skeleton with the user's own bone lengths at the fused root.
 //!
 //! # Conventions
 //!
@@ -43,6 +44,7 @@ pub mod sigmoid;
 pub mod topology;
 pub mod transform;
 pub mod wire;
+pub mod world_fusion;
 
 pub use fuser::{FuseError, FusedFrame, Fuser, Method};
 pub use fusion::{ConfidenceWeights, HandFuser, RobustConfig};

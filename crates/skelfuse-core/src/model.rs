@@ -9,7 +9,7 @@
 //! | `input_mean`, `input_std` | `[n]` | feature standardisation (std > 0) |
 //! | `output_mean`, `output_std` | `[m]` | target standardisation (std > 0) |
 //! | `reference_bone_lengths_mm` | `[J]` | bone lengths of the normalised space (entry j: bone `parents[j] → j`) |
-//! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1` or `views_robust_v1`: weight per confidence level |
+//! | `offset_level_weights` | `[4]` | only with `output_offset` = `views_level_mean_v1`, `world_level_mean_v1` or `views_robust_v1`: weight per confidence level |
 //!
 //! Metadata (string → string): `format` = `skelfuse-model`, `format_version` = `1`, `topology`
 //! (e.g. `k4abt_32`), `joints`, `cameras`, `camera_ids` (JSON list), `feature_layout`
@@ -17,7 +17,8 @@
 //! and optionally `training` (free JSON describing how it was trained) and `output_offset`
 //! ([`crate::offset`]: `none`, the default and the paper's network; `views_level_mean_v1`, a
 //! residual network whose output is added to the confidence-level mean of its input views;
-//! `views_robust_v1`, added to the `robust` fusion of its input views, with `offset_inlier_distance_mm`
+//! `world_level_mean_v1`, the same mean taken over the world views and normalised after fusing
+//! ([`crate::world_fusion`]); `views_robust_v1`, added to the `robust` fusion of its input views, with `offset_inlier_distance_mm`
 //! and `offset_iterations` in the metadata). Hidden layers use the sigmoid (paper Eq. 5), the last
 //! layer is linear (Eq. 6).
 
@@ -154,24 +155,44 @@ impl FusionModel {
     }
 
     /// The model on one frame: features `[n]` ([`crate::features`] layout) → fused normalised
-    /// skeleton `[m]` (mm, root at the origin).
+    /// skeleton `[m]` (mm, root at the origin). For a model whose offset the fuser computes
+    /// ([`OutputOffset::WorldLevelMean`]) this is its corrections alone: use [`Self::forward_with`].
     pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
-        self.network.forward(input, output, scratch);
-        self.finish(input, 1, output);
+        self.forward_with(input, None, output, scratch);
     }
 
-    /// The model on `frames` frames: `[frames * n]` → `[frames * m]`.
+    /// [`Self::forward`] with the world offset `[m]` ([`crate::world_fusion`]: the fused normalised
+    /// skeleton of [`OutputOffset::world_fuser`]) where the model needs one; its finite values are
+    /// added after the corrections are limited. Ignored by the other offsets.
+    pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        self.network.forward(input, output, scratch);
+        self.finish(input, 1, world_offset, output);
+    }
+
+    /// The model on `frames` frames: `[frames * n]` → `[frames * m]` (see [`Self::forward`]).
     pub fn forward_batch(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        self.forward_batch_with(input, frames, None, output, scratch);
+    }
+
+    /// [`Self::forward_batch`] with the frames' world offsets `[frames * m]` (see [`Self::forward_with`]).
+    pub fn forward_batch_with(&self, input: &[f32], frames: usize, world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.network.forward_batch(input, frames, output, scratch);
-        self.finish(input, frames, output);
+        self.finish(input, frames, world_offset, output);
     }
 
     /// From the network's output to the model's: limit the corrections, add the offset.
-    fn finish(&self, input: &[f32], frames: usize, output: &mut [f32]) {
+    fn finish(&self, input: &[f32], frames: usize, world_offset: Option<&[f32]>, output: &mut [f32]) {
         if let Some(limit) = self.parts.max_correction_mm {
             limit_corrections(output, limit);
         }
         self.parts.output_offset.add_to(input, frames, self.parts.joints, output);
+        if let (Some(offset), Some(_)) = (world_offset, self.parts.output_offset.world_fuser()) {
+            for (o, &v) in output.iter_mut().zip(offset) {
+                if v.is_finite() {
+                    *o += v;
+                }
+            }
+        }
     }
 
     /// Number of cameras K the model takes.
@@ -244,11 +265,15 @@ impl FusionModel {
         }
         let output_offset = match meta.get("output_offset").map(String::as_str) {
             None | Some(offset::NONE) => OutputOffset::None,
-            Some(offset::VIEWS_LEVEL_MEAN) => {
+            Some(name @ (offset::VIEWS_LEVEL_MEAN | offset::WORLD_LEVEL_MEAN)) => {
                 let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
                 let level_weights = OutputOffset::check_level_weights(&w)
                     .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{w:?}")))?;
-                OutputOffset::ViewsLevelMean { level_weights }
+                if name == offset::WORLD_LEVEL_MEAN {
+                    OutputOffset::WorldLevelMean { level_weights }
+                } else {
+                    OutputOffset::ViewsLevelMean { level_weights }
+                }
             }
             Some(offset::VIEWS_ROBUST) => {
                 let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
@@ -264,9 +289,10 @@ impl FusionModel {
                 return Err(ModelError::Metadata {
                     key: "output_offset".into(),
                     expected: format!(
-                        "{:?}, {:?} or {:?} (a newer skelfuse may know more)",
+                        "{:?}, {:?}, {:?} or {:?} (a newer skelfuse may know more)",
                         offset::NONE,
                         offset::VIEWS_LEVEL_MEAN,
+                        offset::WORLD_LEVEL_MEAN,
                         offset::VIEWS_ROBUST
                     ),
                     got: format!("{other:?}"),
@@ -320,7 +346,7 @@ impl FusionModel {
         }
         match &p.output_offset {
             OutputOffset::None => {}
-            OutputOffset::ViewsLevelMean { level_weights } => {
+            OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => {
                 tensors.push(("offset_level_weights".into(), le_bytes(level_weights), vec![level_weights.len()]));
             }
             OutputOffset::ViewsRobust { config } => {
@@ -434,7 +460,7 @@ fn validate(p: &ModelParts) -> Result<(), ModelError> {
     }
     match &p.output_offset {
         OutputOffset::None => {}
-        OutputOffset::ViewsLevelMean { level_weights } => {
+        OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => {
             OutputOffset::check_level_weights(level_weights).map_err(|expected| tensor_err("offset_level_weights", expected, format!("{level_weights:?}")))?;
         }
         OutputOffset::ViewsRobust { config } => {

@@ -14,6 +14,12 @@
 //!
 //! A joint no view reports gets `+ 0`.
 //!
+//! One offset is not read off the input: [`OutputOffset::WorldLevelMean`], the same level mean
+//! taken over the views' *world* points and normalised afterwards ([`crate::world_fusion`]), which
+//! measured better than the mean of the normalised views (docs/learning.md). Only the fuser has the
+//! world views, so it computes that offset and hands it to
+//! [`crate::model::FusionModel::forward_with`]; [`OutputOffset::add_to`] adds nothing for it.
+//!
 //! Why: a network that outputs the skeleton outright learns a pose prior as much as a fusion rule
 //! and is far off on motions it was not trained on; a network that corrects a fusion of the views
 //! starts from that fusion and stays near it where its training says nothing (docs/learning.md).
@@ -30,6 +36,8 @@ pub const NONE: &str = "none";
 pub const VIEWS_LEVEL_MEAN: &str = "views_level_mean_v1";
 /// Name of the `robust` fusion of the views.
 pub const VIEWS_ROBUST: &str = "views_robust_v1";
+/// Name of the confidence-level mean of the world views, normalised after fusing.
+pub const WORLD_LEVEL_MEAN: &str = "world_level_mean_v1";
 
 /// What a model's network output is added to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +55,12 @@ pub enum OutputOffset {
         /// Its level weights, inlier distance (mm, normalised space) and iterations.
         config: RobustConfig,
     },
+    /// The per-joint mean of the *world* views weighted by `level_weights[c]`, normalised after
+    /// fusing ([`crate::world_fusion`]); computed by the fuser, not from the input.
+    WorldLevelMean {
+        /// Weight per confidence level, as for [`OutputOffset::ViewsLevelMean`].
+        level_weights: [f32; 4],
+    },
 }
 
 impl OutputOffset {
@@ -56,6 +70,15 @@ impl OutputOffset {
             OutputOffset::None => NONE,
             OutputOffset::ViewsLevelMean { .. } => VIEWS_LEVEL_MEAN,
             OutputOffset::ViewsRobust { .. } => VIEWS_ROBUST,
+            OutputOffset::WorldLevelMean { .. } => WORLD_LEVEL_MEAN,
+        }
+    }
+
+    /// For an offset the fuser computes from the world views, the hand-made fusion it is.
+    pub fn world_fuser(&self) -> Option<HandFuser> {
+        match self {
+            OutputOffset::WorldLevelMean { level_weights } => Some(HandFuser::Confidence(ConfidenceWeights { per_level: *level_weights })),
+            _ => None,
         }
     }
 
@@ -82,13 +105,14 @@ impl OutputOffset {
     }
 
     /// Add the offset of each of `frames` inputs (`input` `[frames * K*J*4]`) to its output
-    /// (`output` `[frames * J*3]`); `joints` is J.
+    /// (`output` `[frames * J*3]`); `joints` is J. Nothing for [`OutputOffset::WorldLevelMean`],
+    /// which the input does not carry.
     pub fn add_to(&self, input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
         if frames == 0 || joints == 0 {
             return;
         }
         match self {
-            OutputOffset::None => {}
+            OutputOffset::None | OutputOffset::WorldLevelMean { .. } => {}
             OutputOffset::ViewsLevelMean { level_weights } => add_level_mean(level_weights, input, frames, joints, output),
             OutputOffset::ViewsRobust { config } => add_robust(config, input, frames, joints, output),
         }

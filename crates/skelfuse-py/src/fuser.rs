@@ -7,6 +7,7 @@ use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, M
 
 use crate::arrays::{contiguous, readonly};
 use crate::errors::{error, Kind, ResultExt};
+use skelfuse_core::offset::OutputOffset;
 use crate::model::PyFusionModel;
 use crate::topology::{topology_or_default, PyTopology};
 
@@ -295,6 +296,43 @@ pub fn mlp_features<'py>(
     reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
     topology: Option<PyRef<'py, PyTopology>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let mut f = sequence_fuser(rig, HandFuser::Mean, reference_bone_lengths_mm, topology)?;
+    f.features(py, positions, confidence)
+}
+
+/// The ``world_level_mean_v1`` offset of a residual model for a matched sequence, float32[T, J*3]
+/// (mm, normalised space): per joint the mean of the world views weighted by ``level_weights``
+/// (NONE, LOW, MEDIUM, HIGH), after the mirrored-view fix, normalised with the bone lengths
+/// float32[J] (default: the topology's reference). The same code as live fusion, frames in order.
+#[pyfunction]
+#[pyo3(signature = (rig, positions, confidence, level_weights, reference_bone_lengths_mm=None, topology=None))]
+pub fn world_level_mean<'py>(
+    py: Python<'py>,
+    rig: &Bound<'py, PyAny>,
+    positions: &Bound<'py, PyAny>,
+    confidence: &Bound<'py, PyAny>,
+    level_weights: Vec<f32>,
+    reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
+    topology: Option<PyRef<'py, PyTopology>>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let per_level = OutputOffset::check_level_weights(&level_weights).map_err(|e| error(Kind::Value, format!("level_weights: expected {e}")))?;
+    let mut f = sequence_fuser(rig, HandFuser::Confidence(ConfidenceWeights { per_level }), reference_bone_lengths_mm, topology)?;
+    let (p, c, t) = f.inputs(positions, confidence, 1)?;
+    let (pp, cc) = (contiguous(&p), contiguous(&c));
+    let j3 = f.dims().1 * 3;
+    let (mut op, mut oc, mut on) = (vec![0.0f32; t * j3], vec![0.0f32; t * j3 / 3], vec![0.0f32; t * j3]);
+    let inner = &mut f.inner;
+    py.detach(|| inner.fuse_batch(t, &pp, &cc, &mut op, &mut oc, &mut on)).py()?;
+    PyArray1::from_vec(py, on).reshape([t, j3])
+}
+
+/// A fresh fuser for a sequence with `fuser`, its normalised space's bone lengths optionally given.
+fn sequence_fuser<'py>(
+    rig: &Bound<'py, PyAny>,
+    fuser: HandFuser,
+    reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
+    topology: Option<PyRef<'py, PyTopology>>,
+) -> PyResult<PyFuser> {
     let (ids, transforms) = rig_arg(rig)?;
     let mut t = topology_or_default(topology);
     if let Some(r) = reference_bone_lengths_mm {
@@ -302,7 +340,6 @@ pub fn mlp_features<'py>(
         let fixed: Vec<f32> = lengths.iter().enumerate().map(|(i, &l)| if i == t.root() { 0.0 } else { l }).collect();
         t = Topology::new(t.name(), t.names().to_vec(), t.parents().to_vec(), fixed).py()?;
     }
-    let inner = Fuser::new(t, ids, &transforms, Method::Hand(HandFuser::Mean), BoneLengthConfig::default()).py()?;
-    let mut f = PyFuser::wrap(inner);
-    f.features(py, positions, confidence)
+    let inner = Fuser::new(t, ids, &transforms, Method::Hand(fuser), BoneLengthConfig::default()).py()?;
+    Ok(PyFuser::wrap(inner))
 }

@@ -51,7 +51,7 @@ fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<V
     Ok(contiguous(&a).into_owned())
 }
 
-/// The offset named ``name`` (``"none"``, ``"views_level_mean_v1"`` or ``"views_robust_v1"``) with
+/// The offset named ``name`` (``"none"``, ``"views_level_mean_v1"``, ``"world_level_mean_v1"`` or ``"views_robust_v1"``) with
 /// its settings: level weights for both residual offsets, inlier distance (mm) and iterations for
 /// the robust one.
 fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inlier_distance_mm: Option<f32>, iterations: Option<usize>) -> PyResult<OutputOffset> {
@@ -65,16 +65,17 @@ fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inlier_distance
     match name {
         offset::NONE if level_weights.is_some() => Err(value("offset_level_weights: only a residual offset takes them".to_string())),
         offset::NONE => Ok(OutputOffset::None),
-        offset::VIEWS_LEVEL_MEAN => {
+        offset::VIEWS_LEVEL_MEAN | offset::WORLD_LEVEL_MEAN => {
             let level_weights = OutputOffset::check_level_weights(&weights(level_weights)?).map_err(|e| value(format!("offset_level_weights: expected {e}")))?;
-            Ok(OutputOffset::ViewsLevelMean { level_weights })
+            Ok(if name == offset::WORLD_LEVEL_MEAN { OutputOffset::WorldLevelMean { level_weights } } else { OutputOffset::ViewsLevelMean { level_weights } })
         }
         offset::VIEWS_ROBUST => OutputOffset::robust(&weights(level_weights)?, inlier_distance_mm.unwrap_or(100.0), iterations.unwrap_or(4))
             .map_err(|e| value(format!("robust offset: expected {e}"))),
         other => Err(value(format!(
-            "output_offset: expected {:?}, {:?} or {:?}, got {other:?}",
+            "output_offset: expected {:?}, {:?}, {:?} or {:?}, got {other:?}",
             offset::NONE,
             offset::VIEWS_LEVEL_MEAN,
+            offset::WORLD_LEVEL_MEAN,
             offset::VIEWS_ROBUST
         ))),
     }
@@ -99,6 +100,12 @@ pub fn views_offset<'py>(
     let offset = output_offset_of(output_offset, Some(level_weights), inlier_distance_mm, iterations)?;
     if offset == OutputOffset::None {
         return Err(error(Kind::Value, "output_offset: expected a residual offset, got 'none'".to_string()));
+    }
+    if offset.world_fuser().is_some() {
+        return Err(error(
+            Kind::Value,
+            format!("output_offset: {output_offset:?} is fused from the world views, which features do not carry; use world_level_mean(rig, positions, confidence, ...)"),
+        ));
     }
     let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
     let per_camera = joints * features::VALUES_PER_JOINT;
@@ -145,7 +152,7 @@ impl PyFusionModel {
     /// normalised space's bone lengths float32[J] (default: the topology's reference), the rig's
     /// ``camera_ids`` (order matters), ``training`` (free JSON text) and what the network's output is
     /// added to: ``output_offset="none"`` (the paper's network), ``"views_level_mean_v1"`` or
-    /// ``"views_robust_v1"`` with ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust
+    /// ``"world_level_mean_v1"`` or ``"views_robust_v1"`` with ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust
     /// one, ``offset_inlier_distance_mm`` (default 100) and ``offset_iterations`` (default 4): a
     /// residual network, see ``views_offset``. ``max_correction_mm`` (residual models only): the most
     /// the network may move a joint from the offset (a longer correction is shortened to it).
@@ -210,21 +217,41 @@ impl PyFusionModel {
 
     /// Run the model on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout, not
     /// standardised) → float32[B, m], the fused normalised skeletons (mm) flattened (a residual
-    /// model's output offset included).
-    fn forward<'py>(&self, py: Python<'py>, features: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    /// model's output offset included). A ``world_level_mean_v1`` model needs its offset given:
+    /// ``offset`` float32[B, m], from ``world_level_mean`` on the same frames.
+    #[pyo3(signature = (features, offset=None))]
+    fn forward<'py>(&self, py: Python<'py>, features: &Bound<'py, PyAny>, offset: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
         let (n, m) = (self.inner.network().inputs(), self.inner.network().outputs());
         if x.ndim() != 2 || x.shape()[1] != n {
             return Err(error(Kind::Shape, format!("features: expected shape (B, {n}), got {:?}", x.shape())));
         }
         let b = x.shape()[0];
+        let world_offset = match (offset, self.inner.output_offset().world_fuser()) {
+            (Some(o), Some(_)) => {
+                let o: PyReadonlyArrayDyn<'_, f32> = readonly(o, "offset", "float32")?;
+                if o.shape() != [b, m] {
+                    return Err(error(Kind::Shape, format!("offset: expected shape ({b}, {m}), got {:?}", o.shape())));
+                }
+                Some(contiguous(&o).into_owned())
+            }
+            (None, Some(_)) => {
+                return Err(error(
+                    Kind::Value,
+                    format!("offset: this model corrects {:?}, fused from the world views; pass offset=world_level_mean(...) of the same frames", self.inner.output_offset().name()),
+                ))
+            }
+            (Some(_), None) => return Err(error(Kind::Value, format!("offset: this model's offset is {:?}, read from the features; pass none", self.inner.output_offset().name()))),
+            (None, None) => None,
+        };
         let input = contiguous(&x);
         let mut out = vec![0.0f32; b * m];
+        let world_offset = world_offset.as_deref();
         py.detach(|| match self.scratch.0.try_lock() {
-            Ok(mut scratch) if b <= crate::fuser::KEPT_BUFFER_FRAMES => self.inner.forward_batch(&input, b, &mut out, &mut scratch),
+            Ok(mut scratch) if b <= crate::fuser::KEPT_BUFFER_FRAMES => self.inner.forward_batch_with(&input, b, world_offset, &mut out, &mut scratch),
             // A long batch, or another thread is in `forward` (or one panicked in it): buffers of
             // this call's own.
-            _ => self.inner.forward_batch(&input, b, &mut out, &mut [Vec::new(), Vec::new()]),
+            _ => self.inner.forward_batch_with(&input, b, world_offset, &mut out, &mut [Vec::new(), Vec::new()]),
         });
         PyArray1::from_vec(py, out).reshape([b, m])
     }
@@ -273,7 +300,7 @@ impl PyFusionModel {
         features::LAYOUT
     }
     /// What the network's output is added to: ``"none"`` (the paper's network outputs the skeleton),
-    /// ``"views_level_mean_v1"`` or ``"views_robust_v1"`` (a residual network).
+    /// ``"views_level_mean_v1"``, ``"world_level_mean_v1"`` or ``"views_robust_v1"`` (a residual network).
     #[getter]
     fn output_offset(&self) -> &'static str {
         self.inner.output_offset().name()
@@ -282,7 +309,7 @@ impl PyFusionModel {
     #[getter]
     fn offset_level_weights(&self) -> Option<Vec<f32>> {
         match self.inner.output_offset() {
-            OutputOffset::ViewsLevelMean { level_weights } => Some(level_weights.to_vec()),
+            OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => Some(level_weights.to_vec()),
             OutputOffset::ViewsRobust { config } => Some(config.weights.per_level.to_vec()),
             OutputOffset::None => None,
         }

@@ -71,10 +71,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--offset",
-        choices=["level_mean", "robust"],
-        default="level_mean",
-        help="what a residual network corrects: the views' confidence-level mean (default, ~0.1 us per "
-        "frame) or the robust fuser on them (a few percent better on new motions, ~4-5 us per frame)",
+        choices=["world_level_mean", "level_mean", "robust"],
+        default="world_level_mean",
+        help="what a residual network corrects: the confidence-level mean of the world views, normalised "
+        "after fusing as the hand-made fusers do (default, ~0.3 us per frame), the same mean of the "
+        "normalised views (~0.1 us), or the robust fuser on the normalised views (~4-5 us per frame)",
     )
     p.add_argument(
         "--max-correction-mm",

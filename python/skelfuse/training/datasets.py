@@ -33,7 +33,9 @@ CONSENSUS_AGREE_MM = 60.0
 @dataclass
 class Dataset:
     """``features`` float32[N, n], ``targets`` float32[N, m] (0 where masked), ``mask`` float32[N, m]
-    of 0/1 (1 = this output has a target), plus what the model file needs to know."""
+    of 0/1 (1 = this output has a target), plus what the model file needs to know, and, when asked
+    for, ``world_offsets`` float32[N, m]: the ``world_level_mean_v1`` offset of each frame (what a
+    residual model over the world views adds back), which the features do not carry."""
 
     features: np.ndarray
     targets: np.ndarray
@@ -42,6 +44,7 @@ class Dataset:
     topology: object
     reference_bone_lengths_mm: np.ndarray
     info: dict = field(default_factory=dict)
+    world_offsets: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.features)
@@ -55,6 +58,7 @@ class Dataset:
             self.topology,
             self.reference_bone_lengths_mm,
             dict(self.info),
+            None if self.world_offsets is None else self.world_offsets[index],
         )
 
     @staticmethod
@@ -76,6 +80,7 @@ class Dataset:
             first.topology,
             first.reference_bone_lengths_mm,
             {"frames": int(sum(len(p) for p in parts))},
+            None if any(p.world_offsets is None for p in parts) else np.concatenate([p.world_offsets for p in parts]),
         )
 
 
@@ -142,6 +147,19 @@ def features_of(session, topology) -> np.ndarray:
     )
 
 
+def world_offsets_of(session, topology, level_weights) -> np.ndarray:
+    """float32[T, J*3]: the ``world_level_mean_v1`` offset of a session's frames with these level
+    weights (Rust, same code as live fusion: the world views' level mean, normalised)."""
+    return _core.world_level_mean(
+        session.rig,
+        np.ascontiguousarray(session.positions, np.float32),
+        np.ascontiguousarray(session.confidence, np.uint8),
+        [float(w) for w in level_weights],
+        np.asarray(topology.reference_bone_lengths_mm, np.float32),
+        topology,
+    )
+
+
 def from_session(
     session,
     target: str = "truth",
@@ -152,11 +170,13 @@ def from_session(
     keep_clean: bool = True,
     rng: np.random.Generator | None = None,
     repose_config=None,
+    world_offset_weights=None,
 ) -> Dataset:
     """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
     occluded copies when ``augment`` is given, each re-posed first when ``repose_config``
     (:class:`~skelfuse.training.repose.PoseAugment`, sessions with truth only) is given. Frames with
-    no target at all are dropped."""
+    no target at all are dropped. With ``world_offset_weights`` (4 level weights) it also holds
+    every frame's ``world_level_mean_v1`` offset (:func:`world_offsets_of`)."""
     if session.rig is None:
         raise InputValueError(
             "session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig"
@@ -164,11 +184,17 @@ def from_session(
     topology = with_reference(topology_of(session), reference_bone_lengths_mm)
     targets, mask = session_targets(session, target, topology)
     rng = rng or np.random.default_rng(0)
-    feats, ys, ms = [], [], []
+    feats, ys, ms, offsets = [], [], [], []
+
+    def add(source, y, m) -> None:
+        feats.append(features_of(source, topology))
+        ys.append(y)
+        ms.append(m)
+        if world_offset_weights is not None:
+            offsets.append(world_offsets_of(source, topology, world_offset_weights))
+
     if keep_clean or augment is None:
-        feats.append(features_of(session, topology))
-        ys.append(targets)
-        ms.append(mask)
+        add(session, targets, mask)
     if augment is not None:
         from ..session import Session
         from .repose import repose
@@ -186,9 +212,7 @@ def from_session(
                 rig=session.rig,
                 topology=session.topology,
             )
-            feats.append(features_of(hidden, topology))
-            ys.append(y)
-            ms.append(m)
+            add(hidden, y, m)
     x, y, m = np.concatenate(feats), np.concatenate(ys), np.concatenate(ms)
     keep = m.sum(axis=1) > 0
     return Dataset(
@@ -199,6 +223,7 @@ def from_session(
         topology,
         np.asarray(topology.reference_bone_lengths_mm, np.float32),
         {"frames": int(keep.sum()), "target": target},
+        np.concatenate(offsets)[keep] if offsets else None,
     )
 
 

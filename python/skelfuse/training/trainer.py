@@ -3,9 +3,10 @@
 ``train(sessions, target="truth", hidden=(128, 128, 128), seed=0, ...)`` → :class:`skelfuse.FusionModel`.
 The network is the paper's: sigmoid hidden layers, a linear output, masked MSE (Eq. 10) on the
 standardised targets, back-propagation. By default it is *residual*: it learns a correction to the
-confidence-level mean of its input views (``views_level_mean_v1``, or with ``offset="robust"`` their
-``robust`` fusion, ``views_robust_v1``; computed by the Rust core, which adds it back at fusion
-time), because a network that outputs the skeleton outright learns a pose
+confidence-level mean of the world views, normalised (``world_level_mean_v1``; with
+``offset="level_mean"`` the mean of its normalised input views, ``views_level_mean_v1``, or with
+``offset="robust"`` their ``robust`` fusion, ``views_robust_v1``; computed by the Rust core, which
+adds it back at fusion time), because a network that outputs the skeleton outright learns a pose
 prior and is far off on motions it was not trained on (docs/learning.md); ``residual=False`` is
 the paper's direct network; a held-out validation block per session; training stops
 at ``max_epochs``, when the training loss reaches ``converge_loss``, or when the validation loss
@@ -45,12 +46,12 @@ class TrainConfig:
     #: Learn a correction to a hand-made fusion of the views (True; which one: ``offset``) or the
     #: skeleton itself (False, the paper's network; the default of ``target="consensus"``).
     residual: bool = True
-    #: What a residual network corrects: ``"level_mean"`` (the views' confidence-level mean, ~0.1 µs
-    #: per frame) or ``"robust"`` (the ``robust`` fuser on the normalised views: weighted geometric
-    #: median, far views down-weighted; ~4–5 µs per frame for 3 cameras). Robust measured 0.03–0.08
-    #: better ratios to ``confidence`` overall on trained motions and real motion capture, 0.01–0.02
-    #: worse on occluded joints (docs/learning.md).
-    offset: str = "level_mean"
+    #: What a residual network corrects: ``"world_level_mean"`` (the default: the confidence-level
+    #: mean of the world views, normalised after fusing, as the hand-made fusers fuse; ~0.3 µs per
+    #: frame), ``"level_mean"`` (the same mean of the normalised views, ~0.1 µs) or ``"robust"`` (the
+    #: ``robust`` fuser on the normalised views, ~4–5 µs for 3 cameras). The world mean measured
+    #: best on every test group (docs/learning.md).
+    offset: str = "world_level_mean"
     #: The offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH); None = the offset's own:
     #: the ``robust`` fuser's 0, 0.25, 0.6, 1, or for the level mean 0, 0.05, 1, 1 (a LOW joint is a
     #: guess and counts only where nothing better sees it; measured better than 0, 0.25, 0.6, 1 there).
@@ -145,7 +146,10 @@ class TrainConfig:
 OFFSETS = {
     "robust": ("views_robust_v1", (0.0, 0.25, 0.6, 1.0)),
     "level_mean": ("views_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
+    "world_level_mean": ("world_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
 }
+#: The offset fused from the world views, which the features do not carry (``Dataset.world_offsets``).
+WORLD_OFFSET = "world_level_mean_v1"
 
 
 @dataclass
@@ -212,9 +216,16 @@ def train(
 
 
 def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
-    """The dataset with targets minus the residual offset of its features (the Rust core's
-    ``views_offset``, what a residual model adds back), masked alike."""
-    offset = views_offset(data.features, data.topology.num_joints, config.offset_settings_or_default())
+    """The dataset with targets minus the residual offset (the Rust core's ``views_offset`` of its
+    features, or its ``world_offsets``: what a residual model adds back), masked alike."""
+    settings = config.offset_settings_or_default()
+    if settings["output_offset"] == WORLD_OFFSET:
+        if data.world_offsets is None:
+            raise InputValueError("residual_of: this dataset has no world offsets; build it with build_datasets(..., config)")
+        # NaN where no view tracks a body: the Rust core adds only finite offset values.
+        offset = np.nan_to_num(data.world_offsets, nan=0.0)
+    else:
+        offset = views_offset(data.features, data.topology.num_joints, settings)
     # The features and mask are shared, not copied (100k frames of features are 150 MB).
     return replace(data, targets=((data.targets - offset) * data.mask).astype(np.float32), info=dict(data.info))
 
@@ -244,6 +255,8 @@ def build_datasets(
     if not sessions:
         raise InputValueError("sessions: expected at least one session")
     rng = np.random.default_rng(config.seed)
+    settings = config.offset_settings_or_default()
+    world_weights = settings["level_weights"] if config.residual and settings["output_offset"] == WORLD_OFFSET else None
     train_parts, val_parts = [], []
     for s in sessions:
         a, b = split_session(s, config.val_fraction)
@@ -257,6 +270,7 @@ def build_datasets(
                     copies=config.augment_copies,
                     rng=rng,
                     repose_config=config.repose,
+                    world_offset_weights=world_weights,
                 )
             )
     return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
