@@ -27,6 +27,32 @@ def test_truth_targets_are_the_normalised_truth_and_features_the_rust_ones(sessi
     assert data.mask.min() == 1.0 and data.camera_ids == [0, 1, 2]
 
 
+def test_truth_hung_from_the_fused_root_rebuilds_to_the_truth_at_that_root(session):
+    """With root weights the truth hangs from the root the fuser fuses: rebuilt at that root with
+    the truth's own bone lengths, every joint lands within the root's own error of the truth (along
+    the bones leaving the root) and far nearer than the truth normalised from its own root; and the
+    world offsets are the Rust ones."""
+    weights = (0.0, 0.05, 1.0, 1.0)
+    data = from_session(session, "truth", root_weights=weights, world_offset_weights=weights)
+    plain = from_session(session, "truth")
+    fused = sf.Fuser(session.rig, "confidence", weights=weights).fuse_batch(session.positions, session.confidence)
+    root = sf.K4ABT_32.root
+    lengths = np.linalg.norm(session.truth - session.truth[:, PARENTS.clip(0)], axis=-1).astype(np.float32)
+
+    def error_at_fused_root(targets):
+        rebuilt = np.stack([sf.denormalize(y, l, r) for y, l, r in zip(targets.reshape(-1, 32, 3), lengths, fused[:, root])])
+        return np.linalg.norm(np.delete(rebuilt - session.truth, root, axis=1), axis=-1)
+
+    root_error = np.linalg.norm(fused[:, root] - session.truth[:, root], axis=-1)
+    assert root_error.max() > 1.0  # the fused root is not the true one
+    hung, from_true_root = error_at_fused_root(data.targets), error_at_fused_root(plain.targets)
+    assert (hung <= root_error[:, None] + 0.05).all()
+    assert hung.mean() < 0.5 * from_true_root.mean()
+    np.testing.assert_array_equal(
+        data.world_offsets, sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+    )
+
+
 def test_mean_targets_are_the_mean_fusers_output_and_masked_where_nobody_sees(session):
     s = session.slice(0, 20)
     s.confidence = s.confidence.copy()

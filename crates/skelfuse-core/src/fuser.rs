@@ -11,7 +11,8 @@
 //!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
 //!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
 //! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
-//!    fused in the world by the hand-made fuser; the `confidence` one for the network).
+//!    fused in the world by the hand-made fuser; for the network by its world offset's fusion, else by
+//!    `confidence`; training hangs its `truth` targets from the same root).
 
 use thiserror::Error;
 
@@ -161,7 +162,9 @@ impl Fuser {
         let (reference_mm, root_fuser) = match &method {
             Method::Mlp(model) => {
                 model.check_fits(&topology, &camera_ids)?;
-                (model.parts().reference_bone_lengths_mm.clone(), HandFuser::Confidence(ConfidenceWeights::default()))
+                // A world offset's own fusion places the root (its skeleton hangs from it); else `confidence`.
+                let root = model.output_offset().world_fuser().unwrap_or(HandFuser::Confidence(ConfidenceWeights::default()));
+                (model.parts().reference_bone_lengths_mm.clone(), root)
             }
             Method::Hand(h) => (topology.reference_bone_lengths_mm().to_vec(), *h),
         };

@@ -98,15 +98,19 @@ def with_reference(topology, reference_bone_lengths_mm: np.ndarray | None):
     return _core.Topology(topology.name, list(topology.names), np.asarray(topology.parents).tolist(), ref)
 
 
-def session_targets(session, target: str, topology) -> tuple[np.ndarray, np.ndarray]:
-    """float32[T, J*3] targets (0 where masked) and float32[T, J*3] mask for one clean session."""
+def session_targets(session, target: str, topology, root_weights=None) -> tuple[np.ndarray, np.ndarray]:
+    """float32[T, J*3] targets (0 where masked) and float32[T, J*3] mask for one clean session.
+
+    ``truth`` with ``root_weights`` (4 level weights): the truth hung from the fused root
+    (:func:`hung_from_fused_root`), which is what the fuser rebuilds the network's output from."""
     ref = np.asarray(topology.reference_bone_lengths_mm, np.float32)
     if target == "truth":
         if session.truth is None:
             raise InputValueError(
                 "target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'"
             )
-        y = _core.normalize(np.ascontiguousarray(session.truth, np.float32), ref)
+        truth = session.truth if root_weights is None else hung_from_fused_root(session, topology, root_weights)
+        y = _core.normalize(np.ascontiguousarray(truth, np.float32), ref)
     elif target == "mean":
         fuser = _core.Fuser(session.rig, "mean", topology=topology)
         _, level, y = fuser.fuse_batch(session.positions, session.confidence, with_confidence=True)
@@ -119,6 +123,26 @@ def session_targets(session, target: str, topology) -> tuple[np.ndarray, np.ndar
     y = y.reshape(t_count, -1).astype(np.float32)
     mask = np.isfinite(y)
     return np.where(mask, y, 0.0).astype(np.float32), mask.astype(np.float32)
+
+
+def hung_from_fused_root(session, topology, root_weights) -> np.ndarray:
+    """float32[T, J, 3]: the truth with its root joint moved to the root as the fuser fuses it from
+    the views (the ``confidence`` fusion with ``root_weights``; where no view reports the root the
+    true root stays).
+
+    The fuser puts the network's normalised skeleton at the fused root, so a target normalised from
+    the true root teaches directions that leave the root's own error in every joint. Hung from the
+    fused root, the bones leaving the root point from where the fuser will put it, and the rebuilt
+    skeleton lands on the truth (measured: a network trained from the true root corrected the
+    normalised skeleton and made the world one worse, docs/learning.md)."""
+    fuser = _core.Fuser(session.rig, "confidence", topology=topology, weights=tuple(float(w) for w in root_weights))
+    root = topology.root
+    fused_root = fuser.fuse_batch(
+        np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8)
+    )[:, root]
+    truth = np.array(session.truth, np.float32)
+    truth[:, root] = np.where(np.isfinite(fused_root), fused_root, truth[:, root])
+    return truth
 
 
 def consensus_targets(session, topology, agree_mm: float = CONSENSUS_AGREE_MM, min_views: int = 2) -> np.ndarray:
@@ -171,18 +195,20 @@ def from_session(
     rng: np.random.Generator | None = None,
     repose_config=None,
     world_offset_weights=None,
+    root_weights=None,
 ) -> Dataset:
     """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
     occluded copies when ``augment`` is given, each re-posed first when ``repose_config``
     (:class:`~skelfuse.training.repose.PoseAugment`, sessions with truth only) is given. Frames with
     no target at all are dropped. With ``world_offset_weights`` (4 level weights) it also holds
-    every frame's ``world_level_mean_v1`` offset (:func:`world_offsets_of`)."""
+    every frame's ``world_level_mean_v1`` offset (:func:`world_offsets_of`); with ``root_weights``
+    ``truth`` targets hang from the root fused from each copy's views (:func:`hung_from_fused_root`)."""
     if session.rig is None:
         raise InputValueError(
             "session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig"
         )
     topology = with_reference(topology_of(session), reference_bone_lengths_mm)
-    targets, mask = session_targets(session, target, topology)
+    targets, mask = session_targets(session, target, topology, root_weights)
     rng = rng or np.random.default_rng(0)
     feats, ys, ms, offsets = [], [], [], []
 
@@ -203,7 +229,6 @@ def from_session(
             source, y, m = session, targets, mask
             if repose_config is not None and session.truth is not None:
                 source = repose(session, repose_config, rng)
-                y, m = session_targets(source, target, topology)
             pos, conf = occlude(source.positions, source.confidence, topology, augment, rng)
             hidden = Session(
                 positions=pos,
@@ -211,7 +236,12 @@ def from_session(
                 timestamps_us=session.timestamps_us,
                 rig=session.rig,
                 topology=session.topology,
+                truth=source.truth,
             )
+            if target == "truth" and root_weights is not None:
+                y, m = session_targets(hidden, target, topology, root_weights)  # hung from this copy's fused root
+            elif source is not session:
+                y, m = session_targets(source, target, topology)
             add(hidden, y, m)
     x, y, m = np.concatenate(feats), np.concatenate(ys), np.concatenate(ms)
     keep = m.sum(axis=1) > 0

@@ -150,6 +150,8 @@ OFFSETS = {
 }
 #: The offset fused from the world views, which the features do not carry (``Dataset.world_offsets``).
 WORLD_OFFSET = "world_level_mean_v1"
+#: The ``confidence`` fuser's level weights: the fusion that places a model's root unless its offset does.
+CONFIDENCE_WEIGHTS = (0.0, 0.25, 0.6, 1.0)
 
 
 @dataclass
@@ -257,6 +259,8 @@ def build_datasets(
     rng = np.random.default_rng(config.seed)
     settings = config.offset_settings_or_default()
     world_weights = settings["level_weights"] if config.residual and settings["output_offset"] == WORLD_OFFSET else None
+    # The fusion the fuser places the network's skeleton at: its world offset's, else `confidence`'s.
+    root_weights = world_weights if world_weights is not None else CONFIDENCE_WEIGHTS
     train_parts, val_parts = [], []
     for s in sessions:
         a, b = split_session(s, config.val_fraction)
@@ -271,6 +275,7 @@ def build_datasets(
                     rng=rng,
                     repose_config=config.repose,
                     world_offset_weights=world_weights,
+                    root_weights=root_weights,
                 )
             )
     return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
