@@ -89,7 +89,7 @@ def test_info_describes_a_fusion_model(tmp_path, capsys):
     robust.save(tmp_path / "r.safetensors")
     assert run("info", tmp_path / "r.safetensors", "--json") == 0
     described = json.loads(capsys.readouterr().out)["output_offset"]
-    assert described == "views_robust_v1 (level weights [0.0, 0.25, 0.6, 1.0], inlier distance 100 mm, 4 iterations, corrections at most 10 mm)"
+    assert described == "views_robust_v1 (level weights [0.0, 0.25, 0.6, 1.0], inlier distance 100 mm, 4 iterations, corrections at most 5 mm)"
     (tmp_path / "bad.safetensors").write_bytes(b"not a model")
     with pytest.raises(sf.ModelError, match="safetensors"):
         run("info", tmp_path / "bad.safetensors")

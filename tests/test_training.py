@@ -291,9 +291,9 @@ def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
     world = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
     assert world.output_offset == "world_level_mean_v1"  # the default
     assert world.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and world.offset_iterations is None
-    assert world.max_correction_mm == 10.0  # the default trust region
+    assert world.max_correction_mm == 5.0  # the default trust region
     level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="level_mean")
-    assert level_mean.output_offset == "views_level_mean_v1" and level_mean.max_correction_mm == 10.0
+    assert level_mean.output_offset == "views_level_mean_v1" and level_mean.max_correction_mm == 5.0
     model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="robust")
     assert model.output_offset == "views_robust_v1" and model.offset_iterations == 4
     assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 100.0

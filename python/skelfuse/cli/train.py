@@ -80,9 +80,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--max-correction-mm",
         type=float,
-        default=10.0,
+        default=5.0,
         help="a residual network moves a joint at most this far (mm) from the fusion it corrects "
-        "(default 10: all of its gain on simulated motions, none of its loss on real motion); 0 = no limit",
+        "(default 5: all of its gain on simulated motions, little of its loss on real motion); 0 = no limit",
     )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(

@@ -62,9 +62,10 @@ class TrainConfig:
     offset_iterations: int = 4
     #: A residual network's trust region (mm, normalised space): at fusion time its correction moves
     #: a joint at most this far from the offset (longer ones are shortened, direction kept); None =
-    #: no limit. 10 mm kept all of its gain on the simulated motions and removed its loss on real
-    #: motion capture (docs/learning.md). Training itself is unlimited.
-    max_correction_mm: float | None = 10.0
+    #: no limit. 5 mm kept all of its gain on the simulated motions and most of the offset's accuracy
+    #: on real motion capture, where larger corrections cost (docs/learning.md). Training itself is
+    #: unlimited.
+    max_correction_mm: float | None = 5.0
     #: ``"adam"`` (default: reaches the paper's validation error within a minute on 100k frames)
     #: or ``"sgd"`` (the paper's plain SGD; use ``lr=0.01``, it needs many more epochs).
     optimizer: str = "adam"
