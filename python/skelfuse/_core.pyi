@@ -162,7 +162,7 @@ class FusedFrame:
     def normalized(self) -> F32: ...
 
 class Fuser:
-    """The per-frame pipeline for one rig: transform, normalise, fuse, denormalise."""
+    """The per-frame pipeline for one rig: transform, fuse and normalise, denormalise."""
 
     def __init__(
         self,
