@@ -24,7 +24,7 @@ use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
-use crate::world_fusion::fuse_and_normalize;
+use crate::world_fusion::{fuse_and_normalize, level_mean_and_normalize_lanes};
 
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
@@ -140,6 +140,11 @@ struct BatchScratch {
     best_levels: Vec<[f32; LANES]>,
     /// `[T*J*3]` a world offset per frame (models with one; else empty).
     offsets: Vec<f32>,
+    /// `[J*3]`, `[J]` and `[J*3]` rows: the tile's fused world skeletons, their levels and the
+    /// world offsets (models with one).
+    fused_world: Vec<[f32; LANES]>,
+    fused_levels: Vec<[f32; LANES]>,
+    offset_tile: Vec<[f32; LANES]>,
 }
 
 impl Fuser {
@@ -341,12 +346,13 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        let world_fuser = match &self.method {
-            Method::Mlp(model) => model.output_offset().world_fuser(),
-            Method::Hand(_) => None,
-        };
-        batch.offsets.resize(if world_fuser.is_some() { frames * j * 3 } else { 0 }, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets } = batch;
+        let offset_weights = self.world_offset_weights();
+        let per_frame = if offset_weights.is_some() { j * 3 } else { 0 };
+        batch.offsets.resize(frames * per_frame, 0.0);
+        batch.fused_world.resize(per_frame, [0.0; LANES]);
+        batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
+        batch.offset_tile.resize(per_frame, [0.0; LANES]);
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, fused_world, fused_levels, offset_tile } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -371,11 +377,12 @@ impl Fuser {
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
             }
-            if let Some(wf) = &world_fuser {
+            if let Some(w) = &offset_weights {
+                level_mean_and_normalize_lanes(w, &self.topology, &self.reference_mm, k, world, levels, fused_world, fused_levels, offset_tile);
                 for (lane, t) in tile.clone().enumerate() {
-                    let view_point = |v: usize, joint: usize| (lanes::point(world, v * j + joint, lane), levels[v * j + joint][lane]);
-                    let out = &mut offsets[t * j * 3..(t + 1) * j * 3];
-                    fuse_and_normalize(wf, &self.topology, &self.reference_mm, k, view_point, &mut self.fused_world, out, &mut self.offset_levels);
+                    for (o, row) in offsets[t * per_frame..(t + 1) * per_frame].iter_mut().zip(offset_tile.iter()) {
+                        *o = row[lane];
+                    }
                 }
             }
             normalize_lanes_into(&self.topology, world, &self.reference_mm, normalized);
@@ -499,35 +506,36 @@ impl Fuser {
 
     /// A hand-made fusion of this frame's world views, normalised ([`crate::world_fusion`]).
     fn fuse_world(&mut self, fuser: &HandFuser, out_normalized: &mut [f32], out_confidence: &mut [f32]) {
-        let j = self.topology.num_joints();
-        let (world, levels) = (&self.world, &self.levels);
-        let view_point = |v: usize, joint: usize| (point_at(world, v * j + joint), levels[v * j + joint]);
-        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, self.camera_ids.len(), view_point, &mut self.fused_world, out_normalized, out_confidence);
+        let k = self.camera_ids.len();
+        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, k, &self.world, &self.levels, &mut self.fused_world, out_normalized, out_confidence);
     }
 
-    /// For a model with a world offset, compute this frame's into `world_offset`; whether it did.
+    /// The level weights of the method's world offset, if it is a model with one.
+    fn world_offset_weights(&self) -> Option<[f32; 4]> {
+        let Method::Mlp(model) = &self.method else { return None };
+        match model.output_offset().world_fuser() {
+            Some(HandFuser::Confidence(w)) => Some(w.per_level),
+            _ => None,
+        }
+    }
+
+    /// For a model with a world offset, compute this frame's into `world_offset` (as a one-lane
+    /// tile: the batch path's code); whether it did.
     fn world_offset_of_frame(&mut self) -> bool {
-        let Method::Mlp(model) = &self.method else { return false };
-        let Some(fuser) = model.output_offset().world_fuser() else { return false };
-        let (mut offset, mut levels) = (std::mem::take(&mut self.world_offset), std::mem::take(&mut self.offset_levels));
-        self.fuse_world(&fuser, &mut offset, &mut levels);
-        (self.world_offset, self.offset_levels) = (offset, levels);
+        let Some(w) = self.world_offset_weights() else { return false };
+        let (levels, _) = self.levels.as_chunks::<1>();
+        let (fused, fused_levels, out) = (lanes::rows_mut(&mut self.fused_world), lanes::rows_mut(&mut self.offset_levels), lanes::rows_mut(&mut self.world_offset));
+        level_mean_and_normalize_lanes(&w, &self.topology, &self.reference_mm, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
         true
     }
 
-    /// Step 6: rebuild at the fused root with the user's bone lengths.
+    /// Step 5: rebuild at the fused root with the user's bone lengths.
     fn finish(&self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
         let j = self.topology.num_joints();
         let (root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, self.topology.root(), &self.world, &self.levels);
         denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
         mark_unseen(out_positions, out_confidence);
     }
-}
-
-/// Point `index` of a flat `[.., 3]` slice.
-#[inline]
-fn point_at(points: &[f32], index: usize) -> [f32; 3] {
-    [points[3 * index], points[3 * index + 1], points[3 * index + 2]]
 }
 
 /// Every value is finite (its exponent bits are not all ones), tested on the bits so the loop

@@ -19,55 +19,116 @@
 //! unseen. Only when no view tracks a body is it NaN.
 
 use crate::fusion::{is_finite3, HandFuser};
-use crate::normalize::normalize_into;
+use crate::lanes;
+use crate::normalize::{normalize_into, normalize_lanes_into};
 use crate::topology::Topology;
 
 /// Fuse one frame's K world views with `fuser` and normalise the result.
 ///
-/// `view_point(v, j)` gives view v's joint j: its world point (mm) and its level. `reference_mm`
-/// `[J]` are the bone lengths of the normalised space. Writes `fused_world` `[J*3]` (world mm, the
-/// fused skeleton before normalising), `out_normalized` `[J*3]` (root at the origin) and
-/// `out_confidence` `[J]` (the fuser's fused level; 0 where no view reported the joint).
+/// `world` `[K*J*3]` world mm and `levels` `[K*J]` are the views after the mirrored-view fix;
+/// `reference_mm` `[J]` are the bone lengths of the normalised space. Writes `fused_world` `[J*3]`
+/// (world mm, the fused skeleton before normalising), `out_normalized` `[J*3]` (root at the origin)
+/// and `out_confidence` `[J]` (the fuser's fused level; 0 where no view reported the joint).
 #[allow(clippy::too_many_arguments)]
-#[inline]
 pub fn fuse_and_normalize(
     fuser: &HandFuser,
     topology: &Topology,
     reference_mm: &[f32],
     cameras: usize,
-    view_point: impl Fn(usize, usize) -> ([f32; 3], u8),
+    world: &[f32],
+    levels: &[u8],
     fused_world: &mut [f32],
     out_normalized: &mut [f32],
     out_confidence: &mut [f32],
 ) {
-    let joints = topology.num_joints();
-    let mut unreported = false;
+    let (joints, points) = (topology.num_joints(), lanes::rows(world));
     for j in 0..joints {
-        let (p, level) = fuser.fuse_joint_views((0..cameras).map(|v| view_point(v, j)));
+        let views = (0..cameras).map(|v| (lanes::point(points, v * joints + j, 0), levels[v * joints + j]));
+        let (p, level) = fuser.fuse_joint_views(views);
         fused_world[3 * j..3 * j + 3].copy_from_slice(&p);
         out_confidence[j] = level;
-        unreported |= level == 0.0;
     }
-    if unreported {
-        place_unreported(cameras, joints, &view_point, fused_world, out_confidence);
-    }
+    let (levels_tile, _) = levels.as_chunks::<1>();
+    place_unreported(cameras, joints, points, levels_tile, lanes::rows_mut(fused_world), lanes::rows(out_confidence));
     normalize_into(topology, fused_world, reference_mm, out_normalized);
 }
 
-/// Joints with fused level 0: the plain mean of their finite points in the views that track a body.
-fn place_unreported(cameras: usize, joints: usize, view_point: &impl Fn(usize, usize) -> ([f32; 3], u8), fused_world: &mut [f32], confidence: &[f32]) {
-    let tracked: Vec<bool> = (0..cameras).map(|v| (0..joints).any(|j| view_point(v, j).1 > 0)).collect();
-    for j in (0..joints).filter(|&j| confidence[j] == 0.0) {
-        let (mut sum, mut count) = ([0.0f32; 3], 0.0f32);
-        for v in (0..cameras).filter(|&v| tracked[v]) {
-            let (p, _) = view_point(v, j);
-            if is_finite3(p) {
-                sum = [sum[0] + p[0], sum[1] + p[1], sum[2] + p[2]];
-                count += 1.0;
+/// [`fuse_and_normalize`] with the level mean (`HandFuser::Confidence` with `level_weights`) for
+/// every lane of a tile of frames ([`crate::lanes`]): `world` `[K*J*3]` rows, `levels` `[K*J]` rows
+/// → `fused_world` `[J*3]` rows, `fused_levels` `[J]` rows, `out_normalized` `[J*3]` rows. Each lane
+/// gets exactly that fuser's arithmetic (views in camera order; a view counts where its level is
+/// above NONE and its point finite), so one frame as a one-lane tile and 8 frames at once give the
+/// same bits as [`fuse_and_normalize`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn level_mean_and_normalize_lanes<const N: usize>(
+    level_weights: &[f32; 4],
+    topology: &Topology,
+    reference_mm: &[f32],
+    cameras: usize,
+    world: &[[f32; N]],
+    levels: &[[u8; N]],
+    fused_world: &mut [[f32; N]],
+    fused_levels: &mut [[f32; N]],
+    out_normalized: &mut [[f32; N]],
+) {
+    let joints = topology.num_joints();
+    // NONE never counts, whatever its weight says (as `ConfidenceWeights`).
+    let table = [0.0, level_weights[1], level_weights[2], level_weights[3]];
+    for j in 0..joints {
+        let (mut acc, mut total, mut best) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N]);
+        for v in 0..cameras {
+            let [x, y, z] = &world.as_chunks::<3>().0[v * joints + j];
+            let level = &levels[v * joints + j];
+            // Branch-free per lane, so the lanes run as one vector: the weight by comparisons, not
+            // a table lookup; a view that does not count leaves the sums as they were (a select,
+            // not a multiply by 0, which NaN would survive).
+            for l in 0..N {
+                let c = level[l];
+                let w = if c >= 3 { table[3] } else if c == 2 { table[2] } else if c == 1 { table[1] } else { 0.0 };
+                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
+                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
+                acc[0][l] = if counts { ax } else { acc[0][l] };
+                acc[1][l] = if counts { ay } else { acc[1][l] };
+                acc[2][l] = if counts { az } else { acc[2][l] };
+                total[l] = if counts { total[l] + w } else { total[l] };
+                best[l] = if counts { best[l].max(c) } else { best[l] };
             }
         }
-        let place = if count > 0.0 { [sum[0] / count, sum[1] / count, sum[2] / count] } else { [f32::NAN; 3] };
-        fused_world[3 * j..3 * j + 3].copy_from_slice(&place);
+        for l in 0..N {
+            let seen = total[l] > 0.0;
+            for a in 0..3 {
+                fused_world[3 * j + a][l] = if seen { acc[a][l] / total[l] } else { f32::NAN };
+            }
+            fused_levels[j][l] = if seen { f32::from(best[l]) } else { 0.0 };
+        }
+    }
+    place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
+}
+
+/// Joints with fused level 0, lane by lane: the plain mean of their finite points in the views that
+/// track a body (some joint above NONE in that lane).
+fn place_unreported<const N: usize>(cameras: usize, joints: usize, world: &[[f32; N]], levels: &[[u8; N]], fused_world: &mut [[f32; N]], fused_levels: &[[f32; N]]) {
+    for l in 0..N {
+        if (0..joints).all(|j| fused_levels[j][l] > 0.0) {
+            continue;
+        }
+        let tracked: Vec<bool> = (0..cameras).map(|v| (0..joints).any(|j| levels[v * joints + j][l] > 0)).collect();
+        for j in (0..joints).filter(|&j| fused_levels[j][l] == 0.0) {
+            let (mut sum, mut count) = ([0.0f32; 3], 0.0f32);
+            for v in (0..cameras).filter(|&v| tracked[v]) {
+                let p = lanes::point(world, v * joints + j, l);
+                if is_finite3(p) {
+                    sum = [sum[0] + p[0], sum[1] + p[1], sum[2] + p[2]];
+                    count += 1.0;
+                }
+            }
+            let place = if count > 0.0 { [sum[0] / count, sum[1] / count, sum[2] / count] } else { [f32::NAN; 3] };
+            for a in 0..3 {
+                fused_world[3 * j + a][l] = place[a];
+            }
+        }
     }
 }
 
@@ -77,17 +138,26 @@ mod tests {
     use super::*;
     use crate::fusion::ConfidenceWeights;
 
-    /// A chain root → a → b along x with reference lengths 10 and 5.
+    /// A chain root → a → b with reference lengths 10 and 5.
     fn chain() -> Topology {
         Topology::new("chain", vec!["root".into(), "a".into(), "b".into()], vec![-1, 0, 1], vec![0.0, 10.0, 5.0]).unwrap()
     }
 
     fn run(points: &[[f32; 3]], levels: &[u8], cameras: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let t = chain();
-        let (mut world, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
-        let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: [0.0, 0.05, 1.0, 1.0] });
-        fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), cameras, |v, j| (points[v * 3 + j], levels[v * 3 + j]), &mut world, &mut normalized, &mut confidence);
-        (world, normalized, confidence)
+        let world: Vec<f32> = points.iter().flatten().copied().collect();
+        let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
+        let weights = [0.0, 0.05, 1.0, 1.0];
+        let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
+        fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), cameras, &world, levels, &mut fused, &mut normalized, &mut confidence);
+        // The lanes' level mean, one frame as a one-lane tile, gives the same bits.
+        let (mut f1, mut c1, mut n1) = (vec![[0.0]; 9], vec![[0.0]; 3], vec![[0.0]; 9]);
+        let (levels1, _) = levels.as_chunks::<1>();
+        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), cameras, lanes::rows(&world), levels1, &mut f1, &mut c1, &mut n1);
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&n1.concat()), bits(&normalized));
+        assert_eq!(bits(&c1.concat()), bits(&confidence));
+        (fused, normalized, confidence)
     }
 
     #[test]
@@ -115,5 +185,53 @@ mod tests {
         let (world, normalized, confidence) = run(&[[0.0; 3]; 3], &[0; 3], 1);
         assert!(world.iter().chain(&normalized[3..]).all(|v| v.is_nan()));
         assert_eq!(confidence, vec![0.0; 3]);
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod lane_tests {
+    use super::*;
+    use crate::fusion::ConfidenceWeights;
+    use crate::lanes::LANES;
+
+    /// Eight frames at once give each frame's bits from the scalar fusion, with NONE, LOW, NaN and
+    /// an unreported joint in some lanes.
+    #[test]
+    fn a_tile_is_its_frames_one_by_one() {
+        let t = Topology::k4abt_32();
+        let (k, j) = (3, 32);
+        let weights = [0.0, 0.05, 1.0, 1.0];
+        let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
+        let frames: Vec<(Vec<f32>, Vec<u8>)> = (0..LANES)
+            .map(|f| {
+                let mut world: Vec<f32> = (0..k * j * 3).map(|i| ((i * 7 + f * 13) as f32 * 0.37).sin() * 400.0).collect();
+                let mut levels: Vec<u8> = (0..k * j).map(|i| ((i + f) % 4) as u8).collect();
+                world[3 * (f + 2)] = f32::NAN;
+                levels[f + 2] = 2;
+                for v in 0..k {
+                    levels[v * j + 5 + f] = 0; // joint 5 + f unreported in every view
+                }
+                (world, levels)
+            })
+            .collect();
+        let (mut world_tile, mut level_tile) = (vec![[0.0f32; LANES]; k * j * 3], vec![[0u8; LANES]; k * j]);
+        for (lane, (w, l)) in frames.iter().enumerate() {
+            lanes::put(w, lane, &mut world_tile);
+            for (row, &v) in level_tile.iter_mut().zip(l) {
+                row[lane] = v;
+            }
+        }
+        let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
+        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
+        for (lane, (w, l)) in frames.iter().enumerate() {
+            let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
+            fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), k, w, l, &mut f1, &mut n1, &mut c1);
+            let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
+            assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "lane {lane}");
+            assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "lane {lane}");
+            assert_eq!(c1[5 + lane], 0.0);
+            assert!(n1.iter().all(|v| v.is_finite()));
+        }
     }
 }
