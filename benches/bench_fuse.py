@@ -11,6 +11,7 @@ Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128
 * the same network as a residual model, over each output offset the trainer writes (the
   confidence-level mean of the world views, normalised — the default —, the same mean of the
   normalised views, and the ``robust`` fusion of the views): what the offset costs;
+* the hand-made fusers ``mean``, ``confidence`` and ``robust`` through the same pipeline;
 * the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
   measured here with NumPy's BLAS on large matrices. The 1024-frame batch and the bound are timed
   in alternating blocks, each keeping its best, and the ratio of every block is printed too: the
@@ -248,6 +249,13 @@ def main() -> None:
         f.fuse_batch(pos, conf)
         residual.append((name, p50_us(lambda: f.fuse(*next(frames)), args.frames), best_us(lambda: f.fuse_batch(pos[:B], conf[:B])) / B))
 
+    # The hand-made fusers through the same pipeline (world views fused, then normalised).
+    hand = []
+    for name in ("mean", "confidence", "robust"):
+        f = sf.Fuser(rig, name)
+        f.fuse_batch(pos, conf)
+        hand.append((name, p50_us(lambda: f.fuse(*next(frames)), args.frames), best_us(lambda: f.fuse_batch(pos[:B], conf[:B])) / B))
+
     macs = model.multiply_adds
     rate = macs / (bound_us * 1e-6)
 
@@ -264,6 +272,8 @@ def main() -> None:
     print(f"| onnxruntime, MLP alone | {ort1[0]:.2f} ({ort1[1]:.1f}) | {ortB:.3f} |")
     for name, one, batch in residual:
         print(f"| skelfuse fuse(), residual model, {name} offset | {one[0]:.2f} ({one[1]:.1f}) | {batch:.3f} |")
+    for name, one, batch in hand:
+        print(f"| skelfuse fuse(), hand-made `{name}` | {one[0]:.2f} ({one[1]:.1f}) | {batch:.3f} |")
     print(f"| FLOP bound (MLP) | {bound_us:.2f} | {bound_us:.3f} |")
     print()
     print(f"ratios: NumPy/skelfuse batch 1 = {np1[0] / ours1[0]:.1f}x, batch {B} = {npB / oursB:.1f}x; "
