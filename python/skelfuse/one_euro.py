@@ -7,9 +7,9 @@ A first-order low-pass per coordinate whose cutoff rises with speed: ``fc = min_
 |ẋ|`` (ẋ in mm/s, itself low-passed at ``derivative_cutoff_hz``). A first-order low-pass at cutoff fc
 delays a signal moving at constant speed by ``τ = 1 / (2π fc)``; so the lag is large only when the
 joint is nearly still (where it removes jitter and nobody sees the delay) and small when it moves.
-With the defaults: τ ≈ 94 ms at rest, 27 ms at 0.25 m/s, 13 ms at 1 m/s, 4 ms at 4 m/s —
+With the defaults: τ ≈ 94 ms at rest, 24 ms at 0.25 m/s, 7 ms at 1 m/s, 2 ms at 4 m/s —
 :meth:`OneEuroConfig.lag_s` gives it for any speed and :attr:`OneEuroFilter.last_lag_s` the current
-worst coordinate's. A joint at rest with 5 mm (1 σ) of jitter at 30 fps comes out with about 2 mm.
+worst coordinate's. A joint at rest with 5 mm (1 σ) of jitter at 30 fps comes out with about 2.4 mm.
 
 One deliberate difference from the paper's pseudo-code: the speed is the difference of consecutive
 *raw* samples (the paper differentiates against the previous filtered value, which overstates the
@@ -35,10 +35,12 @@ from .errors import InputValueError, ShapeError
 class OneEuroConfig:
     """Filter parameters (per coordinate)."""
 
-    #: Cutoff at rest (Hz). 1.7 Hz keeps K4ABT's ~5 mm standing jitter at about 2 mm with ~94 ms of lag.
+    #: Cutoff at rest (Hz). 1.7 Hz keeps K4ABT's ~5 mm standing jitter at about 2.4 mm with ~94 ms of lag.
     min_cutoff_hz: float = 1.7
-    #: Cutoff increase per mm/s of speed (Hz per mm/s). 0.01 doubles the cutoff at 0.17 m/s.
-    beta_per_mm_s: float = 0.01
+    #: Cutoff increase per mm/s of speed (Hz per mm/s). 0.02 doubles the cutoff at 85 mm/s; 0.01
+    #: lagged real walking motion by enough to cost 38 % MPJPE, 0.02 costs 19 %, and 0.03 would no
+    #: longer halve the jitter at rest (docs/learning.md).
+    beta_per_mm_s: float = 0.02
     #: Cutoff of the speed estimate (Hz); the original paper's 1 Hz.
     derivative_cutoff_hz: float = 1.0
     #: A gap longer than this restarts the filter (s), so a person coming back does not glide in.

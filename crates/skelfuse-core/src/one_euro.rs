@@ -32,10 +32,11 @@ pub struct OneEuroConfig {
 }
 
 impl Default for OneEuroConfig {
-    /// 1.7 Hz at rest keeps K4ABT's ~5 mm standing jitter at about 2 mm with ~94 ms of lag at rest;
-    /// 0.01 Hz per mm/s doubles the cutoff at 0.17 m/s; the paper's 1 Hz for the speed.
+    /// 1.7 Hz at rest keeps K4ABT's ~5 mm standing jitter at about 2.4 mm with ~94 ms of lag at rest;
+    /// 0.02 Hz per mm/s doubles the cutoff at 85 mm/s (0.01 had cost 38 % MPJPE on real walking
+    /// motion through its lag, 0.02 costs 19 %; docs/learning.md); the paper's 1 Hz for the speed.
     fn default() -> Self {
-        Self { min_cutoff_hz: 1.7, beta_per_mm_s: 0.01, derivative_cutoff_hz: 1.0, max_gap_s: 0.5 }
+        Self { min_cutoff_hz: 1.7, beta_per_mm_s: 0.02, derivative_cutoff_hz: 1.0, max_gap_s: 0.5 }
     }
 }
 

@@ -27,7 +27,7 @@ impl PyOneEuroFilter {
     /// A filter: cutoff at rest (Hz), its rise per mm/s of speed, the speed's own cutoff (Hz), and
     /// the longest gap (s) before the filter restarts.
     #[new]
-    #[pyo3(signature = (min_cutoff_hz=1.7, beta_per_mm_s=0.01, derivative_cutoff_hz=1.0, max_gap_s=0.5))]
+    #[pyo3(signature = (min_cutoff_hz=1.7, beta_per_mm_s=0.02, derivative_cutoff_hz=1.0, max_gap_s=0.5))]
     fn new(min_cutoff_hz: f64, beta_per_mm_s: f64, derivative_cutoff_hz: f64, max_gap_s: f64) -> PyResult<Self> {
         let config = OneEuroConfig { min_cutoff_hz, beta_per_mm_s, derivative_cutoff_hz, max_gap_s };
         let inner = OneEuroFilter::new(config).map_err(|e| error(Kind::Value, format!("One-Euro filter: {e}")))?;
