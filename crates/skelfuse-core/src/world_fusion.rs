@@ -10,8 +10,12 @@
 //! short bone with noisy ends (wrist → hand → hand tip, head → nose) is large and no longer
 //! averages out; and a joint's normalised position carries the direction errors of every bone
 //! above it in that view. Averaging the points first and taking the directions of the averaged
-//! skeleton measured 4–23 % lower world MPJPE for the `confidence` fuser on simulated motions and
+//! skeleton measured 3–23 % lower world MPJPE for the `confidence` fuser on simulated motions and
 //! real motion capture (docs/learning.md).
+//!
+//! DESIGN §4 lists the normalisation (its step 3) before the fusion (step 4): the hand-made fusers
+//! take the two in the other order, the network's input is still every view normalised (the paper's),
+//! and the fused skeleton is normalised either way before it is rebuilt (step 5).
 //!
 //! A joint that no view reports (every view NONE) still needs a place, or the normalisation would
 //! lose everything below it: it takes the plain mean of its (predicted) positions in the views that
