@@ -121,7 +121,7 @@ def test_one_euro_stays_within_the_input_range(offset, cutoff, seed):
 def test_evaluate_runs_every_method_and_fusers_beat_the_worst_camera(walk):
     result = evaluate(None, walk)
     names = set(result["methods"])
-    assert names == {"camera 0", "camera 1", "camera 2", "mean", "confidence", "robust", "confidence, no mirror fix"}
+    assert names == {"camera 0", "camera 1", "camera 2", "mean", "confidence", "robust", "confidence, no mirror fix", "confidence, no hand prior"}
     cams = [result["methods"][f"camera {k}"]["mpjpe_mm"] for k in range(3)]
     for m in ("mean", "confidence", "robust"):
         r = result["methods"][m]
@@ -145,7 +145,7 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
             output_offset=output_offset, offset_level_weights=[0, 0.05, 1, 1])
 
     residual = residual_model("views_level_mean_v1")
-    result, preds = evaluate(residual, walk, cameras=False, without_mirror_fix=False, return_predictions=True)
+    result, preds = evaluate(residual, walk, cameras=False, without_mirror_fix=False, without_hand_prior=False, return_predictions=True)
     assert set(result["methods"]) == {"mean", "confidence", "robust", "mlp", "mlp+filter", "mlp offset alone"}
     assert not np.allclose(preds["mlp offset alone"], preds["mlp"], equal_nan=True), "the random network corrects"
     from skelfuse.evaluation.report import markdown_table
@@ -162,7 +162,7 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
     np.testing.assert_allclose(got, want, atol=1e-3)
     direct = random_model(np.random.default_rng(6), walk.rig)[0]
     assert direct.offset_only() is None
-    assert "mlp offset alone" not in evaluate(direct, walk, cameras=False, without_mirror_fix=False)["methods"]
+    assert "mlp offset alone" not in evaluate(direct, walk, cameras=False, without_mirror_fix=False, without_hand_prior=False)["methods"]
 
 
 def test_mirror_fix_removes_left_right_swaps_of_walking_away():

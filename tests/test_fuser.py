@@ -267,3 +267,27 @@ def test_fuses_the_real_dual_recording(shared_data):
     d_sub = np.linalg.norm(fused - sub_w, axis=-1)[ok]
     assert np.median(d_master) < np.median(d_views) and np.median(d_sub) < np.median(d_views)
     assert np.median(d_views) == pytest.approx(23, abs=6)  # the MANIFEST's median disagreement
+
+
+def test_hand_prior_pulls_hidden_hands_towards_the_forearm_and_nothing_else():
+    """The hand prior (on by default) moves only the joints below the wrists, and brings the hands
+    nearer the truth where the front camera loses them behind the back; reset forgets it."""
+    session = sf.sim.simulate("paper3", "hands_behind_back", seconds=8, seed=3)
+    names = list(sf.K4ABT_32.names)
+    hands = [names.index(f"{j}_{side}") for j in ("HAND", "HANDTIP", "THUMB") for side in ("LEFT", "RIGHT")]
+    others = [j for j in range(len(names)) if j not in hands]
+    prior = sf.Fuser(session.rig, "confidence").fuse_batch(session.positions, session.confidence)
+    plain = sf.Fuser(session.rig, "confidence", hand_prior=False).fuse_batch(session.positions, session.confidence)
+    np.testing.assert_array_equal(prior[:, others], plain[:, others])
+
+    def hand_error(p):
+        return float(np.nanmean(np.linalg.norm(p[:, hands] - session.truth[:, hands], axis=-1)))
+
+    assert hand_error(prior) < 0.85 * hand_error(plain)
+    # One frame at a time and after a reset the fuser starts from nothing learned: the first frame
+    # is the plain fusion's.
+    fuser = sf.Fuser(session.rig, "confidence")
+    fuser.fuse_batch(session.positions[:100], session.confidence[:100])
+    fuser.reset()
+    first = fuser.fuse(session.positions[0], session.confidence[0]).positions
+    np.testing.assert_array_equal(first, plain[0])

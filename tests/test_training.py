@@ -195,7 +195,7 @@ def test_world_level_mean_matches_numpy_and_is_the_fusers_own():
     ours = sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
     np.testing.assert_allclose(ours, world_level_mean_reference(session, weights), rtol=0, atol=0.05)
     fuser_weights = [0.0, 0.25, 0.6, 1.0]
-    _, _, normalized = sf.Fuser(session.rig, "confidence").fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, "confidence", hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     fused = sf._core.world_level_mean(session.rig, session.positions, session.confidence, fuser_weights)
     np.testing.assert_array_equal(fused, normalized.reshape(len(fused), -1))
     with pytest.raises(sf.InputValueError, match="level_weights: expected"):
@@ -221,10 +221,10 @@ def test_world_offset_model_adds_the_offset_it_is_given():
     ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + world
     rust = model.forward(x, offset=world)
     assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
-    _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
     alone = model.offset_only()
-    _, _, normalized = sf.Fuser(session.rig, alone).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, alone, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), world, rtol=0, atol=1e-3)
     with pytest.raises(sf.InputValueError, match="pass offset=world_level_mean"):
         model.forward(x)
@@ -262,8 +262,8 @@ def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
     ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + reference(x, offset["level_weights"], 32)
     rust = model.forward(x)
     assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
-    # The fuser runs the same model: the normalised output it rebuilds from is the same numbers.
-    _, _, normalized = sf.Fuser(session.rig, model).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    # The fuser runs the same model: the normalised output it rebuilds from (before the hand prior) is the same numbers.
+    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
     # With a trust region every joint's correction is shortened to at most 5 mm, direction kept.
     limited = to_model(net, stats, data, "{}", offset=offset, max_correction_mm=5.0)

@@ -10,6 +10,8 @@
 //!    the kinematic tree with the reference bone lengths (Eq. 2–3; [`crate::world_fusion`] says why
 //!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
 //!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
+//!    then, in the fused normalised skeleton, pulls the hand joints towards where the forearm puts
+//!    them ([`crate::hand_prior`]: learned online per person; on by default, [`Fuser::set_hand_prior`]),
 //! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
 //!    fused in the world by the hand-made fuser; for the network by its world offset's fusion, else by
 //!    `confidence`; training hangs its `truth` targets from the same root).
@@ -18,10 +20,11 @@ use thiserror::Error;
 
 use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
+use crate::hand_prior::{HandPrior, HandPriorConfig};
 use crate::lanes::{self, LANES};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
-use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
+use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator, OBSERVED_LEVEL};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
 use crate::world_fusion::{fuse_and_normalize, level_mean_and_normalize_lanes};
@@ -109,6 +112,7 @@ pub struct Fuser {
     /// `[K*J]`: the input levels after the mirrored-view fix (what every later step uses).
     levels: Vec<u8>,
     mirror: Option<MirrorFixer>,
+    hand_prior: Option<HandPrior>,
     camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
@@ -140,6 +144,8 @@ struct BatchScratch {
     best_levels: Vec<[f32; LANES]>,
     /// `[T*J*3]` a world offset per frame (models with one; else empty).
     offsets: Vec<f32>,
+    /// `[T*J]` per frame and joint, how many views see it MEDIUM or better (after the mirror fix).
+    medium_views: Vec<u8>,
     /// `[J*3]`, `[J]` and `[J*3]` rows: the tile's fused world skeletons, their levels and the
     /// world offsets (models with one).
     fused_world: Vec<[f32; LANES]>,
@@ -180,6 +186,7 @@ impl Fuser {
             world: vec![0.0; k * j * 3],
             levels: vec![0; k * j],
             mirror: Some(MirrorFixer::new(&topology, k, MirrorConfig::default())),
+            hand_prior: Some(HandPrior::new(&topology, HandPriorConfig::default())),
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -223,6 +230,14 @@ impl Fuser {
         if let Some(m) = self.mirror.as_mut() {
             m.reset();
         }
+        if let Some(h) = self.hand_prior.as_mut() {
+            h.reset();
+        }
+    }
+
+    /// Turn the hand prior on (with these settings, learning afresh) or off (`None`).
+    pub fn set_hand_prior(&mut self, config: Option<HandPriorConfig>) {
+        self.hand_prior = config.map(|c| HandPrior::new(&self.topology, c));
     }
 
     /// Turn the mirrored-view fix on (with these costs) or off (`None`).
@@ -254,6 +269,7 @@ impl Fuser {
                 features::highest_levels(&self.input, j, &mut out.confidence);
             }
         }
+        self.apply_hand_prior(&mut out.normalized);
         self.finish(&out.normalized, &mut out.positions, &out.confidence);
         Ok(())
     }
@@ -281,6 +297,7 @@ impl Fuser {
                 self.prepare(p, c);
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
                 self.fuse_world(&h, on, oc);
+                self.apply_hand_prior(on);
                 self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
             }
             return Ok(());
@@ -297,11 +314,16 @@ impl Fuser {
                 let offsets = (!batch.offsets.is_empty()).then_some(&batch.offsets[..]);
                 model.forward_batch_with(&batch.inputs, chunk.len(), offsets, &mut out_normalized[c3.clone()], &mut self.mlp_scratch);
             }
-            let (normalized, positions, confidence) = (&out_normalized[c3.clone()], &mut out_positions[c3], &out_confidence[c1]);
+            let (normalized, positions, confidence) = (&mut out_normalized[c3.clone()], &mut out_positions[c3], &out_confidence[c1]);
             for t in 0..chunk.len() {
+                let frame = &mut normalized[t * j3..(t + 1) * j3];
+                if let Some(h) = self.hand_prior.as_mut() {
+                    let views = &batch.medium_views[t * j..(t + 1) * j];
+                    h.apply(frame, |joint| views[joint] >= 2);
+                }
                 let root = [batch.roots[3 * t], batch.roots[3 * t + 1], batch.roots[3 * t + 2]];
                 let out = &mut positions[t * j3..(t + 1) * j3];
-                denormalize_into(&self.topology, &normalized[t * j3..(t + 1) * j3], &batch.lengths[t * j..(t + 1) * j], root, out);
+                denormalize_into(&self.topology, frame, &batch.lengths[t * j..(t + 1) * j], root, out);
                 mark_unseen(out, &confidence[t * j..(t + 1) * j]);
             }
         }
@@ -346,13 +368,14 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
+        batch.medium_views.resize(frames * j, 0);
         let offset_weights = self.world_offset_weights();
         let per_frame = if offset_weights.is_some() { j * 3 } else { 0 };
         batch.offsets.resize(frames * per_frame, 0.0);
         batch.fused_world.resize(per_frame, [0.0; LANES]);
         batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
         batch.offset_tile.resize(per_frame, [0.0; LANES]);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, fused_world, fused_levels, offset_tile } = batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, medium_views, fused_world, fused_levels, offset_tile } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -376,6 +399,11 @@ impl Fuser {
             transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
+            }
+            for (lane, t) in tile.clone().enumerate() {
+                for (joint, count) in medium_views[t * j..(t + 1) * j].iter_mut().enumerate() {
+                    *count = (0..k).map(|v| u8::from(levels[v * j + joint][lane] >= OBSERVED_LEVEL)).sum();
+                }
             }
             if let Some(w) = &offset_weights {
                 level_mean_and_normalize_lanes(w, &self.topology, &self.reference_mm, k, world, levels, fused_world, fused_levels, offset_tile);
@@ -502,6 +530,15 @@ impl Fuser {
         self.bones.observe(&self.topology, positions, confidence);
         self.world_views(positions);
         self.fix_mirrored(confidence);
+    }
+
+    /// The hand prior on this frame's fused normalised skeleton, with this frame's levels.
+    fn apply_hand_prior(&mut self, normalized: &mut [f32]) {
+        let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
+        if let Some(h) = self.hand_prior.as_mut() {
+            let levels = &self.levels;
+            h.apply(normalized, |joint| (0..k).filter(|&v| levels[v * j + joint] >= OBSERVED_LEVEL).count() >= 2);
+        }
     }
 
     /// A hand-made fusion of this frame's world views, normalised ([`crate::world_fusion`]).

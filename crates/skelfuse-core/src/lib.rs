@@ -30,6 +30,7 @@ pub mod delimited;
 pub mod features;
 pub mod fuser;
 pub mod fusion;
+pub mod hand_prior;
 pub mod lanes;
 pub mod matching;
 pub mod mirror;

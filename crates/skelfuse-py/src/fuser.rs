@@ -47,13 +47,15 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=100.0, fix_mirrored=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=100.0, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
 /// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
 /// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
-/// right are mirrored (the tracker seen from behind) before fusing.
+/// right are mirrored (the tracker seen from behind) before fusing. ``hand_prior`` pulls the fused
+/// hand joints towards where the forearm puts them, from what it learned of this person's hands in
+/// the frames so far (``skelfuse_core::hand_prior``; forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -157,7 +159,8 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, fix_mirrored=true))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, fix_mirrored=true, hand_prior=true))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
         method: Option<&Bound<'_, PyAny>>,
@@ -165,6 +168,7 @@ impl PyFuser {
         weights: Option<[f32; 4]>,
         inlier_distance_mm: f32,
         fix_mirrored: bool,
+        hand_prior: bool,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
@@ -175,6 +179,9 @@ impl PyFuser {
         let mut inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
         if !fix_mirrored {
             inner.set_mirror_fix(None);
+        }
+        if !hand_prior {
+            inner.set_hand_prior(None);
         }
         Ok(Self::wrap(inner))
     }
@@ -340,6 +347,8 @@ fn sequence_fuser<'py>(
         let fixed: Vec<f32> = lengths.iter().enumerate().map(|(i, &l)| if i == t.root() { 0.0 } else { l }).collect();
         t = Topology::new(t.name(), t.names().to_vec(), t.parents().to_vec(), fixed).py()?;
     }
-    let inner = Fuser::new(t, ids, &transforms, Method::Hand(fuser), BoneLengthConfig::default()).py()?;
+    let mut inner = Fuser::new(t, ids, &transforms, Method::Hand(fuser), BoneLengthConfig::default()).py()?;
+    // A model's offset and input are the fusion's own, before the hand prior (which acts on the model's output).
+    inner.set_hand_prior(None);
     Ok(PyFuser::wrap(inner))
 }

@@ -4,8 +4,9 @@ Methods: each single camera (its view mapped into the world, nothing fused), the
 ``mean``, ``confidence`` and ``robust``, the network ``mlp`` (when a model is given) and
 ``mlp+filter`` (the network's output through a One-Euro filter), for a residual model
 ``mlp offset alone`` (the same model with every correction zero, :meth:`FusionModel.offset_only`:
-the hand-made fusion it corrects; what the network learned is the difference to ``mlp``), and — to show what the mirrored-view fix buys —
-``confidence, no mirror fix`` and ``mlp, no mirror fix``. Metrics: see :mod:`.metrics`.
+the hand-made fusion it corrects; what the network learned is the difference to ``mlp``), and — to
+show what the mirrored-view fix and the hand prior buy — ``confidence, no mirror fix``, ``mlp, no
+mirror fix``, ``confidence, no hand prior`` and ``mlp, no hand prior``. Metrics: see :mod:`.metrics`.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def predictions(
     cameras: bool = True,
     fuser_options: dict | None = None,
     without_mirror_fix: bool = True,
+    without_hand_prior: bool = True,
 ) -> dict[str, np.ndarray]:
     """Method name → float32[T, J, 3] world mm for every method evaluated."""
     if session.rig is None:
@@ -80,6 +82,10 @@ def predictions(
         out["confidence, no mirror fix"] = fused(session, "confidence", **{**opts, "fix_mirrored": False})
         if model is not None:
             out["mlp, no mirror fix"] = fused(session, model, **{**opts, "fix_mirrored": False})
+    if without_hand_prior:
+        out["confidence, no hand prior"] = fused(session, "confidence", **{**opts, "hand_prior": False})
+        if model is not None:
+            out["mlp, no hand prior"] = fused(session, model, **{**opts, "hand_prior": False})
     return out
 
 
@@ -92,6 +98,7 @@ def evaluate(
     return_predictions: bool = False,
     fuser_options: dict | None = None,
     without_mirror_fix: bool = True,
+    without_hand_prior: bool = True,
 ):
     """Metrics of every method on ``session`` (which must have ``truth``) → dict (JSON-able).
 
@@ -119,6 +126,7 @@ def evaluate(
         cameras=cameras,
         fuser_options=fuser_options,
         without_mirror_fix=without_mirror_fix,
+        without_hand_prior=without_hand_prior,
     )
     topology = session.topology if session.topology is not None else _core.K4ABT_32
     truth = np.asarray(session.truth, np.float32)

@@ -112,7 +112,8 @@ def session_targets(session, target: str, topology, root_weights=None) -> tuple[
         truth = session.truth if root_weights is None else hung_from_fused_root(session, topology, root_weights)
         y = _core.normalize(np.ascontiguousarray(truth, np.float32), ref)
     elif target == "mean":
-        fuser = _core.Fuser(session.rig, "mean", topology=topology)
+        # The mean fuser's own output: the hand prior acts on the trained model's output at fusion time.
+        fuser = _core.Fuser(session.rig, "mean", topology=topology, hand_prior=False)
         _, level, y = fuser.fuse_batch(session.positions, session.confidence, with_confidence=True)
         y = np.where((level > 0)[..., None], y, np.nan)
     elif target == "consensus":

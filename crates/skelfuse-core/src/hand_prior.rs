@@ -1,0 +1,274 @@
+//! A kinematic prior for the hands, learned online for the person in front of the cameras.
+//!
+//! The hand joints (everything below a wrist: the K4ABT hand, hand tip and thumb) are the tracker's
+//! noisiest (2–2.6× the median joint noise on the real dual recording) and the ones most often
+//! hidden: some view reports them LOW or NONE in 94–98 % of simulated frames. But a hand moves with
+//! its forearm — the wrist's bend changes slowly (the real dual recording: ~50° from the forearm,
+//! the frame-to-frame spread no larger than its noise; real motion capture: 18 ± 5°).
+//!
+//! So, per arm, in a frame attached to the forearm (x from the elbow to the wrist, z normal to the
+//! plane of the upper arm and forearm, y = z × x), each hand joint's offset from the wrist is
+//! averaged over the frames where at least two views see that joint MEDIUM (an exponential average,
+//! [`HandPriorConfig::time_constant_frames`]). In every frame after the first such, the fused joint
+//! is pulled towards the wrist plus that offset: by [`HandPriorConfig::weight_seen`] where two views
+//! see it, by [`HandPriorConfig::weight_unseen`] where fewer do. While the elbow is nearly straight
+//! the plane, and so the frame, is undefined: the prior neither learns nor corrects.
+//!
+//! It works on the fused *normalised* skeleton (the rebuild afterwards keeps the directions and
+//! applies the user's bone lengths), one frame at a time in order, the same for every fuser.
+//! Measured on the simulator's held-out motions it takes `confidence`'s error on joints occluded in
+//! a view from 44.5 to 32.7 mm, and on real motion capture (wrists that bend) the hands' from 50 to
+//! 44 mm (docs/learning.md).
+
+use crate::topology::Topology;
+
+/// Settings of the hand prior.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandPriorConfig {
+    /// Frames over which the offsets are averaged (exponential time constant): 30 at 30 fps, one second.
+    pub time_constant_frames: f32,
+    /// How far a joint that two views see MEDIUM is pulled to the prior (0 = not at all, 1 = onto it).
+    pub weight_seen: f32,
+    /// The same for a joint fewer views see MEDIUM.
+    pub weight_unseen: f32,
+    /// The sine of the elbow angle below which the arm counts as straight (no forearm frame).
+    pub min_bend_sin: f32,
+}
+
+impl Default for HandPriorConfig {
+    /// Measured (docs/learning.md): time constants of 15, 30 and 90 frames within 0.2 mm of each other;
+    /// 0.5 / 0.8 better than 0.3 / 0.6 on every test group.
+    fn default() -> Self {
+        Self { time_constant_frames: 30.0, weight_seen: 0.5, weight_unseen: 0.8, min_bend_sin: 0.3 }
+    }
+}
+
+impl HandPriorConfig {
+    /// Why these settings cannot be used, if they cannot.
+    pub fn check(&self) -> Result<(), String> {
+        let share = |v: f32| (0.0..=1.0).contains(&v);
+        if !(self.time_constant_frames.is_finite() && self.time_constant_frames >= 1.0) {
+            return Err(format!("a time constant of at least 1 frame, got {}", self.time_constant_frames));
+        }
+        if !(share(self.weight_seen) && share(self.weight_unseen) && share(self.min_bend_sin)) {
+            return Err(format!("weights and a bend sine in [0, 1], got {self:?}"));
+        }
+        Ok(())
+    }
+}
+
+/// One arm: the joints of its forearm frame and the hand joints below its wrist.
+#[derive(Debug, Clone)]
+struct Arm {
+    shoulder: usize,
+    elbow: usize,
+    wrist: usize,
+    /// (joint, its averaged offset from the wrist in the forearm frame once seen).
+    hand: Vec<(usize, Option<[f32; 3]>)>,
+}
+
+/// The per-person hand prior of one fuser; see the module docs.
+#[derive(Debug, Clone)]
+pub struct HandPrior {
+    arms: Vec<Arm>,
+    config: HandPriorConfig,
+}
+
+impl HandPrior {
+    /// The prior for `topology`: one arm per side whose shoulder, elbow and wrist are named (any
+    /// case, `_` ignored: `SHOULDER_LEFT`, `ShoulderLeft`); none for a topology without them.
+    pub fn new(topology: &Topology, config: HandPriorConfig) -> Self {
+        let key = |n: &str| n.to_uppercase().replace('_', "");
+        let names: Vec<String> = topology.names().iter().map(|n| key(n)).collect();
+        let find = |part: &str, side: &str| names.iter().position(|n| *n == format!("{part}{side}"));
+        let parents = topology.parents();
+        let below = |ancestor: usize, j: usize| {
+            let mut p = parents[j];
+            while p >= 0 {
+                if p as usize == ancestor {
+                    return true;
+                }
+                p = parents[p as usize];
+            }
+            false
+        };
+        let arms = ["LEFT", "RIGHT"]
+            .iter()
+            .filter_map(|side| {
+                let (shoulder, elbow, wrist) = (find("SHOULDER", side)?, find("ELBOW", side)?, find("WRIST", side)?);
+                let hand: Vec<(usize, Option<[f32; 3]>)> = (0..names.len()).filter(|&j| below(wrist, j)).map(|j| (j, None)).collect();
+                (!hand.is_empty()).then_some(Arm { shoulder, elbow, wrist, hand })
+            })
+            .collect();
+        Self { arms, config }
+    }
+
+    /// Forget what was learned (a new person, a new recording).
+    pub fn reset(&mut self) {
+        for arm in &mut self.arms {
+            arm.hand.iter_mut().for_each(|(_, offset)| *offset = None);
+        }
+    }
+
+    /// Apply the prior to one fused normalised skeleton `normalized` `[J*3]` (mm) and learn from it;
+    /// `well_seen(j)`: whether at least two views see joint j MEDIUM or better in this frame.
+    pub fn apply(&mut self, normalized: &mut [f32], well_seen: impl Fn(usize) -> bool) {
+        let c = self.config;
+        let rate = 1.0 / c.time_constant_frames;
+        for arm in &mut self.arms {
+            let at = |j: usize, p: &[f32]| [p[3 * j], p[3 * j + 1], p[3 * j + 2]];
+            let Some([x, y, z]) = forearm_frame(at(arm.shoulder, normalized), at(arm.elbow, normalized), at(arm.wrist, normalized), c.min_bend_sin) else {
+                continue;
+            };
+            let wrist = at(arm.wrist, normalized);
+            for (j, offset) in &mut arm.hand {
+                let p = at(*j, normalized);
+                let d = [p[0] - wrist[0], p[1] - wrist[1], p[2] - wrist[2]];
+                let local = [dot(x, d), dot(y, d), dot(z, d)];
+                if !local.iter().all(|v| v.is_finite()) {
+                    continue;
+                }
+                let seen = well_seen(*j);
+                if let Some(o) = *offset {
+                    let weight = if seen { c.weight_seen } else { c.weight_unseen };
+                    for a in 0..3 {
+                        let prior = wrist[a] + o[0] * x[a] + o[1] * y[a] + o[2] * z[a];
+                        normalized[3 * *j + a] = p[a] + weight * (prior - p[a]);
+                    }
+                }
+                if seen {
+                    *offset = Some(match *offset {
+                        None => local,
+                        Some(o) => [o[0] + rate * (local[0] - o[0]), o[1] + rate * (local[1] - o[1]), o[2] + rate * (local[2] - o[2])],
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// The forearm's orthonormal frame (x elbow → wrist, z normal to the arm's plane, y = z × x), or
+/// None when the arm is straighter than `min_bend_sin` or a point is not finite.
+fn forearm_frame(shoulder: [f32; 3], elbow: [f32; 3], wrist: [f32; 3], min_bend_sin: f32) -> Option<[[f32; 3]; 3]> {
+    let forearm = [wrist[0] - elbow[0], wrist[1] - elbow[1], wrist[2] - elbow[2]];
+    let upper = [shoulder[0] - elbow[0], shoulder[1] - elbow[1], shoulder[2] - elbow[2]];
+    let (lf, lu) = (dot(forearm, forearm).sqrt(), dot(upper, upper).sqrt());
+    if lf.is_nan() || lu.is_nan() || lf <= 1e-6 || lu <= 1e-6 {
+        return None;
+    }
+    let x = forearm.map(|v| v / lf);
+    let n = cross(x, upper);
+    let ln = dot(n, n).sqrt();
+    // |x × upper| = |upper| sin(elbow angle).
+    if ln.is_nan() || ln <= min_bend_sin * lu {
+        return None;
+    }
+    let z = n.map(|v| v / ln);
+    Some([x, cross(z, x), z])
+}
+
+#[inline]
+fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// A bent arm (shoulder, elbow, wrist) turning frame by frame, the left hand rigid with the
+    /// forearm; returns the true normalised skeleton of frame `t`.
+    fn arm_at(t: &Topology, frame: usize) -> Vec<f32> {
+        let mut p = vec![0.0f32; t.num_joints() * 3];
+        let angle = frame as f32 * 0.05;
+        let (c, s) = (angle.cos(), angle.sin());
+        let put = |p: &mut Vec<f32>, name: &str, v: [f32; 3]| {
+            let j = t.index_of(name).unwrap();
+            p[3 * j..3 * j + 3].copy_from_slice(&[c * v[0] - s * v[2], v[1], s * v[0] + c * v[2]]);
+        };
+        put(&mut p, "SHOULDER_LEFT", [0.0, -300.0, 0.0]);
+        put(&mut p, "ELBOW_LEFT", [0.0, 0.0, 0.0]);
+        put(&mut p, "WRIST_LEFT", [0.0, 0.0, 250.0]);
+        put(&mut p, "HAND_LEFT", [0.0, 40.0, 340.0]);
+        put(&mut p, "HANDTIP_LEFT", [0.0, 80.0, 440.0]);
+        put(&mut p, "THUMB_LEFT", [40.0, 20.0, 320.0]);
+        p
+    }
+
+    #[test]
+    fn finds_the_hands_of_both_topologies() {
+        let k4 = HandPrior::new(&Topology::k4abt_32(), HandPriorConfig::default());
+        assert_eq!(k4.arms.len(), 2);
+        assert_eq!(k4.arms[0].hand.len(), 3, "hand, hand tip, thumb");
+        let v2 = HandPrior::new(&Topology::kinect_v2_25(), HandPriorConfig::default());
+        assert_eq!(v2.arms.iter().map(|a| a.hand.len()).collect::<Vec<_>>(), vec![3, 3]);
+    }
+
+    #[test]
+    fn a_rigid_hand_is_pulled_back_from_its_noise() {
+        let t = Topology::k4abt_32();
+        let mut prior = HandPrior::new(&t, HandPriorConfig::default());
+        let tip = t.index_of("HANDTIP_LEFT").unwrap();
+        let (mut before, mut after) = (0.0, 0.0);
+        for frame in 0..300 {
+            let truth = arm_at(&t, frame);
+            let mut fused = truth.clone();
+            // The hand joints come noisy (a deterministic, zero-mean jitter of ±30 mm).
+            for j in ["HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"].map(|n| t.index_of(n).unwrap()) {
+                for a in 0..3 {
+                    fused[3 * j + a] += 30.0 * ((frame * 7 + j * 3 + a) as f32 * 1.7).sin();
+                }
+            }
+            let noisy = fused.clone();
+            // Seen by two views except every fourth frame.
+            prior.apply(&mut fused, |_| frame % 4 != 0);
+            let err = |p: &[f32]| ((0..3).map(|a| (p[3 * tip + a] - truth[3 * tip + a]).powi(2)).sum::<f32>()).sqrt();
+            if frame >= 60 {
+                before += err(&noisy);
+                after += err(&fused);
+            }
+        }
+        assert!(after < 0.7 * before, "prior {after} vs noisy {before}");
+        // Reset: nothing learned, so the next frame passes unchanged.
+        prior.reset();
+        let mut fused = arm_at(&t, 5);
+        fused[3 * tip] += 50.0;
+        let want = fused.clone();
+        prior.apply(&mut fused, |_| true);
+        assert_eq!(fused, want);
+    }
+
+    #[test]
+    fn a_straight_arm_or_nan_leaves_the_frame_alone() {
+        let t = Topology::k4abt_32();
+        let mut prior = HandPrior::new(&t, HandPriorConfig::default());
+        for frame in 0..40 {
+            prior.apply(&mut arm_at(&t, frame), |_| true);
+        }
+        let mut straight = arm_at(&t, 40);
+        let (shoulder, wrist) = (t.index_of("SHOULDER_LEFT").unwrap(), t.index_of("WRIST_LEFT").unwrap());
+        // The shoulder on the line of the forearm (the elbow is at the origin).
+        for a in 0..3 {
+            straight[3 * shoulder + a] = -1.2 * straight[3 * wrist + a];
+        }
+        let tip = t.index_of("HANDTIP_LEFT").unwrap();
+        straight[3 * tip] += 50.0;
+        let want = straight.clone();
+        prior.apply(&mut straight, |_| true);
+        assert_eq!(straight, want);
+        let mut lost = arm_at(&t, 41);
+        lost[3 * t.index_of("WRIST_LEFT").unwrap()] = f32::NAN;
+        let want: Vec<u32> = lost.iter().map(|v| v.to_bits()).collect();
+        prior.apply(&mut lost, |_| true);
+        assert_eq!(lost.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want);
+        assert!(HandPriorConfig { weight_seen: 1.5, ..Default::default() }.check().is_err());
+        assert!(HandPriorConfig { time_constant_frames: 0.0, ..Default::default() }.check().is_err());
+        assert!(HandPriorConfig::default().check().is_ok());
+    }
+}
