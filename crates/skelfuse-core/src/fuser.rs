@@ -144,8 +144,9 @@ struct BatchScratch {
     best_levels: Vec<[f32; LANES]>,
     /// `[T*J*3]` a world offset per frame (models with one; else empty).
     offsets: Vec<f32>,
-    /// `[T*J]` per frame and joint, how many views see it MEDIUM or better (after the mirror fix).
-    medium_views: Vec<u8>,
+    /// `[T*J]` per frame and hand-prior joint, whether two views see it MEDIUM or better (after the
+    /// mirror fix); other joints are not written.
+    well_seen: Vec<bool>,
     /// `[J*3]`, `[J]` and `[J*3]` rows: the tile's fused world skeletons, their levels and the
     /// world offsets (models with one).
     fused_world: Vec<[f32; LANES]>,
@@ -318,8 +319,8 @@ impl Fuser {
             for t in 0..chunk.len() {
                 let frame = &mut normalized[t * j3..(t + 1) * j3];
                 if let Some(h) = self.hand_prior.as_mut() {
-                    let views = &batch.medium_views[t * j..(t + 1) * j];
-                    h.apply(frame, |joint| views[joint] >= 2);
+                    let seen = &batch.well_seen[t * j..(t + 1) * j];
+                    h.apply(frame, |joint| seen[joint]);
                 }
                 let root = [batch.roots[3 * t], batch.roots[3 * t + 1], batch.roots[3 * t + 2]];
                 let out = &mut positions[t * j3..(t + 1) * j3];
@@ -368,14 +369,14 @@ impl Fuser {
         batch.inputs.resize(frames * n, 0.0);
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
-        batch.medium_views.resize(frames * j, 0);
+        batch.well_seen.resize(frames * j, false);
         let offset_weights = self.world_offset_weights();
         let per_frame = if offset_weights.is_some() { j * 3 } else { 0 };
         batch.offsets.resize(frames * per_frame, 0.0);
         batch.fused_world.resize(per_frame, [0.0; LANES]);
         batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
         batch.offset_tile.resize(per_frame, [0.0; LANES]);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, medium_views, fused_world, fused_levels, offset_tile } = batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -400,9 +401,11 @@ impl Fuser {
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
             }
-            for (lane, t) in tile.clone().enumerate() {
-                for (joint, count) in medium_views[t * j..(t + 1) * j].iter_mut().enumerate() {
-                    *count = (0..k).map(|v| u8::from(levels[v * j + joint][lane] >= OBSERVED_LEVEL)).sum();
+            if let Some(h) = &self.hand_prior {
+                for joint in h.joints() {
+                    for (lane, t) in tile.clone().enumerate() {
+                        well_seen[t * j + joint] = (0..k).filter(|&v| levels[v * j + joint][lane] >= OBSERVED_LEVEL).count() >= 2;
+                    }
                 }
             }
             if let Some(w) = &offset_weights {

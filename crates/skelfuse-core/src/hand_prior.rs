@@ -103,6 +103,11 @@ impl HandPrior {
         Self { arms, config }
     }
 
+    /// The hand joints it acts on, arm by arm: the only joints whose `well_seen` [`Self::apply`] asks.
+    pub fn joints(&self) -> impl Iterator<Item = usize> + '_ {
+        self.arms.iter().flat_map(|arm| arm.hand.iter().map(|&(j, _)| j))
+    }
+
     /// Forget what was learned (a new person, a new recording).
     pub fn reset(&mut self) {
         for arm in &mut self.arms {
