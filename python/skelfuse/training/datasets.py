@@ -134,7 +134,7 @@ def hung_from_fused_root(session, topology, root_weights) -> np.ndarray:
     The fuser puts the network's normalised skeleton at the fused root, so a target normalised from
     the true root teaches directions that leave the root's own error in every joint. Hung from the
     fused root, the bones leaving the root point from where the fuser will put it, and the rebuilt
-    skeleton lands on the truth (measured: a network trained from the true root corrected the
+    skeleton lands on the truth up to the root's own error along those bones (measured: a network trained from the true root corrected the
     normalised skeleton and made the world one worse, docs/learning.md)."""
     fuser = _core.Fuser(session.rig, "confidence", topology=topology, weights=tuple(float(w) for w in root_weights))
     root = topology.root

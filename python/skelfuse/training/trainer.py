@@ -53,7 +53,7 @@ class TrainConfig:
     #: best on every test group (docs/learning.md).
     offset: str = "world_level_mean"
     #: The offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH); None = the offset's own:
-    #: the ``robust`` fuser's 0, 0.25, 0.6, 1, or for the level mean 0, 0.05, 1, 1 (a LOW joint is a
+    #: the ``robust`` fuser's 0, 0.25, 0.6, 1, or for either level mean 0, 0.05, 1, 1 (a LOW joint is a
     #: guess and counts only where nothing better sees it; measured better than 0, 0.25, 0.6, 1 there).
     offset_level_weights: tuple[float, ...] | None = None
     #: The robust offset's inlier distance (mm, normalised space) and Weiszfeld iterations (the
