@@ -236,9 +236,14 @@ impl Fuser {
         }
     }
 
-    /// Turn the hand prior on (with these settings, learning afresh) or off (`None`).
-    pub fn set_hand_prior(&mut self, config: Option<HandPriorConfig>) {
+    /// Turn the hand prior on (with these settings, learning afresh) or off (`None`); settings that
+    /// cannot be used are refused and leave the fuser as it was.
+    pub fn set_hand_prior(&mut self, config: Option<HandPriorConfig>) -> Result<(), FuseError> {
+        if let Some(c) = &config {
+            c.check().map_err(|expected| FuseError::Value(format!("hand prior: expected {expected}")))?;
+        }
         self.hand_prior = config.map(|c| HandPrior::new(&self.topology, c));
+        Ok(())
     }
 
     /// Turn the mirrored-view fix on (with these costs) or off (`None`).
@@ -833,6 +838,17 @@ mod tests {
         assert_eq!(bits(&scratch_d.roots), bits(&scratch_p.roots));
         assert_eq!(bits(&conf_d), bits(&conf_p));
         assert_eq!(bits(&scratch_d.offsets), bits(&scratch_p.offsets));
+    }
+
+    #[test]
+    fn hand_prior_settings_are_checked() {
+        let t = Topology::k4abt_32();
+        let mut f = Fuser::new(t, vec![0, 1, 2], &rig(), methods().remove(0), BoneLengthConfig::default()).unwrap();
+        let bad = HandPriorConfig { weight_unseen: 2.0, ..Default::default() };
+        assert!(f.set_hand_prior(Some(bad)).unwrap_err().to_string().contains("hand prior: expected"));
+        assert!(f.hand_prior.is_some(), "a refused setting leaves the prior as it was");
+        f.set_hand_prior(None).unwrap();
+        assert!(f.hand_prior.is_none());
     }
 
     #[test]

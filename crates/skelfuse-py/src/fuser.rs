@@ -181,7 +181,7 @@ impl PyFuser {
             inner.set_mirror_fix(None);
         }
         if !hand_prior {
-            inner.set_hand_prior(None);
+            inner.set_hand_prior(None).py()?;
         }
         Ok(Self::wrap(inner))
     }
@@ -349,6 +349,6 @@ fn sequence_fuser<'py>(
     }
     let mut inner = Fuser::new(t, ids, &transforms, Method::Hand(fuser), BoneLengthConfig::default()).py()?;
     // A model's offset and input are the fusion's own, before the hand prior (which acts on the model's output).
-    inner.set_hand_prior(None);
+    inner.set_hand_prior(None).py()?;
     Ok(PyFuser::wrap(inner))
 }
