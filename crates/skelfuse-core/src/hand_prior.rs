@@ -17,8 +17,8 @@
 //! It works on the fused *normalised* skeleton (the rebuild afterwards keeps the directions and
 //! applies the user's bone lengths), one frame at a time in order, the same for every fuser.
 //! Measured on the simulator's held-out motions it takes `confidence`'s error on joints occluded in
-//! a view from 44.5 to 32.7 mm, and on real motion capture (wrists that bend) the hands' from 50 to
-//! 44 mm (docs/learning.md).
+//! a view from 44.5 to 32.0 mm, and on real motion capture (wrists that bend) the hands' from 44.7
+//! to 41.1 mm (docs/learning.md).
 
 use crate::topology::Topology;
 
