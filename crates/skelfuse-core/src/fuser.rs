@@ -175,7 +175,8 @@ impl Fuser {
             Method::Mlp(model) => {
                 model.check_fits(&topology, &camera_ids)?;
                 // A world offset's own fusion places the root (its skeleton hangs from it); else `confidence`.
-                let root = model.output_offset().world_fuser().unwrap_or(HandFuser::Confidence(ConfidenceWeights::default()));
+                let weights = model.output_offset().world_level_weights().map_or_else(ConfidenceWeights::default, |per_level| ConfidenceWeights { per_level });
+                let root = HandFuser::Confidence(weights);
                 (model.parts().reference_bone_lengths_mm.clone(), root)
             }
             Method::Hand(h) => (topology.reference_bone_lengths_mm().to_vec(), *h),
@@ -558,10 +559,7 @@ impl Fuser {
     /// The level weights of the method's world offset, if it is a model with one.
     fn world_offset_weights(&self) -> Option<[f32; 4]> {
         let Method::Mlp(model) = &self.method else { return None };
-        match model.output_offset().world_fuser() {
-            Some(HandFuser::Confidence(w)) => Some(w.per_level),
-            _ => None,
-        }
+        model.output_offset().world_level_weights()
     }
 
     /// For a model with a world offset, compute this frame's into `world_offset` (as a one-lane

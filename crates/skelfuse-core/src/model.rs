@@ -162,7 +162,7 @@ impl FusionModel {
     }
 
     /// [`Self::forward`] with the world offset `[m]` ([`crate::world_fusion`]: the fused normalised
-    /// skeleton of [`OutputOffset::world_fuser`]) where the model needs one; its finite values are
+    /// skeleton of the `confidence` fusion with [`OutputOffset::world_level_weights`]) where the model needs one; its finite values are
     /// added after the corrections are limited. Ignored by the other offsets.
     pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.network.forward(input, output, scratch);
@@ -186,7 +186,7 @@ impl FusionModel {
             limit_corrections(output, limit);
         }
         self.parts.output_offset.add_to(input, frames, self.parts.joints, output);
-        if let (Some(offset), Some(_)) = (world_offset, self.parts.output_offset.world_fuser()) {
+        if let (Some(offset), Some(_)) = (world_offset, self.parts.output_offset.world_level_weights()) {
             for (o, &v) in output.iter_mut().zip(offset) {
                 if v.is_finite() {
                     *o += v;

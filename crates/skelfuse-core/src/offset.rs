@@ -74,10 +74,11 @@ impl OutputOffset {
         }
     }
 
-    /// For an offset the fuser computes from the world views, the hand-made fusion it is.
-    pub fn world_fuser(&self) -> Option<HandFuser> {
+    /// For an offset the fuser computes from the world views, its level weights (the `confidence`
+    /// fusion with these weights, [`crate::world_fusion`]); None for the offsets read off the input.
+    pub fn world_level_weights(&self) -> Option<[f32; 4]> {
         match self {
-            OutputOffset::WorldLevelMean { level_weights } => Some(HandFuser::Confidence(ConfidenceWeights { per_level: *level_weights })),
+            OutputOffset::WorldLevelMean { level_weights } => Some(*level_weights),
             _ => None,
         }
     }

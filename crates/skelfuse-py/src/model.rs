@@ -101,7 +101,7 @@ pub fn views_offset<'py>(
     if offset == OutputOffset::None {
         return Err(error(Kind::Value, "output_offset: expected a residual offset, got 'none'".to_string()));
     }
-    if offset.world_fuser().is_some() {
+    if offset.world_level_weights().is_some() {
         return Err(error(
             Kind::Value,
             format!("output_offset: {output_offset:?} is fused from the world views, which features do not carry; use world_level_mean(rig, positions, confidence, ...)"),
@@ -227,7 +227,7 @@ impl PyFusionModel {
             return Err(error(Kind::Shape, format!("features: expected shape (B, {n}), got {:?}", x.shape())));
         }
         let b = x.shape()[0];
-        let world_offset = match (offset, self.inner.output_offset().world_fuser()) {
+        let world_offset = match (offset, self.inner.output_offset().world_level_weights()) {
             (Some(o), Some(_)) => {
                 let o: PyReadonlyArrayDyn<'_, f32> = readonly(o, "offset", "float32")?;
                 if o.shape() != [b, m] {

@@ -136,7 +136,8 @@ def hung_from_fused_root(session, topology, root_weights) -> np.ndarray:
     fused root, the bones leaving the root point from where the fuser will put it, and the rebuilt
     skeleton lands on the truth up to the root's own error along those bones (measured: a network trained from the true root corrected the
     normalised skeleton and made the world one worse, docs/learning.md)."""
-    fuser = _core.Fuser(session.rig, "confidence", topology=topology, weights=tuple(float(w) for w in root_weights))
+    weights = tuple(float(w) for w in root_weights)
+    fuser = _core.Fuser(session.rig, "confidence", topology=topology, weights=weights, hand_prior=False)  # the root is all it needs
     root = topology.root
     fused_root = fuser.fuse_batch(
         np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8)
