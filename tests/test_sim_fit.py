@@ -56,6 +56,38 @@ def test_simulated_confidence_shares_match_reality(simulated_dual, real_dual):
     assert real["share_low"] / 2.5 <= simulated_dual["share_low"] <= real["share_low"] * 2.5
 
 
+def _anisotropic_disagreement(factor: float, angle_deg: float, seed: int = 0):
+    """Two views ``angle_deg`` apart about the vertical, each with noise σ (1, 1, factor) in its own frame."""
+    rng = np.random.default_rng(seed)
+    t = np.radians(angle_deg)
+    a_from_b = np.eye(4)
+    a_from_b[:3, :3] = [[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]]
+    scale = np.array([10.0, 10.0, 10.0 * factor])
+    noise_a = rng.standard_normal((2000, 4, 3)) * scale
+    noise_b = (rng.standard_normal((2000, 4, 3)) * scale) @ a_from_b[:3, :3].T
+    return noise_a - noise_b, np.ones((2000, 4), bool), a_from_b
+
+
+@pytest.mark.parametrize("angle_deg", [48.0, 90.0, 3.0])
+def test_depth_axis_ratio_tells_noise_along_the_optical_axes_from_noise_across(angle_deg):
+    ratios = [stats.depth_axis_ratio(*_anisotropic_disagreement(f, angle_deg)) for f in (0.6, 1.0, 1.5, 2.0)]
+    assert ratios == sorted(ratios)  # monotone in the true factor
+    assert ratios[1] == pytest.approx(1.0, abs=0.05)  # isotropic noise reads isotropic
+    assert ratios[0] < 0.85 and ratios[3] > 1.4  # biased towards 1 by the trimming, never across it
+
+
+def test_depth_axis_ratio_is_nan_without_enough_samples():
+    diff, valid, a_from_b = _anisotropic_disagreement(1.0, 48.0)
+    assert np.isnan(stats.depth_axis_ratio(diff[:50], valid[:50], a_from_b))
+
+
+def test_simulated_noise_shape_matches_reality(shared_data, simulated_dual):
+    # all three sets: the real trackers disagree less along their optical axes than across them
+    real = fit.recording_stats(fit.load_pairs(shared_data(DUAL, "bjarne_trial"))).pooled.summary
+    assert real["depth_axis_ratio"] == pytest.approx(0.85, abs=0.05)
+    assert simulated_dual["depth_axis_ratio"] == pytest.approx(real["depth_axis_ratio"], abs=0.08)
+
+
 def test_fit_recovers_the_real_statistics(shared_data, tmp_path):
     root = shared_data(DUAL, "bjarne_trial")
     model, report = fit.fit_to_recording(root, sets=("01",), seconds=30.0, rounds=3)
@@ -63,6 +95,7 @@ def test_fit_recovers_the_real_statistics(shared_data, tmp_path):
     assert sim["medium_median_mm"] == pytest.approx(real["medium_median_mm"], rel=0.15)
     assert len(model.joint_noise_factor) == len(JOINT_NAMES)
     assert max(model.joint_noise_factor) > 1.5  # hands are noisier than the trunk in the real data
+    assert sim["depth_axis_ratio"] == pytest.approx(real["depth_axis_ratio"], abs=0.1)
     png = tmp_path / "cmp.png"
     fit.plot_comparison(fit.recording_stats(fit.load_pairs(root, ("01",))).pooled, fit.session_stats(sf.sim.simulate("dual_real", "squat", seconds=10.0, tracker=model)), png)
     assert png.stat().st_size > 10_000

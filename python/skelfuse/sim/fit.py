@@ -11,6 +11,7 @@ parameter                    matched to
 ===========================  ======================================================
 ``medium_noise_mm``          median MEDIUM–MEDIUM disagreement
 ``noise_ar1``                lag-1 autocorrelation of the disagreement
+``depth_noise_factor``       disagreement along the optical axes ÷ across them
 ``joint_noise_factor``       per-joint median disagreement / overall median (direct)
 ``low_error_mm``             median disagreement where one view is LOW
 ``low_flicker_share``,       share of LOW (flicker added when geometry hides too little,
@@ -125,6 +126,9 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
         history.append({"params": dataclasses.asdict(model), "sim": sim})
         model.medium_noise_mm *= target["medium_median_mm"] / sim["medium_median_mm"]
         model.noise_ar1 = float(np.clip(model.noise_ar1 + 0.8 * (target["lag1_autocorr"] - sim["lag1_autocorr"]), 0.0, 0.97))
+        if np.isfinite(target["depth_axis_ratio"]) and np.isfinite(sim["depth_axis_ratio"]):
+            step = float(np.clip(target["depth_axis_ratio"] / sim["depth_axis_ratio"], 0.8, 1.25))
+            model.depth_noise_factor = float(np.clip(model.depth_noise_factor * step, 0.5, 3.0))
         if np.isfinite(sim["one_low_median_mm"]):
             excess = lambda s: max(s["one_low_median_mm"] - s["medium_median_mm"], 1.0)  # noqa: E731
             model.low_error_mm *= float(np.clip(np.sqrt(excess(target) / excess(sim)), 0.7, 1.4))
@@ -185,6 +189,7 @@ def _pool(per_set: list[stats.TwoViewStats], confidences: list[np.ndarray]) -> s
         shares_a=stats.confidence_shares(confidences[0]),
         shares_b=stats.confidence_shares(confidences[1]),
         lag1_autocorr=float(np.mean([s.lag1_autocorr for s in per_set])),
+        depth_axis_ratio=float(np.nanmean([s.depth_axis_ratio for s in per_set])),
     )
     pooled.summary = stats.summarize(pooled)
     return pooled

@@ -42,8 +42,9 @@ class TrackerModel:
     medium_noise_mm: float = 9.0
     #: Relative growth of that σ per metre beyond 2 m (assumed, from the depth noise's growth).
     noise_growth_per_m: float = 0.3
-    #: Noise along the viewing axis (camera z) relative to across it (assumed: depth is the weak axis).
-    depth_noise_factor: float = 1.5
+    #: Noise along the viewing axis (camera z) relative to across it. Fitted: the two views'
+    #: disagreement along their optical axes against across them (sim.stats.depth_axis_ratio).
+    depth_noise_factor: float = 1.0
     #: AR(1) coefficient of the noise per 30 fps frame (tracker smoothing). Fitted: lag-1 autocorrelation.
     noise_ar1: float = 0.8
     #: Per-joint multiplier of the noise σ (32 values, K4ABT order). Fitted: per-joint median disagreement.
