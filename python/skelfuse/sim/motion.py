@@ -21,8 +21,8 @@ from ..errors import InputValueError
 from .skeleton import J, rot_x, rot_y, rot_z
 
 SIDES = (("r", 1.0), ("l", -1.0))  # suffix, mirror sign m (+1 right, −1 left)
-LIMB_CHANNELS = ("shoulder_flex", "shoulder_abd", "shoulder_horiz", "shoulder_rot", "elbow_flex",
-                 "hip_flex", "hip_abd", "hip_rot", "knee_flex", "ankle_flex")  # fmt: skip
+LIMB_CHANNELS = ("shoulder_flex", "shoulder_abd", "shoulder_horiz", "shoulder_rot", "elbow_flex", "wrist_flex",
+                 "wrist_dev", "hip_flex", "hip_abd", "hip_rot", "knee_flex", "ankle_flex")  # fmt: skip
 CHANNELS = ("x_mm", "z_mm", "heading", "feet_anchor", "pelvis_tilt", "trunk_flex", "trunk_side", "trunk_twist", "neck_flex",
             "head_yaw") + tuple(f"{c}_{s}" for c in LIMB_CHANNELS for s, _ in SIDES)  # fmt: skip
 #: Seconds over which consecutive motions of a sequence cross-fade.
@@ -77,8 +77,14 @@ def envelope(phase: np.ndarray, rise: float, hold: float, fall: float) -> np.nda
 
 
 # --------------------------------------------------------------------------------------- idle
+#: Range of the relaxed wrist's bend (deg) that every motion's hands wander in unless it sets them: a
+#: real wrist is never rigid with the forearm (the motion-capture clips bend 7–50°, ± 3–30°).
+WRIST_RANGES_DEG = {"wrist_flex": (0, 30), "wrist_dev": (-5, 15)}
+
+
 def idle(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
-    """Standing relaxed: arms slightly abducted, elbows soft, slow postural sway (± ~10 mm)."""
+    """Standing relaxed: arms slightly abducted, elbows soft, wrists bending a little now and then
+    (between random targets in :data:`WRIST_RANGES_DEG`), slow postural sway (± ~10 mm)."""
     ch = {c: np.zeros_like(t_s) for c in CHANNELS}
     ch["feet_anchor"] = np.ones_like(t_s)
     f = rng.uniform(0.15, 0.35, size=2)
@@ -90,7 +96,19 @@ def idle(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
         ch[f"shoulder_abd_{s}"] = np.full_like(t_s, deg(8.0))
         ch[f"elbow_flex_{s}"] = np.full_like(t_s, deg(12.0))
         ch[f"shoulder_rot_{s}"] = np.full_like(t_s, deg(10.0))
+    ch.update(wrists(t_s, rng, WRIST_RANGES_DEG))
     return ch
+
+
+def wrists(t_s: np.ndarray, rng: np.random.Generator, ranges_deg: dict[str, tuple[float, float]]) -> Channels:
+    """Both wrists wandering between random targets in ``ranges_deg`` (channels without the side suffix).
+
+    Drawn from a child of ``rng`` (``Generator.spawn``), so adding wrists left every other channel's
+    random stream — and every session simulated before them — as it was.
+    """
+    child = rng.spawn(1)[0]
+    rest = {"wrist_flex": 12.0} if "wrist_flex" in ranges_deg else None
+    return {f"{c}_{s}": v for s, _ in SIDES for c, v in random_track(t_s, child, ranges_deg, rest).items()}
 
 
 # --------------------------------------------------------------------------------------- gait
@@ -248,6 +266,8 @@ hands_chest = _held_arm_pose(flex=35, abd=15, rot=70, elbow=115, period_s=7.0)
 #: Anatomical ranges (degrees) the freestyle motion draws its targets from, per limb.
 ARM_RANGES_DEG = {"shoulder_flex": (-60, 170), "shoulder_abd": (0, 150), "shoulder_horiz": (-20, 100),
                   "shoulder_rot": (-40, 90), "elbow_flex": (0, 140)}  # fmt: skip
+#: Freestyle wrists: wider than the relaxed :data:`WRIST_RANGES_DEG`.
+FREESTYLE_WRIST_RANGES_DEG = {"wrist_flex": (-30, 45), "wrist_dev": (-10, 20)}
 TRUNK_RANGES_DEG = {"trunk_flex": (-15, 50), "trunk_side": (-20, 20), "trunk_twist": (-35, 35),
                     "neck_flex": (-30, 40), "head_yaw": (-60, 60)}  # fmt: skip
 #: Seconds a freestyle target is held, and seconds the move to the next one takes (uniform ranges).
@@ -342,6 +362,7 @@ def freestyle(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
         ch.update({f"{c}_{s}": v for c, v in arm.items()})
     ch.update(random_track(t_s, rng, TRUNK_RANGES_DEG, {}))
     ch.update(random_legs(t_s, rng))
+    ch.update(wrists(t_s, rng, FREESTYLE_WRIST_RANGES_DEG))
     starts, lengths = knots(t_s, rng)
     turns = np.cumsum(np.concatenate([[rng.uniform(-180, 180)], rng.uniform(-120, 120, size=len(starts))]))
     ch["heading"] = deg(piecewise_min_jerk(t_s, starts, 2 * lengths, turns[:, None])[:, 0])
@@ -403,7 +424,8 @@ def pose_from_channels(ch: Channels) -> np.ndarray:
 
     Flexion raises a limb forwards; abduction moves it away from the midline; horizontal adduction
     (``shoulder_horiz``) swings a raised arm across the body; ``shoulder_rot`` is internal rotation;
-    knee flexion bends the shank backwards; ``trunk_flex``/``pelvis_tilt`` lean the trunk forwards.
+    ``wrist_flex`` bends the hand the way the elbow bends the forearm, ``wrist_dev`` away from the
+    midline (arms at rest); knee flexion bends the shank backwards; ``trunk_flex``/``pelvis_tilt`` lean the trunk forwards.
     """
     t_count = len(ch["heading"])
     local = np.broadcast_to(np.eye(3), (t_count, len(J), 3, 3)).copy()
@@ -419,6 +441,7 @@ def pose_from_channels(ch: Channels) -> np.ndarray:
             rot_y(-m * g("shoulder_horiz")) @ rot_z(-m * g("shoulder_abd")) @ rot_x(g("shoulder_flex")) @ rot_y(-m * g("shoulder_rot"))
         )
         local[:, J[f"ELBOW_{side}"]] = rot_x(g("elbow_flex"))
+        local[:, J[f"WRIST_{side}"]] = rot_x(g("wrist_flex")) @ rot_z(-m * g("wrist_dev"))
         local[:, J[f"HIP_{side}"]] = rot_z(-m * g("hip_abd")) @ rot_x(g("hip_flex")) @ rot_y(-m * g("hip_rot"))
         local[:, J[f"KNEE_{side}"]] = rot_x(-g("knee_flex"))
         local[:, J[f"ANKLE_{side}"]] = rot_x(g("ankle_flex"))
