@@ -5,8 +5,9 @@ reports: confidence NONE (out of view/range, no body, a dropped frame, or a hand
 the SDK's habit, see below), LOW (occluded: the pose is predicted) or MEDIUM (observed); MEDIUM
 positions with noise that grows with distance and is smoothed over time (AR(1)); LOW positions as
 the tracker predicts them — the limb held at its last seen offset from its parent, relaxing towards
-a rest pose, off by a per-occlusion error and drifting, not white noise; left/right swaps when the person
-faces away; body-id changes.
+a rest pose, off by a per-occlusion error and drifting, not white noise; a hidden joint between seen
+ones (a wrist behind the other forearm, its hand in view) is bridged between them instead, since the
+tracker fits one skeleton to what it sees; left/right swaps when the person faces away; body-id changes.
 
 The parameters live in :class:`TrackerModel`; the fitted values (``tracker_fit.json``) come from
 :func:`skelfuse.sim.fit.fit_to_recording` on the real dual recording (``docs/simulator.md``).
@@ -235,14 +236,23 @@ def medium_noise(truth: np.ndarray, model: TrackerModel, per_frame: float, rng: 
 
 
 def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_offset: np.ndarray, model: TrackerModel, fps: float, rng: np.random.Generator) -> np.ndarray:
-    """Positions where LOW/NONE joints are predicted from their parent, root first (float64[T,K,J,3])."""
+    """Positions where LOW/NONE joints are predicted from their parent, root first (float64[T,K,J,3]).
+
+    A hidden joint is held at its last seen offset from its parent and relaxes to the rest pose —
+    unless one of its children is seen (MEDIUM) in that view: then the tracker has the joints on both
+    sides and bridges it at its true offset, off by the same per-occlusion error but not drifting
+    (the real recording's bones hold their length within ~9 mm where one end is LOW; holding and
+    relaxing there put a wrist 285 mm from the hand it carries).
+    """
     out = noisy.copy()
     t_idx = np.arange(len(conf))[:, None]
+    children = [[c for c in range(len(JOINT_NAMES)) if PARENTS[c] == j] for j in range(len(JOINT_NAMES))]
     for j in range(1, len(JOINT_NAMES)):
         unseen = conf[:, :, j] != MEDIUM
         if not unseen.any():
             continue
         p = PARENTS[j]
+        bridged = unseen & (conf[:, :, children[j]] == MEDIUM).any(axis=-1) if children[j] else np.zeros_like(unseen)
         seen_offset = noisy[:, :, j] - noisy[:, :, p]
         # last frame the joint was seen (the hold), per camera; −1 before the first sighting
         last_seen = np.maximum.accumulate(np.where(~unseen, t_idx, -1), axis=0)
@@ -251,11 +261,12 @@ def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_off
         age_s = (t_idx - last_seen) / fps
         relax = np.exp(-age_s / model.low_relax_s)[..., None]
         offset = rest_offset[:, :, j] + (held - rest_offset[:, :, j]) * relax
+        offset = np.where(bridged[..., None], truth[:, :, j] - truth[:, :, p], offset)
         # one placement error per occlusion run, faded in over the first frames, plus a drift
         run_error = rng.standard_normal(conf.shape[:2] + (3,)) * model.low_error_mm
         error = run_error[np.maximum(last_seen, 0), k_idx] * np.minimum(1.0, age_s * fps / 3.0)[..., None]
         walk = np.cumsum(rng.standard_normal(conf.shape[:2] + (3,)) * model.low_drift_mm_per_sqrt_s / np.sqrt(fps), axis=0)
-        drift = walk - walk[np.maximum(last_seen, 0), k_idx]
+        drift = np.where(bridged[..., None], 0.0, walk - walk[np.maximum(last_seen, 0), k_idx])
         out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error + drift, out[:, :, j])
     return out
 
