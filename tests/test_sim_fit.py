@@ -96,6 +96,7 @@ def test_fit_recovers_the_real_statistics(shared_data, tmp_path):
     assert len(model.joint_noise_factor) == len(JOINT_NAMES)
     assert max(model.joint_noise_factor) > 1.5  # hands are noisier than the trunk in the real data
     assert sim["depth_axis_ratio"] == pytest.approx(real["depth_axis_ratio"], abs=0.1)
+    assert 3.0 < model.bone_length_noise_mm < 5.0  # read off: the real bones hold within a median 2.8 mm
     png = tmp_path / "cmp.png"
     fit.plot_comparison(fit.recording_stats(fit.load_pairs(root, ("01",))).pooled, fit.session_stats(sf.sim.simulate("dual_real", "squat", seconds=10.0, tracker=model)), png)
     assert png.stat().st_size > 10_000

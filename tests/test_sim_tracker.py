@@ -50,6 +50,33 @@ def test_medium_positions_are_the_truth_plus_smoothed_noise():
     assert corr > 0.6  # tracker smoothing: the noise is correlated over time
 
 
+def test_reported_bones_keep_their_length_as_a_fitted_skeleton_does():
+    """The real tracker's bones between two MEDIUM joints are a median 2.8 mm off their usual length;
+    with noise drawn independently per joint they were 11 mm off."""
+    s = simulate("paper3", "walk", seconds=10.0, seed=3)
+    parents = np.asarray(sf.K4ABT_32.parents)[1:]
+    for k in range(s.num_cameras):
+        pos, conf = s.positions[:, k], s.confidence[:, k]
+        tracked = (conf != tracker.NONE).any(axis=1)
+        length = np.linalg.norm(pos[:, 1:] - pos[:, parents], axis=-1)
+        true_length = np.linalg.norm(s.truth[:, 1:] - s.truth[:, parents], axis=-1)
+        both = (conf[:, 1:] == MEDIUM) & (conf[:, parents] == MEDIUM) & tracked[:, None]
+        off = np.abs(length - true_length)[both]
+        assert 1.5 < np.median(off) < 4.0, (k, np.median(off))
+
+
+def test_a_hidden_joint_between_seen_ones_is_bridged_not_held():
+    """Hands crossed on the chest: a wrist hides behind the other forearm while its hand is seen.
+    The LOW wrist sits near the truth (it was 285 mm off, held and relaxed to the rest pose)."""
+    s = simulate("paper3", "hands_chest", seconds=20.0, seed=306)
+    err = np.linalg.norm(world_positions(s) - s.truth[:, None], axis=-1)
+    for side in ("LEFT", "RIGHT"):
+        wrist, hand = J[f"WRIST_{side}"], J[f"HAND_{side}"]
+        bridged = (s.confidence[:, :, wrist] == tracker.LOW) & (s.confidence[:, :, hand] == MEDIUM)
+        assert bridged.sum() > 30, side
+        assert np.median(err[:, :, wrist][bridged]) < 120, side
+
+
 def test_noise_grows_with_distance():
     near = sf.Rig(np.stack([sf.rig.look_at([0, -1000, 1500], [0, -900, 0])]))
     far = sf.Rig(np.stack([sf.rig.look_at([0, -1000, 3500], [0, -900, 0])]))

@@ -47,7 +47,9 @@ def test_truth_hung_from_the_fused_root_rebuilds_to_the_truth_at_that_root(sessi
     assert root_error.max() > 1.0  # the fused root is not the true one
     hung, from_true_root = error_at_fused_root(data.targets), error_at_fused_root(plain.targets)
     assert (hung <= root_error[:, None] + 0.05).all()
-    assert hung.mean() < 0.5 * from_true_root.mean()
+    # what is left is the root error's component along the bone leaving the root: for an error of
+    # random direction half its length on average (from the true root it is all of it)
+    assert hung.mean() < 0.6 * from_true_root.mean()
     np.testing.assert_array_equal(
         data.world_offsets, sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
     )

@@ -9,10 +9,12 @@ fixed-point iteration until a simulated ``dual_real`` rig doing squats reproduce
 ===========================  ======================================================
 parameter                    matched to
 ===========================  ======================================================
-``medium_noise_mm``          median MEDIUM–MEDIUM disagreement
+``medium_noise_mm``          median MEDIUM–MEDIUM disagreement (with the factors: per joint)
 ``noise_ar1``                lag-1 autocorrelation of the disagreement
 ``depth_noise_factor``       disagreement along the optical axes ÷ across them
-``joint_noise_factor``       per-joint median disagreement / overall median (direct)
+``joint_noise_factor``       per-joint median disagreement / overall median (read off, then
+                             iterated: a joint inherits its parent's noise along the bone)
+``bone_length_noise_mm``     median deviation of MEDIUM bones from their usual length (direct)
 ``low_error_mm``             median disagreement where one view is LOW
 ``low_flicker_share``,       share of LOW (flicker added when geometry hides too little,
 ``occluder_radius_scale``    capsules thinned when it hides too much)
@@ -36,7 +38,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from . import realdata, stats
-from .skeleton import JOINT_NAMES, J
+from .skeleton import JOINT_NAMES, PARENTS, J
 from .tracker import FLICKER_JOINTS, HAND_JOINTS, LOW, NONE, TrackerModel
 
 DEFAULT_SETS = ("01", "02", "03")
@@ -46,6 +48,8 @@ MATCH_TOLERANCE_US = 5000
 FIT_SECONDS, FIT_ROUNDS = 150.0, 6
 #: Per-joint noise factors are only read off joints with at least this many MEDIUM–MEDIUM samples.
 MIN_JOINT_SAMPLES = 200
+#: Median of |x| for x ~ N(0, 1): turns a median absolute deviation into a σ.
+HALF_NORMAL_MEDIAN = 0.6745
 
 
 @dataclass
@@ -54,6 +58,7 @@ class RecordingStats:
 
     pooled: stats.TwoViewStats
     per_joint_median_mm: np.ndarray
+    bone_length_median_mm: float
     hand_none_share: float
     tip_none_ratio: float
     hand_none_run_frames: float
@@ -87,6 +92,7 @@ def recording_stats(pairs: list[tuple[realdata.CameraStream, realdata.CameraStre
     return RecordingStats(
         pooled=pooled,
         per_joint_median_mm=_per_joint_median(pa, ca, pb, cb, per_set),
+        bone_length_median_mm=_bone_length_median(streams),
         hand_none_share=_far_hand_none_share(streams),
         tip_none_ratio=_tip_none_ratio(streams),
         hand_none_run_frames=_mean_run([s.confidence[:, [J[n] for h in HAND_JOINTS.values() for n in h[:1]]] == NONE for s in streams]),
@@ -97,7 +103,11 @@ def recording_stats(pairs: list[tuple[realdata.CameraStream, realdata.CameraStre
 
 def session_stats(session) -> stats.TwoViewStats:
     """Two-view statistics of cameras 0 and 1 of a (simulated) session."""
-    return stats.two_view_stats(session.positions[:, 0], session.confidence[:, 0], session.positions[:, 1], session.confidence[:, 1])
+    return stats.two_view_stats(*_first_two_views(session))
+
+
+def _first_two_views(session) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return session.positions[:, 0], session.confidence[:, 0], session.positions[:, 1], session.confidence[:, 1]
 
 
 def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, ...] = DEFAULT_SETS, seconds: float = FIT_SECONDS,
@@ -111,6 +121,7 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
     overall = target["medium_median_mm"]
     factors = np.where(np.isfinite(real.per_joint_median_mm), real.per_joint_median_mm / overall, 1.0)
     model.joint_noise_factor = [float(f) for f in factors]
+    model.bone_length_noise_mm = real.bone_length_median_mm / HALF_NORMAL_MEDIAN
     model.hand_tip_none_ratio = real.tip_none_ratio
     model.hand_none_frames = real.hand_none_run_frames
     model.low_flicker_frames = max(real.low_run_frames, 1.0)
@@ -122,9 +133,19 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
 
         steps = tqdm(steps, desc="fitting the tracker model", unit="round")
     for r in steps:
-        sim = session_stats(simulate("dual_real", "squat", seconds=seconds, seed=seed + r, tracker=model)).summary
+        session = simulate("dual_real", "squat", seconds=seconds, seed=seed + r, tracker=model)
+        sim_stats = session_stats(session)
+        sim = sim_stats.summary
         history.append({"params": dataclasses.asdict(model), "sim": sim})
-        model.medium_noise_mm *= target["medium_median_mm"] / sim["medium_median_mm"]
+        # σ of each joint = medium_noise_mm × its factor: every joint's median disagreement is matched
+        # on its own (joints with too few samples follow the pooled median), then the factors are
+        # rescaled to a median of 1 with medium_noise_mm taking the scale.
+        sim_joints = _per_joint_median(*([v] for v in _first_two_views(session)), [sim_stats])
+        step = np.clip(real.per_joint_median_mm / sim_joints, 0.7, 1.4)
+        step = np.where(np.isfinite(step), step, target["medium_median_mm"] / sim["medium_median_mm"])
+        factors = np.asarray(model.joint_noise_factor) * step
+        model.medium_noise_mm *= float(np.median(factors))
+        model.joint_noise_factor = [float(f) for f in factors / np.median(factors)]
         model.noise_ar1 = float(np.clip(model.noise_ar1 + 0.8 * (target["lag1_autocorr"] - sim["lag1_autocorr"]), 0.0, 0.97))
         if np.isfinite(target["depth_axis_ratio"]) and np.isfinite(sim["depth_axis_ratio"]):
             step = float(np.clip(target["depth_axis_ratio"] / sim["depth_axis_ratio"], 0.8, 1.25))
@@ -209,6 +230,20 @@ def _per_joint_median(pa, ca, pb, cb, per_set) -> np.ndarray:
         if len(v) >= MIN_JOINT_SAMPLES:
             out[j] = np.median(v)
     return out
+
+
+def _bone_length_median(streams: list[realdata.CameraStream]) -> float:
+    """Median |length − that bone's median length| (mm) over bones between two MEDIUM joints, per stream."""
+    parents = np.asarray(PARENTS)
+    deviations = []
+    for s in streams:
+        lengths = np.linalg.norm(s.positions[:, 1:] - s.positions[:, parents[1:]], axis=-1)
+        both = (s.confidence[:, 1:] == stats.MEDIUM) & (s.confidence[:, parents[1:]] == stats.MEDIUM)
+        for b in range(lengths.shape[1]):
+            v = lengths[both[:, b], b]
+            if len(v):
+                deviations.append(np.abs(v - np.median(v)))
+    return float(np.median(np.concatenate(deviations))) if deviations else float("nan")
 
 
 def _far_hand_none_share(streams: list[realdata.CameraStream]) -> float:

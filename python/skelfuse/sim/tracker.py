@@ -3,7 +3,8 @@
 From the true joints in each camera's frame and what the camera can see, produce what the tracker
 reports: confidence NONE (out of view/range, no body, a dropped frame, or a hand on the far side —
 the SDK's habit, see below), LOW (occluded: the pose is predicted) or MEDIUM (observed); MEDIUM
-positions with noise that grows with distance and is smoothed over time (AR(1)); LOW positions as
+positions with noise that grows with distance and is smoothed over time (AR(1)), on a skeleton whose
+bones keep their length (the tracker fits one: the noise turns bones, it does not stretch them); LOW positions as
 the tracker predicts them — the limb held at its last seen offset from its parent, relaxing towards
 a rest pose, off by a per-occlusion error and drifting, not white noise; a hidden joint between seen
 ones (a wrist behind the other forearm, its hand in view) is bridged between them instead, since the
@@ -50,6 +51,10 @@ class TrackerModel:
     noise_ar1: float = 0.8
     #: Per-joint multiplier of the noise σ (32 values, K4ABT order). Fitted: per-joint median disagreement.
     joint_noise_factor: list[float] = field(default_factory=lambda: [1.0] * len(JOINT_NAMES))
+    #: σ of a reported bone's length about the true one (mm, AR(1) like the noise): the tracker fits a
+    #: skeleton, so its noise moves joints, not bone lengths. Fitted: the recording's bones between two
+    #: MEDIUM joints hold their length within a median 2.8 mm.
+    bone_length_noise_mm: float = 4.0
     #: Capsule radius multiplier of the occlusion test (how much cover hides a joint). Assumed 1.
     occluder_radius_scale: float = 1.0
     #: σ per axis of the per-occlusion placement error of LOW joints (mm). Fitted: one-view-LOW disagreement.
@@ -182,6 +187,7 @@ def observe(obs: Observation, model: TrackerModel, fps: float, rng: np.random.Ge
     conf = confidence_levels(obs, model, tracked, per_frame, rng)
     noisy = truth + medium_noise(truth, model, per_frame, rng)
     positions = predict_low(noisy, truth, conf, obs.rest_offset_in_camera_mm, model, fps, rng)
+    positions = hold_bone_lengths(positions, truth, model, per_frame, rng)
     swapped = persistent_flags(
         rng,
         model.swap_max * np.clip((model.swap_facing_below - obs.facing) / (1 + model.swap_facing_below), 0, 1),
@@ -268,6 +274,24 @@ def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_off
         walk = np.cumsum(rng.standard_normal(conf.shape[:2] + (3,)) * model.low_drift_mm_per_sqrt_s / np.sqrt(fps), axis=0)
         drift = np.where(bridged[..., None], 0.0, walk - walk[np.maximum(last_seen, 0), k_idx])
         out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error + drift, out[:, :, j])
+    return out
+
+
+def hold_bone_lengths(positions: np.ndarray, truth: np.ndarray, model: TrackerModel, per_frame: float, rng: np.random.Generator) -> np.ndarray:
+    """The skeleton the tracker reports (float64[T,K,J,3]): root first, each joint moved along the line
+    from its (already placed) parent to where the noise put it, to the true bone length plus an AR(1)
+    length noise of σ ``bone_length_noise_mm``. A joint keeps its noise across its bone and inherits
+    its parent's along it, so bone lengths hold as the real tracker's do (a median 2.8 mm off between
+    two MEDIUM joints, where independent noise per joint gave 11 mm)."""
+    out = positions.copy()
+    length_noise = ar1(rng, truth.shape[:3], model.noise_ar1**per_frame) * model.bone_length_noise_mm
+    for j in range(1, len(JOINT_NAMES)):  # parents come before their children
+        p = PARENTS[j]
+        bone = positions[:, :, j] - out[:, :, p]
+        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        true_length = np.linalg.norm(truth[:, :, j] - truth[:, :, p], axis=-1, keepdims=True)
+        length = np.maximum(true_length + length_noise[:, :, j, None], 0.0)
+        out[:, :, j] = np.where(norm > 1e-6, out[:, :, p] + bone / np.maximum(norm, 1e-6) * length, positions[:, :, j])
     return out
 
 
