@@ -15,6 +15,17 @@
 //!   frame's fused facing costs up to [`MirrorConfig::facing_flip_mm`] (this is what catches a rig
 //!   whose every camera sees the back), and changing a view's decision costs
 //!   [`MirrorConfig::hysteresis_mm`] (tracker swaps last for many frames);
+//! - **the evidence against that history**: the previous facing is only as good as the frames it
+//!   came from. A first frame whose two side views are both mirrored is best explained by a person
+//!   facing *away* from the front camera, and a history anchored on that kept a whole session
+//!   mirrored: staying wrong costs one frame's penalties, turning back costs the flip of every view
+//!   at once. So each frame also weighs its own evidence alone (no history terms): by how much it
+//!   prefers the best assignment of the opposite facing to the one decided, beyond one view's
+//!   [`MirrorConfig::facing_away_penalty_mm`], is added to a *regret* that decays by
+//!   [`MirrorConfig::regret_decay`] per frame, and the next frame's assignments of the opposite
+//!   facing cost that much less. One view's labels against the history (a tracker that keeps a view
+//!   mirrored while the person turns towards it) or one swap fewer count nothing; several views'
+//!   labels against it, frame after frame, add up until the facing turns back.
 //! - every swap costs [`MirrorConfig::swap_cost_mm`], so an undecidable view is left as it came.
 //!
 //! Up to [`MAX_EXHAUSTIVE_VIEWS`] views every assignment is tried; beyond that, greedy single-view
@@ -42,6 +53,9 @@ pub struct MirrorConfig {
     pub facing_flip_mm: f32,
     /// Cost of changing a view's decision from the previous frame.
     pub hysteresis_mm: f32,
+    /// Share of the regret (the frames' own evidence against the facing history, mm) kept from one
+    /// frame to the next.
+    pub regret_decay: f32,
     /// Fewest left/right joints two views must share for their agreement to count.
     pub min_shared_joints: usize,
 }
@@ -54,6 +68,7 @@ impl Default for MirrorConfig {
             facing_away_cos: -0.3,
             facing_flip_mm: 120.0,
             hysteresis_mm: 10.0,
+            regret_decay: 0.8,
             min_shared_joints: 3,
         }
     }
@@ -123,6 +138,10 @@ pub struct MirrorFixer {
     joints: usize,
     swapped: Vec<bool>,
     facing: Option<[f32; 3]>,
+    /// The frames' own evidence against `facing` (mm); see the module docs.
+    regret_mm: f32,
+    /// Whether a frame's own evidence has backed `facing` since the last reset.
+    facing_confirmed: bool,
     scratch: Scratch,
 }
 
@@ -136,7 +155,13 @@ struct Scratch {
     /// One frame's evidence, or a tile's (one per lane).
     evidence: Vec<Evidence>,
     unary: Vec<[f32; 2]>,
-    /// `[2^K]`: the cost of every swap assignment ([`exhaustive_into`]).
+    /// `[K]`: whether each view's labels face away from its camera ([`faces_away`]).
+    away: Vec<bool>,
+    /// `[K]`: each view's labelled facing · the previous fused facing (0 without either).
+    along: Vec<f32>,
+    /// `[K]`: the unary costs without the previous frames' terms.
+    frame_unary: Vec<[f32; 2]>,
+    /// `[2^K]`: the cost of every swap assignment ([`exhaustive_costs`]).
     costs: Vec<f32>,
     decision: Vec<bool>,
     points: Vec<[f32; 3]>,
@@ -166,6 +191,8 @@ impl MirrorFixer {
             joints: j,
             swapped: vec![false; cameras],
             facing: None,
+            regret_mm: 0.0,
+            facing_confirmed: false,
             scratch: Scratch::default(),
         }
     }
@@ -179,6 +206,8 @@ impl MirrorFixer {
     pub fn reset(&mut self) {
         self.swapped.iter_mut().for_each(|s| *s = false);
         self.facing = None;
+        self.regret_mm = 0.0;
+        self.facing_confirmed = false;
     }
 
     /// Detect and swap back mirrored views of one frame in place: `world` `[K*J*3]` world mm,
@@ -217,11 +246,46 @@ impl MirrorFixer {
         let (k, j) = (self.swapped.len(), self.joints);
         let sc = &mut self.scratch;
         let ev = &sc.evidence[lane];
+        let c = &self.config;
+        sc.away.clear();
+        sc.away.extend(ev.facings.iter().zip(&ev.roots).zip(camera_centres_mm).map(|((&f, &root), &camera)| faces_away(c, f, root, camera)));
+        let views = || self.swapped.iter().zip(&ev.facings).zip(&sc.away);
         sc.unary.clear();
-        let views = self.swapped.iter().zip(&ev.facings).zip(&ev.roots).zip(camera_centres_mm);
-        sc.unary.extend(views.map(|(((&was, &facing), &root), &camera)| unary_costs(&self.config, was, self.facing, facing, root, camera)));
+        sc.unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, self.facing.map(|f| (f, c.facing_flip_mm)), facing, away)));
+        // How far each view's labels point along the previous facing: an assignment's fused facing
+        // turns against it where the sum, with the swapped views' signs flipped, is negative.
+        sc.along.clear();
+        sc.along.extend(ev.facings.iter().map(|f| match (f, self.facing) {
+            (Some(f), Some(prev)) => dot(*f, prev),
+            _ => 0.0,
+        }));
         if k <= MAX_EXHAUSTIVE_VIEWS {
-            exhaustive_into(k, &sc.unary, &ev.pair, &mut sc.costs, &mut sc.decision);
+            let turned = |bits: usize| turns_against(&sc.along, bits);
+            exhaustive_costs(k, &sc.unary, &ev.pair, &mut sc.costs);
+            sc.costs.iter_mut().enumerate().filter(|&(bits, _)| turned(bits)).for_each(|(_, cost)| *cost -= self.regret_mm);
+            let decided = argmin(&sc.costs);
+            // This frame's own evidence: the same costs without the history's terms.
+            sc.frame_unary.clear();
+            sc.frame_unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, None, facing, away)));
+            exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
+            let against = (0..sc.costs.len()).filter(|&bits| turned(bits) != turned(decided)).map(|bits| sc.costs[bits]).fold(f32::INFINITY, f32::min);
+            let preference = if against.is_finite() { sc.costs[decided] - against } else { 0.0 };
+            // Only evidence beyond one view's labelled facing counts: a tracker that keeps a view
+            // mirrored while the person turns towards it labels that view facing away for a while.
+            // Only while no frame has backed the facing history, and only evidence beyond one view's
+            // labelled facing counts: a tracker that keeps a view mirrored while the person turns
+            // towards it labels that view facing away for a while.
+            if preference < -c.facing_away_penalty_mm {
+                self.facing_confirmed = true;
+            }
+            let evidence = preference - c.facing_away_penalty_mm;
+            self.regret_mm = if self.facing.is_none() || turned(decided) || self.facing_confirmed {
+                0.0
+            } else {
+                (c.regret_decay * self.regret_mm + evidence).max(0.0)
+            };
+            sc.decision.clear();
+            sc.decision.extend((0..k).map(|v| decided & (1 << v) != 0));
         } else {
             sc.decision.clear();
             sc.decision.extend(greedy(&self.swapped, &sc.unary, &ev.pair));
@@ -353,27 +417,28 @@ fn evidence_into<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], seen: &
     }
 }
 
-/// Cost of leaving (`[0]`) or swapping (`[1]`) one view; see the module docs.
-fn unary_costs(
-    c: &MirrorConfig,
-    was_swapped: bool,
-    previous_facing: Option<[f32; 3]>,
-    facing: Option<[f32; 3]>,
-    root: [f32; 3],
-    camera_mm: [f32; 3],
-) -> [f32; 2] {
+/// Whether a view's labelled `facing` points away from its camera (at `camera_mm`, the person's
+/// root at `root`): cos below [`MirrorConfig::facing_away_cos`].
+fn faces_away(c: &MirrorConfig, facing: Option<[f32; 3]>, root: [f32; 3], camera_mm: [f32; 3]) -> bool {
+    match (facing, unit(sub(camera_mm, root))) {
+        (Some(f), Some(to_camera)) => dot(f, to_camera) < c.facing_away_cos,
+        _ => false,
+    }
+}
+
+/// Cost of leaving (`[0]`) or swapping (`[1]`) one view; see the module docs. `previous`: the
+/// previous frame's fused facing and the cost (mm) of pointing exactly against it.
+fn unary_costs(c: &MirrorConfig, was_swapped: bool, previous: Option<([f32; 3], f32)>, facing: Option<[f32; 3]>, away: bool) -> [f32; 2] {
     let hysteresis = |swap: bool| if swap != was_swapped { c.hysteresis_mm } else { 0.0 };
     let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
     let Some(f) = facing else { return cost };
-    if let Some(to_camera) = unit(sub(camera_mm, root)) {
-        if dot(f, to_camera) < c.facing_away_cos {
-            cost[1] += c.facing_away_penalty_mm;
-        }
+    if away {
+        cost[1] += c.facing_away_penalty_mm;
     }
-    if let Some(prev) = previous_facing {
+    if let Some((prev, flip_mm)) = previous {
         let cos = dot(f, prev);
-        cost[0] += c.facing_flip_mm * (1.0 - cos) / 2.0;
-        cost[1] += c.facing_flip_mm * (1.0 + cos) / 2.0;
+        cost[0] += flip_mm * (1.0 - cos) / 2.0;
+        cost[1] += flip_mm * (1.0 + cos) / 2.0;
     }
     cost
 }
@@ -503,11 +568,10 @@ fn total_cost(decision: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) 
     cost
 }
 
-/// The cheapest of all 2^K assignments, written into `decision` `[K]`: [`total_cost`] of each (the
-/// same terms summed in the same order), all assignments at once as lanes of `costs` (a scratch
-/// buffer), so the sums are independent and vectorise instead of forming one long chain; the first
-/// cheapest wins, as one at a time.
-fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], costs: &mut Vec<f32>, decision: &mut Vec<bool>) {
+/// [`total_cost`] of all 2^K assignments into `costs` `[2^K]` (bit v of the index: view v swapped),
+/// the same terms summed in the same order, all assignments at once so the sums are independent and
+/// vectorise instead of forming one long chain.
+fn exhaustive_costs(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], costs: &mut Vec<f32>) {
     costs.clear();
     costs.resize(1 << k, 0.0);
     for (v, u) in unary.iter().enumerate() {
@@ -524,21 +588,31 @@ fn exhaustive_into(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>], cost
             }
         }
     }
-    let (mut best_cost, mut best_bits) = (f32::INFINITY, 0usize);
-    for (bits, &c) in costs.iter().enumerate() {
+}
+
+/// The index of the first cheapest entry.
+fn argmin(costs: &[f32]) -> usize {
+    let (mut best_cost, mut best) = (f32::INFINITY, 0usize);
+    for (i, &c) in costs.iter().enumerate() {
         if c < best_cost {
-            (best_cost, best_bits) = (c, bits);
+            (best_cost, best) = (c, i);
         }
     }
-    decision.clear();
-    decision.extend((0..k).map(|v| best_bits & (1 << v) != 0));
+    best
+}
+
+/// Whether the assignment `bits` (bit v: view v swapped) turns the fused facing against the
+/// previous one: `along` `[K]` as in the fixer's scratch.
+fn turns_against(along: &[f32], bits: usize) -> bool {
+    along.iter().enumerate().map(|(v, &a)| if bits & (1 << v) != 0 { -a } else { a }).sum::<f32>() < 0.0
 }
 
 #[cfg(test)]
 fn exhaustive(k: usize, unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {
-    let mut decision = Vec::new();
-    exhaustive_into(k, unary, pair, &mut Vec::new(), &mut decision);
-    decision
+    let mut costs = Vec::new();
+    exhaustive_costs(k, unary, pair, &mut costs);
+    let best = argmin(&costs);
+    (0..k).map(|v| best & (1 << v) != 0).collect()
 }
 
 fn greedy(previous: &[bool], unary: &[[f32; 2]], pair: &[Option<[f32; 2]>]) -> Vec<bool> {
@@ -685,6 +759,56 @@ mod tests {
         let (mut world, mut conf) = rig(&[mirrored(&t, &p)]);
         fixer.fix(&mut world, &mut conf, &cams);
         assert_eq!(fixer.swapped(), &[false], "without history there is nothing to compare with");
+    }
+
+    #[test]
+    fn a_start_with_both_side_views_mirrored_is_undone_once_they_say_otherwise() {
+        // The person faces camera 0 (-z); cameras 1 and 2 stand 120° round, behind them. For the first
+        // frames the trackers of 1 and 2 mirror the back they see, which one frame alone explains
+        // best as a person facing away from camera 0, with camera 0 mirrored. Then 2, and later 1,
+        // report the back as it is (labelled facing away): that history has to give way, and stay
+        // given. (Each frame alone then costs the wrong reading a penalty or two, and the turn back
+        // the flip of all three views at once: without the regret it stayed wrong for good.)
+        let t = Topology::k4abt_32();
+        let p = person(&t);
+        let m = mirrored(&t, &p);
+        let cams = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
+        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        let mut decisions = Vec::new();
+        for f in 0..40 {
+            let views = match f {
+                0..4 => [p.clone(), m.clone(), m.clone()],
+                4..9 => [p.clone(), m.clone(), p.clone()],
+                _ => [p.clone(), p.clone(), p.clone()],
+            };
+            let (mut world, mut conf) = rig(&views);
+            fixer.fix(&mut world, &mut conf, &cams);
+            decisions.push(fixer.swapped().to_vec());
+        }
+        assert_eq!(decisions[0], [true, false, false], "one frame alone: the likelier reading");
+        let first_right = decisions.iter().skip(9).position(|d| d == &[false, false, false]).expect("never undone") + 9;
+        assert!(first_right <= 14, "undone only at frame {first_right}");
+        assert!(decisions[first_right..].iter().all(|d| d == &[false, false, false]));
+    }
+
+    #[test]
+    fn a_backed_facing_history_outlasts_a_few_contradicting_frames() {
+        // Once a frame's own evidence has backed the facing, frames whose trackers all mirror and
+        // two of them label the person facing away (a swap kept while the person turns) do not
+        // turn the fused facing round.
+        let t = Topology::k4abt_32();
+        let p = person(&t);
+        let m = mirrored(&t, &p);
+        let cams = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
+        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        for f in 0..30 {
+            let views = if f < 20 { [p.clone(), p.clone(), p.clone()] } else { [m.clone(), m.clone(), m.clone()] };
+            let (mut world, mut conf) = rig(&views);
+            fixer.fix(&mut world, &mut conf, &cams);
+            if f >= 20 {
+                assert_eq!(fixer.swapped(), &[true, true, true], "frame {f}");
+            }
+        }
     }
 
     #[test]
