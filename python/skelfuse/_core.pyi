@@ -171,7 +171,7 @@ class Fuser:
         *,
         topology: Topology | None = None,
         weights: tuple[float, float, float, float] | None = None,
-        inlier_distance_mm: float = 100.0,
+        inlier_distance_mm: float = 50.0,
         fix_mirrored: bool = True,
         hand_prior: bool = True,
     ) -> None: ...

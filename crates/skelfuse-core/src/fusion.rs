@@ -41,9 +41,11 @@ pub struct RobustConfig {
     /// Base weights per confidence level.
     pub weights: ConfidenceWeights,
     /// Views further than this (mm) from the per-joint consensus are down-weighted by
-    /// `(inlier_distance_mm / d)²`. 100 mm: twice the p90 disagreement of two MEDIUM views on the
-    /// real dual recording (≈ 50 mm), so true observations stay inliers and swapped or predicted
-    /// (LOW) joints, typically further off, lose most of their weight.
+    /// `(inlier_distance_mm / d)²`. 50 mm: the p90 disagreement of two MEDIUM views on the real
+    /// dual recording (one view's distance from the consensus is smaller still), so true
+    /// observations stay inliers and swapped or predicted (LOW) joints, typically further off, lose
+    /// most of their weight. Chosen on simulated sessions apart from the test groups (24 sessions
+    /// of 15 s: 35 and 50 mm within 0.1 %, 100 mm 4 % worse, 25 mm 1 % worse; docs/learning.md).
     pub inlier_distance_mm: f32,
     /// Weiszfeld iterations of the weighted geometric median used as the consensus. 4 converges to
     /// well under a millimetre for K ≤ 8 views.
@@ -52,7 +54,7 @@ pub struct RobustConfig {
 
 impl Default for RobustConfig {
     fn default() -> Self {
-        Self { weights: ConfidenceWeights::default(), inlier_distance_mm: 100.0, iterations: 4 }
+        Self { weights: ConfidenceWeights::default(), inlier_distance_mm: 50.0, iterations: 4 }
     }
 }
 

@@ -47,7 +47,7 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=100.0, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=50.0, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
 /// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``. The user's bone
@@ -159,7 +159,7 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=100.0, fix_mirrored=true, hand_prior=true))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, fix_mirrored=true, hand_prior=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
