@@ -29,7 +29,7 @@
 //! - every swap costs [`MirrorConfig::swap_cost_mm`], so an undecidable view is left as it came.
 //!
 //! Up to [`MAX_EXHAUSTIVE_VIEWS`] views every assignment is tried; beyond that, greedy single-view
-//! flips from the previous decision. Topologies without left/right joint names are left alone.
+//! flips from the previous decision, without the regret. Topologies without left/right joint names are left alone.
 
 use crate::lanes::{point, rows_mut, LANES};
 use crate::topology::Topology;

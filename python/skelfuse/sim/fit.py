@@ -148,8 +148,8 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
         model.joint_noise_factor = [float(f) for f in factors / np.median(factors)]
         model.noise_ar1 = float(np.clip(model.noise_ar1 + 0.8 * (target["lag1_autocorr"] - sim["lag1_autocorr"]), 0.0, 0.97))
         if np.isfinite(target["depth_axis_ratio"]) and np.isfinite(sim["depth_axis_ratio"]):
-            step = float(np.clip(target["depth_axis_ratio"] / sim["depth_axis_ratio"], 0.8, 1.25))
-            model.depth_noise_factor = float(np.clip(model.depth_noise_factor * step, 0.5, 3.0))
+            depth_step = float(np.clip(target["depth_axis_ratio"] / sim["depth_axis_ratio"], 0.8, 1.25))
+            model.depth_noise_factor = float(np.clip(model.depth_noise_factor * depth_step, 0.5, 3.0))
         if np.isfinite(sim["one_low_median_mm"]):
             excess = lambda s: max(s["one_low_median_mm"] - s["medium_median_mm"], 1.0)  # noqa: E731
             model.low_error_mm *= float(np.clip(np.sqrt(excess(target) / excess(sim)), 0.7, 1.4))
