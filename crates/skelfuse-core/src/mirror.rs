@@ -157,7 +157,8 @@ struct Scratch {
     unary: Vec<[f32; 2]>,
     /// `[K]`: whether each view's labels face away from its camera ([`faces_away`]).
     away: Vec<bool>,
-    /// `[K]`: each view's labelled facing · the previous fused facing (0 without either).
+    /// `[K]`: each view's labelled facing · the previous fused facing (0 without either; empty
+    /// once the facing history is backed).
     along: Vec<f32>,
     /// `[K]`: the unary costs without the previous frames' terms.
     frame_unary: Vec<[f32; 2]>,
@@ -252,38 +253,46 @@ impl MirrorFixer {
         let views = || self.swapped.iter().zip(&ev.facings).zip(&sc.away);
         sc.unary.clear();
         sc.unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, self.facing.map(|f| (f, c.facing_flip_mm)), facing, away)));
-        // How far each view's labels point along the previous facing: an assignment's fused facing
-        // turns against it where the sum, with the swapped views' signs flipped, is negative.
-        sc.along.clear();
-        sc.along.extend(ev.facings.iter().map(|f| match (f, self.facing) {
-            (Some(f), Some(prev)) => dot(*f, prev),
-            _ => 0.0,
-        }));
+        // Until a frame backs the facing history, weigh each frame's own evidence against it (once
+        // backed, the regret stays 0 and none of this runs).
+        let weigh = self.facing.is_some() && !self.facing_confirmed;
         if k <= MAX_EXHAUSTIVE_VIEWS {
+            // How far each view's labels point along the previous facing: an assignment's fused facing
+            // turns against it where the sum, with the swapped views' signs flipped, is negative.
+            sc.along.clear();
+            if weigh {
+                let prev = self.facing.unwrap_or_default();
+                sc.along.extend(ev.facings.iter().map(|f| f.map_or(0.0, |f| dot(f, prev))));
+            }
             let turned = |bits: usize| turns_against(&sc.along, bits);
             exhaustive_costs(k, &sc.unary, &ev.pair, &mut sc.costs);
-            sc.costs.iter_mut().enumerate().filter(|&(bits, _)| turned(bits)).for_each(|(_, cost)| *cost -= self.regret_mm);
-            let decided = argmin(&sc.costs);
-            // This frame's own evidence: the same costs without the history's terms.
-            sc.frame_unary.clear();
-            sc.frame_unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, None, facing, away)));
-            exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
-            let against = (0..sc.costs.len()).filter(|&bits| turned(bits) != turned(decided)).map(|bits| sc.costs[bits]).fold(f32::INFINITY, f32::min);
-            let preference = if against.is_finite() { sc.costs[decided] - against } else { 0.0 };
-            // Only evidence beyond one view's labelled facing counts: a tracker that keeps a view
-            // mirrored while the person turns towards it labels that view facing away for a while.
-            // Only while no frame has backed the facing history, and only evidence beyond one view's
-            // labelled facing counts: a tracker that keeps a view mirrored while the person turns
-            // towards it labels that view facing away for a while.
-            if preference < -c.facing_away_penalty_mm {
-                self.facing_confirmed = true;
+            if self.regret_mm > 0.0 {
+                sc.costs.iter_mut().enumerate().filter(|&(bits, _)| turned(bits)).for_each(|(_, cost)| *cost -= self.regret_mm);
             }
-            let evidence = preference - c.facing_away_penalty_mm;
-            self.regret_mm = if self.facing.is_none() || turned(decided) || self.facing_confirmed {
-                0.0
+            let decided = argmin(&sc.costs);
+            if weigh {
+                // This frame's own evidence: the same costs without the history's terms; by how much
+                // it prefers the best assignment of the other facing to the one decided.
+                sc.frame_unary.clear();
+                sc.frame_unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, None, facing, away)));
+                exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
+                let decided_turned = turned(decided);
+                let mut against = f32::INFINITY;
+                for (bits, &cost) in sc.costs.iter().enumerate() {
+                    if turned(bits) != decided_turned {
+                        against = against.min(cost);
+                    }
+                }
+                let preference = if against.is_finite() { sc.costs[decided] - against } else { 0.0 };
+                // Evidence beyond one view's labelled facing only: a tracker that keeps a view mirrored
+                // while the person turns towards it labels that view facing away for a while.
+                self.facing_confirmed = preference < -c.facing_away_penalty_mm;
+                let evidence = preference - c.facing_away_penalty_mm;
+                let keep = !(decided_turned || self.facing_confirmed);
+                self.regret_mm = if keep { (c.regret_decay * self.regret_mm + evidence).max(0.0) } else { 0.0 };
             } else {
-                (c.regret_decay * self.regret_mm + evidence).max(0.0)
-            };
+                self.regret_mm = 0.0;
+            }
             sc.decision.clear();
             sc.decision.extend((0..k).map(|v| decided & (1 << v) != 0));
         } else {
