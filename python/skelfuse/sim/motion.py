@@ -103,8 +103,8 @@ def idle(t_s: np.ndarray, rng: np.random.Generator) -> Channels:
 def wrists(t_s: np.ndarray, rng: np.random.Generator, ranges_deg: dict[str, tuple[float, float]]) -> Channels:
     """Both wrists wandering between random targets in ``ranges_deg`` (channels without the side suffix).
 
-    Drawn from a child of ``rng`` (``Generator.spawn``), so adding wrists left every other channel's
-    random stream — and every session simulated before them — as it was.
+    Drawn from a child of ``rng`` (``Generator.spawn``), so adding the wrists changed no other
+    channel's random draws: a seed gives the same body motion as before, with bending wrists.
     """
     child = rng.spawn(1)[0]
     rest = {"wrist_flex": 12.0} if "wrist_flex" in ranges_deg else None
