@@ -44,8 +44,9 @@ def test_medium_positions_are_the_truth_plus_smoothed_noise():
     medium = s.confidence == MEDIUM
     dist = np.linalg.norm(err, axis=-1)[medium]
     assert 5 < np.median(dist) < 40
-    e = np.where(medium[..., None], err, np.nan)
-    e = e - np.nanmean(e, axis=0)
+    e = np.where(medium[..., None], err, 0.0)
+    count = medium.sum(axis=0)[..., None]  # a joint never MEDIUM in a view has no mean to remove
+    e = np.where(medium[..., None], e - e.sum(axis=0) / np.maximum(count, 1), np.nan)
     corr = np.nanmean(e[1:] * e[:-1]) / np.nanmean(e[1:] ** 2)
     assert corr > 0.6  # tracker smoothing: the noise is correlated over time
 
