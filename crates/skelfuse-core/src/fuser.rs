@@ -20,11 +20,11 @@ use thiserror::Error;
 
 use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
-use crate::hand_prior::{HandPrior, HandPriorConfig};
+use crate::hand_prior::{self, HandPrior, HandPriorConfig};
 use crate::lanes::{self, LANES};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
-use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator, OBSERVED_LEVEL};
+use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
 use crate::world_fusion::{fuse_and_normalize, level_mean_and_normalize_lanes};
@@ -410,7 +410,7 @@ impl Fuser {
             if let Some(h) = &self.hand_prior {
                 for joint in h.joints() {
                     for (lane, t) in tile.clone().enumerate() {
-                        well_seen[t * j + joint] = (0..k).filter(|&v| levels[v * j + joint][lane] >= OBSERVED_LEVEL).count() >= 2;
+                        well_seen[t * j + joint] = hand_prior::well_seen((0..k).map(|v| levels[v * j + joint][lane]));
                     }
                 }
             }
@@ -546,7 +546,7 @@ impl Fuser {
         let (k, j) = (self.camera_ids.len(), self.topology.num_joints());
         if let Some(h) = self.hand_prior.as_mut() {
             let levels = &self.levels;
-            h.apply(normalized, |joint| (0..k).filter(|&v| levels[v * j + joint] >= OBSERVED_LEVEL).count() >= 2);
+            h.apply(normalized, |joint| hand_prior::well_seen((0..k).map(|v| levels[v * j + joint])));
         }
     }
 

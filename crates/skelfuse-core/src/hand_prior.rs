@@ -20,6 +20,7 @@
 //! a view from 44.5 to 32.0 mm, and on real motion capture (wrists that bend) the hands' from 44.7
 //! to 41.1 mm (docs/learning.md).
 
+use crate::normalize::OBSERVED_LEVEL;
 use crate::topology::Topology;
 
 /// Settings of the hand prior.
@@ -74,6 +75,15 @@ pub struct HandPrior {
     config: HandPriorConfig,
 }
 
+/// Views that must see a joint MEDIUM or better for it to count as well seen: the frames the prior
+/// learns from, and the joints it pulls by [`HandPriorConfig::weight_seen`] only.
+pub const WELL_SEEN_VIEWS: usize = 2;
+
+/// Whether a joint is well seen, from its levels in the K views (after the mirrored-view fix).
+pub fn well_seen(levels: impl Iterator<Item = u8>) -> bool {
+    levels.filter(|&level| level >= OBSERVED_LEVEL).count() >= WELL_SEEN_VIEWS
+}
+
 impl HandPrior {
     /// The prior for `topology`: one arm per side whose shoulder, elbow and wrist are named (any
     /// case, `_` ignored: `SHOULDER_LEFT`, `ShoulderLeft`); none for a topology without them.
@@ -116,7 +126,7 @@ impl HandPrior {
     }
 
     /// Apply the prior to one fused normalised skeleton `normalized` `[J*3]` (mm) and learn from it;
-    /// `well_seen(j)`: whether at least two views see joint j MEDIUM or better in this frame.
+    /// `well_seen(j)`: whether joint j is [`well_seen`] in this frame.
     pub fn apply(&mut self, normalized: &mut [f32], well_seen: impl Fn(usize) -> bool) {
         let c = self.config;
         let rate = 1.0 / c.time_constant_frames;

@@ -276,20 +276,8 @@ impl MirrorFixer {
                 sc.frame_unary.clear();
                 sc.frame_unary.extend(views().map(|((&was, &facing), &away)| unary_costs(c, was, None, facing, away)));
                 exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
-                let decided_turned = turned(decided);
-                let mut against = f32::INFINITY;
-                for (bits, &cost) in sc.costs.iter().enumerate() {
-                    if turned(bits) != decided_turned {
-                        against = against.min(cost);
-                    }
-                }
-                let preference = if against.is_finite() { sc.costs[decided] - against } else { 0.0 };
-                // Evidence beyond one view's labelled facing only: a tracker that keeps a view mirrored
-                // while the person turns towards it labels that view facing away for a while.
-                self.facing_confirmed = preference < -c.facing_away_penalty_mm;
-                let evidence = preference - c.facing_away_penalty_mm;
-                let keep = !(decided_turned || self.facing_confirmed);
-                self.regret_mm = if keep { (c.regret_decay * self.regret_mm + evidence).max(0.0) } else { 0.0 };
+                let preference = preference_against(&sc.costs, decided, turned);
+                (self.regret_mm, self.facing_confirmed) = next_regret(c, self.regret_mm, preference, turned(decided));
             } else {
                 self.regret_mm = 0.0;
             }
@@ -610,6 +598,30 @@ fn argmin(costs: &[f32]) -> usize {
     best
 }
 
+/// By how much a frame's own evidence (`frame_costs` `[2^K]`: every assignment's cost without the
+/// previous frames' terms) prefers the cheapest assignment of the other facing to `decided` (mm;
+/// negative where it backs `decided`; 0 where no assignment turns the other way).
+fn preference_against(frame_costs: &[f32], decided: usize, turned: impl Fn(usize) -> bool) -> f32 {
+    let decided_turned = turned(decided);
+    let mut against = f32::INFINITY;
+    for (bits, &cost) in frame_costs.iter().enumerate() {
+        if turned(bits) != decided_turned {
+            against = against.min(cost);
+        }
+    }
+    if against.is_finite() { frame_costs[decided] - against } else { 0.0 }
+}
+
+/// The regret (mm) and whether the facing history is now backed, after a frame whose own evidence
+/// prefers the other facing by `preference` mm and whose decision `turned` the facing or not. Only
+/// evidence beyond one view's labelled facing counts: a tracker that keeps a view mirrored while the
+/// person turns towards it labels that view facing away for a while.
+fn next_regret(c: &MirrorConfig, regret_mm: f32, preference: f32, turned: bool) -> (f32, bool) {
+    let backed = preference < -c.facing_away_penalty_mm;
+    let regret = if turned || backed { 0.0 } else { (c.regret_decay * regret_mm + preference - c.facing_away_penalty_mm).max(0.0) };
+    (regret, backed)
+}
+
 /// Whether the assignment `bits` (bit v: view v swapped) turns the fused facing against the
 /// previous one: `along` `[K]` as in the fixer's scratch.
 fn turns_against(along: &[f32], bits: usize) -> bool {
@@ -770,18 +782,21 @@ mod tests {
         assert_eq!(fixer.swapped(), &[false], "without history there is nothing to compare with");
     }
 
+    /// Camera 0 in front of [`person`] (who faces -z), cameras 1 and 2 120° round, behind them.
+    const FRONT_AND_TWO_BEHIND: [[f32; 3]; 3] = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
+
     #[test]
     fn a_start_with_both_side_views_mirrored_is_undone_once_they_say_otherwise() {
-        // The person faces camera 0 (-z); cameras 1 and 2 stand 120° round, behind them. For the first
-        // frames the trackers of 1 and 2 mirror the back they see, which one frame alone explains
-        // best as a person facing away from camera 0, with camera 0 mirrored. Then 2, and later 1,
+        // The person faces camera 0 (-z), cameras 1 and 2 stand behind them. For the first frames
+        // the trackers of 1 and 2 mirror the back they see, which one frame alone explains best as
+        // a person facing away from camera 0, with camera 0 mirrored. Then 2, and later 1,
         // report the back as it is (labelled facing away): that history has to give way, and stay
         // given. (Each frame alone then costs the wrong reading a penalty or two, and the turn back
         // the flip of all three views at once: without the regret it stayed wrong for good.)
         let t = Topology::k4abt_32();
         let p = person(&t);
         let m = mirrored(&t, &p);
-        let cams = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
+        let cams = FRONT_AND_TWO_BEHIND;
         let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
         let mut decisions = Vec::new();
         for f in 0..40 {
@@ -808,7 +823,7 @@ mod tests {
         let t = Topology::k4abt_32();
         let p = person(&t);
         let m = mirrored(&t, &p);
-        let cams = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
+        let cams = FRONT_AND_TWO_BEHIND;
         let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
         for f in 0..30 {
             let views = if f < 20 { [p.clone(), p.clone(), p.clone()] } else { [m.clone(), m.clone(), m.clone()] };

@@ -140,7 +140,8 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
         # σ of each joint = medium_noise_mm × its factor: every joint's median disagreement is matched
         # on its own (joints with too few samples follow the pooled median), then the factors are
         # rescaled to a median of 1 with medium_noise_mm taking the scale.
-        sim_joints = _per_joint_median(*([v] for v in _first_two_views(session)), [sim_stats])
+        pa, ca, pb, cb = _first_two_views(session)
+        sim_joints = _per_joint_median([pa], [ca], [pb], [cb], [sim_stats])
         step = np.clip(real.per_joint_median_mm / sim_joints, 0.7, 1.4)
         step = np.where(np.isfinite(step), step, target["medium_median_mm"] / sim["medium_median_mm"])
         factors = np.asarray(model.joint_noise_factor) * step
