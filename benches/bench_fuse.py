@@ -9,8 +9,9 @@ Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128
 * the same pipeline written in NumPy (vectorised: bone vectors at once, the tree as a path matrix);
 * onnxruntime running the MLP alone (one intra-op thread);
 * the same network as a residual model, over each output offset the trainer writes (the
-  confidence-level mean of the world views, normalised — the default —, the same mean of the
-  normalised views, and the ``robust`` fusion of the views): what the offset costs;
+  ``robust`` fusion of the world views, normalised — the default —, their confidence-level mean,
+  the same mean of the normalised views, and the ``robust`` fusion of the normalised views): what
+  the offset costs;
 * the hand-made fusers ``mean``, ``confidence`` and ``robust`` through the same pipeline;
 * the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
   measured here with NumPy's BLAS on large matrices. The 1024-frame batch and the bound are timed
@@ -54,6 +55,7 @@ def residual_models(rig, weights, biases, std):
     """The same network as residual models: (name, model) over each output offset the trainer writes
     (the level means with the trainer's default 5 mm limit on the corrections)."""
     offsets = {
+        "world robust": dict(output_offset="world_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0], max_correction_mm=5.0),
         "world level mean": dict(output_offset="world_level_mean_v1", offset_level_weights=[0.0, 0.05, 1.0, 1.0], max_correction_mm=5.0),
         "level mean": dict(output_offset="views_level_mean_v1", offset_level_weights=[0.0, 0.05, 1.0, 1.0], max_correction_mm=5.0),
         "robust": dict(output_offset="views_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0]),
@@ -242,7 +244,7 @@ def main() -> None:
     except ImportError:
         ort1, ortB = (float("nan"), float("nan")), float("nan")
 
-    # What a residual model's offset adds (the trainer's default is the world level mean).
+    # What a residual model's offset adds (the trainer's default is the world robust fusion).
     residual = []
     for name, m in residual_models(rig, weights, biases, std):
         f = sf.Fuser(rig, m)

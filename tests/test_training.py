@@ -163,10 +163,15 @@ def test_views_robust_matches_numpy_on_real_features():
     assert np.abs(ours - mean).max() > 5.0
     with pytest.raises(sf.InputValueError, match="inlier distance"):
         sf._core.views_offset(feats, 32, "views_robust_v1", weights, inlier_distance_mm=0.0)
-    with pytest.raises(sf.InputValueError, match="only a 'views_robust_v1' offset"):
+    with pytest.raises(sf.InputValueError, match="only \"views_robust_v1\" and \"world_robust_v1\" offsets take them"):
         sf._core.views_offset(feats, 32, "views_level_mean_v1", weights, iterations=3)
-    with pytest.raises(sf.InputValueError, match='expected "none", "views_level_mean_v1", "world_level_mean_v1" or "views_robust_v1"'):
+    with pytest.raises(sf.InputValueError, match=r'output offset of \["none", "views_level_mean_v1", "views_robust_v1", "world_level_mean_v1", "world_robust_v1"\], got "median"'):
         sf._core.views_offset(feats, 32, "median", weights)
+
+
+def world_offset(session, name, level_weights, **settings) -> np.ndarray:
+    """The Rust world offset ``name`` of a session's frames."""
+    return sf._core.world_offset(session.rig, session.positions, session.confidence, name, level_weights, **settings)
 
 
 def world_level_mean_reference(session, level_weights) -> np.ndarray:
@@ -192,32 +197,61 @@ def test_world_level_mean_matches_numpy_and_is_the_fusers_own():
     session = sf.sim.simulate("dual_real", "squat", seconds=3, seed=2)
     assert (session.confidence == 0).any() and (session.confidence == 1).any()
     weights = [0.0, 0.05, 1.0, 1.0]
-    ours = sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+    ours = world_offset(session, "world_level_mean_v1", weights)
     np.testing.assert_allclose(ours, world_level_mean_reference(session, weights), rtol=0, atol=0.05)
     fuser_weights = [0.0, 0.25, 0.6, 1.0]
     _, _, normalized = sf.Fuser(session.rig, "confidence", hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
-    fused = sf._core.world_level_mean(session.rig, session.positions, session.confidence, fuser_weights)
+    fused = world_offset(session, "world_level_mean_v1", fuser_weights)
     np.testing.assert_array_equal(fused, normalized.reshape(len(fused), -1))
-    with pytest.raises(sf.InputValueError, match="level_weights: expected"):
-        sf._core.world_level_mean(session.rig, session.positions, session.confidence, [1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(sf.InputValueError, match="NONE's 0"):
+        world_offset(session, "world_level_mean_v1", [1.0, 1.0, 1.0, 1.0])
     with pytest.raises(sf.ShapeError):
-        sf._core.world_level_mean(session.rig, session.positions[:, :1], session.confidence, weights)
+        sf._core.world_offset(session.rig, session.positions[:, :1], session.confidence, "world_level_mean_v1", weights)
+    with pytest.raises(sf.InputValueError, match="read from the features: views_offset"):
+        world_offset(session, "views_level_mean_v1", weights)
 
 
-def test_world_offset_model_adds_the_offset_it_is_given():
-    """A ``world_level_mean_v1`` model: Rust forward = NumPy network + the world offset handed to it,
+def test_world_robust_is_the_robust_fusers_own():
+    """The ``world_robust_v1`` offset is the `robust` fuser's normalised output with the same
+    settings (default and other ones), and differs from the level mean where views disagree."""
+    session = sf.sim.simulate("paper3", "reach", seconds=3, seed=4)
+    weights = [0.0, 0.25, 0.6, 1.0]
+    for inlier, iterations in ((50.0, 4), (30.0, 7)):
+        _, _, normalized = sf.Fuser(
+            session.rig, "robust", weights=weights, inlier_distance_mm=inlier, iterations=iterations, hand_prior=False
+        ).fuse_batch(session.positions, session.confidence, with_confidence=True)
+        ours = world_offset(session, "world_robust_v1", weights, inlier_distance_mm=inlier, iterations=iterations)
+        np.testing.assert_array_equal(ours, normalized.reshape(len(ours), -1))
+    assert np.nanmax(np.abs(ours - world_offset(session, "world_level_mean_v1", weights))) > 5.0
+    with pytest.raises(sf.InputValueError, match="iterations"):
+        world_offset(session, "world_robust_v1", weights, iterations=0)
+    with pytest.raises(sf.InputValueError, match="iterations: expected 1 to 100"):
+        sf.Fuser(session.rig, "robust", iterations=101)
+
+
+@pytest.mark.parametrize(
+    "offset",
+    [
+        {"output_offset": "world_level_mean_v1", "level_weights": [0.0, 0.05, 1.0, 1.0]},
+        {"output_offset": "world_robust_v1", "level_weights": [0.0, 0.25, 0.6, 1.0], "inlier_distance_mm": 50.0, "iterations": 4},
+    ],
+)
+def test_world_offset_model_adds_the_offset_it_is_given(offset):
+    """A model with a world offset: Rust forward = NumPy network + the world offset handed to it,
     and the fuser computes that offset itself; without it the model refuses, and the features-only
     offset function refuses the name."""
     session = sf.sim.simulate("paper3", "walk", seconds=2, seed=6)
     x = sf.mlp_features(session.rig, session.positions, session.confidence)
-    weights = [0.0, 0.05, 1.0, 1.0]
-    world = sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+    name, weights = offset["output_offset"], offset["level_weights"]
+    settings = {k: v for k, v in offset.items() if k not in ("output_offset", "level_weights")}
+    world = world_offset(session, name, weights, **settings)
     y = np.random.default_rng(0).normal(0, 20, (len(x), 96)).astype(np.float32)
     data = Dataset(x, y, np.ones_like(y), list(session.rig.camera_ids), sf.K4ABT_32, np.asarray(sf.K4ABT_32.reference_bone_lengths_mm))
     stats = Standardisation.of(data)
     net = Network.initialised([x.shape[1], 64, 64, 96], np.random.default_rng(3))
-    model = to_model(net, stats, data, "{}", offset={"output_offset": "world_level_mean_v1", "level_weights": weights})
-    assert model.output_offset == "world_level_mean_v1" and model.offset_level_weights == pytest.approx(weights)
+    model = to_model(net, stats, data, "{}", offset=offset)
+    assert model.output_offset == name and model.offset_level_weights == pytest.approx(weights)
+    assert model.offset_inlier_distance_mm == settings.get("inlier_distance_mm")
     ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + world
     rust = model.forward(x, offset=world)
     assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
@@ -226,18 +260,20 @@ def test_world_offset_model_adds_the_offset_it_is_given():
     alone = model.offset_only()
     _, _, normalized = sf.Fuser(session.rig, alone, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), world, rtol=0, atol=1e-3)
-    with pytest.raises(sf.InputValueError, match="pass offset=world_level_mean"):
+    with pytest.raises(sf.InputValueError, match="pass offset=world_offset"):
         model.forward(x)
     with pytest.raises(sf.ShapeError, match="offset: expected shape"):
         model.forward(x, offset=world[:3])
     with pytest.raises(sf.InputValueError, match="read from the features"):
         to_model(net, stats, data, "{}", offset={"output_offset": "views_level_mean_v1", "level_weights": weights}).forward(x, offset=world)
     with pytest.raises(sf.InputValueError, match="fused from the world views"):
-        sf._core.views_offset(x, 32, "world_level_mean_v1", weights)
+        sf._core.views_offset(x, 32, name, weights, **settings)
     # Saved and loaded, it is the same model.
     path = __import__("tempfile").mkdtemp() + "/world.safetensors"
     model.save(path)
-    assert sf.FusionModel.load(path).output_offset == "world_level_mean_v1"
+    loaded = sf.FusionModel.load(path)
+    assert loaded.output_offset == name and loaded.offset_inlier_distance_mm == settings.get("inlier_distance_mm")
+    np.testing.assert_array_equal(loaded.forward(x, offset=world), rust)
     np.testing.assert_array_equal(sf.FusionModel.load(path).forward(x, offset=world), rust)
 
 
@@ -289,17 +325,20 @@ def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
 def test_residual_training_learns_the_correction_and_round_trips(tmp_path):
     session = sf.sim.simulate("paper3", "arms", seconds=4, seed=5)
     world = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2)
-    assert world.output_offset == "world_level_mean_v1"  # the default
-    assert world.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0]) and world.offset_iterations is None
-    assert world.max_correction_mm == 5.0  # the default trust region
+    assert world.output_offset == "world_robust_v1"  # the default
+    assert world.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and world.offset_iterations == 4
+    assert world.offset_inlier_distance_mm == 50.0 and world.max_correction_mm == 5.0  # the default trust region
+    world_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="world_level_mean")
+    assert world_mean.output_offset == "world_level_mean_v1" and world_mean.offset_iterations is None
+    assert world_mean.offset_level_weights == pytest.approx([0.0, 0.05, 1.0, 1.0])
     level_mean = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="level_mean")
     assert level_mean.output_offset == "views_level_mean_v1" and level_mean.max_correction_mm == 5.0
     model = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, offset="robust")
     assert model.output_offset == "views_robust_v1" and model.offset_iterations == 4
-    assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 100.0
+    assert model.offset_level_weights == pytest.approx([0.0, 0.25, 0.6, 1.0]) and model.offset_inlier_distance_mm == 50.0
     direct = sf.training.train([session], target="truth", hidden=(16, 16, 16), seed=0, progress=False, max_epochs=2, residual=False)
     assert direct.output_offset == "none" and json.loads(direct.training)["config"]["residual"] is False
-    for m in (model, level_mean, world):
+    for m in (model, level_mean, world, world_mean):
         path = tmp_path / f"{m.output_offset}.safetensors"
         m.save(path)
         loaded = sf.FusionModel.load(path)
@@ -320,7 +359,7 @@ def test_model_file_round_trip_keeps_weights_and_history(tmp_path):
     record = json.loads(loaded.training)
     assert record["target"] == "truth" and len(record["history"]) == 2 and record["config"]["optimizer"] == "adam"
     feats = sf.mlp_features(session.rig, session.positions, session.confidence)
-    world = sf._core.world_level_mean(session.rig, session.positions, session.confidence, model.offset_level_weights)
+    world = world_offset(session, model.output_offset, model.offset_level_weights, inlier_distance_mm=model.offset_inlier_distance_mm, iterations=model.offset_iterations)
     np.testing.assert_allclose(loaded.forward(feats, offset=world), model.forward(feats, offset=world), rtol=0, atol=1e-4)
     fused = sf.Fuser(session.rig, loaded).fuse_batch(session.positions, session.confidence)
     assert fused.shape == (session.num_frames, 32, 3)

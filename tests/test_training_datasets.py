@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 import skelfuse as sf
 from skelfuse.training import OcclusionAugment, consensus_targets, from_session, occlude, split_session
 from skelfuse.training.augment import limb_roots, random_rotations, subtrees
+from skelfuse.training.trainer import root_fusion_of
 
 PARENTS = np.asarray(sf.K4ABT_32.parents)
 
@@ -28,14 +29,16 @@ def test_truth_targets_are_the_normalised_truth_and_features_the_rust_ones(sessi
 
 
 def test_truth_hung_from_the_fused_root_rebuilds_to_the_truth_at_that_root(session):
-    """With root weights the truth hangs from the root the fuser fuses: rebuilt at that root with
+    """With a root fusion the truth hangs from the root the fuser fuses: rebuilt at that root with
     the truth's own bone lengths, every joint lands within the root's own error of the truth (along
     the bones leaving the root) and far nearer than the truth normalised from its own root; and the
     world offsets are the Rust ones."""
-    weights = (0.0, 0.05, 1.0, 1.0)
-    data = from_session(session, "truth", root_weights=weights, world_offset_weights=weights)
+    offset = {"output_offset": "world_robust_v1", "level_weights": [0.0, 0.25, 0.6, 1.0], "inlier_distance_mm": 50.0, "iterations": 4}
+    root_fusion = root_fusion_of(offset)
+    assert root_fusion == {"method": "robust", "weights": (0.0, 0.25, 0.6, 1.0), "inlier_distance_mm": 50.0, "iterations": 4}
+    data = from_session(session, "truth", root_fusion=root_fusion, world_offset=offset)
     plain = from_session(session, "truth")
-    fused = sf.Fuser(session.rig, "confidence", weights=weights).fuse_batch(session.positions, session.confidence)
+    fused = sf.Fuser(session.rig, **root_fusion).fuse_batch(session.positions, session.confidence)
     root = sf.K4ABT_32.root
     lengths = np.linalg.norm(session.truth - session.truth[:, PARENTS.clip(0)], axis=-1).astype(np.float32)
 
@@ -51,8 +54,13 @@ def test_truth_hung_from_the_fused_root_rebuilds_to_the_truth_at_that_root(sessi
     # random direction half its length on average (from the true root it is all of it)
     assert hung.mean() < 0.6 * from_true_root.mean()
     np.testing.assert_array_equal(
-        data.world_offsets, sf._core.world_level_mean(session.rig, session.positions, session.confidence, weights)
+        data.world_offsets,
+        sf._core.world_offset(session.rig, session.positions, session.confidence, "world_robust_v1", offset["level_weights"]),
     )
+    # The other offsets: the level mean places its root with its own weights, the others with `confidence`'s.
+    assert root_fusion_of({"output_offset": "world_level_mean_v1", "level_weights": [0, 0.05, 1, 1]}) == {"method": "confidence", "weights": (0.0, 0.05, 1.0, 1.0)}
+    assert root_fusion_of({"output_offset": "views_level_mean_v1", "level_weights": [0, 0.05, 1, 1]})["weights"] == (0.0, 0.25, 0.6, 1.0)
+    assert root_fusion_of(None)["method"] == "confidence"
 
 
 def test_mean_targets_are_the_mean_fusers_output_and_masked_where_nobody_sees(session):

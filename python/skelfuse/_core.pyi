@@ -46,7 +46,17 @@ def denormalize(normalized: F32, bone_lengths: F32, root: F32, topology: Topolog
 def estimate_bone_lengths(positions: F32, confidence: U8, topology: Topology | None = None) -> F32: ...
 def mlp_features(rig: Any, positions: F32, confidence: U8, reference_bone_lengths_mm: F32 | None = None, topology: Topology | None = None) -> F32: ...
 def views_level_mean(features: F32, level_weights: Sequence[float], joints: int) -> F32: ...
-def world_level_mean(rig: Any, positions: F32, confidence: U8, level_weights: Sequence[float], reference_bone_lengths_mm: F32 | None = None, topology: Topology | None = None) -> F32: ...
+def world_offset(
+    rig: Any,
+    positions: F32,
+    confidence: U8,
+    output_offset: Literal["world_level_mean_v1", "world_robust_v1"],
+    level_weights: Sequence[float],
+    inlier_distance_mm: float | None = None,
+    iterations: int | None = None,
+    reference_bone_lengths_mm: F32 | None = None,
+    topology: Topology | None = None,
+) -> F32: ...
 def views_offset(
     features: F32,
     joints: int,
@@ -172,6 +182,7 @@ class Fuser:
         topology: Topology | None = None,
         weights: tuple[float, float, float, float] | None = None,
         inlier_distance_mm: float = 50.0,
+        iterations: int = 4,
         fix_mirrored: bool = True,
         hand_prior: bool = True,
     ) -> None: ...

@@ -27,7 +27,7 @@ use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
-use crate::world_fusion::{fuse_and_normalize, level_mean_and_normalize_lanes};
+use crate::world_fusion::{fuse_and_normalize, fuse_and_normalize_lanes};
 
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
@@ -175,8 +175,7 @@ impl Fuser {
             Method::Mlp(model) => {
                 model.check_fits(&topology, &camera_ids)?;
                 // A world offset's own fusion places the root (its skeleton hangs from it); else `confidence`.
-                let weights = model.output_offset().world_level_weights().map_or_else(ConfidenceWeights::default, |per_level| ConfidenceWeights { per_level });
-                let root = HandFuser::Confidence(weights);
+                let root = model.output_offset().world_fuser().unwrap_or(HandFuser::Confidence(ConfidenceWeights::default()));
                 (model.parts().reference_bone_lengths_mm.clone(), root)
             }
             Method::Hand(h) => (topology.reference_bone_lengths_mm().to_vec(), *h),
@@ -376,8 +375,8 @@ impl Fuser {
         batch.roots.resize(frames * 3, 0.0);
         batch.lengths.resize(frames * j, 0.0);
         batch.well_seen.resize(frames * j, false);
-        let offset_weights = self.world_offset_weights();
-        let per_frame = if offset_weights.is_some() { j * 3 } else { 0 };
+        let offset_fuser = self.world_offset_fuser();
+        let per_frame = if offset_fuser.is_some() { j * 3 } else { 0 };
         batch.offsets.resize(frames * per_frame, 0.0);
         batch.fused_world.resize(per_frame, [0.0; LANES]);
         batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
@@ -414,8 +413,8 @@ impl Fuser {
                     }
                 }
             }
-            if let Some(w) = &offset_weights {
-                level_mean_and_normalize_lanes(w, &self.topology, &self.reference_mm, k, world, levels, fused_world, fused_levels, offset_tile);
+            if let Some(f) = &offset_fuser {
+                fuse_and_normalize_lanes(f, &self.topology, &self.reference_mm, k, world, levels, fused_world, fused_levels, offset_tile);
                 for (lane, t) in tile.clone().enumerate() {
                     for (o, row) in offsets[t * per_frame..(t + 1) * per_frame].iter_mut().zip(offset_tile.iter()) {
                         *o = row[lane];
@@ -556,19 +555,19 @@ impl Fuser {
         fuse_and_normalize(fuser, &self.topology, &self.reference_mm, k, &self.world, &self.levels, &mut self.fused_world, out_normalized, out_confidence);
     }
 
-    /// The level weights of the method's world offset, if it is a model with one.
-    fn world_offset_weights(&self) -> Option<[f32; 4]> {
+    /// The hand-made fusion of the method's world offset, if it is a model with one.
+    fn world_offset_fuser(&self) -> Option<HandFuser> {
         let Method::Mlp(model) = &self.method else { return None };
-        model.output_offset().world_level_weights()
+        model.output_offset().world_fuser()
     }
 
     /// For a model with a world offset, compute this frame's into `world_offset` (as a one-lane
     /// tile: the batch path's code); whether it did.
     fn world_offset_of_frame(&mut self) -> bool {
-        let Some(w) = self.world_offset_weights() else { return false };
+        let Some(f) = self.world_offset_fuser() else { return false };
         let (levels, _) = self.levels.as_chunks::<1>();
         let (fused, fused_levels, out) = (lanes::rows_mut(&mut self.fused_world), lanes::rows_mut(&mut self.offset_levels), lanes::rows_mut(&mut self.world_offset));
-        level_mean_and_normalize_lanes(&w, &self.topology, &self.reference_mm, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
+        fuse_and_normalize_lanes(&f, &self.topology, &self.reference_mm, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
         true
     }
 
@@ -717,8 +716,13 @@ mod tests {
         .unwrap()
     }
 
-    fn world_offset_model(t: &Topology) -> FusionModel {
-        let offset = crate::offset::OutputOffset::WorldLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] };
+    /// The two world offsets: the level mean and `robust`.
+    fn world_offsets() -> [crate::offset::OutputOffset; 2] {
+        use crate::offset::OutputOffset;
+        [OutputOffset::WorldLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] }, OutputOffset::WorldRobust { config: RobustConfig::default() }]
+    }
+
+    fn world_offset_model(t: &Topology, offset: crate::offset::OutputOffset) -> FusionModel {
         with_offset(t, [0.25, 0.25, 0.5], offset, Some(10.0))
     }
 
@@ -746,29 +750,37 @@ mod tests {
         for t in [Topology::k4abt_32(), Topology::kinect_v2_25()] {
             // Every view counts in the output, so a swap decided differently would show.
             batch_matches_single_frames(&t, weighted_views_model(&t, [0.25, 0.25, 0.5]));
-            // A residual model over the world level mean, which the fuser computes for it.
-            batch_matches_single_frames(&t, world_offset_model(&t));
+            // Residual models over the world fusions, which the fuser computes for them.
+            for offset in world_offsets() {
+                batch_matches_single_frames(&t, world_offset_model(&t, offset));
+            }
         }
     }
 
-    /// A world-level-mean model with its corrections zeroed is the `confidence` fuser with the
-    /// offset's weights: the same world fusion, normalised the same way.
+    /// A world-offset model with its corrections zeroed is the hand-made fuser of its offset
+    /// (`confidence` with the offset's weights, or `robust`): the same world fusion, normalised the
+    /// same way, and the same root.
     #[test]
     fn a_world_offset_alone_is_the_hand_made_world_fusion() {
         let t = Topology::k4abt_32();
         let views = views_of(&skeleton(&t), &rig());
         let mut views_noisy: Vec<f32> = views.iter().enumerate().map(|(i, v)| v + 20.0 * (i as f32 * 0.71).sin()).collect();
         views_noisy[3 * 40] = f32::NAN;
+        // Joint 3 of camera 1 far off: `robust` drops it, a mean would not.
+        views_noisy[3 * (32 + 3)] += 300.0;
         let mut conf = vec![2u8; 96];
         (conf[40], conf[7], conf[71]) = (0, 1, 0);
-        let offset = world_offset_model(&t).offset_only().unwrap();
-        let hand = Method::Hand(HandFuser::Confidence(ConfidenceWeights { per_level: [0.0, 0.05, 1.0, 1.0] }));
-        let (mut a, mut b) = (FusedFrame::new(32), FusedFrame::new(32));
-        Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(offset)), BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut a).unwrap();
-        Fuser::new(t, vec![0, 1, 2], &rig(), hand, BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut b).unwrap();
-        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&a.normalized), bits(&b.normalized));
-        assert!(a.normalized.iter().all(|v| v.is_finite()));
+        for offset in world_offsets() {
+            let model = world_offset_model(&t, offset).offset_only().unwrap();
+            let hand = Method::Hand(offset.world_fuser().unwrap());
+            let (mut a, mut b) = (FusedFrame::new(32), FusedFrame::new(32));
+            Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model)), BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut a).unwrap();
+            Fuser::new(t.clone(), vec![0, 1, 2], &rig(), hand, BoneLengthConfig::default()).unwrap().fuse(&views_noisy, &conf, &mut b).unwrap();
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.normalized), bits(&b.normalized), "{offset:?}");
+            assert_eq!(bits(&a.positions[..3]), bits(&b.positions[..3]), "{offset:?}: the root");
+            assert!(a.normalized.iter().all(|v| v.is_finite()));
+        }
     }
 
     /// A network chunk and 19 frames (two tiles and part of a third) of a moving skeleton; view 2

@@ -156,13 +156,13 @@ impl FusionModel {
 
     /// The model on one frame: features `[n]` ([`crate::features`] layout) → fused normalised
     /// skeleton `[m]` (mm, root at the origin). For a model whose offset the fuser computes
-    /// ([`OutputOffset::WorldLevelMean`]) this is its corrections alone: use [`Self::forward_with`].
+    /// ([`OutputOffset::world_fuser`]) this is its corrections alone: use [`Self::forward_with`].
     pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.forward_with(input, None, output, scratch);
     }
 
     /// [`Self::forward`] with the world offset `[m]` ([`crate::world_fusion`]: the fused normalised
-    /// skeleton of the `confidence` fusion with [`OutputOffset::world_level_weights`]) where the model needs one; its finite values are
+    /// skeleton of [`OutputOffset::world_fuser`]) where the model needs one; its finite values are
     /// added after the corrections are limited. Ignored by the other offsets.
     pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
         self.network.forward(input, output, scratch);
@@ -186,7 +186,7 @@ impl FusionModel {
             limit_corrections(output, limit);
         }
         self.parts.output_offset.add_to(input, frames, self.parts.joints, output);
-        if let (Some(offset), Some(_)) = (world_offset, self.parts.output_offset.world_level_weights()) {
+        if let (Some(offset), Some(_)) = (world_offset, self.parts.output_offset.world_fuser()) {
             for (o, &v) in output.iter_mut().zip(offset) {
                 if v.is_finite() {
                     *o += v;
@@ -265,36 +265,24 @@ impl FusionModel {
         }
         let output_offset = match meta.get("output_offset").map(String::as_str) {
             None | Some(offset::NONE) => OutputOffset::None,
-            Some(name @ (offset::VIEWS_LEVEL_MEAN | offset::WORLD_LEVEL_MEAN)) => {
+            Some(name) if offset::NAMES.contains(&name) => {
                 let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
-                let level_weights = OutputOffset::check_level_weights(&w)
-                    .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{w:?}")))?;
-                if name == offset::WORLD_LEVEL_MEAN {
-                    OutputOffset::WorldLevelMean { level_weights }
-                } else {
-                    OutputOffset::ViewsLevelMean { level_weights }
-                }
-            }
-            Some(offset::VIEWS_ROBUST) => {
-                let (w, _) = read_tensor(&st, "offset_level_weights", 1)?;
-                let inlier: f32 = parse_meta(meta, "offset_inlier_distance_mm")?;
-                let iterations: usize = parse_meta(meta, "offset_iterations")?;
-                OutputOffset::robust(&w, inlier, iterations).map_err(|expected| ModelError::Metadata {
+                let robust = match name {
+                    offset::VIEWS_ROBUST | offset::WORLD_ROBUST => {
+                        Some((parse_meta::<f32>(meta, "offset_inlier_distance_mm")?, parse_meta::<usize>(meta, "offset_iterations")?))
+                    }
+                    _ => None,
+                };
+                OutputOffset::from_settings(name, Some(&w), robust).map_err(|expected| ModelError::Metadata {
                     key: "offset_level_weights, offset_inlier_distance_mm, offset_iterations".into(),
                     expected,
-                    got: format!("{w:?}, {inlier}, {iterations}"),
+                    got: format!("{w:?}, {robust:?}"),
                 })?
             }
             Some(other) => {
                 return Err(ModelError::Metadata {
                     key: "output_offset".into(),
-                    expected: format!(
-                        "{:?}, {:?}, {:?} or {:?} (a newer skelfuse may know more)",
-                        offset::NONE,
-                        offset::VIEWS_LEVEL_MEAN,
-                        offset::WORLD_LEVEL_MEAN,
-                        offset::VIEWS_ROBUST
-                    ),
+                    expected: format!("one of {:?} (a newer skelfuse may know more)", offset::NAMES),
                     got: format!("{other:?}"),
                 })
             }
@@ -344,15 +332,9 @@ impl FusionModel {
         ] {
             tensors.push((name.into(), le_bytes(v), vec![v.len()]));
         }
-        match &p.output_offset {
-            OutputOffset::None => {}
-            OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => {
-                tensors.push(("offset_level_weights".into(), le_bytes(level_weights), vec![level_weights.len()]));
-            }
-            OutputOffset::ViewsRobust { config } => {
-                let w = &config.weights.per_level;
-                tensors.push(("offset_level_weights".into(), le_bytes(w), vec![w.len()]));
-            }
+        let (offset_level_weights, offset_robust) = p.output_offset.settings();
+        if let Some(w) = offset_level_weights {
+            tensors.push(("offset_level_weights".into(), le_bytes(&w), vec![w.len()]));
         }
         let views = tensors
             .iter()
@@ -380,9 +362,9 @@ impl FusionModel {
         if let Some(limit) = p.max_correction_mm {
             meta.insert("max_correction_mm".into(), limit.to_string());
         }
-        if let OutputOffset::ViewsRobust { config } = &p.output_offset {
-            meta.insert("offset_inlier_distance_mm".into(), config.inlier_distance_mm.to_string());
-            meta.insert("offset_iterations".into(), config.iterations.to_string());
+        if let Some((inlier_distance_mm, iterations)) = offset_robust {
+            meta.insert("offset_inlier_distance_mm".into(), inlier_distance_mm.to_string());
+            meta.insert("offset_iterations".into(), iterations.to_string());
         }
         safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Container(e.to_string()))
     }
@@ -458,16 +440,9 @@ fn validate(p: &ModelParts) -> Result<(), ModelError> {
             });
         }
     }
-    match &p.output_offset {
-        OutputOffset::None => {}
-        OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => {
-            OutputOffset::check_level_weights(level_weights).map_err(|expected| tensor_err("offset_level_weights", expected, format!("{level_weights:?}")))?;
-        }
-        OutputOffset::ViewsRobust { config } => {
-            OutputOffset::robust(&config.weights.per_level, config.inlier_distance_mm, config.iterations)
-                .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{config:?}")))?;
-        }
-    }
+    let (level_weights, robust) = p.output_offset.settings();
+    OutputOffset::from_settings(p.output_offset.name(), level_weights.as_ref().map(|w| &w[..]), robust)
+        .map_err(|expected| tensor_err("offset_level_weights", expected, format!("{:?}", p.output_offset)))?;
     if p.layers.is_empty() {
         return Err(tensor_err("layers.0.weight", "at least one layer".into(), "none".into()));
     }
@@ -596,7 +571,7 @@ mod tests {
         let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { (i / 4 % 4) as f32 } else { (i as f32 * 0.3).sin() * 90.0 }).collect();
         let offsets = [
             OutputOffset::ViewsLevelMean { level_weights: [0.0, 0.05, 1.0, 1.0] },
-            OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap(),
+            OutputOffset::from_settings(offset::VIEWS_ROBUST, Some(&[0.0, 0.25, 0.6, 1.0]), Some((100.0, 4))).unwrap(),
         ];
         for output_offset in offsets {
             let parts = ModelParts { output_offset, ..base.clone() };
@@ -620,7 +595,7 @@ mod tests {
         // Bad offset settings are refused.
         let parts = ModelParts { output_offset: OutputOffset::ViewsLevelMean { level_weights: [1.0, 1.0, 1.0, 1.0] }, ..base.clone() };
         assert!(matches!(FusionModel::from_parts(parts), Err(ModelError::Tensor { .. })));
-        let mut robust = OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap();
+        let mut robust = OutputOffset::from_settings(offset::VIEWS_ROBUST, Some(&[0.0, 0.25, 0.6, 1.0]), Some((100.0, 4))).unwrap();
         if let OutputOffset::ViewsRobust { config } = &mut robust {
             config.inlier_distance_mm = -1.0;
         }

@@ -14,11 +14,12 @@
 //!
 //! A joint no view reports gets `+ 0`.
 //!
-//! One offset is not read off the input: [`OutputOffset::WorldLevelMean`], the same level mean
-//! taken over the views' *world* points and normalised afterwards ([`crate::world_fusion`]), which
-//! measured better than the mean of the normalised views (docs/learning.md). Only the fuser has the
-//! world views, so it computes that offset and hands it to
-//! [`crate::model::FusionModel::forward_with`]; [`OutputOffset::add_to`] adds nothing for it.
+//! Two offsets are not read off the input: [`OutputOffset::WorldLevelMean`] and
+//! [`OutputOffset::WorldRobust`], the same level mean and `robust` fusion taken over the views'
+//! *world* points and normalised afterwards ([`crate::world_fusion`]), which measured better than
+//! fusing the normalised views (docs/learning.md). Only the fuser has the world views, so it computes
+//! these offsets ([`OutputOffset::world_fuser`]) and hands them to
+//! [`crate::model::FusionModel::forward_with`]; [`OutputOffset::add_to`] adds nothing for them.
 //!
 //! Why: a network that outputs the skeleton outright learns a pose prior as much as a fusion rule
 //! and is far off on motions it was not trained on; a network that corrects a fusion of the views
@@ -38,6 +39,10 @@ pub const VIEWS_LEVEL_MEAN: &str = "views_level_mean_v1";
 pub const VIEWS_ROBUST: &str = "views_robust_v1";
 /// Name of the confidence-level mean of the world views, normalised after fusing.
 pub const WORLD_LEVEL_MEAN: &str = "world_level_mean_v1";
+/// Name of the `robust` fusion of the world views, normalised after fusing.
+pub const WORLD_ROBUST: &str = "world_robust_v1";
+/// Every offset name a model file may carry.
+pub const NAMES: [&str; 5] = [NONE, VIEWS_LEVEL_MEAN, VIEWS_ROBUST, WORLD_LEVEL_MEAN, WORLD_ROBUST];
 
 /// What a model's network output is added to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,6 +66,12 @@ pub enum OutputOffset {
         /// Weight per confidence level, as for [`OutputOffset::ViewsLevelMean`].
         level_weights: [f32; 4],
     },
+    /// The `robust` fuser on the *world* views, normalised after fusing ([`crate::world_fusion`]);
+    /// computed by the fuser, not from the input.
+    WorldRobust {
+        /// Its level weights, inlier distance (mm, world) and iterations.
+        config: RobustConfig,
+    },
 }
 
 impl OutputOffset {
@@ -71,29 +82,70 @@ impl OutputOffset {
             OutputOffset::ViewsLevelMean { .. } => VIEWS_LEVEL_MEAN,
             OutputOffset::ViewsRobust { .. } => VIEWS_ROBUST,
             OutputOffset::WorldLevelMean { .. } => WORLD_LEVEL_MEAN,
+            OutputOffset::WorldRobust { .. } => WORLD_ROBUST,
         }
     }
 
-    /// For an offset the fuser computes from the world views, its level weights (the `confidence`
-    /// fusion with these weights, [`crate::world_fusion`]); None for the offsets read off the input.
-    pub fn world_level_weights(&self) -> Option<[f32; 4]> {
+    /// The offset called `name` with its settings, checked: level weights for every residual
+    /// offset ([`Self::check_level_weights`]); for the robust ones also an inlier distance that is
+    /// finite and > 0 and 1 to [`MAX_ROBUST_ITERATIONS`] iterations (`robust`, None for the others).
+    /// The error says what was expected.
+    pub fn from_settings(name: &str, level_weights: Option<&[f32]>, robust: Option<(f32, usize)>) -> Result<OutputOffset, String> {
+        let is_robust = matches!(name, VIEWS_ROBUST | WORLD_ROBUST);
+        if !NAMES.contains(&name) {
+            return Err(format!("an output offset of {NAMES:?}, got {name:?} (a newer skelfuse may know more)"));
+        }
+        if name == NONE {
+            return match (level_weights, robust) {
+                (None, None) => Ok(OutputOffset::None),
+                _ => Err(format!("no settings for {NONE:?} (only a residual offset takes them)")),
+            };
+        }
+        if robust.is_some() != is_robust {
+            return Err(if is_robust {
+                format!("an inlier distance and iterations for {name:?}")
+            } else {
+                format!("no inlier distance or iterations for {name:?} (only {VIEWS_ROBUST:?} and {WORLD_ROBUST:?} take them)")
+            });
+        }
+        let level_weights = Self::check_level_weights(level_weights.ok_or_else(|| format!("4 level weights (NONE, LOW, MEDIUM, HIGH) for {name:?}"))?)?;
+        let config = |(inlier_distance_mm, iterations): (f32, usize)| -> Result<RobustConfig, String> {
+            if !(inlier_distance_mm.is_finite() && inlier_distance_mm > 0.0) {
+                return Err(format!("an inlier distance > 0 mm, got {inlier_distance_mm}"));
+            }
+            if !(1..=MAX_ROBUST_ITERATIONS).contains(&iterations) {
+                return Err(format!("1 to {MAX_ROBUST_ITERATIONS} iterations, got {iterations}"));
+            }
+            Ok(RobustConfig { weights: ConfidenceWeights { per_level: level_weights }, inlier_distance_mm, iterations })
+        };
+        Ok(match (name, robust) {
+            (VIEWS_LEVEL_MEAN, _) => OutputOffset::ViewsLevelMean { level_weights },
+            (WORLD_LEVEL_MEAN, _) => OutputOffset::WorldLevelMean { level_weights },
+            (VIEWS_ROBUST, Some(r)) => OutputOffset::ViewsRobust { config: config(r)? },
+            (_, Some(r)) => OutputOffset::WorldRobust { config: config(r)? },
+            (_, None) => unreachable!("the robust offsets were given their settings above"),
+        })
+    }
+
+    /// This offset's settings, as [`Self::from_settings`] takes them.
+    pub fn settings(&self) -> (Option<[f32; 4]>, Option<(f32, usize)>) {
         match self {
-            OutputOffset::WorldLevelMean { level_weights } => Some(*level_weights),
+            OutputOffset::None => (None, None),
+            OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => (Some(*level_weights), None),
+            OutputOffset::ViewsRobust { config } | OutputOffset::WorldRobust { config } => {
+                (Some(config.weights.per_level), Some((config.inlier_distance_mm, config.iterations)))
+            }
+        }
+    }
+
+    /// For an offset the fuser computes from the world views, the hand-made fusion it is
+    /// ([`crate::world_fusion`]); None for the offsets read off the input.
+    pub fn world_fuser(&self) -> Option<HandFuser> {
+        match self {
+            OutputOffset::WorldLevelMean { level_weights } => Some(HandFuser::Confidence(ConfidenceWeights { per_level: *level_weights })),
+            OutputOffset::WorldRobust { config } => Some(HandFuser::Robust(*config)),
             _ => None,
         }
-    }
-
-    /// A robust offset's settings, checked: level weights as [`Self::check_level_weights`], an
-    /// inlier distance that is finite and > 0, 1 to [`MAX_ROBUST_ITERATIONS`] iterations.
-    pub fn robust(level_weights: &[f32], inlier_distance_mm: f32, iterations: usize) -> Result<OutputOffset, String> {
-        let per_level = Self::check_level_weights(level_weights)?;
-        if !(inlier_distance_mm.is_finite() && inlier_distance_mm > 0.0) {
-            return Err(format!("an inlier distance > 0 mm, got {inlier_distance_mm}"));
-        }
-        if !(1..=MAX_ROBUST_ITERATIONS).contains(&iterations) {
-            return Err(format!("1 to {MAX_ROBUST_ITERATIONS} iterations, got {iterations}"));
-        }
-        Ok(OutputOffset::ViewsRobust { config: RobustConfig { weights: ConfidenceWeights { per_level }, inlier_distance_mm, iterations } })
     }
 
     /// Why these level weights cannot be used, if they cannot.
@@ -106,14 +158,14 @@ impl OutputOffset {
     }
 
     /// Add the offset of each of `frames` inputs (`input` `[frames * K*J*4]`) to its output
-    /// (`output` `[frames * J*3]`); `joints` is J. Nothing for [`OutputOffset::WorldLevelMean`],
-    /// which the input does not carry.
+    /// (`output` `[frames * J*3]`); `joints` is J. Nothing for the world offsets
+    /// ([`Self::world_fuser`]), which the input does not carry.
     pub fn add_to(&self, input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
         if frames == 0 || joints == 0 {
             return;
         }
         match self {
-            OutputOffset::None | OutputOffset::WorldLevelMean { .. } => {}
+            OutputOffset::None | OutputOffset::WorldLevelMean { .. } | OutputOffset::WorldRobust { .. } => {}
             OutputOffset::ViewsLevelMean { level_weights } => add_level_mean(level_weights, input, frames, joints, output),
             OutputOffset::ViewsRobust { config } => add_robust(config, input, frames, joints, output),
         }
@@ -282,7 +334,7 @@ mod tests {
             14.0, 2.0, 0.0, 2.0, /* */ 0.0, 0.0, 0.0, 0.0, // camera 1
             400.0, 0.0, 0.0, 1.0, /* */ 0.0, 0.0, 0.0, 0.0, // camera 2
         ];
-        let offset = OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 4).unwrap();
+        let offset = OutputOffset::from_settings(VIEWS_ROBUST, Some(&[0.0, 0.25, 0.6, 1.0]), Some((100.0, 4))).unwrap();
         let mut out = [1.0; 6];
         offset.add_to(&input, 1, 2, &mut out);
         let points = [10.0, 0.0, 0.0, 14.0, 2.0, 0.0, 400.0, 0.0, 0.0];
@@ -292,10 +344,33 @@ mod tests {
         assert!(expected[0] < 20.0, "the far LOW view dragged the consensus: {expected:?}");
         assert_eq!(&out[3..], &[1.0; 3]);
         assert_eq!(offset.name(), VIEWS_ROBUST);
-        // Bad settings are refused with what was expected.
-        assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 0.0, 4).unwrap_err().contains("inlier distance"));
-        assert!(OutputOffset::robust(&[0.0, 0.25, 0.6, 1.0], 100.0, 0).unwrap_err().contains("iterations"));
-        assert!(OutputOffset::robust(&[1.0, 0.25, 0.6, 1.0], 100.0, 4).is_err());
+    }
+
+    /// Every offset is made from its name and settings and gives them back; settings that do not
+    /// fit the offset are refused, saying what was expected.
+    #[test]
+    fn offsets_round_trip_through_their_settings() {
+        let w = [0.0, 0.25, 0.6, 1.0];
+        for name in NAMES {
+            let robust = matches!(name, VIEWS_ROBUST | WORLD_ROBUST).then_some((50.0, 4));
+            let weights = (name != NONE).then_some(&w[..]);
+            let offset = OutputOffset::from_settings(name, weights, robust).unwrap();
+            assert_eq!(offset.name(), name);
+            let (back_weights, back_robust) = offset.settings();
+            assert_eq!((back_weights.as_ref().map(|b| &b[..]), back_robust), (weights, robust));
+            assert_eq!(offset.world_fuser().is_some(), name.starts_with("world_"), "{name}");
+        }
+        let err = |name, weights: Option<&[f32]>, robust| OutputOffset::from_settings(name, weights, robust).unwrap_err();
+        assert!(err(WORLD_ROBUST, Some(&w), Some((0.0, 4))).contains("inlier distance"));
+        assert!(err(VIEWS_ROBUST, Some(&w), Some((100.0, 0))).contains("iterations"));
+        assert!(err(WORLD_ROBUST, Some(&w), None).contains("inlier distance and iterations"));
+        assert!(err(WORLD_LEVEL_MEAN, Some(&w), Some((50.0, 4))).contains("no inlier distance"));
+        assert!(err(VIEWS_ROBUST, Some(&[1.0, 0.25, 0.6, 1.0]), Some((100.0, 4))).contains("NONE's 0"));
+        assert!(err(WORLD_LEVEL_MEAN, None, None).contains("4 level weights"));
+        assert!(err(NONE, Some(&w), None).contains("only a residual"));
+        assert!(err("world_magic_v9", Some(&w), None).contains("newer skelfuse"));
+        let robust = OutputOffset::from_settings(WORLD_ROBUST, Some(&w), Some((50.0, 4))).unwrap();
+        assert_eq!(robust.world_fuser(), Some(HandFuser::Robust(RobustConfig::default())));
     }
 
     /// The AVX2 level mean is the scalar one, bit for bit, for odd and even joint counts and any

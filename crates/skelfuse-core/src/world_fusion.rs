@@ -1,5 +1,6 @@
 //! A hand-made fusion in the world, then normalised: how the `mean`, `confidence` and `robust`
-//! fusers and a residual network's `world_level_mean_v1` offset fuse the views (DESIGN §4 step 4).
+//! fusers and a residual network's world offsets (`world_level_mean_v1`, `world_robust_v1`) fuse
+//! the views (DESIGN §4 step 4).
 //!
 //! The K world views (after the mirrored-view fix) are fused joint by joint with a
 //! [`HandFuser`], and the fused skeleton is then normalised once on the kinematic tree (paper
@@ -111,6 +112,41 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
 }
 
+/// [`fuse_and_normalize`] with any hand-made `fuser` for every lane of a tile of frames (the rows
+/// as in [`level_mean_and_normalize_lanes`]): the level mean (`HandFuser::Confidence`) goes through
+/// [`level_mean_and_normalize_lanes`], the other fusers joint by joint per lane. Either way a lane
+/// gets the bits [`fuse_and_normalize`] gives its frame.
+#[allow(clippy::too_many_arguments)]
+pub fn fuse_and_normalize_lanes<const N: usize>(
+    fuser: &HandFuser,
+    topology: &Topology,
+    reference_mm: &[f32],
+    cameras: usize,
+    world: &[[f32; N]],
+    levels: &[[u8; N]],
+    fused_world: &mut [[f32; N]],
+    fused_levels: &mut [[f32; N]],
+    out_normalized: &mut [[f32; N]],
+) {
+    if let HandFuser::Confidence(weights) = fuser {
+        level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
+        return;
+    }
+    let joints = topology.num_joints();
+    for l in 0..N {
+        for j in 0..joints {
+            let views = (0..cameras).map(|v| (lanes::point(world, v * joints + j, l), levels[v * joints + j][l]));
+            let (p, level) = fuser.fuse_joint_views(views);
+            for a in 0..3 {
+                fused_world[3 * j + a][l] = p[a];
+            }
+            fused_levels[j][l] = level;
+        }
+    }
+    place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
+}
+
 /// Joints with fused level 0, lane by lane: the plain mean of their finite points in the views that
 /// track a body (some joint above NONE in that lane).
 fn place_unreported<const N: usize>(cameras: usize, joints: usize, world: &[[f32; N]], levels: &[[u8; N]], fused_world: &mut [[f32; N]], fused_levels: &[[f32; N]]) {
@@ -196,7 +232,7 @@ mod tests {
 #[allow(clippy::unwrap_used)]
 mod lane_tests {
     use super::*;
-    use crate::fusion::ConfidenceWeights;
+    use crate::fusion::{ConfidenceWeights, RobustConfig};
     use crate::lanes::LANES;
 
     /// Eight frames at once give each frame's bits from the scalar fusion, with NONE, LOW, NaN and
@@ -206,7 +242,7 @@ mod lane_tests {
         let t = Topology::k4abt_32();
         let (k, j) = (3, 32);
         let weights = [0.0, 0.05, 1.0, 1.0];
-        let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
+        let confidence = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
         let frames: Vec<(Vec<f32>, Vec<u8>)> = (0..LANES)
             .map(|f| {
                 let mut world: Vec<f32> = (0..k * j * 3).map(|i| ((i * 7 + f * 13) as f32 * 0.37).sin() * 400.0).collect();
@@ -226,16 +262,18 @@ mod lane_tests {
                 row[lane] = v;
             }
         }
-        let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
-        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
-        for (lane, (w, l)) in frames.iter().enumerate() {
-            let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
-            fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), k, w, l, &mut f1, &mut n1, &mut c1);
-            let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
-            assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "lane {lane}");
-            assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "lane {lane}");
-            assert_eq!(c1[5 + lane], 0.0);
-            assert!(n1.iter().all(|v| v.is_finite()));
+        for fuser in [confidence, HandFuser::Robust(RobustConfig::default()), HandFuser::Mean] {
+            let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
+            fuse_and_normalize_lanes(&fuser, &t, t.reference_bone_lengths_mm(), k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
+            for (lane, (w, l)) in frames.iter().enumerate() {
+                let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
+                fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), k, w, l, &mut f1, &mut n1, &mut c1);
+                let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
+                assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");
+                assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");
+                assert_eq!(c1[5 + lane], 0.0);
+                assert!(n1.iter().all(|v| v.is_finite()));
+            }
         }
     }
 }

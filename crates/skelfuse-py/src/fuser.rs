@@ -7,7 +7,7 @@ use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, M
 
 use crate::arrays::{contiguous, readonly};
 use crate::errors::{error, Kind, ResultExt};
-use skelfuse_core::offset::OutputOffset;
+use skelfuse_core::offset;
 use crate::model::PyFusionModel;
 use crate::topology::{topology_or_default, PyTopology};
 
@@ -47,10 +47,11 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=50.0, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=50.0, iterations=4, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
-/// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``. The user's bone
+/// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``;
+/// ``inlier_distance_mm`` and ``iterations`` (Weiszfeld steps) are ``robust``'s. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
 /// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
 /// right are mirrored (the tracker seen from behind) before fusing. ``hand_prior`` pulls the fused
@@ -95,7 +96,7 @@ pub fn rig_arg(rig: &Bound<'_, PyAny>) -> PyResult<(Vec<u32>, Vec<RigidTransform
     Ok((ids, transforms))
 }
 
-fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_distance_mm: f32) -> PyResult<Method> {
+fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_distance_mm: f32, iterations: usize) -> PyResult<Method> {
     if let Ok(model) = method.cast::<PyFusionModel>() {
         return Ok(Method::Mlp(Box::new(model.get().inner.clone())));
     }
@@ -109,10 +110,13 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
     if !(inlier_distance_mm.is_finite() && inlier_distance_mm > 0.0) {
         return Err(error(Kind::Value, format!("inlier_distance_mm: expected a distance > 0 mm, got {inlier_distance_mm}")));
     }
+    if !(1..=offset::MAX_ROBUST_ITERATIONS).contains(&iterations) {
+        return Err(error(Kind::Value, format!("iterations: expected 1 to {}, got {iterations}", offset::MAX_ROBUST_ITERATIONS)));
+    }
     match name.as_str() {
         "mean" => Ok(Method::Hand(HandFuser::Mean)),
         "confidence" => Ok(Method::Hand(HandFuser::Confidence(w))),
-        "robust" => Ok(Method::Hand(HandFuser::Robust(RobustConfig { weights: w, inlier_distance_mm, ..RobustConfig::default() }))),
+        "robust" => Ok(Method::Hand(HandFuser::Robust(RobustConfig { weights: w, inlier_distance_mm, iterations }))),
         other => Err(error(Kind::Value, format!("method: expected \"mean\", \"confidence\", \"robust\" or a FusionModel, got {other:?}"))),
     }
 }
@@ -159,7 +163,7 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, fix_mirrored=true, hand_prior=true))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
@@ -167,12 +171,13 @@ impl PyFuser {
         topology: Option<PyRef<'_, PyTopology>>,
         weights: Option<[f32; 4]>,
         inlier_distance_mm: f32,
+        iterations: usize,
         fix_mirrored: bool,
         hand_prior: bool,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
-            Some(m) => method_arg(m, weights, inlier_distance_mm)?,
+            Some(m) => method_arg(m, weights, inlier_distance_mm, iterations)?,
             None => Method::Hand(HandFuser::Confidence(ConfidenceWeights { per_level: weights.unwrap_or(ConfidenceWeights::default().per_level) })),
         };
         let topology: Topology = topology_or_default(topology);
@@ -307,23 +312,32 @@ pub fn mlp_features<'py>(
     f.features(py, positions, confidence)
 }
 
-/// The ``world_level_mean_v1`` offset of a residual model for a matched sequence, float32[T, J*3]
-/// (mm, normalised space): per joint the mean of the world views weighted by ``level_weights``
-/// (NONE, LOW, MEDIUM, HIGH), after the mirrored-view fix, normalised with the bone lengths
-/// float32[J] (default: the topology's reference). The same code as live fusion, frames in order.
+/// A world offset of a residual model for a matched sequence, float32[T, J*3] (mm, normalised
+/// space): ``output_offset`` ``"world_level_mean_v1"`` (per joint the mean of the world views
+/// weighted by ``level_weights``, NONE, LOW, MEDIUM, HIGH) or ``"world_robust_v1"`` (the ``robust``
+/// fuser with those weights, ``inlier_distance_mm``, default 50, and ``iterations``, default 4), on
+/// the world views after the mirrored-view fix, normalised with the bone lengths float32[J]
+/// (default: the topology's reference). The same code as live fusion, frames in order.
 #[pyfunction]
-#[pyo3(signature = (rig, positions, confidence, level_weights, reference_bone_lengths_mm=None, topology=None))]
-pub fn world_level_mean<'py>(
+#[pyo3(signature = (rig, positions, confidence, output_offset, level_weights, inlier_distance_mm=None, iterations=None, reference_bone_lengths_mm=None, topology=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn world_offset<'py>(
     py: Python<'py>,
     rig: &Bound<'py, PyAny>,
     positions: &Bound<'py, PyAny>,
     confidence: &Bound<'py, PyAny>,
+    output_offset: &str,
     level_weights: Vec<f32>,
+    inlier_distance_mm: Option<f32>,
+    iterations: Option<usize>,
     reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
     topology: Option<PyRef<'py, PyTopology>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let per_level = OutputOffset::check_level_weights(&level_weights).map_err(|e| error(Kind::Value, format!("level_weights: expected {e}")))?;
-    let mut f = sequence_fuser(rig, HandFuser::Confidence(ConfidenceWeights { per_level }), reference_bone_lengths_mm, topology)?;
+    let offset = crate::model::output_offset_of(output_offset, Some(level_weights), inlier_distance_mm, iterations)?;
+    let fuser = offset.world_fuser().ok_or_else(|| {
+        error(Kind::Value, format!("output_offset: expected {:?} or {:?}, got {output_offset:?} (read from the features: views_offset)", offset::WORLD_LEVEL_MEAN, offset::WORLD_ROBUST))
+    })?;
+    let mut f = sequence_fuser(rig, fuser, reference_bone_lengths_mm, topology)?;
     let (p, c, t) = f.inputs(positions, confidence, 1)?;
     let (pp, cc) = (contiguous(&p), contiguous(&c));
     let j3 = f.dims().1 * 3;

@@ -31,7 +31,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<fuser::PyFuser>()?;
     m.add_class::<fuser::PyFusedFrame>()?;
     m.add_function(wrap_pyfunction!(fuser::mlp_features, m)?)?;
-    m.add_function(wrap_pyfunction!(fuser::world_level_mean, m)?)?;
+    m.add_function(wrap_pyfunction!(fuser::world_offset, m)?)?;
     m.add_function(wrap_pyfunction!(model::views_level_mean, m)?)?;
     m.add_function(wrap_pyfunction!(model::views_offset, m)?)?;
     matching::register(m)?;

@@ -4,6 +4,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArr
 use pyo3::prelude::*;
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
+use skelfuse_core::fusion::RobustConfig;
 use skelfuse_core::offset::{self, OutputOffset};
 use skelfuse_core::{features, FusionModel};
 
@@ -51,41 +52,32 @@ fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<V
     Ok(contiguous(&a).into_owned())
 }
 
-/// The offset named ``name`` (``"none"``, ``"views_level_mean_v1"``, ``"world_level_mean_v1"`` or ``"views_robust_v1"``) with
-/// its settings: level weights for both residual offsets, inlier distance (mm) and iterations for
-/// the robust one.
-fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inlier_distance_mm: Option<f32>, iterations: Option<usize>) -> PyResult<OutputOffset> {
-    let value = |msg: String| error(Kind::Value, msg);
-    if name != offset::VIEWS_ROBUST && (inlier_distance_mm.is_some() || iterations.is_some()) {
-        return Err(value(format!("offset_inlier_distance_mm, offset_iterations: only a '{}' offset takes them", offset::VIEWS_ROBUST)));
-    }
-    let weights = |level_weights: Option<Vec<f32>>| {
-        level_weights.ok_or_else(|| value(format!("offset_level_weights: expected 4 weights (NONE, LOW, MEDIUM, HIGH) for {name:?}")))
-    };
-    match name {
-        offset::NONE if level_weights.is_some() => Err(value("offset_level_weights: only a residual offset takes them".to_string())),
-        offset::NONE => Ok(OutputOffset::None),
-        offset::VIEWS_LEVEL_MEAN | offset::WORLD_LEVEL_MEAN => {
-            let level_weights = OutputOffset::check_level_weights(&weights(level_weights)?).map_err(|e| value(format!("offset_level_weights: expected {e}")))?;
-            Ok(if name == offset::WORLD_LEVEL_MEAN { OutputOffset::WorldLevelMean { level_weights } } else { OutputOffset::ViewsLevelMean { level_weights } })
+/// The offset named ``name`` (one of ``offset::NAMES``) with its settings: level weights for every
+/// residual offset; for the robust ones (``"views_robust_v1"``, ``"world_robust_v1"``) an inlier
+/// distance (mm) and iterations, by default the ``robust`` fuser's (50 mm, 4).
+pub(crate) fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inlier_distance_mm: Option<f32>, iterations: Option<usize>) -> PyResult<OutputOffset> {
+    let robust = match name {
+        offset::VIEWS_ROBUST | offset::WORLD_ROBUST => {
+            let defaults = RobustConfig::default();
+            Some((inlier_distance_mm.unwrap_or(defaults.inlier_distance_mm), iterations.unwrap_or(defaults.iterations)))
         }
-        offset::VIEWS_ROBUST => OutputOffset::robust(&weights(level_weights)?, inlier_distance_mm.unwrap_or(100.0), iterations.unwrap_or(4))
-            .map_err(|e| value(format!("robust offset: expected {e}"))),
-        other => Err(value(format!(
-            "output_offset: expected {:?}, {:?}, {:?} or {:?}, got {other:?}",
-            offset::NONE,
-            offset::VIEWS_LEVEL_MEAN,
-            offset::WORLD_LEVEL_MEAN,
-            offset::VIEWS_ROBUST
-        ))),
-    }
+        _ if inlier_distance_mm.is_some() || iterations.is_some() => {
+            return Err(error(
+                Kind::Value,
+                format!("offset_inlier_distance_mm, offset_iterations: only {:?} and {:?} offsets take them, got {name:?}", offset::VIEWS_ROBUST, offset::WORLD_ROBUST),
+            ))
+        }
+        _ => None,
+    };
+    OutputOffset::from_settings(name, level_weights.as_deref(), robust).map_err(|e| error(Kind::Value, format!("output_offset {name:?}: expected {e}")))
 }
 
 /// What a residual model adds its output to, for each row of features: float32[B, n] (the
 /// ``views_normalized_xyzc_v1`` layout of K cameras × ``joints``) → float32[B, joints*3] (mm,
 /// normalised space; 0 for a joint no view reports). ``output_offset``: ``"views_level_mean_v1"``
 /// (the confidence-level mean of the views) or ``"views_robust_v1"`` (the ``robust`` fuser on them,
-/// with ``inlier_distance_mm``, default 100, and ``iterations``, default 4).
+/// with ``inlier_distance_mm``, default 50, and ``iterations``, default 4). The world offsets are
+/// ``world_offset``'s.
 #[pyfunction]
 #[pyo3(signature = (features, joints, output_offset, level_weights, inlier_distance_mm=None, iterations=None))]
 pub fn views_offset<'py>(
@@ -101,10 +93,10 @@ pub fn views_offset<'py>(
     if offset == OutputOffset::None {
         return Err(error(Kind::Value, "output_offset: expected a residual offset, got 'none'".to_string()));
     }
-    if offset.world_level_weights().is_some() {
+    if offset.world_fuser().is_some() {
         return Err(error(
             Kind::Value,
-            format!("output_offset: {output_offset:?} is fused from the world views, which features do not carry; use world_level_mean(rig, positions, confidence, ...)"),
+            format!("output_offset: {output_offset:?} is fused from the world views, which features do not carry; use world_offset(rig, positions, confidence, ...)"),
         ));
     }
     let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
@@ -151,10 +143,11 @@ impl PyFusionModel {
     /// ``biases`` list of float32[out_i], standardisation vectors float32[n] / float32[m], the
     /// normalised space's bone lengths float32[J] (default: the topology's reference), the rig's
     /// ``camera_ids`` (order matters), ``training`` (free JSON text) and what the network's output is
-    /// added to: ``output_offset="none"`` (the paper's network), ``"views_level_mean_v1"`` or
-    /// ``"world_level_mean_v1"`` or ``"views_robust_v1"`` with ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust
-    /// one, ``offset_inlier_distance_mm`` (default 100) and ``offset_iterations`` (default 4): a
-    /// residual network, see ``views_offset``. ``max_correction_mm`` (residual models only): the most
+    /// added to: ``output_offset="none"`` (the paper's network), ``"views_level_mean_v1"``,
+    /// ``"world_level_mean_v1"``, ``"views_robust_v1"`` or ``"world_robust_v1"`` with
+    /// ``offset_level_weights`` (4 weights, NONE's 0) and, for the robust ones,
+    /// ``offset_inlier_distance_mm`` (default 50) and ``offset_iterations`` (default 4): a residual
+    /// network, see ``views_offset`` and ``world_offset``. ``max_correction_mm`` (residual models only): the most
     /// the network may move a joint from the offset (a longer correction is shortened to it).
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
@@ -217,8 +210,9 @@ impl PyFusionModel {
 
     /// Run the model on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout, not
     /// standardised) → float32[B, m], the fused normalised skeletons (mm) flattened (a residual
-    /// model's output offset included). A ``world_level_mean_v1`` model needs its offset given:
-    /// ``offset`` float32[B, m], from ``world_level_mean`` on the same frames.
+    /// model's output offset included). A model with a world offset (``world_level_mean_v1``,
+    /// ``world_robust_v1``) needs it given: ``offset`` float32[B, m], from ``world_offset`` on the
+    /// same frames.
     #[pyo3(signature = (features, offset=None))]
     fn forward<'py>(&self, py: Python<'py>, features: &Bound<'py, PyAny>, offset: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
@@ -227,7 +221,7 @@ impl PyFusionModel {
             return Err(error(Kind::Shape, format!("features: expected shape (B, {n}), got {:?}", x.shape())));
         }
         let b = x.shape()[0];
-        let world_offset = match (offset, self.inner.output_offset().world_level_weights()) {
+        let world_offset = match (offset, self.inner.output_offset().world_fuser()) {
             (Some(o), Some(_)) => {
                 let o: PyReadonlyArrayDyn<'_, f32> = readonly(o, "offset", "float32")?;
                 if o.shape() != [b, m] {
@@ -238,7 +232,7 @@ impl PyFusionModel {
             (None, Some(_)) => {
                 return Err(error(
                     Kind::Value,
-                    format!("offset: this model corrects {:?}, fused from the world views; pass offset=world_level_mean(...) of the same frames", self.inner.output_offset().name()),
+                    format!("offset: this model corrects {:?}, fused from the world views; pass offset=world_offset(...) of the same frames", self.inner.output_offset().name()),
                 ))
             }
             (Some(_), None) => return Err(error(Kind::Value, format!("offset: this model's offset is {:?}, read from the features; pass none", self.inner.output_offset().name()))),
@@ -300,7 +294,8 @@ impl PyFusionModel {
         features::LAYOUT
     }
     /// What the network's output is added to: ``"none"`` (the paper's network outputs the skeleton),
-    /// ``"views_level_mean_v1"``, ``"world_level_mean_v1"`` or ``"views_robust_v1"`` (a residual network).
+    /// ``"views_level_mean_v1"``, ``"world_level_mean_v1"``, ``"views_robust_v1"`` or
+    /// ``"world_robust_v1"`` (a residual network).
     #[getter]
     fn output_offset(&self) -> &'static str {
         self.inner.output_offset().name()
@@ -308,32 +303,22 @@ impl PyFusionModel {
     /// The residual offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH), or None.
     #[getter]
     fn offset_level_weights(&self) -> Option<Vec<f32>> {
-        match self.inner.output_offset() {
-            OutputOffset::ViewsLevelMean { level_weights } | OutputOffset::WorldLevelMean { level_weights } => Some(level_weights.to_vec()),
-            OutputOffset::ViewsRobust { config } => Some(config.weights.per_level.to_vec()),
-            OutputOffset::None => None,
-        }
+        self.inner.output_offset().settings().0.map(|w| w.to_vec())
     }
     /// The most (mm, normalised space) a residual network may move a joint from its offset, or None.
     #[getter]
     fn max_correction_mm(&self) -> Option<f32> {
         self.inner.parts().max_correction_mm
     }
-    /// A robust offset's inlier distance (mm, normalised space), or None.
+    /// A robust offset's inlier distance (mm), or None.
     #[getter]
     fn offset_inlier_distance_mm(&self) -> Option<f32> {
-        match self.inner.output_offset() {
-            OutputOffset::ViewsRobust { config } => Some(config.inlier_distance_mm),
-            _ => None,
-        }
+        self.inner.output_offset().settings().1.map(|(d, _)| d)
     }
     /// A robust offset's Weiszfeld iterations, or None.
     #[getter]
     fn offset_iterations(&self) -> Option<usize> {
-        match self.inner.output_offset() {
-            OutputOffset::ViewsRobust { config } => Some(config.iterations),
-            _ => None,
-        }
+        self.inner.output_offset().settings().1.map(|(_, n)| n)
     }
     /// Free JSON text describing the training.
     #[getter]

@@ -71,11 +71,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--offset",
-        choices=["world_level_mean", "level_mean", "robust"],
-        default="world_level_mean",
-        help="what a residual network corrects: the confidence-level mean of the world views, normalised "
-        "after fusing as the hand-made fusers do (default, ~0.3 us per frame), the same mean of the "
-        "normalised views (~0.1 us), or the robust fuser on the normalised views (~4-5 us per frame)",
+        choices=["world_robust", "world_level_mean", "level_mean", "robust"],
+        default="world_robust",
+        help="what a residual network corrects, fused from the world views and normalised as the hand-made "
+        "fusers do: the robust fuser (default, ~4 us per frame for 3 cameras) or the confidence-level "
+        "mean (~0.3 us); or the same fusions of the normalised views: level_mean (~0.1 us), robust (~4-5 us)",
     )
     p.add_argument(
         "--max-correction-mm",

@@ -34,7 +34,7 @@ CONSENSUS_AGREE_MM = 60.0
 class Dataset:
     """``features`` float32[N, n], ``targets`` float32[N, m] (0 where masked), ``mask`` float32[N, m]
     of 0/1 (1 = this output has a target), plus what the model file needs to know, and, when asked
-    for, ``world_offsets`` float32[N, m]: the ``world_level_mean_v1`` offset of each frame (what a
+    for, ``world_offsets`` float32[N, m]: the world offset (``world_robust_v1``, ``world_level_mean_v1``) of each frame (what a
     residual model over the world views adds back), which the features do not carry."""
 
     features: np.ndarray
@@ -98,10 +98,10 @@ def with_reference(topology, reference_bone_lengths_mm: np.ndarray | None):
     return _core.Topology(topology.name, list(topology.names), np.asarray(topology.parents).tolist(), ref)
 
 
-def session_targets(session, target: str, topology, root_weights=None) -> tuple[np.ndarray, np.ndarray]:
+def session_targets(session, target: str, topology, root_fusion: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """float32[T, J*3] targets (0 where masked) and float32[T, J*3] mask for one clean session.
 
-    ``truth`` with ``root_weights`` (4 level weights): the truth hung from the fused root
+    ``truth`` with ``root_fusion`` (``Fuser`` keyword arguments): the truth hung from the fused root
     (:func:`hung_from_fused_root`), which is what the fuser rebuilds the network's output from."""
     ref = np.asarray(topology.reference_bone_lengths_mm, np.float32)
     if target == "truth":
@@ -109,7 +109,7 @@ def session_targets(session, target: str, topology, root_weights=None) -> tuple[
             raise InputValueError(
                 "target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'"
             )
-        truth = session.truth if root_weights is None else hung_from_fused_root(session, topology, root_weights)
+        truth = session.truth if root_fusion is None else hung_from_fused_root(session, topology, root_fusion)
         y = _core.normalize(np.ascontiguousarray(truth, np.float32), ref)
     elif target == "mean":
         # The mean fuser's own output: the hand prior acts on the trained model's output at fusion time.
@@ -126,18 +126,17 @@ def session_targets(session, target: str, topology, root_weights=None) -> tuple[
     return np.where(mask, y, 0.0).astype(np.float32), mask.astype(np.float32)
 
 
-def hung_from_fused_root(session, topology, root_weights) -> np.ndarray:
+def hung_from_fused_root(session, topology, root_fusion: dict) -> np.ndarray:
     """float32[T, J, 3]: the truth with its root joint moved to the root as the fuser fuses it from
-    the views (the ``confidence`` fusion with ``root_weights``; where no view reports the root the
-    true root stays).
+    the views (the hand-made fusion ``root_fusion``, ``Fuser`` keyword arguments: the model's world
+    offset's, else ``confidence``; where no view reports the root the true root stays).
 
     The fuser puts the network's normalised skeleton at the fused root, so a target normalised from
     the true root teaches directions that leave the root's own error in every joint. Hung from the
     fused root, the bones leaving the root point from where the fuser will put it, and the rebuilt
     skeleton lands on the truth up to the root's own error along those bones (measured: a network trained from the true root corrected the
     normalised skeleton and made the world one worse, docs/learning.md)."""
-    weights = tuple(float(w) for w in root_weights)
-    fuser = _core.Fuser(session.rig, "confidence", topology=topology, weights=weights, hand_prior=False)  # the root is all it needs
+    fuser = _core.Fuser(session.rig, topology=topology, hand_prior=False, **root_fusion)  # the root is all it needs
     root = topology.root
     fused_root = fuser.fuse_batch(
         np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8)
@@ -173,16 +172,20 @@ def features_of(session, topology) -> np.ndarray:
     )
 
 
-def world_offsets_of(session, topology, level_weights) -> np.ndarray:
-    """float32[T, J*3]: the ``world_level_mean_v1`` offset of a session's frames with these level
-    weights (Rust, same code as live fusion: the world views' level mean, normalised)."""
-    return _core.world_level_mean(
+def world_offsets_of(session, topology, offset: dict) -> np.ndarray:
+    """float32[T, J*3]: a world offset (``offset``: ``output_offset`` ``world_level_mean_v1`` or
+    ``world_robust_v1`` with its settings, :meth:`~skelfuse.training.TrainConfig.offset_settings`) of
+    a session's frames (Rust, same code as live fusion: the world views fused, then normalised)."""
+    settings = dict(offset)
+    return _core.world_offset(
         session.rig,
         np.ascontiguousarray(session.positions, np.float32),
         np.ascontiguousarray(session.confidence, np.uint8),
-        [float(w) for w in level_weights],
-        np.asarray(topology.reference_bone_lengths_mm, np.float32),
-        topology,
+        settings.pop("output_offset"),
+        [float(w) for w in settings.pop("level_weights")],
+        reference_bone_lengths_mm=np.asarray(topology.reference_bone_lengths_mm, np.float32),
+        topology=topology,
+        **settings,
     )
 
 
@@ -196,21 +199,21 @@ def from_session(
     keep_clean: bool = True,
     rng: np.random.Generator | None = None,
     repose_config=None,
-    world_offset_weights=None,
-    root_weights=None,
+    world_offset: dict | None = None,
+    root_fusion: dict | None = None,
 ) -> Dataset:
     """A :class:`Dataset` from one session: its clean frames (``keep_clean``) plus ``copies``
     occluded copies when ``augment`` is given, each re-posed first when ``repose_config``
     (:class:`~skelfuse.training.repose.PoseAugment`, sessions with truth only) is given. Frames with
-    no target at all are dropped. With ``world_offset_weights`` (4 level weights) it also holds
-    every frame's ``world_level_mean_v1`` offset (:func:`world_offsets_of`); with ``root_weights``
+    no target at all are dropped. With ``world_offset`` (a world offset and its settings) it also
+    holds every frame's offset (:func:`world_offsets_of`); with ``root_fusion``
     ``truth`` targets hang from the root fused from each copy's views (:func:`hung_from_fused_root`)."""
     if session.rig is None:
         raise InputValueError(
             "session has no rig: calibrate it first (skelfuse calibrate) or pass a session with a rig"
         )
     topology = with_reference(topology_of(session), reference_bone_lengths_mm)
-    targets, mask = session_targets(session, target, topology, root_weights)
+    targets, mask = session_targets(session, target, topology, root_fusion)
     rng = rng or np.random.default_rng(0)
     feats, ys, ms, offsets = [], [], [], []
 
@@ -218,8 +221,8 @@ def from_session(
         feats.append(features_of(source, topology))
         ys.append(y)
         ms.append(m)
-        if world_offset_weights is not None:
-            offsets.append(world_offsets_of(source, topology, world_offset_weights))
+        if world_offset is not None:
+            offsets.append(world_offsets_of(source, topology, world_offset))
 
     if keep_clean or augment is None:
         add(session, targets, mask)
@@ -240,8 +243,8 @@ def from_session(
                 topology=session.topology,
                 truth=source.truth,
             )
-            if target == "truth" and root_weights is not None:
-                y, m = session_targets(hidden, target, topology, root_weights)  # hung from this copy's fused root
+            if target == "truth" and root_fusion is not None:
+                y, m = session_targets(hidden, target, topology, root_fusion)  # hung from this copy's fused root
             elif source is not session:
                 y, m = session_targets(source, target, topology)
             add(hidden, y, m)

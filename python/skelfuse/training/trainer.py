@@ -3,10 +3,11 @@
 ``train(sessions, target="truth", hidden=(128, 128, 128), seed=0, ...)`` → :class:`skelfuse.FusionModel`.
 The network is the paper's: sigmoid hidden layers, a linear output, masked MSE (Eq. 10) on the
 standardised targets, back-propagation. By default it is *residual*: it learns a correction to the
-confidence-level mean of the world views, normalised (``world_level_mean_v1``; with
-``offset="level_mean"`` the mean of its normalised input views, ``views_level_mean_v1``, or with
-``offset="robust"`` their ``robust`` fusion, ``views_robust_v1``; computed by the Rust core, which
-adds it back at fusion time), because a network that outputs the skeleton outright learns a pose
+``robust`` fusion of the world views, normalised (``world_robust_v1``; with
+``offset="world_level_mean"`` their confidence-level mean, ``world_level_mean_v1``; with
+``offset="level_mean"`` or ``"robust"`` the same fusions of its normalised input views,
+``views_level_mean_v1`` and ``views_robust_v1``; computed by the Rust core, which adds it back at
+fusion time), because a network that outputs the skeleton outright learns a pose
 prior and is far off on motions it was not trained on (docs/learning.md); ``residual=False`` is
 the paper's direct network; a held-out validation block per session; training stops
 at ``max_epochs``, when the training loss reaches ``converge_loss``, or when the validation loss
@@ -46,19 +47,20 @@ class TrainConfig:
     #: Learn a correction to a hand-made fusion of the views (True; which one: ``offset``) or the
     #: skeleton itself (False, the paper's network; the default of ``target="consensus"``).
     residual: bool = True
-    #: What a residual network corrects: ``"world_level_mean"`` (the default: the confidence-level
-    #: mean of the world views, normalised after fusing, as the hand-made fusers fuse; ~0.3 µs per
-    #: frame), ``"level_mean"`` (the same mean of the normalised views, ~0.1 µs) or ``"robust"`` (the
-    #: ``robust`` fuser on the normalised views, ~4–5 µs for 3 cameras). The world mean measured
-    #: best on every test group (docs/learning.md).
-    offset: str = "world_level_mean"
+    #: What a residual network corrects, fused as the hand-made fusers fuse (the world views, then
+    #: normalised): ``"world_robust"`` (the default: the ``robust`` fuser, ~4 µs per frame for 3
+    #: cameras) or ``"world_level_mean"`` (the confidence-level mean, ~0.3 µs); or a fusion of the
+    #: normalised views: ``"level_mean"`` (~0.1 µs) or ``"robust"`` (~4–5 µs). The world ``robust``
+    #: measured best on new motion (docs/learning.md).
+    offset: str = "world_robust"
     #: The offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH); None = the offset's own:
-    #: the ``robust`` fuser's 0, 0.25, 0.6, 1, or for either level mean 0, 0.05, 1, 1 (a LOW joint is a
-    #: guess and counts only where nothing better sees it; measured better than 0, 0.25, 0.6, 1 there).
+    #: the ``robust`` fuser's 0, 0.25, 0.6, 1 for either robust offset, or for either level mean 0,
+    #: 0.05, 1, 1 (a LOW joint is a guess and counts only where nothing better sees it; measured
+    #: better than 0, 0.25, 0.6, 1 there).
     offset_level_weights: tuple[float, ...] | None = None
-    #: The robust offset's inlier distance (mm, normalised space) and Weiszfeld iterations (the
-    #: ``robust`` fuser's defaults).
-    offset_inlier_distance_mm: float = 100.0
+    #: A robust offset's inlier distance (mm: world for ``world_robust``, normalised space for
+    #: ``robust``) and Weiszfeld iterations (the ``robust`` fuser's defaults).
+    offset_inlier_distance_mm: float = 50.0
     offset_iterations: int = 4
     #: A residual network's trust region (mm, normalised space): at fusion time its correction moves
     #: a joint at most this far from the offset (longer ones are shortened, direction kept); None =
@@ -130,7 +132,7 @@ class TrainConfig:
             "output_offset": name,
             "level_weights": [float(v) for v in (self.offset_level_weights or default_weights)],
         }
-        if name == "views_robust_v1":
+        if name in ROBUST_OFFSETS:
             settings.update(inlier_distance_mm=float(self.offset_inlier_distance_mm), iterations=int(self.offset_iterations))
         return settings
 
@@ -145,14 +147,29 @@ class TrainConfig:
 
 #: ``TrainConfig.offset`` → (the model file's ``output_offset``, its default level weights).
 OFFSETS = {
+    "world_robust": ("world_robust_v1", (0.0, 0.25, 0.6, 1.0)),
+    "world_level_mean": ("world_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
     "robust": ("views_robust_v1", (0.0, 0.25, 0.6, 1.0)),
     "level_mean": ("views_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
-    "world_level_mean": ("world_level_mean_v1", (0.0, 0.05, 1.0, 1.0)),
 }
-#: The offset fused from the world views, which the features do not carry (``Dataset.world_offsets``).
-WORLD_OFFSET = "world_level_mean_v1"
-#: The ``confidence`` fuser's level weights: the fusion that places a model's root unless its offset does.
-CONFIDENCE_WEIGHTS = (0.0, 0.25, 0.6, 1.0)
+#: The offsets fused from the world views, which the features do not carry (``Dataset.world_offsets``).
+WORLD_OFFSETS = ("world_level_mean_v1", "world_robust_v1")
+#: The offsets with an inlier distance and iterations.
+ROBUST_OFFSETS = ("views_robust_v1", "world_robust_v1")
+#: The fusion that places a model's root unless its offset does: ``confidence`` with its weights.
+CONFIDENCE_ROOT = {"method": "confidence", "weights": (0.0, 0.25, 0.6, 1.0)}
+
+
+def root_fusion_of(offset: dict | None) -> dict:
+    """The hand-made fusion (``Fuser`` keyword arguments) that places a model's root: its world
+    offset's (``offset``: :meth:`TrainConfig.offset_settings`), else ``confidence``'s — as the Rust
+    fuser does."""
+    if offset is None or offset["output_offset"] not in WORLD_OFFSETS:
+        return dict(CONFIDENCE_ROOT)
+    weights = tuple(float(w) for w in offset["level_weights"])
+    if offset["output_offset"] == "world_level_mean_v1":
+        return {"method": "confidence", "weights": weights}
+    return {"method": "robust", "weights": weights, "inlier_distance_mm": offset["inlier_distance_mm"], "iterations": offset["iterations"]}
 
 
 @dataclass
@@ -222,7 +239,7 @@ def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
     """The dataset with targets minus the residual offset (the Rust core's ``views_offset`` of its
     features, or its ``world_offsets``: what a residual model adds back), masked alike."""
     settings = config.offset_settings_or_default()
-    if settings["output_offset"] == WORLD_OFFSET:
+    if settings["output_offset"] in WORLD_OFFSETS:
         if data.world_offsets is None:
             raise InputValueError("residual_of: this dataset has no world offsets; build it with build_datasets(..., config)")
         # NaN where no view tracks a body: the Rust core adds only finite offset values.
@@ -258,10 +275,10 @@ def build_datasets(
     if not sessions:
         raise InputValueError("sessions: expected at least one session")
     rng = np.random.default_rng(config.seed)
-    settings = config.offset_settings_or_default()
-    world_weights = settings["level_weights"] if config.residual and settings["output_offset"] == WORLD_OFFSET else None
-    # The fusion the fuser places the network's skeleton at: its world offset's, else `confidence`'s.
-    root_weights = world_weights if world_weights is not None else CONFIDENCE_WEIGHTS
+    offset = config.offset_settings()
+    world_offset = offset if offset is not None and offset["output_offset"] in WORLD_OFFSETS else None
+    # The fusion the fuser places the network's skeleton at.
+    root_fusion = root_fusion_of(offset)
     train_parts, val_parts = [], []
     for s in sessions:
         a, b = split_session(s, config.val_fraction)
@@ -275,8 +292,8 @@ def build_datasets(
                     copies=config.augment_copies,
                     rng=rng,
                     repose_config=config.repose,
-                    world_offset_weights=world_weights,
-                    root_weights=root_weights,
+                    world_offset=world_offset,
+                    root_fusion=root_fusion,
                 )
             )
     return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
