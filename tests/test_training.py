@@ -138,7 +138,8 @@ def test_views_level_mean_matches_numpy_on_real_features():
 
 def views_robust_reference(features: np.ndarray, level_weights, joints: int, tau: float = 100.0, iterations: int = 4) -> np.ndarray:
     """NumPy reference of the robust offset (the ``robust`` fuser on the views): Weiszfeld geometric
-    median from the level-weighted mean, then views beyond ``tau`` mm down-weighted by (tau/d)²."""
+    median from the level-weighted mean, then views beyond ``tau`` mm down-weighted by (tau/d)²; a
+    joint no view reports MEDIUM or better (only guesses) stays at the level-weighted mean."""
     v = features.reshape(len(features), -1, joints, 4).astype(np.float64)
     p, level = v[..., :3], v[..., 3].astype(int)
     w = np.asarray(level_weights, np.float64)[level] * (level > 0)
@@ -149,6 +150,8 @@ def views_robust_reference(features: np.ndarray, level_weights, joints: int, tau
         consensus = weighted(w / np.maximum(np.linalg.norm(p - consensus[:, None], axis=-1), 1e-3))
     d = np.linalg.norm(p - consensus[:, None], axis=-1)
     fused = weighted(np.where(d <= tau, w, w * (tau / np.maximum(d, 1e-9)) ** 2))
+    observed = ((level >= 2) & (w > 0)).any(axis=1)
+    fused = np.where(observed[..., None], fused, weighted(w))
     return np.where(seen[..., None], fused, 0.0).reshape(len(features), -1)
 
 

@@ -59,7 +59,7 @@ impl Default for RobustConfig {
 }
 
 /// Distances below this (mm) are clamped in the Weiszfeld step to avoid dividing by zero.
-const WEISZFELD_EPS_MM: f32 = 1e-3;
+pub(crate) const WEISZFELD_EPS_MM: f32 = 1e-3;
 
 /// A hand-made fuser.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,7 +68,8 @@ pub enum HandFuser {
     Mean,
     /// Average weighted by confidence level.
     Confidence(ConfidenceWeights),
-    /// Per-joint consensus (weighted geometric median), far views down-weighted.
+    /// Per-joint consensus (weighted geometric median), far views down-weighted; a joint that no view
+    /// observes (only LOW guesses) is their weighted mean.
     Robust(RobustConfig),
 }
 
@@ -161,9 +162,22 @@ impl HandFuser {
     }
 }
 
-/// `robust` on the valid views of one joint, starting from their weighted mean.
+/// The lowest level a view must report for `robust` to test it against the others: below it (LOW)
+/// a joint is the tracker's guess, not an observation.
+pub(crate) const OBSERVED: u8 = 2;
+
+/// `robust` on the valid views of one joint, starting from their weighted mean; a joint that only
+/// guesses report (no view at [`OBSERVED`] or above) is that weighted mean.
+///
+/// Why the guesses are not tested for inliers: guesses of a hidden joint disagree by more than the
+/// inlier distance as a rule (the real tracker's LOW joints are ~60 mm off), so the test would keep
+/// one of them and drop the others for no evidence against them, where their mean averages
+/// independent errors. On 24 simulated sessions kept apart from the test groups, the mean of the
+/// guesses measured 8 % lower error on those joints than the robust consensus and 2 % lower overall
+/// (docs/learning.md).
 fn robust_views(views: &[View], cfg: &RobustConfig) -> ([f32; 3], f32) {
     match weighted_mean(views, |v| v.weight) {
+        Some((mean, level)) if level < OBSERVED => (mean, f32::from(level)),
         Some((mean, _)) => robust_joint(views, mean, cfg),
         None => ([f32::NAN; 3], 0.0),
     }
@@ -283,6 +297,19 @@ mod tests {
             let (p, c) = f.fuse_joint(2, 1, 0, &points, &[0, 0]);
             assert!(p[0].is_nan() && c == 0.0);
         }
+    }
+
+    #[test]
+    fn robust_averages_guesses_and_tests_observations() {
+        // Three LOW guesses 100–300 mm apart: none is evidence against the others, so their mean.
+        let points = [0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 400.0, 0.0, 0.0];
+        let robust = ALL[2];
+        let (r, level) = robust.fuse_joint(3, 1, 0, &points, &[1, 1, 1]);
+        assert_eq!((r, level), ([500.0 / 3.0, 0.0, 0.0], 1.0));
+        // One of them observed (MEDIUM): the far guess loses its weight, the level is the observation's.
+        let (r, level) = robust.fuse_joint(3, 1, 0, &points, &[2, 1, 1]);
+        assert!(r[0] < 100.0, "{r:?}");
+        assert_eq!(level, 2.0);
     }
 
     #[test]

@@ -23,7 +23,7 @@
 //! track a body (some joint above NONE), and keeps the fused confidence 0, so it is reported as
 //! unseen. Only when no view tracks a body is it NaN.
 
-use crate::fusion::{is_finite3, HandFuser};
+use crate::fusion::{is_finite3, HandFuser, RobustConfig, OBSERVED, WEISZFELD_EPS_MM};
 use crate::lanes;
 use crate::normalize::{normalize_into, normalize_lanes_into};
 use crate::topology::Topology;
@@ -113,10 +113,12 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
 }
 
 /// [`fuse_and_normalize`] with any hand-made `fuser` for every lane of a tile of frames (the rows
-/// as in [`level_mean_and_normalize_lanes`]): the level mean (`HandFuser::Confidence`) goes through
-/// [`level_mean_and_normalize_lanes`], the other fusers joint by joint per lane. Either way a lane
-/// gets the bits [`fuse_and_normalize`] gives its frame.
+/// as in [`level_mean_and_normalize_lanes`]): `mean` and `confidence` through
+/// [`level_mean_and_normalize_lanes`] (`mean` is the level mean with every level above NONE
+/// weighted 1), `robust` through [`robust_and_normalize_lanes`]. Either way a lane gets the bits
+/// [`fuse_and_normalize`] gives its frame.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub fn fuse_and_normalize_lanes<const N: usize>(
     fuser: &HandFuser,
     topology: &Topology,
@@ -128,19 +130,119 @@ pub fn fuse_and_normalize_lanes<const N: usize>(
     fused_levels: &mut [[f32; N]],
     out_normalized: &mut [[f32; N]],
 ) {
-    if let HandFuser::Confidence(weights) = fuser {
-        level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
-        return;
+    match fuser {
+        HandFuser::Mean => {
+            level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
+        }
+        HandFuser::Confidence(weights) => {
+            level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
+        }
+        HandFuser::Robust(config) => robust_and_normalize_lanes(config, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized),
     }
+}
+
+/// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames (the rows as in
+/// [`level_mean_and_normalize_lanes`]). Per joint, every lane runs the fuser's steps
+/// ([`crate::fusion`]: the weighted mean of the views that count, Weiszfeld steps towards their
+/// weighted geometric median, the views beyond the inlier distance down-weighted, the fused level
+/// the highest among the inliers; the weighted mean where only guesses count) with the same operations in the same order, each pass over the
+/// views branch-free across the lanes so that it runs as one vector: a view that does not count, or
+/// a step without weight, leaves the sums as they were (a select). So a lane gets the bits of
+/// `HandFuser::Robust` on its frame.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn robust_and_normalize_lanes<const N: usize>(
+    config: &RobustConfig,
+    topology: &Topology,
+    reference_mm: &[f32],
+    cameras: usize,
+    world: &[[f32; N]],
+    levels: &[[u8; N]],
+    fused_world: &mut [[f32; N]],
+    fused_levels: &mut [[f32; N]],
+    out_normalized: &mut [[f32; N]],
+) {
     let joints = topology.num_joints();
-    for l in 0..N {
-        for j in 0..joints {
-            let views = (0..cameras).map(|v| (lanes::point(world, v * joints + j, l), levels[v * joints + j][l]));
-            let (p, level) = fuser.fuse_joint_views(views);
-            for a in 0..3 {
-                fused_world[3 * j + a][l] = p[a];
+    let (points, _) = world.as_chunks::<3>();
+    let per_level = config.weights.per_level;
+    let tau = config.inlier_distance_mm;
+    // A view's base weight in a lane: its level's, 0 for NONE or a point that is not finite.
+    let weight = |c: u8, x: f32, y: f32, z: f32| {
+        let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
+        if (w > 0.0) & ((x * 0.0 + y * 0.0 + z * 0.0) == 0.0) { w } else { 0.0 }
+    };
+    let distance = |x: f32, y: f32, z: f32, c: &[[f32; N]; 3], l: usize| ((x - c[0][l]) * (x - c[0][l]) + (y - c[1][l]) * (y - c[1][l]) + (z - c[2][l]) * (z - c[2][l])).sqrt();
+    for j in 0..joints {
+        // The weighted mean of the views that count: the start, and NaN where none does.
+        let (mut acc, mut total) = ([[0.0f32; N]; 3], [0.0f32; N]);
+        for v in 0..cameras {
+            let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
+            for l in 0..N {
+                let w = weight(level[l], x[l], y[l], z[l]);
+                let counts = w > 0.0;
+                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
+                acc[0][l] = if counts { ax } else { acc[0][l] };
+                acc[1][l] = if counts { ay } else { acc[1][l] };
+                acc[2][l] = if counts { az } else { acc[2][l] };
+                total[l] = if counts { total[l] + w } else { total[l] };
             }
-            fused_levels[j][l] = level;
+        }
+        let mut consensus = [[f32::NAN; N]; 3];
+        for l in 0..N {
+            for a in 0..3 {
+                consensus[a][l] = if total[l] > 0.0 { acc[a][l] / total[l] } else { f32::NAN };
+            }
+        }
+        let (seen, start) = (total.map(|t| t > 0.0), consensus);
+        // Weiszfeld steps; a step without weight leaves the consensus where it was.
+        for _ in 0..config.iterations {
+            let (mut acc, mut total) = ([[0.0f32; N]; 3], [0.0f32; N]);
+            for v in 0..cameras {
+                let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
+                for l in 0..N {
+                    let w = weight(level[l], x[l], y[l], z[l]) / distance(x[l], y[l], z[l], &consensus, l).max(WEISZFELD_EPS_MM);
+                    let counts = w > 0.0;
+                    let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
+                    acc[0][l] = if counts { ax } else { acc[0][l] };
+                    acc[1][l] = if counts { ay } else { acc[1][l] };
+                    acc[2][l] = if counts { az } else { acc[2][l] };
+                    total[l] = if counts { total[l] + w } else { total[l] };
+                }
+            }
+            for l in 0..N {
+                for a in 0..3 {
+                    consensus[a][l] = if total[l] > 0.0 { acc[a][l] / total[l] } else { consensus[a][l] };
+                }
+            }
+        }
+        // Views beyond the inlier distance down-weighted; the level of the inliers (else of all).
+        let (mut acc, mut total, mut inlier_level, mut any_level) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N], [0u8; N]);
+        for v in 0..cameras {
+            let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
+            for l in 0..N {
+                let base = weight(level[l], x[l], y[l], z[l]);
+                let d = distance(x[l], y[l], z[l], &consensus, l);
+                let w = if d <= tau { base } else { base * (tau / d) * (tau / d) };
+                let counts = w > 0.0;
+                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
+                acc[0][l] = if counts { ax } else { acc[0][l] };
+                acc[1][l] = if counts { ay } else { acc[1][l] };
+                acc[2][l] = if counts { az } else { acc[2][l] };
+                total[l] = if counts { total[l] + w } else { total[l] };
+                let listed = base > 0.0;
+                any_level[l] = if listed { any_level[l].max(level[l]) } else { any_level[l] };
+                inlier_level[l] = if listed & (d <= tau) { inlier_level[l].max(level[l]) } else { inlier_level[l] };
+            }
+        }
+        for l in 0..N {
+            // Only guesses: their weighted mean, the start.
+            let guesses = any_level[l] < OBSERVED;
+            for a in 0..3 {
+                let fused = if total[l] > 0.0 { acc[a][l] / total[l] } else { consensus[a][l] };
+                fused_world[3 * j + a][l] = if guesses { start[a][l] } else { fused };
+            }
+            let level = if (inlier_level[l] > 0) & !guesses { inlier_level[l] } else { any_level[l] };
+            fused_levels[j][l] = if seen[l] { f32::from(level) } else { 0.0 };
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
@@ -230,9 +332,44 @@ mod tests {
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
-mod lane_tests {
+mod robust_lane_props {
     use super::*;
     use crate::fusion::{ConfidenceWeights, RobustConfig};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// `robust` in lanes is the scalar fuser, bit for bit, on views that agree up to noise with
+        /// some far off, any levels and settings.
+        #[test]
+        fn robust_lanes_are_the_scalar_fuser(
+            truth in prop::collection::vec(-1500.0f32..1500.0, 3 * 3),
+            noise in prop::collection::vec(-30.0f32..30.0, 4 * 3 * 3),
+            far in prop::collection::vec(prop::bool::weighted(0.3), 4 * 3),
+            levels in prop::collection::vec(0u8..=3, 4 * 3),
+            low in 0.0f32..1.0, inlier in 5.0f32..200.0, iterations in 1usize..8,
+        ) {
+            let t = Topology::new("chain", vec!["root".into(), "a".into(), "b".into()], vec![-1, 0, 1], vec![0.0, 100.0, 50.0]).unwrap();
+            let (k, j) = (4, 3);
+            let world: Vec<f32> = (0..k * j * 3).map(|i| truth[i % 9] + noise[i] + if far[i / 3] { 400.0 } else { 0.0 }).collect();
+            let config = RobustConfig { weights: ConfidenceWeights { per_level: [0.0, low, 0.6, 1.0] }, inlier_distance_mm: inlier, iterations };
+            let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
+            fuse_and_normalize(&HandFuser::Robust(config), &t, t.reference_bone_lengths_mm(), k, &world, &levels, &mut f1, &mut n1, &mut c1);
+            let (mut f2, mut c2, mut n2) = (vec![0.0; j * 3], vec![0.0; j], vec![0.0; j * 3]);
+            let (levels1, _) = levels.as_chunks::<1>();
+            robust_and_normalize_lanes(&config, &t, t.reference_bone_lengths_mm(), k, lanes::rows(&world), levels1, lanes::rows_mut(&mut f2), lanes::rows_mut(&mut c2), lanes::rows_mut(&mut n2));
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&f2), bits(&f1));
+            prop_assert_eq!(bits(&c2), bits(&c1));
+            prop_assert_eq!(bits(&n2), bits(&n1));
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod lane_tests {
+    use super::*;
+    use crate::fusion::ConfidenceWeights;
     use crate::lanes::LANES;
 
     /// Eight frames at once give each frame's bits from the scalar fusion, with NONE, LOW, NaN and

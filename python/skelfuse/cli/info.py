@@ -112,7 +112,7 @@ def _plot(recordings: dict, path: str) -> None:
 
 
 def offset_description(model) -> str:
-    """``views_robust_v1 (level weights [...], inlier distance 100 mm, 4 iterations)``, or just the name."""
+    """``world_robust_v1 (level weights [...], inlier distance 50 mm, 4 iterations)``, or just the name."""
     if model.offset_level_weights is None:
         return model.output_offset
     settings = [f"level weights {[round(w, 3) for w in model.offset_level_weights]}"]

@@ -34,8 +34,9 @@ CONSENSUS_AGREE_MM = 60.0
 class Dataset:
     """``features`` float32[N, n], ``targets`` float32[N, m] (0 where masked), ``mask`` float32[N, m]
     of 0/1 (1 = this output has a target), plus what the model file needs to know, and, when asked
-    for, ``world_offsets`` float32[N, m]: the world offset (``world_robust_v1``, ``world_level_mean_v1``) of each frame (what a
-    residual model over the world views adds back), which the features do not carry."""
+    for, ``world_offsets`` float32[N, m]: the world offset (``world_robust_v1`` or
+    ``world_level_mean_v1``) of each frame (what a residual model over the world views adds back),
+    which the features do not carry."""
 
     features: np.ndarray
     targets: np.ndarray
