@@ -59,7 +59,7 @@ impl Default for RobustConfig {
 }
 
 /// Distances below this (mm) are clamped in the Weiszfeld step to avoid dividing by zero.
-pub(crate) const WEISZFELD_EPS_MM: f32 = 1e-3;
+const WEISZFELD_EPS_MM: f32 = 1e-3;
 
 /// A hand-made fuser.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -177,10 +177,25 @@ pub(crate) const OBSERVED: u8 = 2;
 /// (docs/learning.md).
 fn robust_views(views: &[View], cfg: &RobustConfig) -> ([f32; 3], f32) {
     match weighted_mean(views, |v| v.weight) {
-        Some((mean, level)) if level < OBSERVED => (mean, f32::from(level)),
+        Some((mean, level)) if level < OBSERVED || settled(views.iter().map(|v| distance(v.point, mean)), cfg) => (mean, f32::from(level)),
         Some((mean, _)) => robust_joint(views, mean, cfg),
         None => ([f32::NAN; 3], 0.0),
     }
+}
+
+/// Share of the inlier distance within which every view of a joint must lie from the views' mean
+/// for `robust` to be that mean without iterating ([`settled`]).
+pub(crate) const SETTLED_SHARE: f32 = 0.45;
+
+/// Whether `robust` on views whose distances from their weighted mean are `distances` (mm) is that
+/// mean, so the Weiszfeld steps can be skipped with the same result bit for bit: when every view is
+/// within r of the mean, every iterate (a weighted mean of the views) is within r of it too, so
+/// every view is within 2r of the final consensus; with 2r under the inlier distance no view is
+/// down-weighted and the fused point is the weighted mean again, summed in the same order. The
+/// margin (0.45 instead of 0.5) covers the iterates' rounding.
+#[inline]
+pub(crate) fn settled(distances: impl IntoIterator<Item = f32>, cfg: &RobustConfig) -> bool {
+    distances.into_iter().all(|d| d <= SETTLED_SHARE * cfg.inlier_distance_mm)
 }
 
 /// Views of one joint held on the stack (more cameras than this use the heap).
@@ -262,6 +277,29 @@ mod tests {
                 f.fuse(k, 5, &points, &conf, &mut out, &mut oc);
                 for i in 0..15 { prop_assert!((out[i] - p[i]).abs() < 1e-2, "{f:?} {i}: {} vs {}", out[i], p[i]); }
             }
+        }
+
+        /// Skipping the Weiszfeld steps where the views are settled gives the full computation's
+        /// bits: far coordinates, tight and loose clusters, any inlier distance.
+        #[test]
+        fn settled_views_skip_the_steps_without_changing_a_bit(
+            centre in prop::collection::vec(-8000.0f32..8000.0, 3),
+            offsets in prop::collection::vec(-1.0f32..1.0, 3 * 6),
+            levels in prop::collection::vec(1u8..=3, 6), k in 1usize..6,
+            spread in 0.01f32..0.6, tau in 0.5f32..300.0,
+        ) {
+            let cfg = RobustConfig { inlier_distance_mm: tau, ..RobustConfig::default() };
+            let views: Vec<View> = (0..k)
+                .map(|i| {
+                    let point = [0, 1, 2].map(|a| centre[a] + offsets[3 * i + a] * spread * tau / 3f32.sqrt());
+                    View { point, level: levels[i].max(2), weight: HandFuser::Robust(cfg).base_weight(levels[i].max(2)) }
+                })
+                .collect();
+            let (mean, _) = weighted_mean(&views, |v| v.weight).unwrap();
+            let full = robust_joint(&views, mean, &cfg);
+            let ours = robust_views(&views, &cfg);
+            prop_assert_eq!(ours.0.map(f32::to_bits), full.0.map(f32::to_bits));
+            prop_assert_eq!(ours.1, full.1);
         }
 
         #[test]

@@ -23,7 +23,7 @@
 //! track a body (some joint above NONE), and keeps the fused confidence 0, so it is reported as
 //! unseen. Only when no view tracks a body is it NaN.
 
-use crate::fusion::{is_finite3, HandFuser, RobustConfig, OBSERVED, WEISZFELD_EPS_MM};
+use crate::fusion::{is_finite3, HandFuser, RobustConfig, OBSERVED, SETTLED_SHARE};
 use crate::lanes;
 use crate::normalize::{normalize_into, normalize_lanes_into};
 use crate::topology::Topology;
@@ -142,13 +142,14 @@ pub fn fuse_and_normalize_lanes<const N: usize>(
 }
 
 /// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames (the rows as in
-/// [`level_mean_and_normalize_lanes`]). Per joint, every lane runs the fuser's steps
-/// ([`crate::fusion`]: the weighted mean of the views that count, Weiszfeld steps towards their
-/// weighted geometric median, the views beyond the inlier distance down-weighted, the fused level
-/// the highest among the inliers; the weighted mean where only guesses count) with the same operations in the same order, each pass over the
-/// views branch-free across the lanes so that it runs as one vector: a view that does not count, or
-/// a step without weight, leaves the sums as they were (a select). So a lane gets the bits of
-/// `HandFuser::Robust` on its frame.
+/// [`level_mean_and_normalize_lanes`]). Per joint, the views' weighted mean and how far the
+/// farthest view lies from it are computed for every lane at once (branch-free, a view that does
+/// not count leaves the sums as they were); where that settles the joint (only guesses, or every
+/// view well inside the inlier distance: [`crate::fusion`]'s `settled`) the mean is the result,
+/// and the other lanes run the scalar fuser. So a lane gets the bits of `HandFuser::Robust` on its
+/// frame, and the common case costs one pass over the views instead of six. (Running the Weiszfeld
+/// steps branch-free on every lane measured slower: a tile's joints are rarely unsettled in all
+/// eight frames, and then the vector work is wasted on the lanes that needed none.)
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn robust_and_normalize_lanes<const N: usize>(
@@ -165,84 +166,51 @@ pub fn robust_and_normalize_lanes<const N: usize>(
     let joints = topology.num_joints();
     let (points, _) = world.as_chunks::<3>();
     let per_level = config.weights.per_level;
-    let tau = config.inlier_distance_mm;
-    // A view's base weight in a lane: its level's, 0 for NONE or a point that is not finite.
-    let weight = |c: u8, x: f32, y: f32, z: f32| {
-        let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
-        if (w > 0.0) & ((x * 0.0 + y * 0.0 + z * 0.0) == 0.0) { w } else { 0.0 }
-    };
-    let distance = |x: f32, y: f32, z: f32, c: &[[f32; N]; 3], l: usize| ((x - c[0][l]) * (x - c[0][l]) + (y - c[1][l]) * (y - c[1][l]) + (z - c[2][l]) * (z - c[2][l])).sqrt();
+    let settled_mm = SETTLED_SHARE * config.inlier_distance_mm;
+    let fuser = HandFuser::Robust(*config);
     for j in 0..joints {
-        // The weighted mean of the views that count: the start, and NaN where none does.
-        let (mut acc, mut total) = ([[0.0f32; N]; 3], [0.0f32; N]);
+        // The weighted mean of the views that count (NaN where none does), their highest level.
+        let (mut acc, mut total, mut best) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N]);
         for v in 0..cameras {
             let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
             for l in 0..N {
-                let w = weight(level[l], x[l], y[l], z[l]);
-                let counts = w > 0.0;
+                let c = level[l];
+                let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
+                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
                 let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
                 acc[0][l] = if counts { ax } else { acc[0][l] };
                 acc[1][l] = if counts { ay } else { acc[1][l] };
                 acc[2][l] = if counts { az } else { acc[2][l] };
                 total[l] = if counts { total[l] + w } else { total[l] };
+                best[l] = if counts { best[l].max(c) } else { best[l] };
             }
         }
-        let mut consensus = [[f32::NAN; N]; 3];
-        for l in 0..N {
-            for a in 0..3 {
-                consensus[a][l] = if total[l] > 0.0 { acc[a][l] / total[l] } else { f32::NAN };
-            }
-        }
-        let (seen, start) = (total.map(|t| t > 0.0), consensus);
-        // Weiszfeld steps; a step without weight leaves the consensus where it was.
-        for _ in 0..config.iterations {
-            let (mut acc, mut total) = ([[0.0f32; N]; 3], [0.0f32; N]);
-            for v in 0..cameras {
-                let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
-                for l in 0..N {
-                    let w = weight(level[l], x[l], y[l], z[l]) / distance(x[l], y[l], z[l], &consensus, l).max(WEISZFELD_EPS_MM);
-                    let counts = w > 0.0;
-                    let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
-                    acc[0][l] = if counts { ax } else { acc[0][l] };
-                    acc[1][l] = if counts { ay } else { acc[1][l] };
-                    acc[2][l] = if counts { az } else { acc[2][l] };
-                    total[l] = if counts { total[l] + w } else { total[l] };
-                }
-            }
-            for l in 0..N {
-                for a in 0..3 {
-                    consensus[a][l] = if total[l] > 0.0 { acc[a][l] / total[l] } else { consensus[a][l] };
-                }
-            }
-        }
-        // Views beyond the inlier distance down-weighted; the level of the inliers (else of all).
-        let (mut acc, mut total, mut inlier_level, mut any_level) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N], [0u8; N]);
+        let mean = [0, 1, 2].map(|a| std::array::from_fn::<f32, N, _>(|l| if total[l] > 0.0 { acc[a][l] / total[l] } else { f32::NAN }));
+        // How far the farthest view that counts lies from the mean.
+        let mut farthest = [0.0f32; N];
         for v in 0..cameras {
             let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
             for l in 0..N {
-                let base = weight(level[l], x[l], y[l], z[l]);
-                let d = distance(x[l], y[l], z[l], &consensus, l);
-                let w = if d <= tau { base } else { base * (tau / d) * (tau / d) };
-                let counts = w > 0.0;
-                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
-                acc[0][l] = if counts { ax } else { acc[0][l] };
-                acc[1][l] = if counts { ay } else { acc[1][l] };
-                acc[2][l] = if counts { az } else { acc[2][l] };
-                total[l] = if counts { total[l] + w } else { total[l] };
-                let listed = base > 0.0;
-                any_level[l] = if listed { any_level[l].max(level[l]) } else { any_level[l] };
-                inlier_level[l] = if listed & (d <= tau) { inlier_level[l].max(level[l]) } else { inlier_level[l] };
+                let c = level[l];
+                let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
+                let (dx, dy, dz) = (x[l] - mean[0][l], y[l] - mean[1][l], z[l] - mean[2][l]);
+                let d = (dx * dx + dy * dy + dz * dz).sqrt();
+                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
+                farthest[l] = if counts { farthest[l].max(d) } else { farthest[l] };
             }
         }
         for l in 0..N {
-            // Only guesses: their weighted mean, the start.
-            let guesses = any_level[l] < OBSERVED;
+            let (p, level) = if total[l] <= 0.0 {
+                ([f32::NAN; 3], 0.0)
+            } else if best[l] < OBSERVED || farthest[l] <= settled_mm {
+                ([mean[0][l], mean[1][l], mean[2][l]], f32::from(best[l]))
+            } else {
+                fuser.fuse_joint_views((0..cameras).map(|v| (lanes::point(world, v * joints + j, l), levels[v * joints + j][l])))
+            };
             for a in 0..3 {
-                let fused = if total[l] > 0.0 { acc[a][l] / total[l] } else { consensus[a][l] };
-                fused_world[3 * j + a][l] = if guesses { start[a][l] } else { fused };
+                fused_world[3 * j + a][l] = p[a];
             }
-            let level = if (inlier_level[l] > 0) & !guesses { inlier_level[l] } else { any_level[l] };
-            fused_levels[j][l] = if seen[l] { f32::from(level) } else { 0.0 };
+            fused_levels[j][l] = level;
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
