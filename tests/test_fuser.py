@@ -291,3 +291,31 @@ def test_hand_prior_pulls_hidden_hands_towards_the_forearm_and_nothing_else():
     fuser.reset()
     first = fuser.fuse(session.positions[0], session.confidence[0]).positions
     np.testing.assert_array_equal(first, plain[0])
+
+
+def test_hand_prior_settings_are_taken_and_checked():
+    """``hand_prior`` takes a dict of settings: with both pulls 0 it changes nothing, a stronger pull
+    moves the hands further than the default; unknown keys and values out of range are refused."""
+    session = sf.sim.simulate("paper3", "hands_behind_back", seconds=3, seed=3)
+    fuse = lambda prior: sf.Fuser(session.rig, "confidence", hand_prior=prior).fuse_batch(session.positions, session.confidence)  # noqa: E731
+    plain, default = fuse(False), fuse(True)
+    np.testing.assert_array_equal(fuse({"weight_seen": 0.0, "weight_unseen": 0.0}), plain)
+    np.testing.assert_array_equal(fuse({"weight_seen": 0.5}), default)  # the others keep their defaults
+    moved = lambda p: float(np.nanmean(np.linalg.norm(p - plain, axis=-1)))  # noqa: E731
+    assert moved(fuse({"weight_seen": 1.0, "weight_unseen": 1.0})) > moved(default) > 0
+    with pytest.raises(sf.InputValueError, match='got key "weight"'):
+        fuse({"weight": 0.5})
+    with pytest.raises(sf.InputValueError, match=r"in \[0, 1\]"):
+        fuse({"weight_seen": 1.5})
+    with pytest.raises(sf.InputValueError, match="expected True, False or a dict"):
+        fuse("strong")
+
+
+def test_crossed_arms_hang_the_seen_hands_from_bridged_wrists():
+    """Arms crossed on the chest: each wrist hides behind the other forearm in every view while its
+    elbow and hand are seen. The fusers bridge the guessed wrist between them (world_fusion.rs), so
+    the rebuilt hands stay near where the cameras saw them; hung from the guessed wrists, `robust`
+    was 58-59 mm MPJPE on 15 s of this motion (docs/learning.md), bridged it is about 30."""
+    session = sf.sim.simulate("paper3", "hands_chest", seconds=6, seed=3)
+    fused = sf.Fuser(session.rig, "robust").fuse_batch(session.positions, session.confidence)
+    assert float(np.nanmean(np.linalg.norm(fused - session.truth, axis=-1))) < 45.0

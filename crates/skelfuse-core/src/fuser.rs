@@ -152,6 +152,8 @@ struct BatchScratch {
     fused_world: Vec<[f32; LANES]>,
     fused_levels: Vec<[f32; LANES]>,
     offset_tile: Vec<[f32; LANES]>,
+    /// `[J]` rows: the tile's frames' user's bone lengths (models with a world offset).
+    lengths_tile: Vec<[f32; LANES]>,
 }
 
 impl Fuser {
@@ -381,7 +383,8 @@ impl Fuser {
         batch.fused_world.resize(per_frame, [0.0; LANES]);
         batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
         batch.offset_tile.resize(per_frame, [0.0; LANES]);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile } = batch;
+        batch.lengths_tile.resize(per_frame / 3, [0.0; LANES]);
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -414,7 +417,10 @@ impl Fuser {
                 }
             }
             if let Some(f) = &offset_fuser {
-                fuse_and_normalize_lanes(f, &self.topology, &self.reference_mm, k, world, levels, fused_world, fused_levels, offset_tile);
+                for (lane, t) in tile.clone().enumerate() {
+                    lanes::put(&lengths[t * j..(t + 1) * j], lane, lengths_tile);
+                }
+                fuse_and_normalize_lanes(f, &self.topology, &self.reference_mm, lengths_tile, k, world, levels, fused_world, fused_levels, offset_tile);
                 for (lane, t) in tile.clone().enumerate() {
                     for (o, row) in offsets[t * per_frame..(t + 1) * per_frame].iter_mut().zip(offset_tile.iter()) {
                         *o = row[lane];
@@ -552,7 +558,7 @@ impl Fuser {
     /// A hand-made fusion of this frame's world views, normalised ([`crate::world_fusion`]).
     fn fuse_world(&mut self, fuser: &HandFuser, out_normalized: &mut [f32], out_confidence: &mut [f32]) {
         let k = self.camera_ids.len();
-        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, k, &self.world, &self.levels, &mut self.fused_world, out_normalized, out_confidence);
+        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, self.bones.lengths_mm(), k, &self.world, &self.levels, &mut self.fused_world, out_normalized, out_confidence);
     }
 
     /// The hand-made fusion of the method's world offset, if it is a model with one.
@@ -567,7 +573,8 @@ impl Fuser {
         let Some(f) = self.world_offset_fuser() else { return false };
         let (levels, _) = self.levels.as_chunks::<1>();
         let (fused, fused_levels, out) = (lanes::rows_mut(&mut self.fused_world), lanes::rows_mut(&mut self.offset_levels), lanes::rows_mut(&mut self.world_offset));
-        fuse_and_normalize_lanes(&f, &self.topology, &self.reference_mm, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
+        let lengths = lanes::rows(self.bones.lengths_mm());
+        fuse_and_normalize_lanes(&f, &self.topology, &self.reference_mm, lengths, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
         true
     }
 

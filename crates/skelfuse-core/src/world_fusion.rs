@@ -22,6 +22,14 @@
 //! lose everything below it: it takes the plain mean of its (predicted) positions in the views that
 //! track a body (some joint above NONE), and keeps the fused confidence 0, so it is reported as
 //! unseen. Only when no view tracks a body is it NaN.
+//!
+//! A joint that only guesses report (fused level below MEDIUM) between an observed parent and an
+//! observed child — a wrist hidden behind the other forearm, its elbow and hand in view, when the
+//! arms are crossed — is *bridged* ([`bridge_guesses`]): moved to the point at the user's bone
+//! lengths from both that is nearest the guess. The normalisation keeps bone directions and the
+//! rebuild applies the user's lengths, so without it the observed child would hang from the guess,
+//! its bone pointing from the guess towards it, and land one bone length from the guess instead of
+//! where the cameras saw it.
 
 use crate::fusion::{is_finite3, HandFuser, RobustConfig, OBSERVED, SETTLED_SHARE};
 use crate::lanes;
@@ -31,7 +39,8 @@ use crate::topology::Topology;
 /// Fuse one frame's K world views with `fuser` and normalise the result.
 ///
 /// `world` `[K*J*3]` world mm and `levels` `[K*J]` are the views after the mirrored-view fix;
-/// `reference_mm` `[J]` are the bone lengths of the normalised space. Writes `fused_world` `[J*3]`
+/// `reference_mm` `[J]` are the bone lengths of the normalised space, `bone_lengths_mm` `[J]` the
+/// user's (what the rebuild applies; the bridged joints' lengths). Writes `fused_world` `[J*3]`
 /// (world mm, the fused skeleton before normalising), `out_normalized` `[J*3]` (root at the origin)
 /// and `out_confidence` `[J]` (the fuser's fused level; 0 where no view reported the joint).
 #[allow(clippy::too_many_arguments)]
@@ -39,6 +48,7 @@ pub fn fuse_and_normalize(
     fuser: &HandFuser,
     topology: &Topology,
     reference_mm: &[f32],
+    bone_lengths_mm: &[f32],
     cameras: usize,
     world: &[f32],
     levels: &[u8],
@@ -55,12 +65,13 @@ pub fn fuse_and_normalize(
     }
     let (levels_tile, _) = levels.as_chunks::<1>();
     place_unreported(cameras, joints, points, levels_tile, lanes::rows_mut(fused_world), lanes::rows(out_confidence));
+    bridge_guesses(topology, lanes::rows(bone_lengths_mm), lanes::rows_mut(fused_world), lanes::rows(out_confidence));
     normalize_into(topology, fused_world, reference_mm, out_normalized);
 }
 
 /// [`fuse_and_normalize`] with the level mean (`HandFuser::Confidence` with `level_weights`) for
-/// every lane of a tile of frames ([`crate::lanes`]): `world` `[K*J*3]` rows, `levels` `[K*J]` rows
-/// → `fused_world` `[J*3]` rows, `fused_levels` `[J]` rows, `out_normalized` `[J*3]` rows. Each lane
+/// every lane of a tile of frames ([`crate::lanes`]): `world` `[K*J*3]` rows, `levels` `[K*J]` rows,
+/// `bone_lengths_mm` `[J]` rows (each frame's user's lengths) → `fused_world` `[J*3]` rows, `fused_levels` `[J]` rows, `out_normalized` `[J*3]` rows. Each lane
 /// gets exactly that fuser's arithmetic (views in camera order; a view counts where its level is
 /// above NONE and its point finite), so one frame as a one-lane tile and 8 frames at once give the
 /// same bits as [`fuse_and_normalize`].
@@ -70,6 +81,7 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
     level_weights: &[f32; 4],
     topology: &Topology,
     reference_mm: &[f32],
+    bone_lengths_mm: &[[f32; N]],
     cameras: usize,
     world: &[[f32; N]],
     levels: &[[u8; N]],
@@ -109,6 +121,7 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
 }
 
@@ -123,6 +136,7 @@ pub fn fuse_and_normalize_lanes<const N: usize>(
     fuser: &HandFuser,
     topology: &Topology,
     reference_mm: &[f32],
+    bone_lengths_mm: &[[f32; N]],
     cameras: usize,
     world: &[[f32; N]],
     levels: &[[u8; N]],
@@ -132,12 +146,12 @@ pub fn fuse_and_normalize_lanes<const N: usize>(
 ) {
     match fuser {
         HandFuser::Mean => {
-            level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
+            level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
         }
         HandFuser::Confidence(weights) => {
-            level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
+            level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
         }
-        HandFuser::Robust(config) => robust_and_normalize_lanes(config, topology, reference_mm, cameras, world, levels, fused_world, fused_levels, out_normalized),
+        HandFuser::Robust(config) => robust_and_normalize_lanes(config, topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized),
     }
 }
 
@@ -156,6 +170,7 @@ pub fn robust_and_normalize_lanes<const N: usize>(
     config: &RobustConfig,
     topology: &Topology,
     reference_mm: &[f32],
+    bone_lengths_mm: &[[f32; N]],
     cameras: usize,
     world: &[[f32; N]],
     levels: &[[u8; N]],
@@ -214,7 +229,83 @@ pub fn robust_and_normalize_lanes<const N: usize>(
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
+}
+
+/// Bridge the joints that only guesses report between an observed parent and an observed child,
+/// lane by lane (see the module docs): where the rebuild would leave the child more than
+/// [`BRIDGE_MISS_MM`] from where it was seen, such a joint moves to the point at the user's bone
+/// lengths `bone_lengths_mm` (`[J]` rows) from its parent and from its first observed child that is
+/// nearest where it was guessed ([`bridge_point`]). Its level stays a guess's.
+pub fn bridge_guesses<const N: usize>(topology: &Topology, bone_lengths_mm: &[[f32; N]], fused_world: &mut [[f32; N]], fused_levels: &[[f32; N]]) {
+    let (parents, observed) = (topology.parents(), f32::from(OBSERVED));
+    for (j, &parent) in parents.iter().enumerate() {
+        let Ok(parent) = usize::try_from(parent) else { continue };
+        for l in 0..N {
+            if fused_levels[j][l] >= observed || fused_levels[parent][l] < observed {
+                continue;
+            }
+            let Some(child) = (0..parents.len()).find(|&c| parents[c] == j as i32 && fused_levels[c][l] >= observed) else { continue };
+            let (to_parent, to_child) = (bone_lengths_mm[j][l], bone_lengths_mm[child][l]);
+            let (p, c, guess) = (lanes::point(fused_world, parent, l), lanes::point(fused_world, child, l), lanes::point(fused_world, j, l));
+            if rebuilt_miss(p, c, guess, to_parent, to_child) <= BRIDGE_MISS_MM {
+                continue;
+            }
+            let placed = bridge_point(p, c, guess, to_parent, to_child);
+            for a in 0..3 {
+                fused_world[3 * j + a][l] = placed[a];
+            }
+        }
+    }
+}
+
+/// How far (mm) a guessed joint may leave its observed child from where the cameras saw it before
+/// it is bridged: about twice a MEDIUM joint's noise, so a guess that agrees with the observations
+/// is kept (a guess the tracker made well, a knee behind the other leg, stays better than any point
+/// on the circle, which the guess's side decides where the leg is bent).
+pub const BRIDGE_MISS_MM: f32 = 30.0;
+
+/// How far the rebuild would put `child` from where it is when its parent joint stays at `guess`:
+/// the joint `a` mm from `parent` towards the guess, then the child `b` mm from it towards `child`.
+fn rebuilt_miss(parent: [f32; 3], child: [f32; 3], guess: [f32; 3], a: f32, b: f32) -> f32 {
+    let length = |v: [f32; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let (to_guess, to_child) = ([0, 1, 2].map(|i| guess[i] - parent[i]), [0, 1, 2].map(|i| child[i] - guess[i]));
+    let (lg, lc) = (length(to_guess), length(to_child));
+    if !(lg > 1e-3 && lc > 1e-3) {
+        return f32::INFINITY;
+    }
+    let rebuilt = [0, 1, 2].map(|i| parent[i] + a * to_guess[i] / lg + b * to_child[i] / lc);
+    length([0, 1, 2].map(|i| rebuilt[i] - child[i]))
+}
+
+/// The point `a` mm from `parent` and `b` mm from `child` nearest `guess`: on the circle where the
+/// two spheres meet, the guess's side of the line between them. Where they do not meet (the two
+/// joints further apart than `a + b`, or one sphere inside the other) the point on the line from
+/// `parent` towards `child` at `a` mm, the nearest the bones get. A guess on the line, or lengths
+/// or points that give no direction, leave it on the line, or keep the guess.
+pub fn bridge_point(parent: [f32; 3], child: [f32; 3], guess: [f32; 3], a: f32, b: f32) -> [f32; 3] {
+    let sub = |p: [f32; 3], q: [f32; 3]| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+    let dot = |p: [f32; 3], q: [f32; 3]| p[0] * q[0] + p[1] * q[1] + p[2] * q[2];
+    let axis = sub(child, parent);
+    let d = dot(axis, axis).sqrt();
+    if !(d > 1e-3 && a > 0.0 && b > 0.0 && d.is_finite() && is_finite3(guess)) {
+        return guess;
+    }
+    let u = axis.map(|v| v / d);
+    // Distance along the axis of the circle's centre, clamped to the parent's sphere.
+    let along = ((d * d + a * a - b * b) / (2.0 * d)).clamp(-a, a);
+    let radius = (a * a - along * along).max(0.0).sqrt();
+    let centre = [0, 1, 2].map(|i| parent[i] + along * u[i]);
+    let off = sub(guess, centre);
+    let across = dot(off, u);
+    let side = [0, 1, 2].map(|i| off[i] - across * u[i]);
+    let norm = dot(side, side).sqrt();
+    if norm > 1e-6 {
+        [0, 1, 2].map(|i| centre[i] + radius * side[i] / norm)
+    } else {
+        centre
+    }
 }
 
 /// Joints with fused level 0, lane by lane: the plain mean of their finite points in the views that
@@ -259,11 +350,12 @@ mod tests {
         let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
         let weights = [0.0, 0.05, 1.0, 1.0];
         let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
-        fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), cameras, &world, levels, &mut fused, &mut normalized, &mut confidence);
+        fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), cameras, &world, levels, &mut fused, &mut normalized, &mut confidence);
         // The lanes' level mean, one frame as a one-lane tile, gives the same bits.
         let (mut f1, mut c1, mut n1) = (vec![[0.0]; 9], vec![[0.0]; 3], vec![[0.0]; 9]);
         let (levels1, _) = levels.as_chunks::<1>();
-        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), cameras, lanes::rows(&world), levels1, &mut f1, &mut c1, &mut n1);
+        let lengths = lanes::rows(t.reference_bone_lengths_mm());
+        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), lengths, cameras, lanes::rows(&world), levels1, &mut f1, &mut c1, &mut n1);
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&n1.concat()), bits(&normalized));
         assert_eq!(bits(&c1.concat()), bits(&confidence));
@@ -279,6 +371,48 @@ mod tests {
         assert_eq!(&world[6..], &[130.0, 0.0, 0.0]);
         assert_eq!(normalized, vec![0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 15.0, 0.0, 0.0]);
         assert_eq!(confidence, vec![2.0; 3]);
+    }
+
+    #[test]
+    fn a_bridge_point_is_at_both_lengths_on_the_guess_side() {
+        let dist = |p: [f32; 3], q: [f32; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        let (parent, child) = ([0.0, 0.0, 0.0], [300.0, 0.0, 0.0]);
+        let placed = bridge_point(parent, child, [100.0, -400.0, 0.0], 250.0, 100.0);
+        assert!((dist(placed, parent) - 250.0).abs() < 1e-3 && (dist(placed, child) - 100.0).abs() < 1e-3, "{placed:?}");
+        assert!(placed[1] < 0.0 && placed[2].abs() < 1e-3, "not on the guess's side: {placed:?}");
+        // Too far apart for the bones: on the line, `a` from the parent.
+        assert_eq!(bridge_point(parent, [500.0, 0.0, 0.0], [9.0, 9.0, 9.0], 250.0, 100.0), [250.0, 0.0, 0.0]);
+        // A guess on the line: the circle's centre; no direction: the guess.
+        let on_line = bridge_point(parent, child, [50.0, 0.0, 0.0], 250.0, 100.0);
+        assert!((on_line[0] - (300.0f32.powi(2) + 250.0f32.powi(2) - 100.0f32.powi(2)) / 600.0).abs() < 1e-3);
+        assert_eq!(bridge_point(parent, parent, [7.0, 8.0, 9.0], 250.0, 100.0), [7.0, 8.0, 9.0]);
+    }
+
+    #[test]
+    fn a_guess_between_observed_joints_is_bridged() {
+        // An arm: shoulder → wrist (250 mm) → hand (80 mm); the wrist only guessed (LOW), 400 mm
+        // off the line, the shoulder and the hand observed.
+        let t = Topology::new("arm", vec!["shoulder".into(), "wrist".into(), "hand".into()], vec![-1, 0, 1], vec![0.0, 250.0, 80.0]).unwrap();
+        let fuse = |guess: [f32; 3], levels: [u8; 3]| {
+            let world: Vec<f32> = [[0.0, 0.0, 0.0], guess, [300.0, 0.0, 0.0]].iter().flatten().copied().collect();
+            let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
+            let fuser = HandFuser::Confidence(ConfidenceWeights::default());
+            fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), 1, &world, &levels, &mut fused, &mut normalized, &mut confidence);
+            (fused, normalized, confidence)
+        };
+        let (fused, normalized, confidence) = fuse([300.0, 400.0, 0.0], [2, 1, 2]);
+        // The wrist at 250 from the shoulder and 80 from the hand, on the guess's side (+y); rebuilt,
+        // the hand lands where it was seen.
+        let w = [fused[3], fused[4], fused[5]];
+        assert!(((w[0] * w[0] + w[1] * w[1]).sqrt() - 250.0).abs() < 1e-2 && w[1] > 0.0, "{w:?}");
+        assert!((normalized[6] - 300.0).abs() < 1e-2 && normalized[7].abs() < 1e-2, "hand rebuilt at {:?}", &normalized[6..]);
+        assert_eq!(confidence, vec![2.0, 1.0, 2.0]);
+        // A guess that already leaves the hand within BRIDGE_MISS_MM of where it was seen is kept;
+        // so is one whose parent is only guessed too.
+        let plausible = [230.0, 60.0, 0.0];
+        assert!(rebuilt_miss([0.0; 3], [300.0, 0.0, 0.0], plausible, 250.0, 80.0) < BRIDGE_MISS_MM);
+        assert_eq!(&fuse(plausible, [2, 1, 2]).0[3..6], &plausible);
+        assert_eq!(&fuse([300.0, 400.0, 0.0], [1, 1, 2]).0[3..6], &[300.0, 400.0, 0.0]);
     }
 
     #[test]
@@ -321,10 +455,10 @@ mod robust_lane_props {
             let world: Vec<f32> = (0..k * j * 3).map(|i| truth[i % 9] + noise[i] + if far[i / 3] { 400.0 } else { 0.0 }).collect();
             let config = RobustConfig { weights: ConfidenceWeights { per_level: [0.0, low, 0.6, 1.0] }, inlier_distance_mm: inlier, iterations };
             let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
-            fuse_and_normalize(&HandFuser::Robust(config), &t, t.reference_bone_lengths_mm(), k, &world, &levels, &mut f1, &mut n1, &mut c1);
+            fuse_and_normalize(&HandFuser::Robust(config), &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), k, &world, &levels, &mut f1, &mut n1, &mut c1);
             let (mut f2, mut c2, mut n2) = (vec![0.0; j * 3], vec![0.0; j], vec![0.0; j * 3]);
             let (levels1, _) = levels.as_chunks::<1>();
-            robust_and_normalize_lanes(&config, &t, t.reference_bone_lengths_mm(), k, lanes::rows(&world), levels1, lanes::rows_mut(&mut f2), lanes::rows_mut(&mut c2), lanes::rows_mut(&mut n2));
+            robust_and_normalize_lanes(&config, &t, t.reference_bone_lengths_mm(), lanes::rows(t.reference_bone_lengths_mm()), k, lanes::rows(&world), levels1, lanes::rows_mut(&mut f2), lanes::rows_mut(&mut c2), lanes::rows_mut(&mut n2));
             let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&f2), bits(&f1));
             prop_assert_eq!(bits(&c2), bits(&c1));
@@ -369,10 +503,12 @@ mod lane_tests {
         }
         for fuser in [confidence, HandFuser::Robust(RobustConfig::default()), HandFuser::Mean] {
             let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
-            fuse_and_normalize_lanes(&fuser, &t, t.reference_bone_lengths_mm(), k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
+            let lengths: Vec<[f32; LANES]> = t.reference_bone_lengths_mm().iter().enumerate().map(|(b, &r)| std::array::from_fn(|lane| r * (1.0 + 0.01 * (b + lane) as f32))).collect();
+            fuse_and_normalize_lanes(&fuser, &t, t.reference_bone_lengths_mm(), &lengths, k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
             for (lane, (w, l)) in frames.iter().enumerate() {
                 let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
-                fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), k, w, l, &mut f1, &mut n1, &mut c1);
+                let frame_lengths: Vec<f32> = lengths.iter().map(|r| r[lane]).collect();
+                fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), &frame_lengths, k, w, l, &mut f1, &mut n1, &mut c1);
                 let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
                 assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");
                 assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");

@@ -2,6 +2,7 @@
 
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
+use skelfuse_core::hand_prior::HandPriorConfig;
 use skelfuse_core::normalize::BoneLengthConfig;
 use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
@@ -54,7 +55,9 @@ impl PyFusedFrame {
 /// ``inlier_distance_mm`` and ``iterations`` (Weiszfeld steps) are ``robust``'s. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
 /// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
-/// right are mirrored (the tracker seen from behind) before fusing. ``hand_prior`` pulls the fused
+/// right are mirrored (the tracker seen from behind) before fusing. ``hand_prior`` (True, False or a
+/// dict of its settings: ``time_constant_frames``, ``weight_seen``, ``weight_unseen``,
+/// ``min_bend_sin``) pulls the fused
 /// hand joints towards where the forearm puts them, from what it learned of this person's hands in
 /// the frames so far (``skelfuse_core::hand_prior``; forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
@@ -121,6 +124,32 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
     }
 }
 
+/// The ``hand_prior`` argument: ``True`` (the default settings), ``False`` (off) or a dict of
+/// settings (``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``; the
+/// ones left out keep their defaults).
+fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
+    const KEYS: [&str; 4] = ["time_constant_frames", "weight_seen", "weight_unseen", "min_bend_sin"];
+    if let Ok(on) = arg.extract::<bool>() {
+        return Ok(on.then(HandPriorConfig::default));
+    }
+    let expected = || format!("hand_prior: expected True, False or a dict with some of {KEYS:?}");
+    let settings = arg.cast::<pyo3::types::PyDict>().map_err(|_| error(Kind::Value, format!("{}, got {}", expected(), arg.repr().map_or_else(|_| "?".into(), |r| r.to_string()))))?;
+    let mut config = HandPriorConfig::default();
+    for (key, value) in settings.iter() {
+        let key: String = key.extract().map_err(|_| error(Kind::Value, expected()))?;
+        let value: f32 = value.extract().map_err(|_| error(Kind::Value, format!("hand_prior[{key:?}]: expected a number")))?;
+        match key.as_str() {
+            "time_constant_frames" => config.time_constant_frames = value,
+            "weight_seen" => config.weight_seen = value,
+            "weight_unseen" => config.weight_unseen = value,
+            "min_bend_sin" => config.min_bend_sin = value,
+            other => return Err(error(Kind::Value, format!("{}, got key {other:?}", expected()))),
+        }
+    }
+    config.check().map_err(|e| error(Kind::Value, format!("hand_prior: expected {e}")))?;
+    Ok(Some(config))
+}
+
 impl PyFuser {
     fn wrap(inner: Fuser) -> Self {
         let j = inner.topology().num_joints();
@@ -163,7 +192,7 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=true))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
@@ -173,7 +202,7 @@ impl PyFuser {
         inlier_distance_mm: f32,
         iterations: usize,
         fix_mirrored: bool,
-        hand_prior: bool,
+        hand_prior: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
@@ -185,8 +214,9 @@ impl PyFuser {
         if !fix_mirrored {
             inner.set_mirror_fix(None);
         }
-        if !hand_prior {
-            inner.set_hand_prior(None).py()?;
+        let prior = hand_prior.map_or(Ok(Some(HandPriorConfig::default())), hand_prior_arg)?;
+        if prior != Some(HandPriorConfig::default()) {
+            inner.set_hand_prior(prior).py()?;
         }
         Ok(Self::wrap(inner))
     }
