@@ -90,28 +90,8 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
     out_normalized: &mut [[f32; N]],
 ) {
     let joints = topology.num_joints();
-    // NONE never counts, whatever its weight says (as `ConfidenceWeights`).
-    let table = [0.0, level_weights[1], level_weights[2], level_weights[3]];
     for j in 0..joints {
-        let (mut acc, mut total, mut best) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N]);
-        for v in 0..cameras {
-            let [x, y, z] = &world.as_chunks::<3>().0[v * joints + j];
-            let level = &levels[v * joints + j];
-            // Branch-free per lane, so the lanes run as one vector: the weight by comparisons, not
-            // a table lookup; a view that does not count leaves the sums as they were (a select,
-            // not a multiply by 0, which NaN would survive).
-            for l in 0..N {
-                let c = level[l];
-                let w = if c >= 3 { table[3] } else if c == 2 { table[2] } else if c == 1 { table[1] } else { 0.0 };
-                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
-                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
-                acc[0][l] = if counts { ax } else { acc[0][l] };
-                acc[1][l] = if counts { ay } else { acc[1][l] };
-                acc[2][l] = if counts { az } else { acc[2][l] };
-                total[l] = if counts { total[l] + w } else { total[l] };
-                best[l] = if counts { best[l].max(c) } else { best[l] };
-            }
-        }
+        let (acc, total, best) = weighted_sums_lanes(level_weights, cameras, joints, j, world, levels);
         for l in 0..N {
             let seen = total[l] > 0.0;
             for a in 0..3 {
@@ -180,37 +160,21 @@ pub fn robust_and_normalize_lanes<const N: usize>(
 ) {
     let joints = topology.num_joints();
     let (points, _) = world.as_chunks::<3>();
-    let per_level = config.weights.per_level;
+    let per_level = &config.weights.per_level;
     let settled_mm = SETTLED_SHARE * config.inlier_distance_mm;
     let fuser = HandFuser::Robust(*config);
     for j in 0..joints {
         // The weighted mean of the views that count (NaN where none does), their highest level.
-        let (mut acc, mut total, mut best) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N]);
-        for v in 0..cameras {
-            let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
-            for l in 0..N {
-                let c = level[l];
-                let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
-                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
-                let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
-                acc[0][l] = if counts { ax } else { acc[0][l] };
-                acc[1][l] = if counts { ay } else { acc[1][l] };
-                acc[2][l] = if counts { az } else { acc[2][l] };
-                total[l] = if counts { total[l] + w } else { total[l] };
-                best[l] = if counts { best[l].max(c) } else { best[l] };
-            }
-        }
+        let (acc, total, best) = weighted_sums_lanes(per_level, cameras, joints, j, world, levels);
         let mean = [0, 1, 2].map(|a| std::array::from_fn::<f32, N, _>(|l| if total[l] > 0.0 { acc[a][l] / total[l] } else { f32::NAN }));
         // How far the farthest view that counts lies from the mean.
         let mut farthest = [0.0f32; N];
         for v in 0..cameras {
             let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
             for l in 0..N {
-                let c = level[l];
-                let w = if c >= 3 { per_level[3] } else if c == 2 { per_level[2] } else if c == 1 { per_level[1] } else { 0.0 };
                 let (dx, dy, dz) = (x[l] - mean[0][l], y[l] - mean[1][l], z[l] - mean[2][l]);
                 let d = (dx * dx + dy * dy + dz * dz).sqrt();
-                let counts = (w > 0.0) & ((x[l] * 0.0 + y[l] * 0.0 + z[l] * 0.0) == 0.0);
+                let counts = counted_weight(per_level, level[l], x[l], y[l], z[l]) > 0.0;
                 farthest[l] = if counts { farthest[l].max(d) } else { farthest[l] };
             }
         }
@@ -231,6 +195,46 @@ pub fn robust_and_normalize_lanes<const N: usize>(
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
     bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
+}
+
+/// A view's weight for one joint in one lane: its level's in `level_weights` (NONE, LOW, MEDIUM,
+/// HIGH), 0 where it does not count — NONE whatever its weight says (as `ConfidenceWeights`), or a
+/// point that is not finite. Branch-free (comparisons, not a table lookup), so the lanes run as one
+/// vector.
+#[inline(always)]
+fn counted_weight(level_weights: &[f32; 4], level: u8, x: f32, y: f32, z: f32) -> f32 {
+    let w = if level >= 3 { level_weights[3] } else if level == 2 { level_weights[2] } else if level == 1 { level_weights[1] } else { 0.0 };
+    if (w > 0.0) & ((x * 0.0 + y * 0.0 + z * 0.0) == 0.0) { w } else { 0.0 }
+}
+
+/// Joint `j`'s weighted sums over the views, every lane at once: per axis Σ w·p, Σ w and the highest
+/// level that counted, with [`counted_weight`] and the views in camera order. A view that does not
+/// count leaves the sums as they were (a select, not a multiply by 0, which NaN would survive).
+#[inline(always)]
+fn weighted_sums_lanes<const N: usize>(
+    level_weights: &[f32; 4],
+    cameras: usize,
+    joints: usize,
+    j: usize,
+    world: &[[f32; N]],
+    levels: &[[u8; N]],
+) -> ([[f32; N]; 3], [f32; N], [u8; N]) {
+    let (points, _) = world.as_chunks::<3>();
+    let (mut acc, mut total, mut best) = ([[0.0f32; N]; 3], [0.0f32; N], [0u8; N]);
+    for v in 0..cameras {
+        let ([x, y, z], level) = (&points[v * joints + j], &levels[v * joints + j]);
+        for l in 0..N {
+            let w = counted_weight(level_weights, level[l], x[l], y[l], z[l]);
+            let counts = w > 0.0;
+            let (ax, ay, az) = (acc[0][l] + w * x[l], acc[1][l] + w * y[l], acc[2][l] + w * z[l]);
+            acc[0][l] = if counts { ax } else { acc[0][l] };
+            acc[1][l] = if counts { ay } else { acc[1][l] };
+            acc[2][l] = if counts { az } else { acc[2][l] };
+            total[l] = if counts { total[l] + w } else { total[l] };
+            best[l] = if counts { best[l].max(level[l]) } else { best[l] };
+        }
+    }
+    (acc, total, best)
 }
 
 /// Bridge the joints that only guesses report between an observed parent and an observed child,
@@ -262,8 +266,9 @@ pub fn bridge_guesses<const N: usize>(topology: &Topology, bone_lengths_mm: &[[f
 
 /// How far (mm) a guessed joint may leave its observed child from where the cameras saw it before
 /// it is bridged: about twice a MEDIUM joint's noise, so a guess that agrees with the observations
-/// is kept (a guess the tracker made well, a knee behind the other leg, stays better than any point
-/// on the circle, which the guess's side decides where the leg is bent).
+/// is kept. Where a limb is bent the circle of bridge points is wide and only the guess's side picks
+/// a point on it; for knees hidden behind the other leg that measured worse than the tracker's own
+/// guess (docs/learning.md).
 pub const BRIDGE_MISS_MM: f32 = 30.0;
 
 /// How far the rebuild would put `child` from where it is when its parent joint stays at `guess`:
@@ -281,9 +286,9 @@ fn rebuilt_miss(parent: [f32; 3], child: [f32; 3], guess: [f32; 3], a: f32, b: f
 
 /// The point `a` mm from `parent` and `b` mm from `child` nearest `guess`: on the circle where the
 /// two spheres meet, the guess's side of the line between them. Where they do not meet (the two
-/// joints further apart than `a + b`, or one sphere inside the other) the point on the line from
-/// `parent` towards `child` at `a` mm, the nearest the bones get. A guess on the line, or lengths
-/// or points that give no direction, leave it on the line, or keep the guess.
+/// joints further apart than `a + b`, or one sphere inside the other) the point `a` mm from
+/// `parent` on the line through both that comes nearest `b` mm from `child`. A guess on the line
+/// gives the circle's centre; lengths or points that give no line keep the guess.
 pub fn bridge_point(parent: [f32; 3], child: [f32; 3], guess: [f32; 3], a: f32, b: f32) -> [f32; 3] {
     let sub = |p: [f32; 3], q: [f32; 3]| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
     let dot = |p: [f32; 3], q: [f32; 3]| p[0] * q[0] + p[1] * q[1] + p[2] * q[2];
