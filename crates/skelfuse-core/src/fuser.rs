@@ -27,7 +27,7 @@ use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
-use crate::world_fusion::{fuse_and_normalize, fuse_and_normalize_lanes};
+use crate::world_fusion::{fuse_and_normalize, fuse_and_normalize_lanes, FusedTile, WorldTile};
 
 /// Highest valid confidence level (K4ABT HIGH).
 pub const MAX_LEVEL: u8 = 3;
@@ -420,7 +420,8 @@ impl Fuser {
                 for (lane, t) in tile.clone().enumerate() {
                     lanes::put(&lengths[t * j..(t + 1) * j], lane, lengths_tile);
                 }
-                fuse_and_normalize_lanes(f, &self.topology, &self.reference_mm, lengths_tile, k, world, levels, fused_world, fused_levels, offset_tile);
+                let views = WorldTile { topology: &self.topology, reference_mm: &self.reference_mm, bone_lengths_mm: lengths_tile, cameras: k, world, levels };
+                fuse_and_normalize_lanes(f, &views, FusedTile { world: fused_world, levels: fused_levels, normalized: offset_tile });
                 for (lane, t) in tile.clone().enumerate() {
                     for (o, row) in offsets[t * per_frame..(t + 1) * per_frame].iter_mut().zip(offset_tile.iter()) {
                         *o = row[lane];
@@ -558,7 +559,8 @@ impl Fuser {
     /// A hand-made fusion of this frame's world views, normalised ([`crate::world_fusion`]).
     fn fuse_world(&mut self, fuser: &HandFuser, out_normalized: &mut [f32], out_confidence: &mut [f32]) {
         let k = self.camera_ids.len();
-        fuse_and_normalize(fuser, &self.topology, &self.reference_mm, self.bones.lengths_mm(), k, &self.world, &self.levels, &mut self.fused_world, out_normalized, out_confidence);
+        let views = WorldTile::frame(&self.topology, &self.reference_mm, self.bones.lengths_mm(), k, &self.world, &self.levels);
+        fuse_and_normalize(fuser, &views, FusedTile::frame(&mut self.fused_world, out_confidence, out_normalized));
     }
 
     /// The hand-made fusion of the method's world offset, if it is a model with one.
@@ -571,10 +573,8 @@ impl Fuser {
     /// tile: the batch path's code); whether it did.
     fn world_offset_of_frame(&mut self) -> bool {
         let Some(f) = self.world_offset_fuser() else { return false };
-        let (levels, _) = self.levels.as_chunks::<1>();
-        let (fused, fused_levels, out) = (lanes::rows_mut(&mut self.fused_world), lanes::rows_mut(&mut self.offset_levels), lanes::rows_mut(&mut self.world_offset));
-        let lengths = lanes::rows(self.bones.lengths_mm());
-        fuse_and_normalize_lanes(&f, &self.topology, &self.reference_mm, lengths, self.camera_ids.len(), lanes::rows(&self.world), levels, fused, fused_levels, out);
+        let views = WorldTile::frame(&self.topology, &self.reference_mm, self.bones.lengths_mm(), self.camera_ids.len(), &self.world, &self.levels);
+        fuse_and_normalize_lanes(&f, &views, FusedTile::frame(&mut self.fused_world, &mut self.offset_levels, &mut self.world_offset));
         true
     }
 

@@ -118,13 +118,13 @@ impl OutputOffset {
             }
             Ok(RobustConfig { weights: ConfidenceWeights { per_level: level_weights }, inlier_distance_mm, iterations })
         };
-        Ok(match (name, robust) {
-            (VIEWS_LEVEL_MEAN, _) => OutputOffset::ViewsLevelMean { level_weights },
-            (WORLD_LEVEL_MEAN, _) => OutputOffset::WorldLevelMean { level_weights },
-            (VIEWS_ROBUST, Some(r)) => OutputOffset::ViewsRobust { config: config(r)? },
-            (_, Some(r)) => OutputOffset::WorldRobust { config: config(r)? },
-            (_, None) => unreachable!("the robust offsets were given their settings above"),
-        })
+        match (name, robust) {
+            (VIEWS_LEVEL_MEAN, None) => Ok(OutputOffset::ViewsLevelMean { level_weights }),
+            (WORLD_LEVEL_MEAN, None) => Ok(OutputOffset::WorldLevelMean { level_weights }),
+            (VIEWS_ROBUST, Some(r)) => Ok(OutputOffset::ViewsRobust { config: config(r)? }),
+            (WORLD_ROBUST, Some(r)) => Ok(OutputOffset::WorldRobust { config: config(r)? }),
+            (other, r) => Err(format!("settings that fit {other:?}, got inlier distance and iterations {r:?}")),
+        }
     }
 
     /// This offset's settings, as [`Self::from_settings`] takes them.

@@ -36,59 +36,81 @@ use crate::lanes;
 use crate::normalize::{normalize_into, normalize_lanes_into};
 use crate::topology::Topology;
 
-/// Fuse one frame's K world views with `fuser` and normalise the result.
-///
-/// `world` `[K*J*3]` world mm and `levels` `[K*J]` are the views after the mirrored-view fix;
-/// `reference_mm` `[J]` are the bone lengths of the normalised space, `bone_lengths_mm` `[J]` the
-/// user's (what the rebuild applies; the bridged joints' lengths). Writes `fused_world` `[J*3]`
-/// (world mm, the fused skeleton before normalising), `out_normalized` `[J*3]` (root at the origin)
-/// and `out_confidence` `[J]` (the fuser's fused level; 0 where no view reported the joint).
-#[allow(clippy::too_many_arguments)]
-pub fn fuse_and_normalize(
-    fuser: &HandFuser,
-    topology: &Topology,
-    reference_mm: &[f32],
-    bone_lengths_mm: &[f32],
-    cameras: usize,
-    world: &[f32],
-    levels: &[u8],
-    fused_world: &mut [f32],
-    out_normalized: &mut [f32],
-    out_confidence: &mut [f32],
-) {
-    let (joints, points) = (topology.num_joints(), lanes::rows(world));
-    for j in 0..joints {
-        let views = (0..cameras).map(|v| (lanes::point(points, v * joints + j, 0), levels[v * joints + j]));
-        let (p, level) = fuser.fuse_joint_views(views);
-        fused_world[3 * j..3 * j + 3].copy_from_slice(&p);
-        out_confidence[j] = level;
+/// A tile of world views to fuse ([`crate::lanes`]; one frame is the one-lane tile,
+/// [`WorldTile::frame`]) and what the fused skeleton is bridged and normalised with.
+#[derive(Debug, Clone, Copy)]
+pub struct WorldTile<'a, const N: usize> {
+    /// The kinematic tree.
+    pub topology: &'a Topology,
+    /// `[J]` the bone lengths of the normalised space (mm).
+    pub reference_mm: &'a [f32],
+    /// `[J]` rows: each frame's user's bone lengths (mm; what the rebuild applies, and the bridged
+    /// joints' lengths, [`bridge_guesses`]).
+    pub bone_lengths_mm: &'a [[f32; N]],
+    /// K.
+    pub cameras: usize,
+    /// `[K*J*3]` rows: the views in the world (mm), after the mirrored-view fix.
+    pub world: &'a [[f32; N]],
+    /// `[K*J]` rows: their levels.
+    pub levels: &'a [[u8; N]],
+}
+
+impl<'a> WorldTile<'a, 1> {
+    /// One frame's flat views (`world` `[K*J*3]`, `levels` `[K*J]`, `bone_lengths_mm` `[J]`) as a
+    /// one-lane tile.
+    pub fn frame(topology: &'a Topology, reference_mm: &'a [f32], bone_lengths_mm: &'a [f32], cameras: usize, world: &'a [f32], levels: &'a [u8]) -> Self {
+        Self { topology, reference_mm, bone_lengths_mm: lanes::rows(bone_lengths_mm), cameras, world: lanes::rows(world), levels: levels.as_chunks::<1>().0 }
     }
-    let (levels_tile, _) = levels.as_chunks::<1>();
-    place_unreported(cameras, joints, points, levels_tile, lanes::rows_mut(fused_world), lanes::rows(out_confidence));
-    bridge_guesses(topology, lanes::rows(bone_lengths_mm), lanes::rows_mut(fused_world), lanes::rows(out_confidence));
-    normalize_into(topology, fused_world, reference_mm, out_normalized);
+}
+
+/// Where a tile's fusion goes.
+#[derive(Debug)]
+pub struct FusedTile<'a, const N: usize> {
+    /// `[J*3]` rows: the fused skeleton before normalising (world mm).
+    pub world: &'a mut [[f32; N]],
+    /// `[J]` rows: the fuser's fused level per joint (0 where no view reported it).
+    pub levels: &'a mut [[f32; N]],
+    /// `[J*3]` rows: the fused skeleton normalised (mm, root at the origin).
+    pub normalized: &'a mut [[f32; N]],
+}
+
+impl<'a> FusedTile<'a, 1> {
+    /// One frame's flat outputs (`world` `[J*3]`, `levels` `[J]`, `normalized` `[J*3]`) as a
+    /// one-lane tile.
+    pub fn frame(world: &'a mut [f32], levels: &'a mut [f32], normalized: &'a mut [f32]) -> Self {
+        Self { world: lanes::rows_mut(world), levels: lanes::rows_mut(levels), normalized: lanes::rows_mut(normalized) }
+    }
+}
+
+/// Fuse one frame's K world views with `fuser` joint by joint, place the unreported joints, bridge
+/// the guessed ones and normalise the result: the reference the tile versions below give the bits
+/// of.
+pub fn fuse_and_normalize(fuser: &HandFuser, tile: &WorldTile<'_, 1>, out: FusedTile<'_, 1>) {
+    let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
+    let FusedTile { world: fused_world, levels: fused_levels, normalized } = out;
+    let joints = topology.num_joints();
+    for j in 0..joints {
+        let views = (0..cameras).map(|v| (lanes::point(world, v * joints + j, 0), levels[v * joints + j][0]));
+        let (p, level) = fuser.fuse_joint_views(views);
+        for a in 0..3 {
+            fused_world[3 * j + a][0] = p[a];
+        }
+        fused_levels[j][0] = level;
+    }
+    place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
+    normalize_into(topology, fused_world.as_flattened(), reference_mm, normalized.as_flattened_mut());
 }
 
 /// [`fuse_and_normalize`] with the level mean (`HandFuser::Confidence` with `level_weights`) for
-/// every lane of a tile of frames ([`crate::lanes`]): `world` `[K*J*3]` rows, `levels` `[K*J]` rows,
-/// `bone_lengths_mm` `[J]` rows (each frame's user's lengths) → `fused_world` `[J*3]` rows, `fused_levels` `[J]` rows, `out_normalized` `[J*3]` rows. Each lane
+/// every lane of a tile of frames ([`crate::lanes`]). Each lane
 /// gets exactly that fuser's arithmetic (views in camera order; a view counts where its level is
 /// above NONE and its point finite), so one frame as a one-lane tile and 8 frames at once give the
 /// same bits as [`fuse_and_normalize`].
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn level_mean_and_normalize_lanes<const N: usize>(
-    level_weights: &[f32; 4],
-    topology: &Topology,
-    reference_mm: &[f32],
-    bone_lengths_mm: &[[f32; N]],
-    cameras: usize,
-    world: &[[f32; N]],
-    levels: &[[u8; N]],
-    fused_world: &mut [[f32; N]],
-    fused_levels: &mut [[f32; N]],
-    out_normalized: &mut [[f32; N]],
-) {
+pub fn level_mean_and_normalize_lanes<const N: usize>(level_weights: &[f32; 4], tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
+    let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
+    let FusedTile { world: fused_world, levels: fused_levels, normalized: out_normalized } = out;
     let joints = topology.num_joints();
     for j in 0..joints {
         let (acc, total, best) = weighted_sums_lanes(level_weights, cameras, joints, j, world, levels);
@@ -105,38 +127,20 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
 }
 
-/// [`fuse_and_normalize`] with any hand-made `fuser` for every lane of a tile of frames (the rows
-/// as in [`level_mean_and_normalize_lanes`]): `mean` and `confidence` through
+/// [`fuse_and_normalize`] with any hand-made `fuser` for every lane of a tile of frames: `mean` and `confidence` through
 /// [`level_mean_and_normalize_lanes`] (`mean` is the level mean with every level above NONE
 /// weighted 1), `robust` through [`robust_and_normalize_lanes`]. Either way a lane gets the bits
 /// [`fuse_and_normalize`] gives its frame.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn fuse_and_normalize_lanes<const N: usize>(
-    fuser: &HandFuser,
-    topology: &Topology,
-    reference_mm: &[f32],
-    bone_lengths_mm: &[[f32; N]],
-    cameras: usize,
-    world: &[[f32; N]],
-    levels: &[[u8; N]],
-    fused_world: &mut [[f32; N]],
-    fused_levels: &mut [[f32; N]],
-    out_normalized: &mut [[f32; N]],
-) {
+pub fn fuse_and_normalize_lanes<const N: usize>(fuser: &HandFuser, tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
     match fuser {
-        HandFuser::Mean => {
-            level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
-        }
-        HandFuser::Confidence(weights) => {
-            level_mean_and_normalize_lanes(&weights.per_level, topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized);
-        }
-        HandFuser::Robust(config) => robust_and_normalize_lanes(config, topology, reference_mm, bone_lengths_mm, cameras, world, levels, fused_world, fused_levels, out_normalized),
+        HandFuser::Mean => level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], tile, out),
+        HandFuser::Confidence(weights) => level_mean_and_normalize_lanes(&weights.per_level, tile, out),
+        HandFuser::Robust(config) => robust_and_normalize_lanes(config, tile, out),
     }
 }
 
-/// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames (the rows as in
-/// [`level_mean_and_normalize_lanes`]). Per joint, the views' weighted mean and how far the
+/// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames. Per joint, the views' weighted mean and how far the
 /// farthest view lies from it are computed for every lane at once (branch-free, a view that does
 /// not count leaves the sums as they were); where that settles the joint (only guesses, or every
 /// view well inside the inlier distance: [`crate::fusion`]'s `settled`) the mean is the result,
@@ -144,20 +148,10 @@ pub fn fuse_and_normalize_lanes<const N: usize>(
 /// frame, and the common case costs one pass over the views instead of six. (Running the Weiszfeld
 /// steps branch-free on every lane measured slower: a tile's joints are rarely unsettled in all
 /// eight frames, and then the vector work is wasted on the lanes that needed none.)
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn robust_and_normalize_lanes<const N: usize>(
-    config: &RobustConfig,
-    topology: &Topology,
-    reference_mm: &[f32],
-    bone_lengths_mm: &[[f32; N]],
-    cameras: usize,
-    world: &[[f32; N]],
-    levels: &[[u8; N]],
-    fused_world: &mut [[f32; N]],
-    fused_levels: &mut [[f32; N]],
-    out_normalized: &mut [[f32; N]],
-) {
+pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
+    let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
+    let FusedTile { world: fused_world, levels: fused_levels, normalized: out_normalized } = out;
     let joints = topology.num_joints();
     let (points, _) = world.as_chunks::<3>();
     let per_level = &config.weights.per_level;
@@ -355,12 +349,14 @@ mod tests {
         let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
         let weights = [0.0, 0.05, 1.0, 1.0];
         let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
-        fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), cameras, &world, levels, &mut fused, &mut normalized, &mut confidence);
+        let r = t.reference_bone_lengths_mm();
+        fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, cameras, &world, levels), FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
         // The lanes' level mean, one frame as a one-lane tile, gives the same bits.
         let (mut f1, mut c1, mut n1) = (vec![[0.0]; 9], vec![[0.0]; 3], vec![[0.0]; 9]);
         let (levels1, _) = levels.as_chunks::<1>();
         let lengths = lanes::rows(t.reference_bone_lengths_mm());
-        level_mean_and_normalize_lanes(&weights, &t, t.reference_bone_lengths_mm(), lengths, cameras, lanes::rows(&world), levels1, &mut f1, &mut c1, &mut n1);
+        let tile = WorldTile { topology: &t, reference_mm: r, bone_lengths_mm: lengths, cameras, world: lanes::rows(&world), levels: levels1 };
+        level_mean_and_normalize_lanes(&weights, &tile, FusedTile { world: &mut f1, levels: &mut c1, normalized: &mut n1 });
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&n1.concat()), bits(&normalized));
         assert_eq!(bits(&c1.concat()), bits(&confidence));
@@ -402,7 +398,8 @@ mod tests {
             let world: Vec<f32> = [[0.0, 0.0, 0.0], guess, [300.0, 0.0, 0.0]].iter().flatten().copied().collect();
             let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
             let fuser = HandFuser::Confidence(ConfidenceWeights::default());
-            fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), 1, &world, &levels, &mut fused, &mut normalized, &mut confidence);
+            let r = t.reference_bone_lengths_mm();
+            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, 1, &world, &levels), FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
             (fused, normalized, confidence)
         };
         let (fused, normalized, confidence) = fuse([300.0, 400.0, 0.0], [2, 1, 2]);
@@ -460,10 +457,12 @@ mod robust_lane_props {
             let world: Vec<f32> = (0..k * j * 3).map(|i| truth[i % 9] + noise[i] + if far[i / 3] { 400.0 } else { 0.0 }).collect();
             let config = RobustConfig { weights: ConfidenceWeights { per_level: [0.0, low, 0.6, 1.0] }, inlier_distance_mm: inlier, iterations };
             let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
-            fuse_and_normalize(&HandFuser::Robust(config), &t, t.reference_bone_lengths_mm(), t.reference_bone_lengths_mm(), k, &world, &levels, &mut f1, &mut n1, &mut c1);
+            let (r, fuser) = (t.reference_bone_lengths_mm(), HandFuser::Robust(config));
+            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, k, &world, &levels), FusedTile::frame(&mut f1, &mut c1, &mut n1));
             let (mut f2, mut c2, mut n2) = (vec![0.0; j * 3], vec![0.0; j], vec![0.0; j * 3]);
             let (levels1, _) = levels.as_chunks::<1>();
-            robust_and_normalize_lanes(&config, &t, t.reference_bone_lengths_mm(), lanes::rows(t.reference_bone_lengths_mm()), k, lanes::rows(&world), levels1, lanes::rows_mut(&mut f2), lanes::rows_mut(&mut c2), lanes::rows_mut(&mut n2));
+            let tile = WorldTile { topology: &t, reference_mm: r, bone_lengths_mm: lanes::rows(r), cameras: k, world: lanes::rows(&world), levels: levels1 };
+            robust_and_normalize_lanes(&config, &tile, FusedTile::frame(&mut f2, &mut c2, &mut n2));
             let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&f2), bits(&f1));
             prop_assert_eq!(bits(&c2), bits(&c1));
@@ -509,11 +508,13 @@ mod lane_tests {
         for fuser in [confidence, HandFuser::Robust(RobustConfig::default()), HandFuser::Mean] {
             let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
             let lengths: Vec<[f32; LANES]> = t.reference_bone_lengths_mm().iter().enumerate().map(|(b, &r)| std::array::from_fn(|lane| r * (1.0 + 0.01 * (b + lane) as f32))).collect();
-            fuse_and_normalize_lanes(&fuser, &t, t.reference_bone_lengths_mm(), &lengths, k, &world_tile, &level_tile, &mut fused, &mut levels, &mut normalized);
+            let tile = WorldTile { topology: &t, reference_mm: t.reference_bone_lengths_mm(), bone_lengths_mm: &lengths, cameras: k, world: &world_tile, levels: &level_tile };
+            fuse_and_normalize_lanes(&fuser, &tile, FusedTile { world: &mut fused, levels: &mut levels, normalized: &mut normalized });
             for (lane, (w, l)) in frames.iter().enumerate() {
                 let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
                 let frame_lengths: Vec<f32> = lengths.iter().map(|r| r[lane]).collect();
-                fuse_and_normalize(&fuser, &t, t.reference_bone_lengths_mm(), &frame_lengths, k, w, l, &mut f1, &mut n1, &mut c1);
+                let frame = WorldTile::frame(&t, t.reference_bone_lengths_mm(), &frame_lengths, k, w, l);
+                fuse_and_normalize(&fuser, &frame, FusedTile::frame(&mut f1, &mut c1, &mut n1));
                 let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
                 assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");
                 assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");

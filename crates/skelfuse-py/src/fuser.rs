@@ -55,9 +55,10 @@ impl PyFusedFrame {
 /// ``inlier_distance_mm`` and ``iterations`` (Weiszfeld steps) are ``robust``'s. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
 /// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
-/// right are mirrored (the tracker seen from behind) before fusing. ``hand_prior`` (True, False or a
-/// dict of its settings: ``time_constant_frames``, ``weight_seen``, ``weight_unseen``,
-/// ``min_bend_sin``) pulls the fused
+/// right are mirrored (the tracker seen from behind) before fusing. A joint that only guesses report
+/// between an observed parent and child (a wrist behind the other forearm) is bridged between them
+/// (``skelfuse_core::world_fusion``). ``hand_prior`` (True, False or a dict of its settings:
+/// ``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``) pulls the fused
 /// hand joints towards where the forearm puts them, from what it learned of this person's hands in
 /// the frames so far (``skelfuse_core::hand_prior``; forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]

@@ -74,8 +74,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=["world_robust", "world_level_mean", "level_mean", "robust"],
         default="world_robust",
         help="what a residual network corrects, fused from the world views and normalised as the hand-made "
-        "fusers do: the robust fuser (default, ~4 us per frame for 3 cameras) or the confidence-level "
-        "mean (~0.3 us); or the same fusions of the normalised views: level_mean (~0.1 us), robust (~4-5 us)",
+        "fusers do: the robust fuser (default, ~1-3 us per frame for 3 cameras) or the confidence-level "
+        "mean (~0.3 us); or the same fusions of the normalised views: level_mean (~0.1 us), robust (~3 us)",
     )
     p.add_argument(
         "--max-correction-mm",

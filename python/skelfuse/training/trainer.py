@@ -48,9 +48,9 @@ class TrainConfig:
     #: skeleton itself (False, the paper's network; the default of ``target="consensus"``).
     residual: bool = True
     #: What a residual network corrects, fused as the hand-made fusers fuse (the world views, then
-    #: normalised): ``"world_robust"`` (the default: the ``robust`` fuser, ~4 µs per frame for 3
+    #: normalised): ``"world_robust"`` (the default: the ``robust`` fuser, ~1–3 µs per frame for 3
     #: cameras) or ``"world_level_mean"`` (the confidence-level mean, ~0.3 µs); or a fusion of the
-    #: normalised views: ``"level_mean"`` (~0.1 µs) or ``"robust"`` (~4–5 µs). The world ``robust``
+    #: normalised views: ``"level_mean"`` (~0.1 µs) or ``"robust"`` (~3 µs). The world ``robust``
     #: measured best on new motion (docs/learning.md).
     offset: str = "world_robust"
     #: The offset's weight per confidence level (NONE, LOW, MEDIUM, HIGH); None = the offset's own:
