@@ -177,25 +177,27 @@ pub(crate) const OBSERVED: u8 = 2;
 /// (docs/learning.md).
 fn robust_views(views: &[View], cfg: &RobustConfig) -> ([f32; 3], f32) {
     match weighted_mean(views, |v| v.weight) {
-        Some((mean, level)) if level < OBSERVED || settled(views.iter().map(|v| distance(v.point, mean)), cfg) => (mean, f32::from(level)),
+        Some((mean, level)) if is_the_mean(level, views.iter().map(|v| distance(v.point, mean)).fold(0.0, f32::max), cfg) => (mean, f32::from(level)),
         Some((mean, _)) => robust_joint(views, mean, cfg),
         None => ([f32::NAN; 3], 0.0),
     }
 }
 
 /// Share of the inlier distance within which every view of a joint must lie from the views' mean
-/// for `robust` to be that mean without iterating ([`settled`]).
-pub(crate) const SETTLED_SHARE: f32 = 0.45;
+/// for `robust` to be that mean without iterating ([`is_the_mean`]).
+const SETTLED_SHARE: f32 = 0.45;
 
-/// Whether `robust` on views whose distances from their weighted mean are `distances` (mm) is that
-/// mean, so the Weiszfeld steps can be skipped with the same result bit for bit: when every view is
-/// within r of the mean, every iterate (a weighted mean of the views) is within r of it too, so
-/// every view is within 2r of the final consensus; with 2r under the inlier distance no view is
-/// down-weighted and the fused point is the weighted mean again, summed in the same order. The
-/// margin (0.45 instead of 0.5) covers the iterates' rounding.
+/// Whether `robust` on a joint's views is their weighted mean, so the Weiszfeld steps can be skipped
+/// with the same result bit for bit, from the highest level among them and how far (mm) the
+/// farthest lies from that mean: where only guesses report it (below [`OBSERVED`]; see
+/// [`robust_views`]), or where the views are *settled*. Every view within r of the mean keeps every
+/// iterate (a weighted mean of the views) within r of it too, so every view within 2r of the final
+/// consensus; with 2r under the inlier distance no view is down-weighted and the fused point is the
+/// weighted mean again, summed in the same order. The margin (0.45 instead of 0.5) covers the
+/// iterates' rounding.
 #[inline]
-pub(crate) fn settled(distances: impl IntoIterator<Item = f32>, cfg: &RobustConfig) -> bool {
-    distances.into_iter().all(|d| d <= SETTLED_SHARE * cfg.inlier_distance_mm)
+pub(crate) fn is_the_mean(highest_level: u8, farthest_mm: f32, cfg: &RobustConfig) -> bool {
+    highest_level < OBSERVED || farthest_mm <= SETTLED_SHARE * cfg.inlier_distance_mm
 }
 
 /// Views of one joint held on the stack (more cameras than this use the heap).

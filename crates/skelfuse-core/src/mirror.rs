@@ -785,6 +785,22 @@ mod tests {
     /// Camera 0 in front of [`person`] (who faces -z), cameras 1 and 2 120° round, behind them.
     const FRONT_AND_TWO_BEHIND: [[f32; 3]; 3] = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
 
+    /// A fresh fixer on [`FRONT_AND_TWO_BEHIND`] over `frames` frames, each frame's three views
+    /// chosen by `views(frame, person, mirrored person)`: the swap decision of every frame.
+    fn decisions_front_and_two_behind(frames: usize, views: impl Fn(usize, &[f32], &[f32]) -> [Vec<f32>; 3]) -> Vec<Vec<bool>> {
+        let t = Topology::k4abt_32();
+        let p = person(&t);
+        let m = mirrored(&t, &p);
+        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        (0..frames)
+            .map(|f| {
+                let (mut world, mut conf) = rig(&views(f, &p, &m));
+                fixer.fix(&mut world, &mut conf, &FRONT_AND_TWO_BEHIND);
+                fixer.swapped().to_vec()
+            })
+            .collect()
+    }
+
     #[test]
     fn a_start_with_both_side_views_mirrored_is_undone_once_they_say_otherwise() {
         // The person faces camera 0 (-z), cameras 1 and 2 stand behind them. For the first frames
@@ -793,22 +809,11 @@ mod tests {
         // report the back as it is (labelled facing away): that history has to give way, and stay
         // given. (Each frame alone then costs the wrong reading a penalty or two, and the turn back
         // the flip of all three views at once: without the regret it stayed wrong for good.)
-        let t = Topology::k4abt_32();
-        let p = person(&t);
-        let m = mirrored(&t, &p);
-        let cams = FRONT_AND_TWO_BEHIND;
-        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
-        let mut decisions = Vec::new();
-        for f in 0..40 {
-            let views = match f {
-                0..4 => [p.clone(), m.clone(), m.clone()],
-                4..9 => [p.clone(), m.clone(), p.clone()],
-                _ => [p.clone(), p.clone(), p.clone()],
-            };
-            let (mut world, mut conf) = rig(&views);
-            fixer.fix(&mut world, &mut conf, &cams);
-            decisions.push(fixer.swapped().to_vec());
-        }
+        let decisions = decisions_front_and_two_behind(40, |f, p, m| match f {
+            0..4 => [p.to_vec(), m.to_vec(), m.to_vec()],
+            4..9 => [p.to_vec(), m.to_vec(), p.to_vec()],
+            _ => [p.to_vec(), p.to_vec(), p.to_vec()],
+        });
         assert_eq!(decisions[0], [true, false, false], "one frame alone: the likelier reading");
         let first_right = decisions.iter().skip(9).position(|d| d == &[false, false, false]).expect("never undone") + 9;
         assert!(first_right <= 14, "undone only at frame {first_right}");
@@ -820,18 +825,9 @@ mod tests {
         // Once a frame's own evidence has backed the facing, frames whose trackers all mirror and
         // two of them label the person facing away (a swap kept while the person turns) do not
         // turn the fused facing round.
-        let t = Topology::k4abt_32();
-        let p = person(&t);
-        let m = mirrored(&t, &p);
-        let cams = FRONT_AND_TWO_BEHIND;
-        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
-        for f in 0..30 {
-            let views = if f < 20 { [p.clone(), p.clone(), p.clone()] } else { [m.clone(), m.clone(), m.clone()] };
-            let (mut world, mut conf) = rig(&views);
-            fixer.fix(&mut world, &mut conf, &cams);
-            if f >= 20 {
-                assert_eq!(fixer.swapped(), &[true, true, true], "frame {f}");
-            }
+        let decisions = decisions_front_and_two_behind(30, |f, p, m| [0, 1, 2].map(|_| if f < 20 { p.to_vec() } else { m.to_vec() }));
+        for (f, d) in decisions.iter().enumerate().skip(20) {
+            assert_eq!(d, &[true, true, true], "frame {f}");
         }
     }
 

@@ -31,7 +31,7 @@
 //! its bone pointing from the guess towards it, and land one bone length from the guess instead of
 //! where the cameras saw it.
 
-use crate::fusion::{is_finite3, HandFuser, RobustConfig, OBSERVED, SETTLED_SHARE};
+use crate::fusion::{is_finite3, is_the_mean, HandFuser, RobustConfig, OBSERVED};
 use crate::lanes;
 use crate::normalize::{normalize_into, normalize_lanes_into};
 use crate::topology::Topology;
@@ -140,10 +140,11 @@ pub fn fuse_and_normalize_lanes<const N: usize>(fuser: &HandFuser, tile: &WorldT
     }
 }
 
-/// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames. Per joint, the views' weighted mean and how far the
-/// farthest view lies from it are computed for every lane at once (branch-free, a view that does
-/// not count leaves the sums as they were); where that settles the joint (only guesses, or every
-/// view well inside the inlier distance: [`crate::fusion`]'s `settled`) the mean is the result,
+/// [`fuse_and_normalize`] with `robust` for every lane of a tile of frames. Per joint, the views'
+/// weighted mean and how far the farthest view lies from it are computed for every lane at once
+/// (branch-free, a view that does not count leaves the sums as they were); where that settles the
+/// joint (only guesses, or every view well inside the inlier distance: `fusion::is_the_mean`, the
+/// scalar fuser's own test) the mean is the result,
 /// and the other lanes run the scalar fuser. So a lane gets the bits of `HandFuser::Robust` on its
 /// frame, and the common case costs one pass over the views instead of six. (Running the Weiszfeld
 /// steps branch-free on every lane measured slower: a tile's joints are rarely unsettled in all
@@ -155,7 +156,6 @@ pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &
     let joints = topology.num_joints();
     let (points, _) = world.as_chunks::<3>();
     let per_level = &config.weights.per_level;
-    let settled_mm = SETTLED_SHARE * config.inlier_distance_mm;
     let fuser = HandFuser::Robust(*config);
     for j in 0..joints {
         // The weighted mean of the views that count (NaN where none does), their highest level.
@@ -175,7 +175,7 @@ pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &
         for l in 0..N {
             let (p, level) = if total[l] <= 0.0 {
                 ([f32::NAN; 3], 0.0)
-            } else if best[l] < OBSERVED || farthest[l] <= settled_mm {
+            } else if is_the_mean(best[l], farthest[l], config) {
                 ([mean[0][l], mean[1][l], mean[2][l]], f32::from(best[l]))
             } else {
                 fuser.fuse_joint_views((0..cameras).map(|v| (lanes::point(world, v * joints + j, l), levels[v * joints + j][l])))
