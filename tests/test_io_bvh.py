@@ -149,3 +149,29 @@ def test_retargeted_face_is_where_the_real_tracker_puts_it(shared_data, name):
         real_mm = np.median(np.linalg.norm(rp[seen, j] - rp[seen, head], axis=-1))
         clip_mm = np.median(np.linalg.norm(p[:, j] - p[:, head], axis=-1))
         assert clip_mm == pytest.approx(real_mm, rel=0.1), (joint, clip_mm, real_mm)
+
+
+STAND_INS = {"mocapbank": ("THUMB_LEFT", "THUMB_RIGHT"), "pymo_walk": ("HANDTIP_LEFT", "HANDTIP_RIGHT")}
+
+
+@pytest.mark.parametrize("name", sorted(CLIPS))
+def test_joints_the_clip_does_not_record_are_named_stand_ins(shared_data, name):
+    motion = bvh_to_k4abt(shared_data("mocap_bvh", name))
+    assert motion.stand_ins == STAND_INS.get(motion.rig, ())
+    names = list(sf.K4ABT_32.names)
+    p = motion.positions_mm.astype(np.float64)
+    for side in ("LEFT", "RIGHT"):
+        wrist, hand, tip, thumb = (p[:, names.index(f"{j}_{side}")] for j in ("WRIST", "HAND", "HANDTIP", "THUMB"))
+        # Why they are stand-ins: the rule puts them on the hand's own line, where no thumb is and
+        # no finger tip need be; a recorded thumb leaves that line.
+        direction = (tip - wrist) / np.linalg.norm(tip - wrist, axis=-1, keepdims=True)
+        off = thumb - wrist
+        off_line = np.linalg.norm(off - np.sum(off * direction, -1, keepdims=True) * direction, axis=-1)
+        hand_off = hand - wrist
+        hand_off_line = np.linalg.norm(hand_off - np.sum(hand_off * direction, -1, keepdims=True) * direction, axis=-1)
+        if motion.rig == "mocapbank":
+            assert off_line.max() < 1e-3, "mocapbank's thumb rule is on the line to the finger tips"
+        elif motion.rig == "pymo_walk":
+            assert hand_off_line.max() < 1e-3, "pymo's hand tip extends the wrist-hand line"
+        else:
+            assert np.median(off_line) > 10.0, f"{motion.rig} records the thumb off the hand's line"

@@ -329,3 +329,18 @@ def test_truth_is_taken_from_the_nearest_frame_within_tolerance():
     got = _truth_at(truth, np.array([-5, 48, 52, 210, 400]), 10)
     np.testing.assert_array_equal(got[[0, 3]], values[[0, 2]])
     assert np.isnan(got[[1, 2, 4]]).all()
+
+
+def test_truth_stand_ins_survive_a_session_file_and_bad_ones_are_refused(shared_data, tmp_path):
+    s = sf.sim.simulate("paper3", shared_data("mocap_bvh", "test_mocapbank.bvh"), seconds=1.0, seed=0)
+    write_session(tmp_path / "clip.mcap", s)
+    back = read_session(tmp_path / "clip.mcap").to_session()
+    assert back.metadata["truth_stand_ins"] == ["THUMB_LEFT", "THUMB_RIGHT"]
+    assert np.isnan(back.measured_truth()[:, 8 + 2]).all() and np.isfinite(back.measured_truth()[:, 8]).any()
+    for bad, error in (({"truth_stand_ins": "THUMB_LEFT"}, "expected a list of joint names"), ([1, 2], "expected a JSON object, got list")):
+        path = tmp_path / "bad.mcap"
+        with SessionWriter(path, metadata=bad) as w:
+            w.write_camera_frame(10, 1_000, np.zeros((J, 3)), np.full(J, 2))
+            w.write_fused(1_000, np.zeros((J, 3)), np.full(J, 2.0), truth=True)
+        with pytest.raises(RecordingError, match=error):
+            read_session(path).to_session()

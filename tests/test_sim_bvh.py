@@ -68,3 +68,34 @@ def test_bad_bvh_path_is_a_recording_error(tmp_path):
     bad.write_text("HIERARCHY\nROOT Hips\n{\n")
     with pytest.raises(sf.RecordingError, match="broken.bvh"):
         sf.sim.simulate("single", str(bad), seconds=1.0)
+
+
+def test_stand_in_joints_are_not_scored_nor_learned(shared_data):
+    from skelfuse.evaluation import evaluate
+    from skelfuse.training.datasets import session_targets
+
+    s = sf.sim.simulate("paper3", shared_data("mocap_bvh", "test_mocapbank.bvh"), seconds=3.0, seed=0)
+    stand_ins = ["THUMB_LEFT", "THUMB_RIGHT"]
+    assert s.metadata["truth_stand_ins"] == stand_ins
+    idx = [J[n] for n in stand_ins]
+    measured = s.measured_truth()
+    assert np.all(np.isnan(measured[:, idx])) and np.all(np.isfinite(s.truth)), "the body stays whole"
+    others = np.setdiff1d(np.arange(32), idx)
+    np.testing.assert_array_equal(measured[:, others], s.truth[:, others])
+    result = evaluate(None, s)
+    assert result["session"]["truth_stand_ins"] == stand_ins
+    for metrics in result["methods"].values():
+        assert metrics["per_joint_mm"]["THUMB_LEFT"] is None and metrics["per_joint_mm"]["HAND_LEFT"] is not None
+    _, mask = session_targets(s, "truth", sf.K4ABT_32)
+    mask = mask.reshape(len(s), 32, 3)
+    assert not mask[:, idx].any() and mask[:, others].all()
+    # A built-in motion records every joint.
+    walk = sf.sim.simulate("paper3", "walk", seconds=1.0, seed=0)
+    assert walk.metadata["truth_stand_ins"] == [] and np.array_equal(walk.measured_truth(), walk.truth)
+
+
+def test_unknown_stand_in_names_are_refused():
+    s = sf.sim.simulate("paper3", "walk", seconds=1.0, seed=0)
+    s.metadata["truth_stand_ins"] = ["THUMB_LEFT", "TAIL"]
+    with pytest.raises(sf.errors.InputValueError, match=r"expected joint names of k4abt_32, got \['TAIL'\]"):
+        s.measured_truth()

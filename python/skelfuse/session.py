@@ -14,10 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ShapeError
+from .errors import InputValueError, ShapeError
 
 #: Timestamp of a camera that has no frame at a tick (its row is all NONE).
 MISSING_TIMESTAMP_US = -1
+#: ``metadata`` key: names of the joints whose truth the source did not measure (stand-ins).
+TRUTH_STAND_INS = "truth_stand_ins"
 
 
 @dataclass
@@ -34,7 +36,9 @@ class Session:
     truth: float32[T,J,3] world millimetres (simulator or reference system), or None.
     orientations: float32[T,K,J,4] quaternions wxyz in the camera frame, or None.
     body_ids: int64[T,K] tracker body id per camera, -1 where missing, or None.
-    metadata: free JSON-able metadata (source files, simulator settings, ...).
+    metadata: free JSON-able metadata (source files, simulator settings, ...);
+    ``metadata["truth_stand_ins"]``: joint names whose truth is a stand-in, not a measurement
+    (a motion-capture clip without fingers), see :meth:`measured_truth`.
     """
 
     positions: np.ndarray
@@ -81,6 +85,21 @@ class Session:
                 raise ShapeError(f"Session.body_ids: expected shape {(T, K)}, got {self.body_ids.shape}")
         if self.rig is not None and self.rig.num_cameras != K:
             raise ShapeError(f"Session: rig has {self.rig.num_cameras} cameras, data has {K}")
+
+    def measured_truth(self) -> np.ndarray | None:
+        """float32[T,J,3]: ``truth`` with the stand-in joints (``metadata["truth_stand_ins"]``) NaN —
+        what evaluation scores and training learns from; None without truth. A stand-in keeps the
+        simulated body whole (the simulated tracker sees it), but no one measured where it was."""
+        if self.truth is None:
+            return None
+        names = list(self.topology.names)
+        stand_ins = self.metadata.get(TRUTH_STAND_INS) or []
+        unknown = [n for n in stand_ins if n not in names]
+        if unknown:
+            raise InputValueError(f"Session.metadata[{TRUTH_STAND_INS!r}]: expected joint names of {self.topology.name}, got {unknown}")
+        truth = self.truth.copy()
+        truth[:, [names.index(n) for n in stand_ins]] = np.nan
+        return truth
 
     @property
     def num_frames(self) -> int:

@@ -18,6 +18,7 @@ import numpy as np
 from .. import _core
 from ..errors import InputValueError
 from ..one_euro import OneEuroConfig, one_euro
+from ..session import TRUTH_STAND_INS
 from .metrics import sequence_metrics
 
 HAND_METHODS = ("mean", "confidence", "robust")
@@ -129,14 +130,14 @@ def evaluate(
         without_hand_prior=without_hand_prior,
     )
     topology = session.topology if session.topology is not None else _core.K4ABT_32
-    truth = np.asarray(session.truth, np.float32)
+    truth = session.measured_truth()
     result = {
         "session": {
             "frames": session.num_frames,
             "cameras": [int(c) for c in session.rig.camera_ids],
             **{
                 k: session.metadata[k]
-                for k in ("source", "motion", "seed", "fps", "swapped_share")
+                for k in ("source", "motion", "seed", "fps", "swapped_share", TRUTH_STAND_INS)
                 if k in session.metadata
             },
         },

@@ -205,6 +205,15 @@ def plot_occluded_pose(preds: dict, truth: np.ndarray, confidence: np.ndarray, p
     plt.close(fig)
 
 
+def unscored_joints(result: dict) -> list[str]:
+    """Names of the joints no session of ``result`` (one, or merged) scores: the truth's stand-ins."""
+    from ..session import TRUTH_STAND_INS
+
+    info = result.get("session", {})
+    names = {n for s in info.get("sessions", [info]) for n in s.get(TRUTH_STAND_INS, [])}
+    return sorted(names)
+
+
 def write_report(
     result: dict,
     out_dir,
@@ -223,6 +232,9 @@ def write_report(
         payload["real_data_test"] = real
     paths["json"].write_text(json.dumps(payload, indent=2) + "\n")
     md = ["# skelfuse evaluation", "", f"{result['session'].get('frames')} frames.", "", markdown_table(result)]
+    unscored = unscored_joints(result)
+    if unscored:
+        md += ["", f"Not scored: {', '.join(unscored)} (stand-ins: the motion does not record them)."]
     if real is not None:
         md += ["", real_data_markdown(real)]
     paths["markdown"].write_text("\n".join(md))
@@ -237,10 +249,10 @@ def write_report(
         from .evaluate import session_fps
 
         paths["hand_trajectory"] = out / "hand_trajectory.png"
-        plot_hand_trajectory(preds, session.truth, names, session_fps(session), paths["hand_trajectory"])
+        plot_hand_trajectory(preds, session.measured_truth(), names, session_fps(session), paths["hand_trajectory"])
         paths["occluded_pose"] = out / "occluded_pose.png"
         plot_occluded_pose(
-            preds, session.truth, session.confidence, np.asarray(topology.parents), paths["occluded_pose"]
+            preds, session.measured_truth(), session.confidence, np.asarray(topology.parents), paths["occluded_pose"]
         )
         paths["per_joint_error"] = out / "per_joint_error.png"
         plot_per_joint(result, names, paths["per_joint_error"])

@@ -48,6 +48,9 @@ class RigMap:
 
     joints: K4ABT name → BVH joint name (End Sites as ``<parent>_EndSite``). derived: K4ABT name →
     rule over already known K4ABT or BVH names. head: the BVH joint whose rotation turns the face.
+    stand_ins: K4ABT names the skeleton family does not record at all — no joint of that body part
+    is in the clip, and a rule only puts one where the skeleton needs a joint (a thumb on the
+    fingers' axis). They keep the skeleton whole; a truth made from them is not a measurement.
     """
 
     name: str
@@ -56,6 +59,7 @@ class RigMap:
     head: str = "Head"
     left_hip: str = "LeftUpLeg"
     right_hip: str = "RightUpLeg"
+    stand_ins: tuple[str, ...] = ()
 
 
 def _sides(template: dict[str, str]) -> dict[str, str]:
@@ -158,6 +162,8 @@ RIG_MAPS: list[RigMap] = [
         },
         left_hip="LeftHip",
         right_hip="RightHip",
+        # No hand joints: the thumb rule puts it on the line to the finger tips, where no thumb is.
+        stand_ins=("THUMB_LEFT", "THUMB_RIGHT"),
     ),
     RigMap(
         "pymo_walk",
@@ -184,16 +190,20 @@ RIG_MAPS: list[RigMap] = [
             "SPINE_CHEST": ("lerp", "SPINE_NAVEL", "NECK", 0.6),
             **_side_rules({"HANDTIP_*": ("extend", "WRIST_*", "HAND_*", 0.6)}),
         },
+        # No fingers: the hand tips are the hand's line extended, not where the fingers are.
+        stand_ins=("HANDTIP_LEFT", "HANDTIP_RIGHT"),
     ),
 ]
 
 
 class K4abtMotion(NamedTuple):
-    """positions_mm float32[T,32,3] (K4ABT joint order, y-down world, mm), frame_rate_hz, rig name."""
+    """positions_mm float32[T,32,3] (K4ABT joint order, y-down world, mm), frame_rate_hz, rig name,
+    and the rig's ``stand_ins`` (K4ABT names of joints the clip does not record, see :class:`RigMap`)."""
 
     positions_mm: np.ndarray
     frame_rate_hz: float
     rig: str
+    stand_ins: tuple[str, ...] = ()
 
 
 def _strip(name: str) -> str:
@@ -226,7 +236,8 @@ def bvh_to_k4abt(
     """K4ABT joint positions of a BVH clip (path or :class:`BvhClip`), scaled to ``height_mm``.
 
     Returns :class:`K4abtMotion` with positions float32[T,32,3] in mm in a y-down world frame
-    (floor y = 0, first-frame pelvis at x = z = 0) and the clip's frame rate.
+    (floor y = 0, first-frame pelvis at x = z = 0), the clip's frame rate and the joints it does not
+    record (``stand_ins``).
     """
     from .. import K4ABT_32
 
@@ -254,7 +265,7 @@ def bvh_to_k4abt(
     if missing:
         raise RecordingError(f"{clip.path}: rig map {rig.name} leaves K4ABT joints {', '.join(missing)} undefined")
     positions = np.stack([points[n] for n in K4ABT_32.names], axis=1) * mm_per_unit
-    return K4abtMotion(_to_world(positions).astype(np.float32), clip.frame_rate_hz, rig.name)
+    return K4abtMotion(_to_world(positions).astype(np.float32), clip.frame_rate_hz, rig.name, tuple(rig.stand_ins))
 
 
 def _rest_height(clip: BvhClip) -> float:

@@ -26,7 +26,7 @@ from mcap.opcode import Opcode
 from mcap.stream_reader import breakup_chunk
 
 from ..errors import RecordingError
-from ..session import Session
+from ..session import TRUTH_STAND_INS, Session
 from . import _framecodec as codec
 from .recording import Recording
 from .session_writer import (
@@ -151,6 +151,10 @@ class SessionFile:
             session.truth = _truth_at(
                 self.truth, session.metadata["matching"]["tick_times_us"], session.metadata["matching"]["tolerance_us"]
             )
+            stand_ins = self.metadata.get(TRUTH_STAND_INS, [])
+            if not (isinstance(stand_ins, list) and all(isinstance(n, str) for n in stand_ins)):
+                raise RecordingError(f"{self.path}: metadata {TRUTH_STAND_INS!r}: expected a list of joint names, got {stand_ins!r:.80}")
+            session.metadata[TRUTH_STAND_INS] = stand_ins
         return session
 
 
@@ -332,6 +336,8 @@ class _SessionReader:
             raise RecordingError(f"{where}: missing or malformed field ({type(e).__name__}: {e})") from None
         if not 1 <= version <= SESSION_FORMAT_VERSION:
             raise RecordingError(f"{where}: format version {version}, this skelfuse reads 1..{SESSION_FORMAT_VERSION}")
+        if not isinstance(metadata, dict):
+            raise RecordingError(f"{where}: field 'metadata': expected a JSON object, got {type(metadata).__name__}")
         topology = _topology_from_doc(topology_doc, where)
         rig = None
         if rig_doc is not None:

@@ -37,7 +37,7 @@ def bvh_motion(path: str, t_s: np.ndarray, stage: Stage, height_mm: float) -> Bo
     looped = loop_clip(frames, clip.frame_rate_hz, t_s)
     placed = place_on_stage(looped, frames, stage)
     body = with_body_proportions(placed, stage.floor_y_mm, height_mm)
-    return BodyMotion(joints_in_world_mm=body, world_from_body=body_frames(body))
+    return BodyMotion(joints_in_world_mm=body, world_from_body=body_frames(body), stand_ins=clip.stand_ins)
 
 
 def with_body_proportions(positions: np.ndarray, floor_y_mm: float, height_mm: float) -> np.ndarray:

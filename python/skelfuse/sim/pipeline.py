@@ -50,9 +50,11 @@ def simulate(
     Returns a :class:`~skelfuse.session.Session` with positions float32[T,K,32,3] (camera depth
     frames, mm), confidence uint8[T,K,32], timestamps_us int64[T,K], truth float32[T,32,3] (world
     mm, at the master's capture times), body_ids int64[T,K] and the rig; ``metadata["clocks"]`` holds
-    each camera's true clock (see :func:`skelfuse.sim.timing.capture_schedule`).
+    each camera's true clock (see :func:`skelfuse.sim.timing.capture_schedule`), and
+    ``metadata["truth_stand_ins"]`` the joints a BVH clip does not record (their truth is a stand-in,
+    see :meth:`~skelfuse.session.Session.measured_truth`).
     """
-    from ..session import MISSING_TIMESTAMP_US, Session
+    from ..session import MISSING_TIMESTAMP_US, TRUTH_STAND_INS, Session
 
     if not (1 <= fps <= 120):
         raise InputValueError(f"fps: expected 1..120, got {fps}")
@@ -90,6 +92,7 @@ def simulate(
             "depth_modes": [m.name for m in modes],
             "swapped_share": float(out.swapped.mean()),
             "clocks": clocks,
+            TRUTH_STAND_INS: list(body.stand_ins),
         },
     )
 

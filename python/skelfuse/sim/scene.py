@@ -34,11 +34,13 @@ class BodyMotion:
     """Ground truth of a played motion.
 
     joints_in_world_mm: float64[T,32,3]; world_from_body: float64[T,3,3] (the pelvis frame: +x the
-    person's right, +y down, +z forward), from which facing directions are read.
+    person's right, +y down, +z forward), from which facing directions are read; stand_ins: names of
+    joints the motion does not record (a clip without fingers), placed only to keep the body whole.
     """
 
     joints_in_world_mm: np.ndarray
     world_from_body: np.ndarray
+    stand_ins: tuple[str, ...] = ()
 
 
 def play_channels(ch: Channels, stage: Stage, height_mm: float) -> BodyMotion:

@@ -110,7 +110,7 @@ def session_targets(session, target: str, topology, root_fusion: dict | None = N
             raise InputValueError(
                 "target='truth': this session has no truth (a real recording?); use target='mean' or 'consensus'"
             )
-        truth = session.truth if root_fusion is None else hung_from_fused_root(session, topology, root_fusion)
+        truth = session.measured_truth() if root_fusion is None else hung_from_fused_root(session, topology, root_fusion)
         y = _core.normalize(np.ascontiguousarray(truth, np.float32), ref)
     elif target == "mean":
         # The mean fuser's own output: the hand prior acts on the trained model's output at fusion time.
@@ -142,7 +142,7 @@ def hung_from_fused_root(session, topology, root_fusion: dict) -> np.ndarray:
     fused_root = fuser.fuse_batch(
         np.ascontiguousarray(session.positions, np.float32), np.ascontiguousarray(session.confidence, np.uint8)
     )[:, root]
-    truth = np.array(session.truth, np.float32)
+    truth = session.measured_truth()
     truth[:, root] = np.where(np.isfinite(fused_root), fused_root, truth[:, root])
     return truth
 
