@@ -14,7 +14,8 @@
 * with ``--goals``: the issue's goals, measured on sessions whose motions or seeds were not trained
   on — train the default network on ~100k simulated frames (paper3 rig), evaluate every method on
   held-out motions (walk_in_place, hands_behind_back), on trained motions with new seeds and on the
-  real motion-capture clips of ``../shared/data/mocap_bvh`` played by the simulator; then the
+  real motion-capture clips of ``../shared/data/mocap_bvh`` played by the simulator (each group also
+  at four other simulator seeds, to show how far a few sessions' ratio moves with the draw); then the
   real-data test on the real dual recording with a network trained for that rig (simulated on the
   calibrated real geometry) and one trained self-supervised (``consensus``) on real sets 01+02,
   tested on set 03. Writes ``--out`` (JSON + Markdown + plots). Takes ~4–10 minutes.
@@ -172,8 +173,34 @@ def simulated_goals(out, frames: int, freestyle_share: float = 0.0) -> dict:
         print(f"\n## {name}\n")
         print(markdown_table(merged))
         print(ratio_line(name, merged))
-        summary[name] = merged
+        spread = seed_spread(model, specs)
+        print(
+            f"  {'':34s} the same motions at {len(spread)} other simulator seeds (+10, +20, ...): occluded "
+            + " ".join(f"{r['occluded']:.3f}" for r in spread)
+            + f", mean {np.mean([r['occluded'] for r in spread]):.3f}; overall mean {np.mean([r['overall'] for r in spread]):.3f}"
+        )
+        summary[name] = {**merged, "other_seeds": spread}
     return summary
+
+
+def seed_spread(model, specs, shifts=(10, 20, 30, 40)) -> list[dict]:
+    """mlp ÷ confidence (overall, occluded in >= 1 view) of the group ``specs`` played again at each
+    seed + shift: how much a group of a few sessions' ratio moves with the simulator's draw. Session
+    means weighted by frames, as :func:`skelfuse.evaluation.merge` does."""
+    from skelfuse.evaluation.metrics import mean_where, occlusion_masks
+
+    out = []
+    for shift in shifts:
+        sums = {"mlp": np.zeros(2), "confidence": np.zeros(2)}
+        for motion, seed in specs:
+            session = sf.sim.simulate("paper3", motion, seconds=20, seed=seed + shift)
+            truth, occluded = session.measured_truth(), occlusion_masks(session.confidence)[0]
+            for name, method in (("mlp", model), ("confidence", "confidence")):
+                error = np.linalg.norm(sf.Fuser(session.rig, method).fuse_batch(session.positions, session.confidence) - truth, axis=-1)
+                sums[name] += len(session) * np.array([mean_where(error), mean_where(error, occluded)])
+        overall, occluded = sums["mlp"] / sums["confidence"]
+        out.append({"shift": shift, "overall": float(overall), "occluded": float(occluded)})
+    return out
 
 
 def floor_rig(real_rig):
