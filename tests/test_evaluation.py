@@ -291,3 +291,13 @@ def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_da
     methods = real_data_test(test_set, model)["methods"]
     assert methods["mlp"]["ratio_to_low"] < 0.8
     assert methods["mlp"]["mean_mm"] < min(methods[m]["mean_mm"] for m in ("mean", "confidence", "robust"))
+
+
+def test_cli_evaluate_of_a_clip_says_which_joints_it_leaves_unscored(shared_data, tmp_path, capsys):
+    clip = shared_data("mocap_bvh", "test_mocapbank.bvh")
+    out = tmp_path / "report"
+    assert cli_main(["evaluate", "--session", f"sim:{clip}:3:0", "-o", str(out)]) == 0
+    assert "not scored (stand-ins: the motion does not record them): THUMB_LEFT, THUMB_RIGHT" in capsys.readouterr().out
+    assert "Not scored: THUMB_LEFT, THUMB_RIGHT" in (out / "results.md").read_text()
+    per_joint = json.loads((out / "results.json").read_text())["methods"]["robust"]["per_joint_mm"]
+    assert per_joint["THUMB_LEFT"] is None and per_joint["HANDTIP_LEFT"] > 0

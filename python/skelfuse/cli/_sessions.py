@@ -2,7 +2,7 @@
 
 A session argument is a session file (``.mcap``, from ``skelfuse record`` / ``simulate`` /
 ``convert``) or a simulator spec ``sim:MOTION[:SECONDS[:SEED]]`` (motions joined by ``+`` play in
-sequence), simulated on the rig given by ``--sim-rig``.
+sequence; MOTION may be a ``.bvh`` motion-capture clip), simulated on the rig given by ``--sim-rig``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from ..errors import InputValueError
 
 SPEC_HELP = (
     "session files (.mcap) or simulator specs sim:MOTION[:SECONDS[:SEED]] "
-    "(e.g. sim:walk+squat:60:3; motions joined by + play in sequence)"
+    "(e.g. sim:walk+squat:60:3; motions joined by + play in sequence; MOTION may be a .bvh clip)"
 )
 
 
@@ -45,4 +45,5 @@ def _simulated(spec: str, rig):
         seed = int(parts[2]) if len(parts) > 2 else 0
     except ValueError as e:
         raise InputValueError(f"{spec}: SECONDS must be a number and SEED an integer ({e})") from None
-    return simulate(rig, parts[0].split("+"), seconds=seconds, seed=seed)
+    motion = parts[0] if parts[0].lower().endswith(".bvh") else parts[0].split("+")
+    return simulate(rig, motion, seconds=seconds, seed=seed)
