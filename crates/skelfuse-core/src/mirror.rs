@@ -27,6 +27,9 @@
 //!   mirrored while the person turns towards it) or one swap fewer count nothing; several views'
 //!   labels against it, frame after frame, add up until the facing turns back.
 //! - every swap costs [`MirrorConfig::swap_cost_mm`], so an undecidable view is left as it came.
+//! - the history starts from the first frame that tells which way the person faces: a frame where
+//!   the two facings tie (a front view and a mirrored back view, nothing else: either may be the
+//!   mirrored one) is decided but starts none.
 //!
 //! Up to [`MAX_EXHAUSTIVE_VIEWS`] views every assignment is tried; beyond that, greedy single-view
 //! flips from the previous decision, without the regret. Topologies without left/right joint names are left alone.
@@ -256,6 +259,7 @@ impl MirrorFixer {
         // Until a frame backs the facing history, weigh each frame's own evidence against it (once
         // backed, the regret stays 0 and none of this runs).
         let weigh = self.facing.is_some() && !self.facing_confirmed;
+        let mut anchors = true;
         if k <= MAX_EXHAUSTIVE_VIEWS {
             // How far each view's labels point along the previous facing: an assignment's fused facing
             // turns against it where the sum, with the swapped views' signs flipped, is negative.
@@ -283,6 +287,13 @@ impl MirrorFixer {
             }
             sc.decision.clear();
             sc.decision.extend((0..k).map(|v| decided & (1 << v) != 0));
+            if self.facing.is_none() {
+                // Whether this frame's own evidence (no hysteresis) tells the facing, to start the history from.
+                sc.frame_unary.clear();
+                sc.frame_unary.extend(ev.facings.iter().zip(&sc.away).map(|(&facing, &away)| own_unary_costs(c, facing, away)));
+                exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
+                anchors = decides_facing(c, &ev.facings, &sc.decision, &sc.costs, decided, &mut sc.along);
+            }
         } else {
             sc.decision.clear();
             sc.decision.extend(greedy(&self.swapped, &sc.unary, &ev.pair));
@@ -292,7 +303,7 @@ impl MirrorFixer {
                 swap_view(sides, j * v..j * (v + 1), lane, world, levels, &mut sc.points, &mut sc.levels);
             }
         }
-        if let Some(f) = fused_facing(&ev.facings, &sc.decision) {
+        if let Some(f) = fused_facing(&ev.facings, &sc.decision).filter(|_| anchors) {
             self.facing = Some(f);
         }
         self.swapped.copy_from_slice(&sc.decision);
@@ -427,17 +438,21 @@ fn faces_away(c: &MirrorConfig, facing: Option<[f32; 3]>, root: [f32; 3], camera
 /// previous frame's fused facing and the cost (mm) of pointing exactly against it.
 fn unary_costs(c: &MirrorConfig, was_swapped: bool, previous: Option<([f32; 3], f32)>, facing: Option<[f32; 3]>, away: bool) -> [f32; 2] {
     let hysteresis = |swap: bool| if swap != was_swapped { c.hysteresis_mm } else { 0.0 };
-    let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
+    let own = own_unary_costs(c, facing, away);
+    let mut cost = [own[0] + hysteresis(false), own[1] + hysteresis(true)];
     let Some(f) = facing else { return cost };
-    if away {
-        cost[1] += c.facing_away_penalty_mm;
-    }
     if let Some((prev, flip_mm)) = previous {
         let cos = dot(f, prev);
         cost[0] += flip_mm * (1.0 - cos) / 2.0;
         cost[1] += flip_mm * (1.0 + cos) / 2.0;
     }
     cost
+}
+
+/// A view's costs of staying as labelled and of being swapped from this frame's evidence alone (no
+/// hysteresis, no history): the swap's cost, and the facing-away penalty where its labels face away.
+fn own_unary_costs(c: &MirrorConfig, facing: Option<[f32; 3]>, away: bool) -> [f32; 2] {
+    [0.0, c.swap_cost_mm + if away && facing.is_some() { c.facing_away_penalty_mm } else { 0.0 }]
 }
 
 /// Relabel one view of lane `lane` left ↔ right: the joints `view` (that view's range of the `[K*J]`
@@ -610,6 +625,27 @@ fn preference_against(frame_costs: &[f32], decided: usize, turned: impl Fn(usize
         }
     }
     if against.is_finite() { frame_costs[decided] - against } else { 0.0 }
+}
+
+/// How many swaps' cost ([`MirrorConfig::swap_cost_mm`]) a frame must prefer a facing by to start
+/// the facing history ([`decides_facing`]): less is a tie.
+const ANCHOR_SWAPS: f32 = 0.5;
+
+/// Whether a frame without a facing history may start one: whether its best assignment of the
+/// other facing (`costs` `[2^K]`, every assignment's cost from the frame's own evidence, no
+/// hysteresis) costs more than [`ANCHOR_SWAPS`] swaps more than `decided` (`decision` per view),
+/// the facings taken from the views' labelled `facings` and the decision's fused facing; true where
+/// no assignment faces the other way. A front view and a back view the tracker mirrored, nothing
+/// else in the frame, tie: either may be the mirrored one, and the fixer swaps the first. A history
+/// started from that coin toss kept a motion-capture clip mirrored for 4.5 s. (Also not starting
+/// one from a frame one swap from the other reading — both back views of three mirrored — measured
+/// worse: mid-walk starts whose first frame was right by that margin then locked mirrored.)
+fn decides_facing(c: &MirrorConfig, facings: &[Option<[f32; 3]>], decision: &[bool], costs: &[f32], decided: usize, along: &mut Vec<f32>) -> bool {
+    let Some(fused) = fused_facing(facings, decision) else { return true };
+    along.clear();
+    along.extend(facings.iter().map(|f| f.map_or(0.0, |f| dot(f, fused))));
+    let turned = |bits: usize| turns_against(along, bits);
+    preference_against(costs, decided, turned) < -ANCHOR_SWAPS * c.swap_cost_mm
 }
 
 /// The regret (mm) and whether the facing history is now backed, after a frame whose own evidence
@@ -799,6 +835,30 @@ mod tests {
                 fixer.swapped().to_vec()
             })
             .collect()
+    }
+
+    #[test]
+    fn a_first_frame_that_cannot_tell_front_from_back_starts_no_history() {
+        // Frame 0: camera 0 sees the person's front as it is; camera 2, behind them, sees the back
+        // mirrored, its hips not seen (no facing of its own); camera 1 has no body yet. Either view
+        // may be the mirrored one, so the fixer swaps one (the first) but must not take the facing
+        // that implies as history: from frame 1, camera 1 sees the person as camera 0 does, and the
+        // back view is the one swapped back from then on.
+        let t = Topology::k4abt_32();
+        let (p, m) = (person(&t), mirrored(&t, &person(&t)));
+        let hips = [t.index_of("HIP_LEFT").unwrap(), t.index_of("HIP_RIGHT").unwrap()];
+        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
+        for frame in 0..6 {
+            let (mut world, mut conf) = rig(&[p.clone(), p.clone(), m.clone()]);
+            hips.iter().for_each(|&h| conf[64 + h] = 0);
+            if frame == 0 {
+                conf[32..64].iter_mut().for_each(|c| *c = 0);
+            }
+            fixer.fix(&mut world, &mut conf, &FRONT_AND_TWO_BEHIND);
+            if frame > 0 {
+                assert_eq!(fixer.swapped(), &[false, false, true], "frame {frame}");
+            }
+        }
     }
 
     #[test]
