@@ -297,7 +297,11 @@ def test_cli_evaluate_of_a_clip_says_which_joints_it_leaves_unscored(shared_data
     clip = shared_data("mocap_bvh", "test_mocapbank.bvh")
     out = tmp_path / "report"
     assert cli_main(["evaluate", "--session", f"sim:{clip}:3:0", "-o", str(out)]) == 0
-    assert "not scored (stand-ins: the motion does not record them): THUMB_LEFT, THUMB_RIGHT" in capsys.readouterr().out
-    assert "Not scored: THUMB_LEFT, THUMB_RIGHT" in (out / "results.md").read_text()
+    note = "Not scored (stand-ins: the motion does not record them): THUMB_LEFT, THUMB_RIGHT"
+    assert note + "." in capsys.readouterr().out
+    assert note + "." in (out / "results.md").read_text()
     per_joint = json.loads((out / "results.json").read_text())["methods"]["robust"]["per_joint_mm"]
     assert per_joint["THUMB_LEFT"] is None and per_joint["HANDTIP_LEFT"] > 0
+    # Merged with a session that records every joint, the note says in how many sessions.
+    assert cli_main(["evaluate", "--session", f"sim:{clip}:3:0", "sim:walk:3:0", "-o", str(out)]) == 0
+    assert note + " in 1 of 2 sessions." in capsys.readouterr().out

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import _core
     from ..evaluation import evaluate, merge, real_data_test, write_report
-    from ..evaluation.report import markdown_table, real_data_markdown, unscored_joints
+    from ..evaluation.report import markdown_table, real_data_markdown, unscored_note
     from ..training import history_of
 
     model = _core.FusionModel.load(args.model) if args.model else None
@@ -64,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
             real=real_merged,
         )
         print(markdown_table(merged))
-        if unscored_joints(merged):
-            print(f"not scored (stand-ins: the motion does not record them): {', '.join(unscored_joints(merged))}")
+        if unscored_note(merged):
+            print(unscored_note(merged))
     else:
         paths = _write_real_only(real_merged, args.output)
     if real_merged:

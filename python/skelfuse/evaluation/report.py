@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..session import TRUTH_STAND_INS
 from .metrics import occlusion_masks
 
 #: Methods drawn in the per-joint and 3D plots (when present), with their colours.
@@ -205,13 +206,23 @@ def plot_occluded_pose(preds: dict, truth: np.ndarray, confidence: np.ndarray, p
     plt.close(fig)
 
 
-def unscored_joints(result: dict) -> list[str]:
-    """Names of the joints no session of ``result`` (one, or merged) scores: the truth's stand-ins."""
-    from ..session import TRUTH_STAND_INS
-
+def unscored_note(result: dict) -> str | None:
+    """Which joints some session of ``result`` (one, or merged) leaves unscored — the truth's
+    stand-ins, joints its motion does not record — as a sentence; None where every joint is scored."""
     info = result.get("session", {})
-    names = {n for s in info.get("sessions", [info]) for n in s.get(TRUTH_STAND_INS, [])}
-    return sorted(names)
+    sessions = info.get("sessions", [info])
+    counts: dict[str, int] = {}
+    for s in sessions:
+        for name in s.get(TRUTH_STAND_INS, []):
+            counts[name] = counts.get(name, 0) + 1
+    if not counts:
+        return None
+    by_count: dict[int, list[str]] = {}
+    for name, c in sorted(counts.items()):
+        by_count.setdefault(c, []).append(name)
+    where = "" if len(sessions) == 1 else " in {} of {} sessions"
+    parts = [", ".join(names) + where.format(c, len(sessions)) for c, names in sorted(by_count.items())]
+    return f"Not scored (stand-ins: the motion does not record them): {'; '.join(parts)}."
 
 
 def write_report(
@@ -232,9 +243,8 @@ def write_report(
         payload["real_data_test"] = real
     paths["json"].write_text(json.dumps(payload, indent=2) + "\n")
     md = ["# skelfuse evaluation", "", f"{result['session'].get('frames')} frames.", "", markdown_table(result)]
-    unscored = unscored_joints(result)
-    if unscored:
-        md += ["", f"Not scored: {', '.join(unscored)} (stand-ins: the motion does not record them)."]
+    if unscored_note(result):
+        md += ["", unscored_note(result)]
     if real is not None:
         md += ["", real_data_markdown(real)]
     paths["markdown"].write_text("\n".join(md))
