@@ -288,10 +288,13 @@ impl MirrorFixer {
             sc.decision.clear();
             sc.decision.extend((0..k).map(|v| decided & (1 << v) != 0));
             if self.facing.is_none() {
-                // Whether this frame's own evidence (no hysteresis) tells the facing, to start the history from.
-                sc.frame_unary.clear();
-                sc.frame_unary.extend(ev.facings.iter().zip(&sc.away).map(|(&facing, &away)| own_unary_costs(c, facing, away)));
-                exhaustive_costs(k, &sc.frame_unary, &ev.pair, &mut sc.costs);
+                // Whether this frame's own evidence tells the facing, to start the history from:
+                // without a history the costs are that evidence plus the hysteresis, one
+                // `hysteresis_mm` per view whose decision an assignment changes.
+                let was = self.swapped.iter().enumerate().fold(0usize, |bits, (v, &s)| bits | (usize::from(s) << v));
+                for (bits, cost) in sc.costs.iter_mut().enumerate() {
+                    *cost -= c.hysteresis_mm * (bits ^ was).count_ones() as f32;
+                }
                 anchors = decides_facing(c, &ev.facings, &sc.decision, &sc.costs, decided, &mut sc.along);
             }
         } else {
@@ -438,21 +441,17 @@ fn faces_away(c: &MirrorConfig, facing: Option<[f32; 3]>, root: [f32; 3], camera
 /// previous frame's fused facing and the cost (mm) of pointing exactly against it.
 fn unary_costs(c: &MirrorConfig, was_swapped: bool, previous: Option<([f32; 3], f32)>, facing: Option<[f32; 3]>, away: bool) -> [f32; 2] {
     let hysteresis = |swap: bool| if swap != was_swapped { c.hysteresis_mm } else { 0.0 };
-    let own = own_unary_costs(c, facing, away);
-    let mut cost = [own[0] + hysteresis(false), own[1] + hysteresis(true)];
+    let mut cost = [hysteresis(false), c.swap_cost_mm + hysteresis(true)];
     let Some(f) = facing else { return cost };
+    if away {
+        cost[1] += c.facing_away_penalty_mm;
+    }
     if let Some((prev, flip_mm)) = previous {
         let cos = dot(f, prev);
         cost[0] += flip_mm * (1.0 - cos) / 2.0;
         cost[1] += flip_mm * (1.0 + cos) / 2.0;
     }
     cost
-}
-
-/// A view's costs of staying as labelled and of being swapped from this frame's evidence alone (no
-/// hysteresis, no history): the swap's cost, and the facing-away penalty where its labels face away.
-fn own_unary_costs(c: &MirrorConfig, facing: Option<[f32; 3]>, away: bool) -> [f32; 2] {
-    [0.0, c.swap_cost_mm + if away && facing.is_some() { c.facing_away_penalty_mm } else { 0.0 }]
 }
 
 /// Relabel one view of lane `lane` left ↔ right: the joints `view` (that view's range of the `[K*J]`
