@@ -821,8 +821,13 @@ mod tests {
     const FRONT_AND_TWO_BEHIND: [[f32; 3]; 3] = [[0.0, -500.0, -2500.0], [2165.0, -500.0, 1250.0], [-2165.0, -500.0, 1250.0]];
 
     /// A fresh fixer on [`FRONT_AND_TWO_BEHIND`] over `frames` frames, each frame's three views
-    /// chosen by `views(frame, person, mirrored person)`: the swap decision of every frame.
-    fn decisions_front_and_two_behind(frames: usize, views: impl Fn(usize, &[f32], &[f32]) -> [Vec<f32>; 3]) -> Vec<Vec<bool>> {
+    /// chosen by `views(frame, person, mirrored person)`, all MEDIUM until `levels(frame, [K*J])`
+    /// changes them: the swap decision of every frame.
+    fn decisions_front_and_two_behind(
+        frames: usize,
+        views: impl Fn(usize, &[f32], &[f32]) -> [Vec<f32>; 3],
+        levels: impl Fn(usize, &mut [u8]),
+    ) -> Vec<Vec<bool>> {
         let t = Topology::k4abt_32();
         let p = person(&t);
         let m = mirrored(&t, &p);
@@ -830,6 +835,7 @@ mod tests {
         (0..frames)
             .map(|f| {
                 let (mut world, mut conf) = rig(&views(f, &p, &m));
+                levels(f, &mut conf);
                 fixer.fix(&mut world, &mut conf, &FRONT_AND_TWO_BEHIND);
                 fixer.swapped().to_vec()
             })
@@ -844,19 +850,19 @@ mod tests {
         // that implies as history: from frame 1, camera 1 sees the person as camera 0 does, and the
         // back view is the one swapped back from then on.
         let t = Topology::k4abt_32();
-        let (p, m) = (person(&t), mirrored(&t, &person(&t)));
         let hips = [t.index_of("HIP_LEFT").unwrap(), t.index_of("HIP_RIGHT").unwrap()];
-        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
-        for frame in 0..6 {
-            let (mut world, mut conf) = rig(&[p.clone(), p.clone(), m.clone()]);
-            hips.iter().for_each(|&h| conf[64 + h] = 0);
-            if frame == 0 {
-                conf[32..64].iter_mut().for_each(|c| *c = 0);
-            }
-            fixer.fix(&mut world, &mut conf, &FRONT_AND_TWO_BEHIND);
-            if frame > 0 {
-                assert_eq!(fixer.swapped(), &[false, false, true], "frame {frame}");
-            }
+        let decisions = decisions_front_and_two_behind(
+            6,
+            |_, p, m| [p.to_vec(), p.to_vec(), m.to_vec()],
+            |f, conf| {
+                hips.iter().for_each(|&h| conf[64 + h] = 0);
+                if f == 0 {
+                    conf[32..64].iter_mut().for_each(|c| *c = 0);
+                }
+            },
+        );
+        for (f, d) in decisions.iter().enumerate().skip(1) {
+            assert_eq!(d, &[false, false, true], "frame {f}");
         }
     }
 
@@ -868,11 +874,15 @@ mod tests {
         // report the back as it is (labelled facing away): that history has to give way, and stay
         // given. (Each frame alone then costs the wrong reading a penalty or two, and the turn back
         // the flip of all three views at once: without the regret it stayed wrong for good.)
-        let decisions = decisions_front_and_two_behind(40, |f, p, m| match f {
-            0..4 => [p.to_vec(), m.to_vec(), m.to_vec()],
-            4..9 => [p.to_vec(), m.to_vec(), p.to_vec()],
-            _ => [p.to_vec(), p.to_vec(), p.to_vec()],
-        });
+        let decisions = decisions_front_and_two_behind(
+            40,
+            |f, p, m| match f {
+                0..4 => [p.to_vec(), m.to_vec(), m.to_vec()],
+                4..9 => [p.to_vec(), m.to_vec(), p.to_vec()],
+                _ => [p.to_vec(), p.to_vec(), p.to_vec()],
+            },
+            |_, _| {},
+        );
         assert_eq!(decisions[0], [true, false, false], "one frame alone: the likelier reading");
         let first_right = decisions.iter().skip(9).position(|d| d == &[false, false, false]).expect("never undone") + 9;
         assert!(first_right <= 14, "undone only at frame {first_right}");
@@ -884,7 +894,7 @@ mod tests {
         // Once a frame's own evidence has backed the facing, frames whose trackers all mirror and
         // two of them label the person facing away (a swap kept while the person turns) do not
         // turn the fused facing round.
-        let decisions = decisions_front_and_two_behind(30, |f, p, m| [0, 1, 2].map(|_| if f < 20 { p.to_vec() } else { m.to_vec() }));
+        let decisions = decisions_front_and_two_behind(30, |f, p, m| [0, 1, 2].map(|_| if f < 20 { p.to_vec() } else { m.to_vec() }), |_, _| {});
         for (f, d) in decisions.iter().enumerate().skip(20) {
             assert_eq!(d, &[true, true, true], "frame {f}");
         }

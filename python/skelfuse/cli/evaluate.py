@@ -64,8 +64,9 @@ def run(args: argparse.Namespace) -> int:
             real=real_merged,
         )
         print(markdown_table(merged))
-        if unscored_note(merged):
-            print(unscored_note(merged))
+        note = unscored_note(merged)
+        if note:
+            print(note)
     else:
         paths = _write_real_only(real_merged, args.output)
     if real_merged:

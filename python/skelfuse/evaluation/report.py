@@ -243,8 +243,9 @@ def write_report(
         payload["real_data_test"] = real
     paths["json"].write_text(json.dumps(payload, indent=2) + "\n")
     md = ["# skelfuse evaluation", "", f"{result['session'].get('frames')} frames.", "", markdown_table(result)]
-    if unscored_note(result):
-        md += ["", unscored_note(result)]
+    note = unscored_note(result)
+    if note:
+        md += ["", note]
     if real is not None:
         md += ["", real_data_markdown(real)]
     paths["markdown"].write_text("\n".join(md))
@@ -258,12 +259,11 @@ def write_report(
         names = list(topology.names)
         from .evaluate import session_fps
 
+        truth = session.measured_truth()
         paths["hand_trajectory"] = out / "hand_trajectory.png"
-        plot_hand_trajectory(preds, session.measured_truth(), names, session_fps(session), paths["hand_trajectory"])
+        plot_hand_trajectory(preds, truth, names, session_fps(session), paths["hand_trajectory"])
         paths["occluded_pose"] = out / "occluded_pose.png"
-        plot_occluded_pose(
-            preds, session.measured_truth(), session.confidence, np.asarray(topology.parents), paths["occluded_pose"]
-        )
+        plot_occluded_pose(preds, truth, session.confidence, np.asarray(topology.parents), paths["occluded_pose"])
         paths["per_joint_error"] = out / "per_joint_error.png"
         plot_per_joint(result, names, paths["per_joint_error"])
     return {k: Path(os.fspath(v)) for k, v in paths.items()}
