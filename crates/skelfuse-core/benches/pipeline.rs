@@ -1,7 +1,8 @@
 //! Criterion benches of each pipeline stage on a 3-camera rig with K4ABT's 32 joints:
 //! transform, normalise, the mirrored-view fix (one frame, and an 8-frame tile of the batch path),
 //! the views into and the network's input out of an 8-frame tile (portable and AVX2), bone-length
-//! update, the sigmoid, each hand-made fuser, the MLP for 1 and 1024 frames, and the whole
+//! update, the hand prior (its forearm pull alone and with the rigid hand) and its rigid fit, the
+//! sigmoid, each hand-made fuser, the MLP for 1 and 1024 frames, and the whole
 //! `Fuser::fuse` per method. `cargo bench -p skelfuse-core --bench pipeline`.
 
 // criterion_group! generates an undocumented `benches` function.
@@ -9,11 +10,13 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use nalgebra::{Rotation3, Vector3};
+use skelfuse_core::hand_prior::{HandPrior, HandPriorConfig};
 use skelfuse_core::lanes::{self, LANES};
 use skelfuse_core::mirror::{MirrorConfig, MirrorFixer};
 use skelfuse_core::mlp::Dense;
 use skelfuse_core::model::ModelParts;
 use skelfuse_core::normalize::{normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
+use skelfuse_core::rigid_fit;
 use skelfuse_core::{features, transform, ConfidenceWeights, FusedFrame, Fuser, FusionModel, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
 const K: usize = 3;
@@ -195,6 +198,23 @@ fn stages(c: &mut Criterion) {
             }
         })
     });
+    // The hand prior on one view normalised, every hand joint well seen (so it fits and learns).
+    let mut skeleton = vec![0.0f32; j * 3];
+    normalize_into(&t, &views[..j * 3], t.reference_bone_lengths_mm(), &mut skeleton);
+    let forearm_only = HandPriorConfig { shape_weight: 0.0, ..HandPriorConfig::default() };
+    for (name, config) in [("hand prior, forearm pull", forearm_only), ("hand prior, forearm pull + rigid hand", HandPriorConfig::default())] {
+        let mut prior = HandPrior::new(&t, config);
+        let mut frame = skeleton.clone();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                frame.copy_from_slice(&skeleton);
+                prior.apply(black_box(&mut frame), |_| true);
+            })
+        });
+    }
+    let shape = [Vector3::new(0.0f32, 40.0, 90.0), Vector3::new(0.0, 80.0, 190.0), Vector3::new(40.0, 20.0, 70.0)];
+    let turned = shape.map(|v| Rotation3::from_euler_angles(0.2f32, -0.4, 0.9) * v + Vector3::new(3.0, -5.0, 2.0));
+    g.bench_function("rigid fit of a hand's 3 joints", |b| b.iter(|| rigid_fit::best_rotation(black_box(&shape), black_box(&turned))));
     let mut fused = vec![0.0f32; j * 3];
     let mut fc = vec![0.0f32; j];
     for m in methods(&t) {

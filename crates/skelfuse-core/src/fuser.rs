@@ -11,7 +11,8 @@
 //!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
 //!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
 //!    then, in the fused normalised skeleton, pulls the hand joints towards where the forearm puts
-//!    them ([`crate::hand_prior`]: learned online per person; on by default, [`Fuser::set_hand_prior`]),
+//!    them and fits them as one rigid hand ([`crate::hand_prior`]: learned online per person; on by
+//!    default, [`Fuser::set_hand_prior`]),
 //! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
 //!    fused in the world by the hand-made fuser; for the network by its world offset's fusion, else by
 //!    `confidence`; training hangs its `truth` targets from the same root).

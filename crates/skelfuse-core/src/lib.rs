@@ -40,6 +40,7 @@ pub mod normalize;
 pub mod offset;
 pub mod one_euro;
 pub mod quaternion;
+pub mod rigid_fit;
 pub mod rotations;
 pub mod sigmoid;
 pub mod topology;

@@ -58,9 +58,10 @@ impl PyFusedFrame {
 /// right are mirrored (the tracker seen from behind) before fusing. A joint that only guesses report
 /// between an observed parent and child (a wrist behind the other forearm) is bridged between them
 /// (``skelfuse_core::world_fusion``). ``hand_prior`` (True, False or a dict of its settings:
-/// ``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``) pulls the fused
-/// hand joints towards where the forearm puts them, from what it learned of this person's hands in
-/// the frames so far (``skelfuse_core::hand_prior``; forgotten on :meth:`reset`).
+/// ``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``, ``shape_weight``)
+/// pulls the fused hand joints towards where the forearm puts them and fits them as one rigid hand,
+/// from what it learned of this person's hands in the frames so far (``skelfuse_core::hand_prior``;
+/// forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -126,10 +127,10 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
 }
 
 /// The ``hand_prior`` argument: ``True`` (the default settings), ``False`` (off) or a dict of
-/// settings (``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``; the
-/// ones left out keep their defaults).
+/// settings (``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``,
+/// ``shape_weight``; the ones left out keep their defaults).
 fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
-    const KEYS: [&str; 4] = ["time_constant_frames", "weight_seen", "weight_unseen", "min_bend_sin"];
+    const KEYS: [&str; 5] = ["time_constant_frames", "weight_seen", "weight_unseen", "min_bend_sin", "shape_weight"];
     if let Ok(on) = arg.extract::<bool>() {
         return Ok(on.then(HandPriorConfig::default));
     }
@@ -144,6 +145,7 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
             "weight_seen" => config.weight_seen = value,
             "weight_unseen" => config.weight_unseen = value,
             "min_bend_sin" => config.min_bend_sin = value,
+            "shape_weight" => config.shape_weight = value,
             other => return Err(error(Kind::Value, format!("{}, got key {other:?}", expected()))),
         }
     }
