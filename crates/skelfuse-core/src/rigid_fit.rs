@@ -4,13 +4,14 @@
 //! Horn's unit-quaternion method (J. Opt. Soc. Am. A 4, 1987): with `S = Σ from_i to_iᵀ`, the rotation
 //! minimising `Σ |R from_i − to_i|²` is the eigenvector of the largest eigenvalue of a symmetric 4×4
 //! matrix `N` built from `S`. That eigenvalue is found by Newton's method on the characteristic
-//! polynomial from an upper bound, and the eigenvector as a column of the adjugate of `N − λI`
+//! polynomial from an upper bound, and the eigenvector as a row of the adjugate of `N − λI`
 //! (Theobald's QCP, Acta Cryst. A 61, 2005). It is never a reflection, and it needs no iterative
-//! SVD: 0.1 µs where nalgebra's SVD (the Kabsch reference of the tests) took 0.5.
+//! SVD: 0.12 µs for a hand's three joints where nalgebra's SVD (the Kabsch reference of the tests)
+//! took 0.4–0.5 (criterion, `rigid fit of a hand's 3 joints`).
 
 use nalgebra::{Matrix3, Vector3};
 
-/// Newton steps on the characteristic polynomial at most (it converges in 3–6 from the bound).
+/// Newton steps on the characteristic polynomial at most (from the bound it takes a few).
 const NEWTON_STEPS: usize = 30;
 
 /// The rotation `R` minimising `Σ |R from_i − to_i|²`, or None when no single rotation does (fewer
@@ -69,24 +70,19 @@ fn largest_eigenvalue(n: &[[f64; 4]; 4], s: &[[f64; 3]; 3], bound: f64) -> f64 {
     lambda
 }
 
-/// The unit eigenvector of `n` for `lambda`: the column of `adj(N − λI)` (∝ q qᵀ where λ is simple)
+/// The unit eigenvector of `n` for `lambda`: the row of `adj(N − λI)` (∝ q qᵀ where λ is simple)
 /// through its largest diagonal entry; None where λ is not simple (the rotation is not fixed).
 fn eigenvector(n: &[[f64; 4]; 4], lambda: f64, bound: f64) -> Option<[f64; 4]> {
     let mut b = *n;
     (0..4).for_each(|i| b[i][i] -= lambda);
-    let cofactor = |r: usize, c: usize| {
-        let sign = if (r + c).is_multiple_of(2) { 1.0 } else { -1.0 };
-        sign * det3(&minor(&b, r, c))
-    };
-    let diagonal = [0, 1, 2, 3].map(|i| cofactor(i, i).abs());
-    let (i, largest) = diagonal.iter().copied().enumerate().fold((0, 0.0), |best, d| if d.1 > best.1 { d } else { best });
+    let rows = [0, 1, 2, 3].map(|i| adjugate_row(&b, i));
+    let (i, largest) = (0..4).map(|i| (i, rows[i][i].abs())).fold((0, 0.0), |best, d| if d.1 > best.1 { d } else { best });
     // The fold never keeps a NaN: `largest` is a number.
     if largest <= 1e-10 * bound * bound * bound {
         return None;
     }
-    let q = [0, 1, 2, 3].map(|j| cofactor(i, j));
-    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    Some(q.map(|v| v / norm))
+    let norm = rows[i].iter().map(|v| v * v).sum::<f64>().sqrt();
+    Some(rows[i].map(|v| v / norm))
 }
 
 /// The rotation matrix of the unit quaternion (w, x, y, z).
@@ -108,9 +104,20 @@ fn rotation_of([w, x, y, z]: [f64; 4]) -> Matrix3<f32> {
 /// The indices of 0..4 other than the one indexed.
 const OTHERS: [[usize; 3]; 4] = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
 
-/// `m` without row `r` and column `c`.
-fn minor(m: &[[f64; 4]; 4], r: usize, c: usize) -> [[f64; 3]; 3] {
-    OTHERS[r].map(|i| OTHERS[c].map(|j| m[i][j]))
+/// Row `i` of the adjugate of the symmetric `m` (its column `i` too): the cofactors
+/// `(−1)^(i+j) det(m without row i and column j)`, from the 2×2 minors of the last two other rows.
+fn adjugate_row(m: &[[f64; 4]; 4], i: usize) -> [f64; 4] {
+    let [r0, r1, r2] = OTHERS[i].map(|r| m[r]);
+    let minor = |a: usize, c: usize| r1[a] * r2[c] - r1[c] * r2[a];
+    let (m01, m02, m03, m12, m13, m23) = (minor(0, 1), minor(0, 2), minor(0, 3), minor(1, 2), minor(1, 3), minor(2, 3));
+    let without = [
+        r0[1] * m23 - r0[2] * m13 + r0[3] * m12,
+        r0[0] * m23 - r0[2] * m03 + r0[3] * m02,
+        r0[0] * m13 - r0[1] * m03 + r0[3] * m01,
+        r0[0] * m12 - r0[1] * m02 + r0[2] * m01,
+    ];
+    let sign = if i.is_multiple_of(2) { 1.0 } else { -1.0 };
+    [sign * without[0], -sign * without[1], sign * without[2], -sign * without[3]]
 }
 
 fn det3(m: &[[f64; 3]; 3]) -> f64 {
@@ -118,8 +125,9 @@ fn det3(m: &[[f64; 3]; 3]) -> f64 {
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
+/// The determinant, expanded along the first row.
 fn det4(m: &[[f64; 4]; 4]) -> f64 {
-    (0..4usize).map(|c| if c.is_multiple_of(2) { 1.0 } else { -1.0 } * m[0][c] * det3(&minor(m, 0, c))).sum()
+    adjugate_row(m, 0).iter().zip(&m[0]).map(|(c, v)| c * v).sum()
 }
 
 #[cfg(test)]
