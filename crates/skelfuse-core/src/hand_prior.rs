@@ -16,8 +16,8 @@
 //!
 //! Then the hand is fitted as one rigid body. The tracker's hand, hand tip and thumb hold their
 //! shape: on the real dual recording the distances between them that are not bones (wrist → tip,
-//! hand → thumb, tip → thumb) vary by a median 2–13 mm, less than the simulated tracker's noise,
-//! which moves each joint alone, makes them vary (6–28 mm). So the hand's shape — each hand joint's
+//! hand → thumb, tip → thumb) vary by a median 2–13 mm — less than the simulated tracker, which moves
+//! each joint alone, makes them vary (6–28 mm). So the hand's shape — each hand joint's
 //! offset from the wrist — is averaged over the frames where two views see every hand joint MEDIUM
 //! (turned into the shape's own frame by the rotation that fits it best, the same time constant),
 //! and in every frame the rotation about the wrist that best fits the shape to the fused hand joints

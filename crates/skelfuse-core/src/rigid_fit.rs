@@ -14,9 +14,13 @@ use nalgebra::{Matrix3, Vector3};
 /// Newton steps on the characteristic polynomial at most (from the bound it takes a few).
 const NEWTON_STEPS: usize = 30;
 
-/// The rotation `R` minimising `Σ |R from_i − to_i|²`, or None when no single rotation does (fewer
-/// than two independent directions, or a non-finite point).
+/// The rotation `R` minimising `Σ |R from_i − to_i|²` over the pairs `(from_i, to_i)`, or None when
+/// no single rotation does (fewer than two independent directions, a non-finite point, or `from`
+/// and `to` of different lengths).
 pub fn best_rotation(from: &[Vector3<f32>], to: &[Vector3<f32>]) -> Option<Matrix3<f32>> {
+    if from.len() != to.len() {
+        return None;
+    }
     let mut s = [[0.0f64; 3]; 3];
     let mut bound = 0.0f64;
     for (f, t) in from.iter().zip(to) {
@@ -195,6 +199,8 @@ mod tests {
         assert!(best_rotation(&[Vector3::zeros(); 3], &[Vector3::zeros(); 3]).is_none());
         let nan = [Vector3::new(f32::NAN, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
         assert!(best_rotation(&nan, &nan).is_none());
+        let three = [Vector3::new(10.0, 0.0, 0.0), Vector3::new(0.0, 10.0, 0.0), Vector3::new(0.0, 0.0, 10.0)];
+        assert!(best_rotation(&three, &three[..2]).is_none(), "unpaired points");
         let two = [Vector3::new(10.0, 0.0, 0.0), Vector3::new(0.0, 10.0, 0.0)];
         let r = rotation([0.3, -0.2, 0.9], 1.1);
         let turned = two.map(|v| r * v);
