@@ -8,8 +8,9 @@
 //!
 //! So, per arm, in a frame attached to the forearm (x from the elbow to the wrist, z normal to the
 //! plane of the upper arm and forearm, y = z × x), each hand joint's offset from the wrist is
-//! averaged over the frames where at least two views see that joint MEDIUM (an exponential average,
-//! [`HandPriorConfig::time_constant_frames`]). In every frame after the first such, the fused joint
+//! averaged over the frames where at least two views see that joint MEDIUM (a plain mean over the
+//! first [`HandPriorConfig::time_constant_frames`] of them, an exponential average with that time
+//! constant after). In every frame after the first such, the fused joint
 //! is pulled towards the wrist plus that offset: by [`HandPriorConfig::weight_seen`] where two views
 //! see it, by [`HandPriorConfig::weight_unseen`] where fewer do. While the elbow is nearly straight
 //! the plane, and so the frame, is undefined: the prior neither learns nor corrects.
@@ -77,17 +78,44 @@ impl HandPriorConfig {
     }
 }
 
+/// How many frames an average has learned from. Its rate is a plain mean's, 1/n, until n reaches the
+/// time constant, and the exponential average's after: the first frames weigh no more than the later
+/// ones (at 1/τ from the start, the first frame alone would hold the average for a while).
+#[derive(Debug, Clone, Copy, Default)]
+struct Learned(f32);
+
+impl Learned {
+    /// Whether the average has learned from any frame.
+    fn any(self) -> bool {
+        self.0 > 0.0
+    }
+
+    /// Count one more frame (up to the time constant, where the rate stays); its weight in the average.
+    fn next_rate(&mut self, time_constant_frames: f32) -> f32 {
+        self.0 = (self.0 + 1.0).min(time_constant_frames);
+        1.0 / self.0
+    }
+}
+
+/// A hand joint and its offset from the wrist in the forearm frame, averaged over the frames learned.
+#[derive(Debug, Clone)]
+struct HandJoint {
+    joint: usize,
+    offset: [f32; 3],
+    learned: Learned,
+}
+
 /// One arm: the joints of its forearm frame and the hand joints below its wrist.
 #[derive(Debug, Clone)]
 struct Arm {
     shoulder: usize,
     elbow: usize,
     wrist: usize,
-    /// (joint, its averaged offset from the wrist in the forearm frame once seen).
-    hand: Vec<(usize, Option<[f32; 3]>)>,
-    /// The hand's shape once learned: each hand joint's offset from the wrist (in `hand`'s order), in
-    /// the frame of the first frame it was learned from.
-    shape: Option<Vec<Vector3<f32>>>,
+    hand: Vec<HandJoint>,
+    /// The hand's shape: each hand joint's offset from the wrist (in `hand`'s order), in the frame of
+    /// the first frame it was learned from.
+    shape: Vec<Vector3<f32>>,
+    shape_learned: Learned,
     /// This frame's offsets of the hand joints from the wrist (scratch, `hand`'s order).
     offsets: Vec<Vector3<f32>>,
 }
@@ -130,9 +158,9 @@ impl HandPrior {
             .iter()
             .filter_map(|side| {
                 let (shoulder, elbow, wrist) = (find("SHOULDER", side)?, find("ELBOW", side)?, find("WRIST", side)?);
-                let hand: Vec<(usize, Option<[f32; 3]>)> = (0..names.len()).filter(|&j| below(wrist, j)).map(|j| (j, None)).collect();
-                let offsets = vec![Vector3::zeros(); hand.len()];
-                (!hand.is_empty()).then_some(Arm { shoulder, elbow, wrist, hand, shape: None, offsets })
+                let hand: Vec<HandJoint> = (0..names.len()).filter(|&j| below(wrist, j)).map(|joint| HandJoint { joint, offset: [0.0; 3], learned: Learned::default() }).collect();
+                let (shape, offsets) = (vec![Vector3::zeros(); hand.len()], vec![Vector3::zeros(); hand.len()]);
+                (!hand.is_empty()).then_some(Arm { shoulder, elbow, wrist, hand, shape, shape_learned: Learned::default(), offsets })
             })
             .collect();
         Self { arms, config }
@@ -140,14 +168,14 @@ impl HandPrior {
 
     /// The hand joints it acts on, arm by arm: the only joints whose `well_seen` [`Self::apply`] asks.
     pub fn joints(&self) -> impl Iterator<Item = usize> + '_ {
-        self.arms.iter().flat_map(|arm| arm.hand.iter().map(|&(j, _)| j))
+        self.arms.iter().flat_map(|arm| arm.hand.iter().map(|h| h.joint))
     }
 
     /// Forget what was learned (a new person, a new recording).
     pub fn reset(&mut self) {
         for arm in &mut self.arms {
-            arm.hand.iter_mut().for_each(|(_, offset)| *offset = None);
-            arm.shape = None;
+            arm.hand.iter_mut().for_each(|h| h.learned = Learned::default());
+            arm.shape_learned = Learned::default();
         }
     }
 
@@ -168,12 +196,11 @@ impl Arm {
     /// Pull each hand joint towards the wrist plus its learned offset in the forearm frame, and
     /// learn the offsets of the well seen joints; nothing while the arm is straight.
     fn pull_to_forearm(&mut self, normalized: &mut [f32], well_seen: &impl Fn(usize) -> bool, c: &HandPriorConfig) {
-        let rate = 1.0 / c.time_constant_frames;
         let Some([x, y, z]) = forearm_frame(at(self.shoulder, normalized), at(self.elbow, normalized), at(self.wrist, normalized), c.min_bend_sin) else {
             return;
         };
         let wrist = at(self.wrist, normalized);
-        for (j, offset) in &mut self.hand {
+        for HandJoint { joint: j, offset: o, learned } in &mut self.hand {
             let p = at(*j, normalized);
             let d = [p[0] - wrist[0], p[1] - wrist[1], p[2] - wrist[2]];
             let local = [dot(x, d), dot(y, d), dot(z, d)];
@@ -181,7 +208,7 @@ impl Arm {
                 continue;
             }
             let seen = well_seen(*j);
-            if let Some(o) = *offset {
+            if learned.any() {
                 let weight = if seen { c.weight_seen } else { c.weight_unseen };
                 for a in 0..3 {
                     let prior = wrist[a] + o[0] * x[a] + o[1] * y[a] + o[2] * z[a];
@@ -189,10 +216,8 @@ impl Arm {
                 }
             }
             if seen {
-                *offset = Some(match *offset {
-                    None => local,
-                    Some(o) => [o[0] + rate * (local[0] - o[0]), o[1] + rate * (local[1] - o[1]), o[2] + rate * (local[2] - o[2])],
-                });
+                let rate = learned.next_rate(c.time_constant_frames);
+                (0..3).for_each(|a| o[a] += rate * (local[a] - o[a]));
             }
         }
     }
@@ -206,29 +231,30 @@ impl Arm {
             return;
         }
         let wrist = Vector3::from(at(self.wrist, normalized));
-        for (d, (j, _)) in self.offsets.iter_mut().zip(&self.hand) {
-            *d = Vector3::from(at(*j, normalized)) - wrist;
+        for (d, h) in self.offsets.iter_mut().zip(&self.hand) {
+            *d = Vector3::from(at(h.joint, normalized)) - wrist;
         }
         if !self.offsets.iter().all(|d| d.iter().all(|v| v.is_finite())) {
             return;
         }
-        let all_seen = self.hand.iter().all(|(j, _)| well_seen(*j));
-        let Some(shape) = self.shape.as_mut() else {
+        let all_seen = self.hand.iter().all(|h| well_seen(h.joint));
+        if !self.shape_learned.any() {
             if all_seen {
-                self.shape = Some(self.offsets.clone());
+                self.shape.copy_from_slice(&self.offsets);
+                self.shape_learned.next_rate(c.time_constant_frames);
             }
             return;
-        };
-        let Some(r) = best_rotation(shape, &self.offsets) else {
+        }
+        let Some(r) = best_rotation(&self.shape, &self.offsets) else {
             return;
         };
-        for ((d, (j, _)), s) in self.offsets.iter().zip(&self.hand).zip(shape.iter()) {
+        for ((d, h), s) in self.offsets.iter().zip(&self.hand).zip(&self.shape) {
             let p = wrist + d + c.shape_weight * (r * s - d);
-            normalized[3 * j..3 * j + 3].copy_from_slice(p.as_slice());
+            normalized[3 * h.joint..3 * h.joint + 3].copy_from_slice(p.as_slice());
         }
         if all_seen {
-            let rate = 1.0 / c.time_constant_frames;
-            for (s, d) in shape.iter_mut().zip(&self.offsets) {
+            let rate = self.shape_learned.next_rate(c.time_constant_frames);
+            for (s, d) in self.shape.iter_mut().zip(&self.offsets) {
                 *s += rate * (r.transpose() * d - *s);
             }
         }
@@ -323,6 +349,22 @@ mod tests {
     /// Summed distance of the left hand's joints from the truth (mm).
     fn hand_error(t: &Topology, p: &[f32], truth: &[f32]) -> f32 {
         LEFT_HAND.iter().map(|n| joint_error(p, truth, t.index_of(n).unwrap())).sum()
+    }
+
+    #[test]
+    fn an_average_is_a_plain_mean_until_the_time_constant() {
+        let mut learned = Learned::default();
+        assert!(!learned.any());
+        let (values, mut mean) = ([4.0f32, 8.0, 0.0, 12.0], 0.0);
+        for v in values {
+            mean += learned.next_rate(30.0) * (v - mean);
+        }
+        assert!(learned.any());
+        assert!((mean - 6.0).abs() < 1e-6, "{mean}");
+        (0..100).for_each(|_| {
+            learned.next_rate(30.0);
+        });
+        assert_eq!(learned.next_rate(30.0), 1.0 / 30.0);
     }
 
     #[test]
