@@ -319,7 +319,7 @@ def test_hand_prior_settings_are_taken_and_checked():
 def test_the_rigid_hand_brings_the_hands_nearer_the_truth_than_the_forearm_pull_alone():
     """The rigid hand (``shape_weight``, on by default) fits the learned shape of wrist, hand, tip and
     thumb to each frame: on four short sessions of different motions the hand joints of `robust` are
-    about 9 % nearer the truth than with the forearm pull alone (each motion 4-14 %)."""
+    about 8 % nearer the truth than with the forearm pull alone (each motion 0-14 %)."""
     hands = [i for i, n in enumerate(sf.K4ABT_32.names) if n.split("_")[0] in ("HAND", "HANDTIP", "THUMB")]
     errors = {"forearm pull": [], "and rigid hand": []}
     for motion, seed in (("hands_behind_back", 3), ("walk", 4), ("arms", 5), ("freestyle", 6)):

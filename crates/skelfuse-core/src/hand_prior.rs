@@ -31,7 +31,7 @@
 //! applies the user's bone lengths), one frame at a time in order, the same for every fuser.
 //! Measured on the simulator's held-out motions the forearm pull took `confidence`'s error on joints
 //! occluded in a view from 44.5 to 32.0 mm, and on real motion capture (wrists that bend) the hands'
-//! from 44.7 to 41.1 mm; the rigid hand takes `robust`'s from 20.4 to 19.1 mm (docs/learning.md).
+//! from 44.7 to 41.1 mm; the rigid hand takes `robust`'s from 19.9 to 18.7 mm (docs/learning.md).
 
 use nalgebra::Vector3;
 
