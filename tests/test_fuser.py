@@ -324,9 +324,10 @@ def test_the_rigid_hand_brings_the_hands_nearer_the_truth_than_the_forearm_pull_
     errors = {"forearm pull": [], "and rigid hand": []}
     for motion, seed in (("hands_behind_back", 3), ("walk", 4), ("arms", 5), ("freestyle", 6)):
         session = sf.sim.simulate("paper3", motion, seconds=6, seed=seed)
+        truth = session.measured_truth()[:, hands]
         for name, prior in (("forearm pull", {"shape_weight": 0.0}), ("and rigid hand", True)):
             fused = sf.Fuser(session.rig, "robust", hand_prior=prior).fuse_batch(session.positions, session.confidence)
-            errors[name].append(np.linalg.norm(fused[:, hands] - session.measured_truth()[:, hands], axis=-1))
+            errors[name].append(np.linalg.norm(fused[:, hands] - truth, axis=-1))
     forearm, rigid = (float(np.nanmean(np.concatenate(e))) for e in errors.values())
     assert rigid < 0.95 * forearm, (rigid, forearm)
 
