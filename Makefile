@@ -2,7 +2,7 @@
 PYTHON ?= python3
 PYTEST_ARGS ?= -q
 
-.PHONY: help install test test-rust test-python bench bench-rust bench-python demo fuzz clean
+.PHONY: help install test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -10,13 +10,24 @@ help:  ## list the targets
 install:  ## build the Rust extension (release) and install skelfuse editable, with the test tools
 	$(PYTHON) -m pip install -e ".[test]"
 
-test: install test-rust test-python  ## run every test: Rust (cargo test) and Python (pytest)
+test: install test-rust test-python test-simd-paths  ## run every test: Rust (cargo test) and Python (pytest), on every SIMD path
 
 test-rust:  ## cargo test for the whole workspace
 	cargo test --workspace
 
 test-python:  ## pytest (exit code 5, "no tests collected", is an error here too)
 	$(PYTHON) -m pytest $(PYTEST_ARGS)
+
+# SKELFUSE_SIMD is read once per process, so each other path the CPU runs gets its own processes:
+# the core's tests and the Python tests marked `kernels` (the suites above ran the default path).
+test-simd-paths:  ## the kernel tests again on every other SIMD path this CPU runs (SKELFUSE_SIMD)
+	@paths="$$(env -u SKELFUSE_SIMD $(PYTHON) -c 'import skelfuse as sf; c = sf.cpu_features(); print(" ".join(p for p in c["supported"] if p != c["path"]))')"; \
+	echo "SIMD paths this CPU runs besides the default: $${paths:-none}"; \
+	for p in $$paths; do \
+		echo "== SKELFUSE_SIMD=$$p"; \
+		SKELFUSE_SIMD=$$p cargo test -p skelfuse-core --lib || exit 1; \
+		SKELFUSE_SIMD=$$p $(PYTHON) -m pytest $(PYTEST_ARGS) -m kernels || exit 1; \
+	done
 
 bench: bench-rust bench-python  ## every benchmark, side by side with its references
 

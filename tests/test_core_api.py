@@ -11,6 +11,9 @@ from hypothesis import strategies as st
 import skelfuse as sf
 from reference import normalize_reference, random_rig, random_rotation, skeleton
 
+# Run again under every SIMD path the CPU has (`make test`).
+pytestmark = pytest.mark.kernels
+
 K4ABT_PARENTS = [-1, 0, 1, 2, 2, 4, 5, 6, 7, 8, 7, 2, 11, 12, 13, 14, 15, 14, 0, 18, 19, 20, 0, 22, 23, 24, 3, 26, 26, 26, 26, 26]
 V2_PARENTS = [-1, 0, 20, 2, 20, 4, 5, 6, 20, 8, 9, 10, 0, 12, 13, 14, 0, 16, 17, 18, 1, 7, 7, 11, 11]
 

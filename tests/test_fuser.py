@@ -13,6 +13,9 @@ from hypothesis import strategies as st
 import skelfuse as sf
 from reference import kabsch, random_rig, skeleton, views_from_world
 
+# Run again under every SIMD path the CPU has (`make test`).
+pytestmark = pytest.mark.kernels
+
 METHODS = ["mean", "confidence", "robust"]
 
 

@@ -26,6 +26,8 @@ from ._core import (
     Fuser,
     FusionModel,
     Topology,
+    check_simd,
+    cpu_features,
     denormalize,
     estimate_bone_lengths,
     mlp_features,
@@ -49,6 +51,9 @@ from .rig import Rig
 
 __version__ = importlib.import_module("._core", __name__).__version__
 
+# SKELFUSE_SIMD names a path this CPU lacks, or none at all: say so now, not at the first fuse().
+check_simd()
+
 _SUBPACKAGES = ("io", "calibration", "sim", "training", "evaluation", "net", "export")
 
 
@@ -70,6 +75,7 @@ __all__ = [
     "denormalize",
     "estimate_bone_lengths",
     "mlp_features",
+    "cpu_features",
     "Rig",
     "devices",
     "Fuser",

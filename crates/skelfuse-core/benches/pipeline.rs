@@ -173,7 +173,7 @@ fn stages(c: &mut Criterion) {
         b.iter(|| features::write_tile_inputs(black_box(&tile_out), &tile_levels, LANES, j, &mut inputs, &mut highest))
     });
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if skelfuse_core::simd::SimdPath::Avx2.runs_here() {
         // SAFETY (both): the CPU reported AVX2 just above.
         g.bench_function("views into an 8-frame tile, AVX2", |b| {
             b.iter(|| unsafe { transform::views_into_tile_avx2(&transforms, black_box(&eight), LANES, &mut into) })

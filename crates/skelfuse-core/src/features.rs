@@ -199,10 +199,10 @@ mod tests {
             assert!(inputs[lanes * n..].iter().all(|&v| v == 9.0), "frames past the tile are untouched");
             #[cfg(target_arch = "x86_64")]
             {
-                if std::arch::is_x86_feature_detected!("avx2") {
+                if crate::simd::SimdPath::Avx2.runs_here() {
                     let mut fast = vec![9.0; 8 * n];
                     let mut fast_highest = vec![9.0; 8 * joints];
-                    // SAFETY: the CPU reported AVX2 just above.
+                    // SAFETY: the CPU reported AVX2 (and FMA) just above.
                     unsafe { write_tile_inputs_avx2(&normalized, &levels, lanes, joints, &mut fast, &mut fast_highest, &mut Vec::new()) };
                     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(bits(&fast), bits(&inputs), "AVX2, {lanes} lanes");

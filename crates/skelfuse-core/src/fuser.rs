@@ -348,8 +348,8 @@ impl Fuser {
     fn prepare_network_inputs(&mut self, frames: usize, positions: &[f32], confidence: &[u8], batch: &mut BatchScratch, out_confidence: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU reported AVX2 just above.
+            if crate::simd::path() >= crate::simd::SimdPath::Avx2 {
+                // SAFETY: the process's path is one the CPU runs: AVX2 or wider.
                 unsafe { self.prepare_network_inputs_avx2(frames, positions, confidence, batch, out_confidence) };
                 return;
             }

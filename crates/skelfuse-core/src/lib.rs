@@ -43,6 +43,7 @@ pub mod quaternion;
 pub mod rigid_fit;
 pub mod rotations;
 pub mod sigmoid;
+pub mod simd;
 pub mod topology;
 pub mod transform;
 pub mod wire;

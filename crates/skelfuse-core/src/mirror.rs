@@ -323,15 +323,15 @@ fn evidence<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], levels: &[[u
     pairwise_lanes(layout, world, seen, lanes, out);
 }
 
-/// [`evidence`] on a tile of [`LANES`] frames, in AVX2 where the CPU has it (the same arithmetic,
+/// [`evidence`] on a tile of [`LANES`] frames, in AVX2 on that SIMD path or wider (the same arithmetic,
 /// bit for bit: the lanes only add, multiply and take square roots, which are exact in every
 /// instruction set; with SSE2 alone the compiler's 4-wide code measured several times slower,
 /// shuffling half-filled registers).
 fn evidence_of_tile(layout: Layout<'_>, world: &[[f32; LANES]], levels: &[[u8; LANES]], seen: &mut [[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU reported AVX2 just above.
+        if crate::simd::path() >= crate::simd::SimdPath::Avx2 {
+            // SAFETY: the process's path is one the CPU runs: AVX2 or wider.
             unsafe { evidence_of_tile_avx2(layout, world, levels, seen, lanes, out) };
             return;
         }

@@ -2,14 +2,13 @@
 //!
 //! One frame runs through a hand-written matrix–vector kernel over the transposed weights (each input
 //! adds `x_i · W[:, i]` to a block of outputs held in registers: no horizontal sums), selected at run
-//! time: AVX-512, AVX2+FMA, or portable code. Batches run through faer's matrix products. Both use
+//! time by the process's SIMD path ([`crate::simd`]): AVX-512, AVX2+FMA, or portable code. Batches run through faer's matrix products (on x86-64 their
+//! kernels called with the path's instruction set). Both use
 //! the same sigmoid ([`crate::sigmoid`]), so they agree with each other and with a NumPy reference
 //! to well under 1e-5.
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
-
 use crate::sigmoid::{sigmoid_in_place, sigmoid_with_bias_in_place};
+use crate::simd::SimdPath;
 
 /// Batches up to this size run through the one-frame kernel row by row (faster than a matrix
 /// product for so few rows on this network's sizes).
@@ -36,6 +35,8 @@ pub struct Mlp {
     /// Per layer, the weights transposed: `[inputs, outputs]` row-major, for the one-frame kernel.
     transposed: Vec<CacheAligned>,
     kernel: MatVecKernel,
+    /// The SIMD path of `kernel` and of the batch products.
+    path: SimdPath,
 }
 
 /// f32 values starting on a cache-line (64-byte) boundary, so that with rows of a multiple of 16
@@ -92,7 +93,8 @@ impl Mlp {
                 t
             })
             .collect();
-        Self { layers, transposed, kernel: select_kernel() }
+        let path = crate::simd::path();
+        Self { layers, transposed, kernel: select_kernel(path), path }
     }
 
     /// The layers, input first.
@@ -146,8 +148,9 @@ impl Mlp {
     /// Many frames: `input` row-major `[B, n]` → `output` `[B, m]`, with two scratch buffers that grow
     /// to `B * widest`.
     pub fn forward_batch(&self, input: &[f32], batch: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
-        if batch <= SMALL_BATCH {
-            // A matrix product does not pay for so few rows: run the one-frame kernel per row.
+        // A matrix product does not pay for so few rows: run the one-frame kernel per row. On x86
+        // the portable path has no matrix product of its own (faer's are AVX2 or AVX-512).
+        if batch <= SMALL_BATCH || (cfg!(target_arch = "x86_64") && self.path == SimdPath::Portable) {
             let (n, m) = (self.inputs(), self.outputs());
             for b in 0..batch {
                 self.forward(&input[b * n..(b + 1) * n], &mut output[b * m..(b + 1) * m], scratch);
@@ -166,11 +169,8 @@ impl Mlp {
         for (i, layer) in self.layers.iter().enumerate() {
             // The first layer reads the input and the last writes the output in place: no copies.
             let x_data: &[f32] = if i == 0 { &input[..batch * layer.inputs] } else { &cur[..batch * layer.inputs] };
-            let x = MatRef::from_row_major_slice(x_data, batch, layer.inputs);
-            let w = MatRef::from_row_major_slice(&layer.weight, layer.outputs, layer.inputs);
             let out: &mut [f32] = if i == last { &mut output[..batch * layer.outputs] } else { &mut next[..batch * layer.outputs] };
-            let y = MatMut::from_row_major_slice_mut(out, batch, layer.outputs);
-            matmul(y, Accum::Replace, x, w.transpose(), 1.0f32, Par::Seq);
+            product(self.path, x_data, layer, batch, out);
             clear_upper_vector_state();
             if i < last {
                 sigmoid_with_bias_in_place(&mut next[..batch * layer.outputs], &layer.bias);
@@ -179,6 +179,62 @@ impl Mlp {
                 add_bias_in_place(&mut output[..batch * layer.outputs], &layer.bias);
             }
         }
+    }
+}
+
+/// `y` `[batch, outputs]` = `x` `[batch, inputs]` · Wᵀ (no bias), single-threaded. On x86-64 the
+/// kernels faer runs for such products (private-gemm-x86's), with the instruction set of `path`
+/// rather than the widest the CPU has, so that every path can be run and tested on any CPU; elsewhere
+/// faer's own choice. `path` is AVX2 or wider on x86-64 (the caller runs the portable path row by row).
+fn product(path: SimdPath, x: &[f32], layer: &Dense, batch: usize, y: &mut [f32]) {
+    let (n, m) = (layer.inputs, layer.outputs);
+    debug_assert!(x.len() >= batch * n && y.len() >= batch * m && layer.weight.len() == n * m);
+    #[cfg(target_arch = "x86_64")]
+    {
+        let instructions = if path >= SimdPath::Avx512 { private_gemm_x86::InstrSet::Avx512 } else { private_gemm_x86::InstrSet::Avx256 };
+        let alpha = 1.0f32;
+        // SAFETY: the path is one the CPU runs (AVX2+FMA at least, AVX-512F for Avx512); every
+        // pointer covers its matrix with the strides given: y is batch × m row-major (strides m, 1),
+        // x is batch × n row-major (n, 1), and Wᵀ is n × m read from W's row-major [m, n] (1, n).
+        unsafe {
+            private_gemm_x86::gemm(
+                private_gemm_x86::DType::F32,
+                private_gemm_x86::IType::U64,
+                instructions,
+                batch,
+                m,
+                n,
+                y.as_mut_ptr().cast(),
+                m as isize,
+                1,
+                std::ptr::null(),
+                std::ptr::null(),
+                private_gemm_x86::DstKind::Full,
+                private_gemm_x86::Accum::Replace,
+                x.as_ptr().cast(),
+                n as isize,
+                1,
+                false,
+                std::ptr::null(),
+                0,
+                layer.weight.as_ptr().cast(),
+                1,
+                n as isize,
+                false,
+                (&raw const alpha).cast(),
+                1,
+            );
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        use faer::linalg::matmul::matmul;
+        use faer::{Accum, MatMut, MatRef, Par};
+        let _ = path;
+        let x = MatRef::from_row_major_slice(&x[..batch * n], batch, n);
+        let w = MatRef::from_row_major_slice(&layer.weight, m, n);
+        let y = MatMut::from_row_major_slice_mut(&mut y[..batch * m], batch, m);
+        matmul(y, Accum::Replace, x, w.transpose(), 1.0f32, Par::Seq);
     }
 }
 
@@ -202,16 +258,18 @@ unsafe fn zero_upper() {
     std::arch::x86_64::_mm256_zeroupper();
 }
 
-fn select_kernel() -> MatVecKernel {
+/// The one-frame kernel of `path`, or of the widest narrower path the CPU runs.
+fn select_kernel(path: SimdPath) -> MatVecKernel {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if path >= SimdPath::Avx512 && SimdPath::Avx512.runs_here() {
             return matvec_avx512_entry;
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        if path >= SimdPath::Avx2 && SimdPath::Avx2.runs_here() {
             return matvec_avx2_entry;
         }
     }
+    let _ = path;
     matvec_portable
 }
 
@@ -416,21 +474,12 @@ mod tests {
         let wt = mlp.transposed[0].as_slice();
         let mut want = vec![0.0; 200];
         matvec_portable(&l, wt, &x, &mut want);
-        let mut kernels: Vec<MatVecKernel> = vec![select_kernel()];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                kernels.push(matvec_avx2_entry);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                kernels.push(matvec_avx512_entry);
-            }
-        }
-        for k in kernels {
+        for path in crate::simd::supported() {
+            let k = select_kernel(path);
             let mut got = vec![0.0; 200];
             k(&l, wt, &x, &mut got);
             for o in 0..200 {
-                assert!((got[o] - want[o]).abs() < 1e-4, "{o}: {} vs {}", got[o], want[o]);
+                assert!((got[o] - want[o]).abs() < 1e-4, "{path} {o}: {} vs {}", got[o], want[o]);
             }
         }
     }

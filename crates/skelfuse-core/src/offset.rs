@@ -201,8 +201,8 @@ fn add_robust(config: &RobustConfig, input: &[f32], frames: usize, joints: usize
 fn add_level_mean(level_weights: &[f32; 4], input: &[f32], frames: usize, joints: usize, output: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU reported AVX2 just above.
+        if crate::simd::path() >= crate::simd::SimdPath::Avx2 {
+            // SAFETY: the process's path is one the CPU runs: AVX2 or wider.
             unsafe { add_level_mean_avx2(level_weights, input, frames, joints, output) };
             return;
         }

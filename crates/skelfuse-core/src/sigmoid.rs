@@ -1,9 +1,16 @@
 //! The hidden layers' activation, the sigmoid `1 / (1 + e^-x)` (paper Eq. 5), in place over f32
-//! values: an AVX-512 kernel where the CPU has it, else a form the compiler vectorises for AVX2+FMA
-//! or the baseline (no libm calls), e^x by Cephes' range reduction and polynomial.
+//! values: an AVX-512 kernel, or a form the compiler vectorises for AVX2+FMA or the baseline (no
+//! libm calls), e^x by Cephes' range reduction and polynomial; which one runs is the process's
+//! SIMD path ([`crate::simd`]).
+//!
+//! The same on every path: relative error at most 3e-7 + |x|·1.2e-7 where the result is a normal
+//! float; exactly 0 below −88.72 (where e^−x overflows) and at −inf, exactly 1 from x ≈ 17 up and
+//! at +inf, NaN stays NaN; between −88.72 and −87.3 the result is a denormal within 4e-39 of the
+//! true value (denormals are neither flushed nor made).
 
-/// `1 / (1 + e^-x)` element-wise: the AVX-512 kernel where the CPU has it, else a form the
-/// compiler vectorises (no libm calls).
+use crate::simd::SimdPath;
+
+/// `1 / (1 + e^-x)` element-wise, on the process's SIMD path.
 pub fn sigmoid_in_place(values: &mut [f32]) {
     sigmoid::<false>(values, &[]);
 }
@@ -15,57 +22,69 @@ pub fn sigmoid_with_bias_in_place(values: &mut [f32], bias: &[f32]) {
     sigmoid::<true>(values, bias);
 }
 
-/// Both of the above: the sigmoid of `v + bias[i % bias.len()]`, or of `v` when not `BIAS`, in the
-/// widest code this CPU runs.
+/// Both of the above: the sigmoid of `v + bias[i % bias.len()]`, or of `v` when not `BIAS`, on the
+/// process's SIMD path ([`crate::simd::path`]).
 fn sigmoid<const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
+    sigmoid_on::<BIAS>(crate::simd::path(), values, bias);
+}
+
+/// [`sigmoid`] on a given path: the AVX-512 kernel, or the portable form compiled for AVX2 with FMA
+/// (the compiler vectorises it 8 wide) or for the baseline. A path the CPU lacks runs the widest
+/// narrower one it has, so any path may be asked for (the tests compare them all).
+pub(crate) fn sigmoid_on<const BIAS: bool>(path: SimdPath, values: &mut [f32], bias: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if path >= SimdPath::Avx512 && SimdPath::Avx512.runs_here() {
             // SAFETY: the CPU reported AVX-512F just above.
             unsafe { sigmoid_avx512::<BIAS>(values, bias) };
             return;
         }
+        if path >= SimdPath::Avx2 && SimdPath::Avx2.runs_here() {
+            // SAFETY: the CPU reported AVX2 and FMA just above.
+            unsafe { sigmoid_avx2::<BIAS>(values, bias) };
+            return;
+        }
     }
-    with_fma_vectors(|fma| if fma { sigmoid_portable::<true, BIAS>(values, bias) } else { sigmoid_portable::<false, BIAS>(values, bias) });
+    let _ = path;
+    sigmoid_portable::<false, BIAS>(values, bias);
 }
 
+/// Where the sigmoid is exactly 0: below this, e^-x overflows f32 (ln of f32::MAX is 88.72), so
+/// 1 / (1 + e^-x) is below the smallest denormal's half on every path.
+const ZERO_BELOW: f32 = -88.72;
+
 /// [`sigmoid`] without intrinsics, e^x by [`exp_with`]: one loop over the values, or over each row's
-/// values beside the bias.
+/// values beside the bias. The clamp inside [`exp_with`] stops at e^88, so inputs below
+/// [`ZERO_BELOW`] are set to 0 here, as the AVX-512 kernel's 2^n overflow makes them.
 #[inline(always)]
 fn sigmoid_portable<const FMA: bool, const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
+    #[inline(always)]
+    fn one<const FMA: bool>(x: f32) -> f32 {
+        let s = 1.0 / (1.0 + exp_with::<FMA>(-x));
+        if x < ZERO_BELOW { 0.0 } else { s }
+    }
     if !BIAS {
         for v in values.iter_mut() {
-            *v = 1.0 / (1.0 + exp_with::<FMA>(-*v));
+            *v = one::<FMA>(*v);
         }
         return;
     }
     for row in values.chunks_mut(bias.len().max(1)) {
         for (v, &b) in row.iter_mut().zip(bias) {
-            *v = 1.0 / (1.0 + exp_with::<FMA>(-(*v + b)));
+            *v = one::<FMA>(*v + b);
         }
     }
 }
 
-/// Run `f` compiled for AVX2 with FMA where the CPU has them, else for the baseline, telling it
-/// whether fused multiply–adds are native: `f` is inlined into each variant, so its loops vectorise
-/// for that set (and `mul_add` is one instruction, not a libm call).
-#[inline(always)]
-fn with_fma_vectors(f: impl FnOnce(bool)) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU reported AVX2 and FMA just above.
-            unsafe { run_avx2(f) };
-            return;
-        }
-    }
-    f(false);
-}
-
+/// [`sigmoid_portable`] compiled for AVX2 with FMA: its loops vectorise 8 wide, and `mul_add` is one
+/// instruction (not a libm call).
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2(f: impl FnOnce(bool)) {
-    f(true);
+unsafe fn sigmoid_avx2<const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
+    sigmoid_portable::<true, BIAS>(values, bias);
 }
 
 /// e^x for f32 by Cephes' range reduction and degree-6 polynomial (relative error < 2e-7 on
@@ -195,60 +214,47 @@ mod tests {
         (values, bias)
     }
 
+    /// The documented edges, on every path this CPU runs (the process's own path included).
     #[test]
-    fn sigmoid_is_accurate_with_and_without_bias() {
-        for width in [1, 5, 15, 16, 17, 33, 128] {
-            let (values, bias) = sweep(width);
-            let mut plain = values.clone();
-            sigmoid_in_place(&mut plain);
-            let mut biased = values.clone();
-            sigmoid_with_bias_in_place(&mut biased, &bias);
-            for (i, &v) in values.iter().enumerate() {
-                assert!(close_to_sigmoid(plain[i], v), "width {width}, {v}: {}", plain[i]);
-                assert!(close_to_sigmoid(biased[i], v + bias[i % width]), "width {width}, {v} + bias: {}", biased[i]);
+    fn every_path_saturates_and_keeps_nan() {
+        for path in crate::simd::supported() {
+            let mut v = vec![-1000.0f32, 1000.0, f32::NEG_INFINITY, f32::INFINITY, f32::NAN, -88.0, 88.0, 0.0, -88.8, -90.0, 17.0];
+            sigmoid_on::<false>(path, &mut v, &[]);
+            assert_eq!(&v[..4], &[0.0, 1.0, 0.0, 1.0], "{path}");
+            assert!(v[4].is_nan(), "{path}");
+            assert!(v[5] > 0.0 && (f64::from(v[5]) - (-88.0f64).exp()).abs() < 4e-39 && v[6] == 1.0 && v[7] == 0.5, "{path}: {v:?}");
+            assert_eq!(&v[8..], &[0.0, 0.0, 1.0], "{path}");
+        }
+        let mut v = vec![-1000.0f32, 1000.0, f32::NAN];
+        sigmoid_in_place(&mut v);
+        assert_eq!(&v[..2], &[0.0, 1.0]);
+        assert!(v[2].is_nan());
+    }
+
+    /// Every path is accurate in rows of every tail length, with and without a bias; the AVX-512
+    /// kernel and the portable code are different arithmetic for one function.
+    #[test]
+    fn every_path_is_accurate() {
+        for path in crate::simd::supported() {
+            for width in [1, 5, 15, 16, 17, 33, 128] {
+                let (values, bias) = sweep(width);
+                let mut plain = values.clone();
+                sigmoid_on::<false>(path, &mut plain, &[]);
+                let mut biased = values.clone();
+                sigmoid_on::<true>(path, &mut biased, &bias);
+                for (i, &v) in values.iter().enumerate() {
+                    assert!(close_to_sigmoid(plain[i], v), "{path} width {width}: sigmoid({v}) = {}", plain[i]);
+                    assert!(close_to_sigmoid(biased[i], v + bias[i % width]), "{path} width {width}: sigmoid({v} + bias) = {}", biased[i]);
+                }
             }
         }
-    }
-
-    #[test]
-    fn sigmoid_saturates_and_keeps_nan() {
-        let mut v = vec![-1000.0f32, 1000.0, f32::NEG_INFINITY, f32::INFINITY, f32::NAN, -88.0, 88.0, 0.0];
-        sigmoid_in_place(&mut v);
-        assert_eq!(&v[..4], &[0.0, 1.0, 0.0, 1.0]);
-        assert!(v[4].is_nan());
-        assert!(v[5] >= 0.0 && v[5] < 1e-38 && v[6] == 1.0 && v[7] == 0.5, "{v:?}");
-    }
-
-    /// The AVX-512 kernel and the portable code are different arithmetic for one function.
-    #[test]
-    fn every_variant_is_accurate() {
-        let (values, bias) = sweep(40);
-        let mut variants = vec![];
+        // The portable loops with FMA (what AVX2 runs) and without, whatever the CPU.
         for fma in [false, true] {
+            let (values, bias) = sweep(40);
             let mut v = values.clone();
             if fma { sigmoid_portable::<true, true>(&mut v, &bias) } else { sigmoid_portable::<false, true>(&mut v, &bias) }
-            variants.push((if fma { "portable, fma" } else { "portable" }, v));
-        }
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                let mut wide = values.clone();
-                // SAFETY: the CPU reported AVX-512F just above.
-                unsafe { sigmoid_avx512::<true>(&mut wide, &bias) };
-                variants.push(("avx512", wide));
-            }
-        }
-        for (name, got) in variants {
-            for (i, (&g, &v)) in got.iter().zip(&values).enumerate() {
-                assert!(close_to_sigmoid(g, v + bias[i % 40]), "{name} {i}: sigmoid({}) = {g}", v + bias[i % 40]);
-            }
-        }
-        // Without a bias, the portable loops (what a CPU without AVX-512 runs for one frame).
-        for fma in [false, true] {
-            let mut v = values.clone();
-            if fma { sigmoid_portable::<true, false>(&mut v, &[]) } else { sigmoid_portable::<false, false>(&mut v, &[]) }
-            for (&g, &x) in v.iter().zip(&values) {
-                assert!(close_to_sigmoid(g, x), "portable, fma {fma}: sigmoid({x}) = {g}");
+            for (i, (&g, &x)) in v.iter().zip(&values).enumerate() {
+                assert!(close_to_sigmoid(g, x + bias[i % 40]), "portable, fma {fma}: sigmoid({}) = {g}", x + bias[i % 40]);
             }
         }
     }

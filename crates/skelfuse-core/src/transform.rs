@@ -300,9 +300,9 @@ mod tests {
             }
             #[cfg(target_arch = "x86_64")]
             {
-                if std::arch::is_x86_feature_detected!("avx2") {
+                if crate::simd::SimdPath::Avx2.runs_here() {
                     let mut fast = vec![[0.0f32; 8]; v3];
-                    // SAFETY: the CPU reported AVX2 just above.
+                    // SAFETY: the CPU reported AVX2 (and FMA) just above.
                     unsafe { views_into_tile_avx2(&tfs, &frames, lanes, &mut fast) };
                     for (a, b) in fast.iter().zip(&tile) {
                         assert_eq!(a[..lanes].iter().map(|v| v.to_bits()).collect::<Vec<_>>(), b[..lanes].iter().map(|v| v.to_bits()).collect::<Vec<_>>());

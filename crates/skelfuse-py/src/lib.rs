@@ -3,6 +3,7 @@
 
 mod arrays;
 mod association;
+mod cpu;
 mod delimited;
 mod devices;
 mod errors;
@@ -41,5 +42,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     delimited::register(m)?;
     devices::register(m)?;
     wire::register(m)?;
+    cpu::register(m)?;
     Ok(())
 }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,7 +22,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog="Example: skelfuse info ../shared/data/azure_kinect_dual_bodytracking_csv/bjarne_trial/01_master",
     )
-    p.add_argument("file", help="the file (or K4ABT CSV folder) to describe")
+    p.add_argument("file", nargs="?", help="the file (or K4ABT CSV folder) to describe")
+    p.add_argument(
+        "--cpu",
+        action="store_true",
+        help="show this CPU, the SIMD paths it runs and the one the kernels use (SKELFUSE_SIMD=portable|avx2|avx512 picks one)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON instead of text")
     p.add_argument(
         "--plot",
@@ -36,6 +42,11 @@ def run(args: argparse.Namespace) -> int:
     from ..io.formats import detect_format, read_recordings
     from ..io.summary import format_summary, summarize
 
+    if args.cpu:
+        return _cpu_info(args)
+    if args.file is None:
+        print("skelfuse info: error: give a FILE to describe, or --cpu", file=sys.stderr)
+        return 2
     if str(args.file).endswith(".safetensors"):
         return _model_info(args)
 
@@ -59,6 +70,19 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         _plot(recordings, args.plot)
         print(f"plot written to {args.plot}")
+    return 0
+
+
+def _cpu_info(args: argparse.Namespace) -> int:
+    from .. import cpu_features
+
+    cpu = cpu_features()
+    if args.json:
+        print(json.dumps(cpu, indent=2))
+        return 0
+    print(f"cpu        {cpu['cpu']} ({cpu['arch']})")
+    print(f"supported  {', '.join(cpu['supported'])}")
+    print(f"running    {cpu['path']}" + ("  (SKELFUSE_SIMD unset: the best this CPU has)" if not cpu["requested"] else f"  (SKELFUSE_SIMD={cpu['requested']})"))
     return 0
 
 
