@@ -13,13 +13,15 @@ Times, for K=3 cameras and J=32 joints with the BP network 384→128→128→128
   the same mean of the normalised views, and the ``robust`` fusion of the normalised views): what
   the offset costs;
 * the hand-made fusers ``mean``, ``confidence`` and ``robust`` through the same pipeline;
-* the FLOP bound: multiply-adds of the MLP ÷ this machine's single-thread f32 matmul rate,
-  measured here with NumPy's BLAS on large matrices. The 1024-frame batch and the bound are timed
-  in alternating blocks, each keeping its best, and the ratio of every block is printed too: the
-  spread says how busy the machine was.
+* the FLOP bound: multiply-adds of the MLP ÷ this CPU's single-thread f32 matmul rate on the
+  network's own layer shapes at batch 1024 (384→128, 128→128 twice, 128→96), measured here with
+  NumPy's BLAS. The 1024-frame batch and the bound are timed in alternating blocks, each keeping its
+  best, and the ratio of every block is printed too: the spread says how busy the machine was.
 
-It prints µs/frame and the ratios; absolute times on a shared machine drift, ratios much less.
-Nothing here is asserted: this is a measurement, not a test.
+It prints the CPU, the SIMD path the kernels run (``SKELFUSE_SIMD``, ``skelfuse info --cpu``),
+µs/frame, the ratios, and the speed goals of the CPU issue (#20) with the ratio each reached;
+absolute times on a shared machine drift, ratios much less. Nothing here is asserted: this is a
+measurement, not a test.
 """
 
 from __future__ import annotations
@@ -158,21 +160,20 @@ def _timed(fn):
     return (time.perf_counter_ns() - t0) / 1e3
 
 
-def matmul_rate_macs_per_s(matrices=None):
-    """Single-thread f32 GEMM rate of this machine (NumPy's BLAS, best of several sizes)."""
-    best = 0.0
-    for a, b in matrices or gemm_operands():
-        us = best_us(lambda: a @ b, repeats=15)
-        best = max(best, a.shape[0] * a.shape[1] * b.shape[1] / (us * 1e-6))
-    return best
+def matmul_rate_macs_per_s(operands):
+    """Single-thread f32 GEMM rate of this CPU on ``operands`` (NumPy's BLAS): their multiply-adds
+    over the sum of each product's best time."""
+    us = sum(best_us(lambda a=a, b=b: a @ b, repeats=15) for a, b in operands)
+    return sum(a.shape[0] * a.shape[1] * b.shape[1] for a, b in operands) / (us * 1e-6)
 
 
-def gemm_operands():
-    """The matrix pairs the rate is measured on: the network's first layer at batch 1024, and two
-    large products (where BLAS runs closest to the machine's peak)."""
+def gemm_operands(batch=1024):
+    """The network's own layer products at ``batch`` frames: input [batch, n] times Wᵀ [n, m] for
+    each layer 384→128, 128→128, 128→128, 128→96."""
     rng = np.random.default_rng(0)
-    return [(rng.normal(size=(m, k)).astype(np.float32), rng.normal(size=(k, n)).astype(np.float32))
-            for m, k, n in [(1024, 384, 128), (1024, 1024, 1024), (2048, 512, 512)]]
+    sizes = [K * J * 4, *HIDDEN, J * 3]
+    return [(rng.normal(size=(batch, n)).astype(np.float32), rng.normal(size=(n, m)).astype(np.float32))
+            for n, m in zip(sizes[:-1], sizes[1:])]
 
 
 def batch_against_bound(batch_fn, frames, macs, blocks=BLOCKS):
@@ -261,9 +262,13 @@ def main() -> None:
     macs = model.multiply_adds
     rate = macs / (bound_us * 1e-6)
 
+    cpu = sf.cpu_features()
+    print(f"CPU: {cpu['cpu']} ({cpu['arch']}); SIMD paths it runs: {', '.join(cpu['supported'])}; "
+          f"kernels on: {cpu['path']}" + (f" (SKELFUSE_SIMD={cpu['requested']})" if cpu["requested"] else " (the best it has)"))
     print(f"skelfuse fusion benchmark: K={K}, J={J}, MLP {model.num_inputs}→{'→'.join(map(str, model.hidden))}→{model.num_outputs} "
           f"({macs} multiply-adds), f32, 1 thread; BLAS: {blas}; cpu count {os.cpu_count()}")
-    print(f"single-thread f32 matmul rate (NumPy BLAS): {rate / 1e9:.1f} GMAC/s → FLOP bound {bound_us:.2f} µs/frame")
+    print(f"single-thread f32 matmul rate on the network's layer shapes at batch 1024 (NumPy BLAS): {rate / 1e9:.1f} GMAC/s "
+          f"→ FLOP bound {bound_us:.2f} µs/frame")
     print(f"skelfuse vs NumPy pipeline, max |difference| over {B} frames: {agree:.3f} mm")
     print()
     print("| what | batch 1: p50 µs (p99) | batch %d: µs/frame |" % B)
@@ -283,6 +288,21 @@ def main() -> None:
           f"skelfuse batch {B} / FLOP bound = {oursB / bound_us:.2f}x (MLP alone {mlpB / bound_us:.2f}x)")
     print(f"batch {B} / FLOP bound in each of {len(block_ratios)} alternating blocks: "
           + ", ".join(f"{r:.2f}" for r in block_ratios) + " (the ratio above: best of all blocks each)")
+    default = dict((name, (one, batch)) for name, one, batch in residual)["world robust"]
+    robust = dict((name, (one, batch)) for name, one, batch in hand)["robust"]
+    goals = [
+        ("default model fuse() p50 / FLOP bound", default[0][0] / bound_us, "≤", 2.0),
+        ("NumPy pipeline (direct network) / default model fuse() p50", np1[0] / default[0][0], "≥", 12.0),
+        ("NumPy pipeline / direct model fuse() p50", np1[0] / ours1[0], "≥", 12.0),
+        ("robust fuse() p50 / FLOP bound", robust[0][0] / bound_us, "≤", 1.0),
+        (f"batch {B}, direct network, whole pipeline / FLOP bound", oursB / bound_us, "≤", 1.4),
+        (f"batch {B}, default model / FLOP bound", default[1] / bound_us, "≤", 1.8),
+    ]
+    print()
+    print(f"speed goals (#20) on {cpu['cpu']}, SIMD path {cpu['path']}:")
+    for what, ratio, op, goal in goals:
+        met = ratio <= goal if op == "≤" else ratio >= goal
+        print(f"  {what}: {ratio:.2f}x (goal {op} {goal}x) {'met' if met else 'NOT met'}")
 
 
 if __name__ == "__main__":
