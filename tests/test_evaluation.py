@@ -257,14 +257,17 @@ def test_real_dual_recording_hidden_medium_test(shared_data):
     """Issue 6 §5 on the real recording: hide MEDIUM joints that the other camera sees LOW."""
     session = load_dual(shared_data, "01")
     result = real_data_test(session)
+    forgetful = real_data_test(session, fuser_options={"memory": False})
     assert result["cases"] > 50
     low = result["methods"]["trust LOW view"]
     assert 10.0 < low["mean_mm"] < 300.0  # LOW predictions are off by centimetres, not metres
     for m in ("mean", "confidence", "robust"):
-        r = result["methods"][m]
+        r, without = result["methods"][m], forgetful["methods"][m]
         assert r["coverage"] > 0.9 and r["ratio_to_low"] is not None
-        # With two cameras and the MEDIUM one hidden, the hand-made fusers can only follow the LOW view.
-        assert 0.5 < r["ratio_to_low"] < 2.0
+        # With two cameras and the MEDIUM one hidden, the hand-made fusers without memory can only
+        # follow the LOW view; with it, they keep the joint's bone where the views last showed it.
+        assert 0.5 < without["ratio_to_low"] < 2.0
+        assert r["ratio_to_low"] < 0.85 * without["ratio_to_low"], (r, without)
 
 
 def test_cli_evaluate_runs_the_real_data_test_on_a_recorded_session(shared_data, tmp_path, capsys):
@@ -282,13 +285,14 @@ def test_cli_evaluate_runs_the_real_data_test_on_a_recorded_session(shared_data,
 def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_data):
     """Issue 6 §5 with the network: trained on real set 02 (consensus target, paired occlusion), tested
     on set 01 with the same calibration; it must rebuild hidden MEDIUM joints better than the LOW view
-    and than the hand-made fusers (which can only follow the LOW view here)."""
+    and, without the memory across frames, than the hand-made fusers (which can then only follow the
+    LOW view here). With the memory the hand-made fusers beat it (docs/learning.md)."""
     train_set, test_set = load_dual(shared_data, "02"), load_dual(shared_data, "01")
     test_set.rig = train_set.rig
     model = sf.training.train(
         [train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64)
     )
-    methods = real_data_test(test_set, model)["methods"]
+    methods = real_data_test(test_set, model, fuser_options={"memory": False})["methods"]
     assert methods["mlp"]["ratio_to_low"] < 0.8
     assert methods["mlp"]["mean_mm"] < min(methods[m]["mean_mm"] for m in ("mean", "confidence", "robust"))
 

@@ -81,9 +81,16 @@ def test_nan_allowed_only_where_none_and_nobody_means_nan():
     frame = fuser.fuse(views, conf)
     np.testing.assert_allclose(frame.positions, world, atol=0.05)
     conf[:, 9] = 0
+    # Seen by nobody: NaN and NONE, for a fuser without memory or one that never saw the joint ...
+    for fresh in (sf.Fuser(rig, memory=False), sf.Fuser(rig)):
+        for _ in range(2):
+            frame = fresh.fuse(views, conf)
+        assert np.isnan(frame.positions[9]).all() and frame.confidence[9] == 0
+        assert np.isfinite(np.delete(frame.positions, 9, axis=0)).all()
+    # ... and for one that saw it a frame ago, its remembered place, reported as a guess (LOW).
     frame = fuser.fuse(views, conf)
-    assert np.isnan(frame.positions[9]).all() and frame.confidence[9] == 0
-    assert np.isfinite(np.delete(frame.positions, 9, axis=0)).all()
+    assert frame.confidence[9] == 1
+    np.testing.assert_allclose(frame.positions[9], world[9], atol=0.05)
 
 
 def test_bad_inputs_are_refused_with_expected_and_got():
@@ -317,6 +324,43 @@ def test_hand_prior_settings_are_taken_and_checked():
         fuse({"shape_weight": 2.0})
     with pytest.raises(sf.InputValueError, match="expected True, False or a dict"):
         fuse("strong")
+
+
+def test_memory_settings_are_taken_and_checked():
+    """``memory`` takes a dict of settings; a memory that may not be used (``max_age_frames`` 0)
+    is no memory at all, the others keep their defaults; bad settings are refused."""
+    session = sf.sim.simulate("paper3", "hands_behind_back", seconds=3, seed=3)
+    fuse = lambda memory: sf.Fuser(session.rig, "robust", memory=memory).fuse_batch(session.positions, session.confidence)  # noqa: E731
+    plain, default = fuse(False), fuse(True)
+    assert np.nanmax(np.abs(default - plain)) > 1.0, "the hands behind the back are remembered"
+    np.testing.assert_array_equal(fuse({"max_age_frames": 0}), plain)
+    np.testing.assert_array_equal(fuse({"guess_sigma_rad": 0.6}), default)
+    for bad, message in [({"fresh_sigma_rad": 0}, "fresh_sigma_rad and guess_sigma_rad finite and > 0"),
+                         ({"sigma_growth_rad_per_frame": -1}, "sigma_growth_rad_per_frame finite and >= 0"),
+                         ({"max_age_frames": 2.5}, "max_age_frames a whole number"),
+                         ({"age": 3}, 'got key "age"'), ("long", "expected True, False or a dict")]:
+        with pytest.raises(sf.InputValueError, match=message):
+            fuse(bad)
+
+
+def test_memory_follows_each_person_in_time_order_and_forgets_on_reset():
+    """fuse() frame by frame and fuse_batch give the same fused skeletons with the memory on, for
+    the hand-made fusers and the network; reset() forgets what was remembered."""
+    session = sf.sim.simulate("paper3", "hands_behind_back", seconds=4, seed=5)
+    model = random_model(np.random.default_rng(9), session.rig)[0]
+    for method in ("robust", model):
+        batch = sf.Fuser(session.rig, method).fuse_batch(session.positions, session.confidence)
+        fuser = sf.Fuser(session.rig, method)
+        frames = np.stack([fuser.fuse(p, c).positions for p, c in zip(session.positions, session.confidence)])
+        np.testing.assert_allclose(frames, batch, atol=2e-3)
+    # A joint lost in the last frame: remembered, then forgotten after reset().
+    fuser = sf.Fuser(session.rig, "robust")
+    fuser.fuse_batch(session.positions, session.confidence)
+    conf = session.confidence[-1].copy()
+    conf[:, sf.K4ABT_32.index("HAND_LEFT")] = 0
+    assert fuser.fuse(session.positions[-1], conf).confidence[sf.K4ABT_32.index("HAND_LEFT")] == 1
+    fuser.reset()
+    assert fuser.fuse(session.positions[-1], conf).confidence[sf.K4ABT_32.index("HAND_LEFT")] == 0
 
 
 def test_the_rigid_hand_brings_the_hands_nearer_the_truth_than_the_forearm_pull_alone():

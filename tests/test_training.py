@@ -203,7 +203,7 @@ def test_world_level_mean_matches_numpy_and_is_the_fusers_own():
     ours = world_offset(session, "world_level_mean_v1", weights)
     np.testing.assert_allclose(ours, world_level_mean_reference(session, weights), rtol=0, atol=0.05)
     fuser_weights = [0.0, 0.25, 0.6, 1.0]
-    _, _, normalized = sf.Fuser(session.rig, "confidence", hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, "confidence", hand_prior=False, memory=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     fused = world_offset(session, "world_level_mean_v1", fuser_weights)
     np.testing.assert_array_equal(fused, normalized.reshape(len(fused), -1))
     with pytest.raises(sf.InputValueError, match="NONE's 0"):
@@ -221,7 +221,7 @@ def test_world_robust_is_the_robust_fusers_own():
     weights = [0.0, 0.25, 0.6, 1.0]
     for inlier, iterations in ((50.0, 4), (30.0, 7)):
         _, _, normalized = sf.Fuser(
-            session.rig, "robust", weights=weights, inlier_distance_mm=inlier, iterations=iterations, hand_prior=False
+            session.rig, "robust", weights=weights, inlier_distance_mm=inlier, iterations=iterations, hand_prior=False, memory=False
         ).fuse_batch(session.positions, session.confidence, with_confidence=True)
         ours = world_offset(session, "world_robust_v1", weights, inlier_distance_mm=inlier, iterations=iterations)
         np.testing.assert_array_equal(ours, normalized.reshape(len(ours), -1))
@@ -258,10 +258,10 @@ def test_world_offset_model_adds_the_offset_it_is_given(offset):
     ours = net.forward(stats.inputs(x)) * stats.output_std + stats.output_mean + world
     rust = model.forward(x, offset=world)
     assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
-    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False, memory=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
     alone = model.offset_only()
-    _, _, normalized = sf.Fuser(session.rig, alone, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, alone, hand_prior=False, memory=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), world, rtol=0, atol=1e-3)
     with pytest.raises(sf.InputValueError, match="pass offset=world_offset"):
         model.forward(x)
@@ -302,7 +302,7 @@ def test_residual_model_adds_its_offset_to_the_numpy_network(offset, reference):
     rust = model.forward(x)
     assert np.abs(rust - ours).max() <= 1e-5 * np.abs(ours).max() + 1e-2
     # The fuser runs the same model: the normalised output it rebuilds from (before the hand prior) is the same numbers.
-    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
+    _, _, normalized = sf.Fuser(session.rig, model, hand_prior=False, memory=False).fuse_batch(session.positions, session.confidence, with_confidence=True)
     np.testing.assert_allclose(normalized.reshape(len(x), -1), rust, rtol=0, atol=1e-2)
     # With a trust region every joint's correction is shortened to at most 5 mm, direction kept.
     limited = to_model(net, stats, data, "{}", offset=offset, max_correction_mm=5.0)

@@ -23,6 +23,7 @@ use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
 use crate::hand_prior::{self, HandPrior, HandPriorConfig};
 use crate::lanes::{self, LANES};
+use crate::memory::{JointMemory, MemoryConfig};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
@@ -114,6 +115,7 @@ pub struct Fuser {
     levels: Vec<u8>,
     mirror: Option<MirrorFixer>,
     hand_prior: Option<HandPrior>,
+    memory: Option<JointMemory>,
     camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
@@ -191,6 +193,7 @@ impl Fuser {
             levels: vec![0; k * j],
             mirror: Some(MirrorFixer::new(&topology, k, MirrorConfig::default())),
             hand_prior: Some(HandPrior::new(&topology, HandPriorConfig::default())),
+            memory: Some(JointMemory::new(&topology, MemoryConfig::default())),
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -228,7 +231,8 @@ impl Fuser {
     pub fn reference_bone_lengths_mm(&self) -> &[f32] {
         &self.reference_mm
     }
-    /// Forget the user's bone lengths and the mirrored-view history (a new person steps in).
+    /// Forget the user's bone lengths, the mirrored-view history, the hand prior's learning and the
+    /// memory of every joint (a new person steps in).
     pub fn reset(&mut self) {
         self.bones = BoneLengthEstimator::new(&self.reference_mm, self.bone_config);
         if let Some(m) = self.mirror.as_mut() {
@@ -237,6 +241,19 @@ impl Fuser {
         if let Some(h) = self.hand_prior.as_mut() {
             h.reset();
         }
+        if let Some(m) = self.memory.as_mut() {
+            m.reset();
+        }
+    }
+
+    /// Turn the memory across frames on (with these settings, remembering nothing yet) or off
+    /// (`None`); settings that cannot be used are refused and leave the fuser as it was.
+    pub fn set_memory(&mut self, config: Option<MemoryConfig>) -> Result<(), FuseError> {
+        if let Some(c) = &config {
+            c.check().map_err(|expected| FuseError::Value(format!("memory: expected {expected}")))?;
+        }
+        self.memory = config.map(|c| JointMemory::new(&self.topology, c));
+        Ok(())
     }
 
     /// Turn the hand prior on (with these settings, learning afresh) or off (`None`); settings that
@@ -278,6 +295,7 @@ impl Fuser {
                 features::highest_levels(&self.input, j, &mut out.confidence);
             }
         }
+        self.remember(&mut out.normalized, &mut out.confidence);
         self.apply_hand_prior(&mut out.normalized);
         self.finish(&out.normalized, &mut out.positions, &out.confidence);
         Ok(())
@@ -306,6 +324,7 @@ impl Fuser {
                 self.prepare(p, c);
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
                 self.fuse_world(&h, on, oc);
+                self.remember(on, oc);
                 self.apply_hand_prior(on);
                 self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
             }
@@ -323,9 +342,12 @@ impl Fuser {
                 let offsets = (!batch.offsets.is_empty()).then_some(&batch.offsets[..]);
                 model.forward_batch_with(&batch.inputs, chunk.len(), offsets, &mut out_normalized[c3.clone()], &mut self.mlp_scratch);
             }
-            let (normalized, positions, confidence) = (&mut out_normalized[c3.clone()], &mut out_positions[c3], &out_confidence[c1]);
+            let (normalized, positions, confidence) = (&mut out_normalized[c3.clone()], &mut out_positions[c3], &mut out_confidence[c1]);
             for t in 0..chunk.len() {
                 let frame = &mut normalized[t * j3..(t + 1) * j3];
+                if let Some(m) = self.memory.as_mut() {
+                    m.apply(frame, &mut confidence[t * j..(t + 1) * j], &self.reference_mm);
+                }
                 if let Some(h) = self.hand_prior.as_mut() {
                     let seen = &batch.well_seen[t * j..(t + 1) * j];
                     h.apply(frame, |joint| seen[joint]);
@@ -546,6 +568,13 @@ impl Fuser {
         self.bones.observe(&self.topology, positions, confidence);
         self.world_views(positions);
         self.fix_mirrored(confidence);
+    }
+
+    /// The memory across frames on this frame's fused normalised skeleton and its levels.
+    fn remember(&mut self, normalized: &mut [f32], levels: &mut [f32]) {
+        if let Some(m) = self.memory.as_mut() {
+            m.apply(normalized, levels, &self.reference_mm);
+        }
     }
 
     /// The hand prior on this frame's fused normalised skeleton, with this frame's levels.

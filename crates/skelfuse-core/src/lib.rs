@@ -33,6 +33,7 @@ pub mod fusion;
 pub mod hand_prior;
 pub mod lanes;
 pub mod matching;
+pub mod memory;
 pub mod mirror;
 pub mod mlp;
 pub mod model;

@@ -3,6 +3,7 @@
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use skelfuse_core::hand_prior::HandPriorConfig;
+use skelfuse_core::memory::MemoryConfig;
 use skelfuse_core::normalize::BoneLengthConfig;
 use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
@@ -48,7 +49,7 @@ impl PyFusedFrame {
 /// Fuses the skeletons of the K cameras of a rig into one, frame by frame.
 ///
 /// ``Fuser(rig, method="confidence", *, topology=K4ABT_32, weights=(0, 0.25, 0.6, 1),
-/// inlier_distance_mm=50.0, iterations=4, fix_mirrored=True, hand_prior=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
+/// inlier_distance_mm=50.0, iterations=4, fix_mirrored=True, hand_prior=True, memory=True)``: ``rig`` is a :class:`skelfuse.Rig` (or anything with
 /// ``world_from_camera`` float64[K,4,4] and ``camera_ids``); ``method`` is ``"mean"``,
 /// ``"confidence"``, ``"robust"`` or a :class:`FusionModel` made for this rig. ``weights`` are the
 /// per-level weights (NONE, LOW, MEDIUM, HIGH) of ``confidence`` and ``robust``;
@@ -61,7 +62,11 @@ impl PyFusedFrame {
 /// ``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``, ``shape_weight``)
 /// pulls the fused hand joints towards where the forearm puts them and fits them as one rigid hand,
 /// from what it learned of this person's hands in the frames so far (``skelfuse_core::hand_prior``;
-/// forgotten on :meth:`reset`).
+/// forgotten on :meth:`reset`). ``memory`` (True, False or a dict of its settings:
+/// ``fresh_sigma_rad``, ``sigma_growth_rad_per_frame``, ``guess_sigma_rad``, ``max_age_frames``)
+/// gives a joint that no view observes now (NONE, or only guessed LOW) the bone direction the views
+/// last showed, blended with the guess by how old that memory is (``skelfuse_core::memory``; frames
+/// are counted per call, so feed one person's frames in time order; forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -126,31 +131,69 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
     }
 }
 
+/// A stage's settings argument `name`: ``True`` (`default`), ``False`` (off) or a dict of some of
+/// `keys` (numbers; the ones left out keep their defaults), each given to `set`, then `check`ed.
+fn settings_arg<C: Clone>(
+    name: &str,
+    arg: &Bound<'_, PyAny>,
+    keys: &[&str],
+    default: C,
+    mut set: impl FnMut(&mut C, &str, f64),
+    check: impl Fn(&C) -> Result<(), String>,
+) -> PyResult<Option<C>> {
+    if let Ok(on) = arg.extract::<bool>() {
+        return Ok(on.then_some(default));
+    }
+    let expected = || format!("{name}: expected True, False or a dict with some of {keys:?}");
+    let settings = arg.cast::<pyo3::types::PyDict>().map_err(|_| error(Kind::Value, format!("{}, got {}", expected(), arg.repr().map_or_else(|_| "?".into(), |r| r.to_string()))))?;
+    let mut config = default;
+    for (key, value) in settings.iter() {
+        let key: String = key.extract().map_err(|_| error(Kind::Value, expected()))?;
+        if !keys.contains(&key.as_str()) {
+            return Err(error(Kind::Value, format!("{}, got key {key:?}", expected())));
+        }
+        let value: f64 = value.extract().map_err(|_| error(Kind::Value, format!("{name}[{key:?}]: expected a number")))?;
+        set(&mut config, &key, value);
+    }
+    check(&config).map_err(|e| error(Kind::Value, format!("{name}: expected {e}")))?;
+    Ok(Some(config))
+}
+
 /// The ``hand_prior`` argument: ``True`` (the default settings), ``False`` (off) or a dict of
 /// settings (``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``,
 /// ``shape_weight``; the ones left out keep their defaults).
 fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
     const KEYS: [&str; 5] = ["time_constant_frames", "weight_seen", "weight_unseen", "min_bend_sin", "shape_weight"];
-    if let Ok(on) = arg.extract::<bool>() {
-        return Ok(on.then(HandPriorConfig::default));
-    }
-    let expected = || format!("hand_prior: expected True, False or a dict with some of {KEYS:?}");
-    let settings = arg.cast::<pyo3::types::PyDict>().map_err(|_| error(Kind::Value, format!("{}, got {}", expected(), arg.repr().map_or_else(|_| "?".into(), |r| r.to_string()))))?;
-    let mut config = HandPriorConfig::default();
-    for (key, value) in settings.iter() {
-        let key: String = key.extract().map_err(|_| error(Kind::Value, expected()))?;
-        let value: f32 = value.extract().map_err(|_| error(Kind::Value, format!("hand_prior[{key:?}]: expected a number")))?;
-        match key.as_str() {
-            "time_constant_frames" => config.time_constant_frames = value,
-            "weight_seen" => config.weight_seen = value,
-            "weight_unseen" => config.weight_unseen = value,
-            "min_bend_sin" => config.min_bend_sin = value,
-            "shape_weight" => config.shape_weight = value,
-            other => return Err(error(Kind::Value, format!("{}, got key {other:?}", expected()))),
+    let set = |c: &mut HandPriorConfig, key: &str, v: f64| {
+        let v = v as f32;
+        match key {
+            "time_constant_frames" => c.time_constant_frames = v,
+            "weight_seen" => c.weight_seen = v,
+            "weight_unseen" => c.weight_unseen = v,
+            "min_bend_sin" => c.min_bend_sin = v,
+            _ => c.shape_weight = v,
         }
+    };
+    settings_arg("hand_prior", arg, &KEYS, HandPriorConfig::default(), set, |c| c.check())
+}
+
+/// The ``memory`` argument: ``True`` (the default settings), ``False`` (off) or a dict of settings
+/// (``fresh_sigma_rad``, ``sigma_growth_rad_per_frame``, ``guess_sigma_rad``, ``max_age_frames``).
+fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
+    const KEYS: [&str; 4] = ["fresh_sigma_rad", "sigma_growth_rad_per_frame", "guess_sigma_rad", "max_age_frames"];
+    let mut bad_age = None;
+    let set = |c: &mut MemoryConfig, key: &str, v: f64| match key {
+        "fresh_sigma_rad" => c.fresh_sigma_rad = v as f32,
+        "sigma_growth_rad_per_frame" => c.sigma_growth_rad_per_frame = v as f32,
+        "guess_sigma_rad" => c.guess_sigma_rad = v as f32,
+        _ if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX - 1)).contains(&v) => c.max_age_frames = v as u32,
+        _ => bad_age = Some(v),
+    };
+    let config = settings_arg("memory", arg, &KEYS, MemoryConfig::default(), set, |c| c.check())?;
+    match bad_age {
+        Some(v) => Err(error(Kind::Value, format!("memory: expected max_age_frames a whole number of frames >= 0, got {v}"))),
+        None => Ok(config),
     }
-    config.check().map_err(|e| error(Kind::Value, format!("hand_prior: expected {e}")))?;
-    Ok(Some(config))
 }
 
 impl PyFuser {
@@ -195,7 +238,7 @@ impl PyFuser {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=None))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=None, memory=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
@@ -206,6 +249,7 @@ impl PyFuser {
         iterations: usize,
         fix_mirrored: bool,
         hand_prior: Option<&Bound<'_, PyAny>>,
+        memory: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let (ids, transforms) = rig_arg(rig)?;
         let method = match method {
@@ -220,6 +264,10 @@ impl PyFuser {
         let prior = hand_prior.map_or(Ok(Some(HandPriorConfig::default())), hand_prior_arg)?;
         if prior != Some(HandPriorConfig::default()) {
             inner.set_hand_prior(prior).py()?;
+        }
+        let remembered = memory.map_or(Ok(Some(MemoryConfig::default())), memory_arg)?;
+        if remembered != Some(MemoryConfig::default()) {
+            inner.set_memory(remembered).py()?;
         }
         Ok(Self::wrap(inner))
     }
@@ -397,5 +445,6 @@ fn sequence_fuser<'py>(
     let mut inner = Fuser::new(t, ids, &transforms, Method::Hand(fuser), BoneLengthConfig::default()).py()?;
     // A model's offset and input are the fusion's own, before the hand prior (which acts on the model's output).
     inner.set_hand_prior(None).py()?;
+    inner.set_memory(None).py()?;
     Ok(PyFuser::wrap(inner))
 }
