@@ -279,7 +279,7 @@ def test_cli_evaluate_runs_the_real_data_test_on_a_recorded_session(shared_data,
     printed = capsys.readouterr().out
     assert "Real-data test" in printed and "trust LOW view" in printed
     real = json.loads((out / "results.json").read_text())["real_data_test"]
-    assert real["cases"] > 50 and set(real["methods"]) == {"trust LOW view", "mean", "confidence", "robust"}
+    assert real["cases"] > 50 and set(real["methods"]) == {"trust LOW view", "hold last seen", "robust, no memory", "mean", "confidence", "robust"}
 
 
 def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_data):
@@ -309,3 +309,17 @@ def test_cli_evaluate_of_a_clip_says_which_joints_it_leaves_unscored(shared_data
     # Merged with a session that records every joint, the note says in how many sessions.
     assert cli_main(["evaluate", "--session", f"sim:{clip}:3:0", "sim:walk:3:0", "-o", str(out)]) == 0
     assert note + " in 1 of 2 sessions." in capsys.readouterr().out
+
+
+def test_hold_last_seen_is_the_latest_observed_mean():
+    """The baseline that learns nothing: per joint the mean of the MEDIUM views of the latest frame
+    that had any, NaN before the first."""
+    from skelfuse.evaluation.realdata import hold_last_seen
+
+    views = np.arange(4 * 2 * 1 * 3, dtype=np.float32).reshape(4, 2, 1, 3)
+    conf = np.array([[[0], [1]], [[2], [2]], [[0], [1]], [[0], [2]]], np.uint8)
+    held = hold_last_seen(views, conf)
+    assert np.isnan(held[0]).all()
+    np.testing.assert_array_equal(held[1, 0], views[1, :, 0].mean(axis=0))
+    np.testing.assert_array_equal(held[2, 0], held[1, 0])
+    np.testing.assert_array_equal(held[3, 0], views[3, 1, 0])

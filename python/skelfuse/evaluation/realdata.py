@@ -5,6 +5,10 @@ is hidden from the fusers (set to NONE) and kept as the reference; every method 
 and its error against the hidden value is reported beside the error of simply trusting the LOW
 view. There is no ground truth in a real recording: the hidden MEDIUM observation (noise ≈ 10–25 mm)
 is the best reference there is, and every method is measured against the same one.
+
+Beside the fusers (with their memory across frames, and ``robust`` without it) two baselines that
+learn nothing: trusting the LOW view, and holding the joint's last observed value (the mean of the
+views that saw it MEDIUM or better in the latest frame that had one; the LOW view where none had).
 """
 
 from __future__ import annotations
@@ -58,10 +62,18 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
         topology=session.topology,
         metadata=dict(session.metadata),
     )
-    errors = {"trust LOW view": np.linalg.norm(reference[t, kl, j] - hidden_value, axis=-1)}
+    low_guess = reference[t, kl, j]
+    errors = {"trust LOW view": np.linalg.norm(low_guess - hidden_value, axis=-1)}
+    held = hold_last_seen(reference, confidence)[t, j]
+    held = np.where(np.isfinite(held), held, low_guess)
+    errors["hold last seen"] = np.linalg.norm(held - hidden_value, axis=-1)
+    options = dict(fuser_options or {})
+    if options.get("memory", True) is not False:
+        pred = fused(hidden, "robust", **{**options, "memory": False})
+        errors["robust, no memory"] = np.linalg.norm(pred[t, j] - hidden_value, axis=-1)
     methods = list(HAND_METHODS) + (["mlp"] if model is not None else [])
     for name in methods:
-        pred = fused(hidden, model if name == "mlp" else name, **(fuser_options or {}))
+        pred = fused(hidden, model if name == "mlp" else name, **options)
         errors[name] = np.linalg.norm(pred[t, j] - hidden_value, axis=-1)
     names = list((session.topology or _core.K4ABT_32).names)
     low = errors["trust LOW view"]
@@ -79,6 +91,20 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
             for name, e in errors.items()
         },
     }
+
+
+def hold_last_seen(world_views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """float32[T, J, 3]: per frame and joint, the mean of the views that report it MEDIUM or better
+    in the latest frame up to this one that has any (``world_views`` float32[T, K, J, 3] world mm,
+    ``confidence`` uint8[T, K, J]); NaN before the first."""
+    seen = confidence >= MEDIUM
+    with np.errstate(invalid="ignore"):
+        now = np.nansum(np.where(seen[..., None], world_views, 0.0), axis=1) / seen.sum(axis=1)[..., None]
+    have = seen.any(axis=1)  # [T, J]
+    index = np.where(have, np.arange(len(have))[:, None], -1)
+    latest = np.maximum.accumulate(index, axis=0)
+    out = np.take_along_axis(now, np.maximum(latest, 0)[..., None], axis=0)
+    return np.where((latest >= 0)[..., None], out, np.nan).astype(np.float32)
 
 
 def _nanmean(e: np.ndarray) -> float | None:
