@@ -2,7 +2,7 @@
 PYTHON ?= python3
 PYTEST_ARGS ?= -q
 
-.PHONY: help install test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
+.PHONY: help install wheel test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -10,7 +10,19 @@ help:  ## list the targets
 install:  ## build the Rust extension (release) and install skelfuse editable, with the test tools
 	$(PYTHON) -m pip install -e ".[test]"
 
-test: install test-rust test-python test-simd-paths  ## run every test: Rust (cargo test) and Python (pytest), on every SIMD path
+# The wheel users install without a Rust toolchain: abi3 (one wheel for every CPython >= 3.10),
+# manylinux_2_34 (the oldest glibc a build on this machine's glibc 2.36 allows: maturin and auditwheel
+# check the symbol versions; manylinux2014 would need zig or the manylinux image), SIMD kernels
+# chosen at run time. The same cargo build as `make install`'s, so after it this takes 1 s.
+WHEEL_COMPAT ?= manylinux_2_34
+
+wheel:  ## build the manylinux abi3 wheel into dist/ (pip install dist/skelfuse-*.whl needs no Rust)
+	@$(PYTHON) -m maturin --version >/dev/null 2>&1 || $(PYTHON) -m pip install "maturin>=1.7,<2"
+	$(PYTHON) -m maturin build --release --compatibility $(WHEEL_COMPAT) --out dist
+
+test: install wheel test-rust test-python test-simd-paths  ## run every test: Rust (cargo test) and Python (pytest), on every SIMD path
+# tests/test_wheel.py installs the wheel just built (expanded when pytest starts, after `wheel`).
+test: export SKELFUSE_WHEEL = $(firstword $(shell ls -t dist/skelfuse-*.whl 2>/dev/null))
 
 test-rust:  ## cargo test for the whole workspace
 	cargo test --workspace
@@ -47,4 +59,4 @@ fuzz:  ## libFuzzer on every parser, 60 s each (needs cargo-fuzz and a nightly t
 
 clean:
 	cargo clean
-	rm -rf python/skelfuse/_core*.so .pytest_cache
+	rm -rf python/skelfuse/_core*.so .pytest_cache dist
