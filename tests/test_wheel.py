@@ -5,10 +5,11 @@
 newer than every file in ``crates/`` and ``python/``, and skips otherwise (saying to run
 ``make wheel``): building a release wheel takes minutes, so the test never builds one itself.
 
-The wheel goes into a fresh venv whose PATH holds only the venv's ``bin``, ``/usr/bin`` and ``/bin``
-(no cargo, no rustc). The venv sees the system site-packages, so numpy, opencv & co. are not
-downloaded again; skelfuse itself is installed into the venv (``--ignore-installed``) and the test
-checks that the skelfuse it imports is the venv's, not the editable install of the checkout.
+Its tag must say abi3 and manylinux, and ``auditwheel show`` must agree. It goes into a fresh venv
+whose PATH holds only the venv's ``bin``, ``/usr/bin`` and ``/bin`` (no cargo, no rustc). The venv
+sees the system site-packages, so numpy, opencv & co. are not downloaded again; skelfuse itself is
+installed into the venv (``--ignore-installed``) and the test checks that the skelfuse it imports
+is the venv's, not the editable install of the checkout.
 """
 
 from __future__ import annotations
@@ -33,7 +34,14 @@ def _version() -> str:
 
 
 def _newest_source_mtime() -> float:
-    return max(p.stat().st_mtime for d in ("crates", "python") for p in (ROOT / d).rglob("*") if p.is_file())
+    """Of the files in crates/ and python/ that go into a wheel: not byte code, nor the editable
+    install's own build of the extension."""
+    return max(
+        p.stat().st_mtime
+        for d in ("crates", "python")
+        for p in (ROOT / d).rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".so")
+    )
 
 
 def _wheel() -> Path:
