@@ -28,11 +28,15 @@ STAGE_EXTENT_MM = 2000.0
 PATH_SMOOTHING_S = 1.0
 
 
-def bvh_motion(path: str, t_s: np.ndarray, stage: Stage, height_mm: float) -> BodyMotion:
-    """Ground truth float64[T,32,3] world mm of the BVH clip at ``path`` at times ``t_s`` on ``stage``."""
+def bvh_motion(path: str, t_s: np.ndarray, stage: Stage, height_mm: float, rig_map=None) -> BodyMotion:
+    """Ground truth float64[T,32,3] world mm of the BVH clip at ``path`` at times ``t_s`` on ``stage``.
+
+    rig_map: the skeleton's K4ABT map (a :class:`~skelfuse.io.RigMap` or a dict K4ABT name → BVH
+    joint name, see :func:`skelfuse.io.bvh_k4abt.as_rig_map`); default: the built-in map that fits.
+    """
     from ..io import bvh_to_k4abt
 
-    clip = bvh_to_k4abt(path, height_mm=height_mm)
+    clip = bvh_to_k4abt(path, height_mm=height_mm, rig_map=rig_map)
     frames = fit_on_stage(clip.positions_mm.astype(np.float64), clip.frame_rate_hz)
     looped = loop_clip(frames, clip.frame_rate_hz, t_s)
     placed = place_on_stage(looped, frames, stage)

@@ -36,6 +36,7 @@ def simulate(
     tracker: TrackerModel | None = None,
     stage_mm: Sequence[float] | None = None,
     floor_y_mm: float | None = None,
+    rig_map=None,
 ):
     """Simulate ``seconds`` of K Azure Kinects tracking one person.
 
@@ -45,7 +46,10 @@ def simulate(
     sync: ``wired`` or ``unsynchronised``. tracker: the observation model (default: fitted to the
     real dual recording). stage_mm: where the person stands, world (x, z) mm (default: where the
     cameras look). floor_y_mm: the floor's y in a rig's y-down world (default 0; e.g. +1000 when the
-    world is a level camera's frame 1 m above the floor). Deterministic for a seed.
+    world is a level camera's frame 1 m above the floor). rig_map: for a ``.bvh`` motion, the clip
+    skeleton's map onto K4ABT joints — an :class:`skelfuse.io.RigMap` or a dict K4ABT name → BVH
+    joint name (default: the built-in map that fits; a skeleton none fits raises
+    :class:`~skelfuse.RecordingError` listing the K4ABT joints not found). Deterministic for a seed.
 
     Returns a :class:`~skelfuse.session.Session` with positions float32[T,K,32,3] (camera depth
     frames, mm), confidence uint8[T,K,32], timestamps_us int64[T,K], truth float32[T,32,3] (world
@@ -67,7 +71,7 @@ def simulate(
     model = tracker or TrackerModel.fitted()
 
     t_s = np.arange(t_count) / fps
-    body = body_motion(motion, t_s, stage, height_mm, motion_rng)
+    body = body_motion(motion, t_s, stage, height_mm, motion_rng, rig_map)
     delays = [int(c.depth_delay_us) for c in the_rig.cameras]
     capture_s, timestamps_us, clocks = timing.capture_schedule(t_count, fps, delays, sync, timing_rng)
     obs = observation_inputs(body, the_rig, modes, capture_s, fps, height_mm, model)
@@ -106,12 +110,16 @@ def resolve_rig(rig: str | Rig, depth_mode: str) -> Rig:
     raise RigError(f"rig: expected a rig name or an sf.Rig, got {type(rig).__name__}")
 
 
-def body_motion(motion: MotionSpec, t_s: np.ndarray, stage: Stage, height_mm: float, rng: np.random.Generator) -> BodyMotion:
+def body_motion(
+    motion: MotionSpec, t_s: np.ndarray, stage: Stage, height_mm: float, rng: np.random.Generator, rig_map=None
+) -> BodyMotion:
     """Ground truth of ``motion`` (names or a BVH path) at times ``t_s`` on ``stage``."""
     if isinstance(motion, os.PathLike) or (isinstance(motion, str) and motion.lower().endswith(".bvh")):
         from .bvh import bvh_motion
 
-        return bvh_motion(os.fspath(motion), t_s, stage, height_mm)
+        return bvh_motion(os.fspath(motion), t_s, stage, height_mm, rig_map)
+    if rig_map is not None:
+        raise InputValueError("rig_map: only a .bvh motion takes a rig map (built-in motions are K4ABT already)")
     names = [m.strip() for m in motion.split(",")] if isinstance(motion, str) else [str(m).strip() for m in motion]
     names = [n for n in names if n]
     if not names:
