@@ -109,18 +109,16 @@ DUAL = "azure_kinect_dual_bodytracking_csv/bjarne_trial"
 DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
-def training_sessions(rig, frames: int, motions: list[str], seed: int, freestyle_share: float = 0.0):
+def training_sessions(rig, frames: int, motions: list[str], seed: int, freestyle_share: float = 0.0, **kw):
     """Sessions of single motions and of random motion sequences, plus ``freestyle_share`` of the
-    frames as sessions of the random-pose ``freestyle`` motion, totalling about ``frames`` frames."""
-    rng = np.random.default_rng(seed)
-    plan = [[m] for m in motions] + [list(rng.choice(motions, 3, replace=False)) for _ in range(len(motions))]
-    seconds = frames * (1 - freestyle_share) / 30 / len(plan)
-    sessions = [sf.sim.simulate(rig, p, seconds=seconds, seed=seed + i) for i, p in enumerate(plan)]
-    if freestyle_share > 0:
-        count = len(motions)
-        seconds = frames * freestyle_share / 30 / count
-        sessions += [sf.sim.simulate(rig, "freestyle", seconds=seconds, seed=seed + 1000 + i) for i in range(count)]
-    return sessions
+    frames as sessions of the random-pose ``freestyle`` motion, totalling about ``frames`` frames.
+
+    The recipe is :func:`skelfuse.training.recipes.simulated_sessions`: ``motions`` may also hold
+    ``.bvh`` clips or folders of them (real motion capture, one session per clip; ``real_share=``
+    sets their share of the frames). Names alone give the sessions this bench always trained on."""
+    from skelfuse.training.recipes import simulated_sessions
+
+    return simulated_sessions(rig, frames, motions, seed, freestyle_share, **kw)
 
 
 def ratio_line(name: str, merged: dict) -> str:
