@@ -182,3 +182,10 @@ def test_training_recipe_mixes_real_clips(shared_data):
     assert len(d2) == 70 and all(len(s) == 2 for s in d2)
     names_only = simulated_sessions("single", 120, ["walk", "squat", "idle"], seed=1)
     assert [s.metadata["motion"] for s in names_only][:3] == ["walk", "squat", "idle"] and len(names_only) == 6
+
+
+def test_dict_map_on_a_skeleton_whose_zero_pose_does_not_stand(shared_data):
+    """A dict cannot say how the Bandai zero pose stands: refused with what to give instead."""
+    path = shared_data(DATA, "dataset-2", "dataset-2_walk_normal_001.bvh")
+    with pytest.raises(sf.RecordingError, match="does not stand upright.*stature= and head_axes="):
+        bvh_to_k4abt(path, rig_map=dict(BANDAI_NAMCO.joints))

@@ -487,9 +487,13 @@ def _rest_basis(clip: BvhClip, rig: RigMap) -> np.ndarray:
     stripped = [_strip(n) for n in clip.names]
     left = rest[stripped.index(rig.left_hip)] - rest[stripped.index(rig.right_hip)]
     up = np.array([0.0, 1.0, 0.0])
+    full = np.linalg.norm(left)
     left = left - up * (left @ up)
-    if np.linalg.norm(left) < 1e-9:
-        raise RecordingError(f"{clip.path}: left and right hips coincide in the rest pose")
+    if not np.linalg.norm(left) > max(0.2 * full, 1e-9):
+        raise RecordingError(
+            f"{clip.path}: left and right hips coincide seen from above in the zero pose (it does not stand "
+            "upright): give a RigMap with stature= and head_axes= (like skelfuse.io.bvh_k4abt.BANDAI_NAMCO)"
+        )
     left /= np.linalg.norm(left)
     forward = np.cross(left, up)
     return np.stack([forward, up, left])
