@@ -2,7 +2,7 @@
 PYTHON ?= python3
 PYTEST_ARGS ?= -q
 
-.PHONY: help install wheel test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
+.PHONY: help install wheel wheel-manylinux2014 test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -19,6 +19,13 @@ WHEEL_COMPAT ?= manylinux_2_34
 wheel:  ## build the manylinux abi3 wheel into dist/ (pip install dist/skelfuse-*.whl needs no Rust)
 	@$(PYTHON) -m maturin --version >/dev/null 2>&1 || $(PYTHON) -m pip install "maturin>=1.7,<2"
 	$(PYTHON) -m maturin build --release --compatibility $(WHEEL_COMPAT) --out dist
+
+# For glibc >= 2.17 (manylinux2014: RHEL 7/8, Ubuntu 18.04/20.04) maturin links with zig (from PyPI).
+# A zig build shares no artifacts with the native one, so it has its own target dir: a cold build
+# the first time (59 s to 1 min 53 s measured on 2 cores, as busy as the machine was), incremental after.
+wheel-manylinux2014:  ## the same wheel for glibc >= 2.17, linked with zig (pip installs ziglang)
+	$(PYTHON) -m pip install -q "maturin>=1.7,<2" "ziglang>=0.13,<0.16"
+	$(PYTHON) -m maturin build --release --zig --compatibility manylinux2014 --out dist --target-dir target/zig
 
 test: install wheel test-rust test-python test-simd-paths  ## run every test: Rust (cargo test) and Python (pytest), on every SIMD path
 # tests/test_wheel.py installs the wheel just built (expanded when pytest starts, after `wheel`).

@@ -81,8 +81,10 @@ def test_wheel_passes_auditwheel(wheel):
     done = subprocess.run([sys.executable, "-m", "auditwheel", "show", str(wheel)], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
     out = " ".join(done.stdout.split())
-    tag = re.search(r"-(manylinux[^.]*)\.whl$", wheel.name).group(1)
-    assert f'consistent with the following platform tag: "{tag}"' in out, out
+    # the platform tags of the name, e.g. manylinux_2_34_x86_64, or manylinux2014_x86_64.manylinux_2_17_x86_64
+    tags = wheel.name.removesuffix(".whl").split("-")[-1].split(".")
+    consistent = re.search(r'consistent with the following platform tag: "([^"]+)"', out)
+    assert consistent and consistent.group(1) in tags, (tags, out)
     assert "external shared libraries are required" not in out, out
 
 
