@@ -12,7 +12,8 @@ method's mean error in mm and its ratio to trusting the LOW guess, beside the ba
 nothing (trusting LOW; holding the joint's last observed value) and ``robust`` without its memory.
 
 ``--network`` also trains the network leave-one-rig-out (self-supervised, ``target="consensus"``, on
-every set of one rig, each with its own calibration) and tests it on the other rig's sets, both ways.
+every set of one rig, each with its own calibration) and tests it on the other rig's sets, both ways
+(a model refuses a rig none of its training rigs is: that is printed as such).
 Nothing here is tuned to these sets: it measures the defaults.
 """
 
@@ -84,8 +85,13 @@ def main() -> None:
         for train_rig, test_rig in (RIGS, RIGS[::-1]):
             t1 = time.perf_counter()
             model = sf.training.train([s for (g, _), s in sessions.items() if g == train_rig], target="consensus", seed=0, progress=False)
-            tests = [real_data_test(s, model) for (g, _), s in sessions.items() if g == test_rig]
             key = f"network trained on {train_rig}, tested on {test_rig}"
+            try:
+                tests = [real_data_test(s, model) for (g, _), s in sessions.items() if g == test_rig]
+            except sf.ModelError as refused:  # the network's inputs are bound to its training rigs
+                summary[key] = {"refused": str(refused)}
+                print(f"### {key}: refused ({time.perf_counter() - t1:.0f} s)\n\n{refused}\n")
+                continue
             summary[key] = pooled(tests)
             print(table(f"{key} ({time.perf_counter() - t1:.0f} s)", summary[key]))
     if args.json:

@@ -236,6 +236,32 @@ def test_model_file_round_trip_and_refusals(tmp_path):
         )
 
 
+def test_a_model_refuses_a_rig_it_was_not_trained_on(tmp_path):
+    """A model records the rigs it was trained on; a Fuser refuses a rig none of them is (its inputs
+    are in that rig's world frame) with a ModelError naming the camera, and accepts the same rig
+    recalibrated a little. The trainer records the training sessions' rigs."""
+    rng, rig, _, views = scene(8)
+    _, weights, biases, std = random_model(rng, rig)
+    model = sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, trained_rigs=[rig.world_from_camera], **std)
+    path = tmp_path / "model.safetensors"
+    model.save(path)
+    loaded = sf.FusionModel.load(path)
+    np.testing.assert_allclose(loaded.trained_rigs[0], rig.world_from_camera, rtol=0, atol=1e-9)  # through JSON
+    nudged = rig.world_from_camera.copy()
+    nudged[1, :3, 3] += 12.0
+    sf.Fuser(sf.Rig(nudged, camera_ids=rig.camera_ids), loaded).fuse(views, np.full((3, 32), 2, np.uint8))
+    other = sf.Rig(random_rig(np.random.default_rng(99), 3), camera_ids=rig.camera_ids)
+    with pytest.raises(sf.ModelError, match=r"this rig is none of them: camera \d+ \(index \d\) is turned [\d.]+° and moved \d+ mm"):
+        sf.Fuser(other, loaded)
+    with pytest.raises(sf.ShapeError, match=r"trained_rigs\[0\]: expected a float64 array of shape \(K, 4, 4\)"):
+        sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, trained_rigs=[np.eye(4)], **std)
+    session = sf.sim.simulate("paper3", "walk", seconds=4, seed=1)
+    trained = sf.training.train([session], seed=0, progress=False, max_epochs=2, hidden=(16,))
+    np.testing.assert_allclose(trained.trained_rigs[0], session.rig.world_from_camera, rtol=0, atol=1e-9)
+    with pytest.raises(sf.ModelError, match="none of them"):
+        sf.Fuser(sf.Rig(random_rig(np.random.default_rng(98), 3), camera_ids=session.rig.camera_ids), trained)
+
+
 def test_bone_length_estimate_follows_the_user():
     _, rig, world, views = scene(9)
     fuser = sf.Fuser(rig, "confidence")

@@ -86,6 +86,7 @@ fn model(t: &Topology) -> FusionModel {
         training: "{}".into(),
         output_offset: skelfuse_core::offset::OutputOffset::None,
         max_correction_mm: None,
+        trained_rigs: Vec::new(),
     };
     match FusionModel::from_parts(parts) {
         Ok(m) => m,

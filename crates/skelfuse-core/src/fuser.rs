@@ -179,6 +179,7 @@ impl Fuser {
         let (reference_mm, root_fuser) = match &method {
             Method::Mlp(model) => {
                 model.check_fits(&topology, &camera_ids)?;
+                model.check_rig(world_from_camera)?;
                 // A world offset's own fusion places the root (its skeleton hangs from it); else `confidence`.
                 let root = model.output_offset().world_fuser().unwrap_or(HandFuser::Confidence(ConfidenceWeights::default()));
                 (model.parts().reference_bone_lengths_mm.clone(), root)
@@ -749,6 +750,7 @@ mod tests {
             training: "{}".into(),
             output_offset,
             max_correction_mm,
+            trained_rigs: Vec::new(),
         })
         .unwrap()
     }

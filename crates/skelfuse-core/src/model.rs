@@ -32,6 +32,7 @@ use crate::features;
 use crate::mlp::{Dense, Mlp};
 use crate::offset::{self, OutputOffset};
 use crate::topology::Topology;
+use crate::transform::RigidTransform;
 
 /// Value of the `format` metadata key.
 pub const FORMAT: &str = "skelfuse-model";
@@ -104,7 +105,19 @@ pub struct ModelParts {
     /// joint from the offset; a longer correction is shortened to this length, its direction kept.
     /// `None`: no limit (and always for a direct model).
     pub max_correction_mm: Option<f32>,
+    /// The rigs it was trained on: per rig, each camera's `world_from_camera` (row-major 4×4, mm).
+    /// Its inputs are in the world frame of such a rig, so [`FusionModel::check_rig`] refuses a rig
+    /// none of them is. Empty: not recorded (files written before it was; not checked).
+    pub trained_rigs: Vec<Vec<[f64; 16]>>,
 }
+
+/// How far a camera may be turned (degrees) and moved (mm) from where a model's training rig had it
+/// and still be that rig: well above what recalibrating the same rig changes (≤ 1°, ≤ 20 mm,
+/// docs/calibration.md), well below what a network whose inputs are in the rig's world frame
+/// tolerates (a view from another side, another world frame).
+pub const RIG_TOLERANCE_DEG: f64 = 10.0;
+/// See [`RIG_TOLERANCE_DEG`].
+pub const RIG_TOLERANCE_MM: f64 = 300.0;
 
 /// A loaded fusion model: the parts as stored, and the network with the standardisation folded in.
 #[derive(Debug, Clone, PartialEq)]
@@ -230,6 +243,45 @@ impl FusionModel {
         Ok(())
     }
 
+    /// Refuse the model unless the rig's cameras (`world_from_camera`, rig order) are where one of
+    /// its training rigs had them, within [`RIG_TOLERANCE_DEG`] and [`RIG_TOLERANCE_MM`]; a model
+    /// that recorded no rig is not checked.
+    pub fn check_rig(&self, world_from_camera: &[RigidTransform]) -> Result<(), ModelError> {
+        let rigs = &self.parts.trained_rigs;
+        if rigs.is_empty() {
+            return Ok(());
+        }
+        // How far a camera is from its place, in tolerances (1 = at the edge of both).
+        let score = |&(_, deg, mm): &(usize, f64, f64)| deg / RIG_TOLERANCE_DEG + mm / RIG_TOLERANCE_MM;
+        // Per trained rig of this many cameras, the camera farthest from its place there: (camera, degrees, mm).
+        let worst = |rig: &Vec<[f64; 16]>| -> Option<(usize, f64, f64)> {
+            if rig.len() != world_from_camera.len() {
+                return None;
+            }
+            rig.iter()
+                .zip(world_from_camera)
+                .enumerate()
+                .map(|(k, (trained, now))| {
+                    let (deg, mm) = pose_difference(trained, &now.to_matrix4());
+                    (k, deg, mm)
+                })
+                .max_by(|a, b| score(a).total_cmp(&score(b)))
+        };
+        let diffs: Vec<(usize, f64, f64)> = rigs.iter().filter_map(worst).collect();
+        if diffs.iter().any(|&(_, deg, mm)| deg <= RIG_TOLERANCE_DEG && mm <= RIG_TOLERANCE_MM) {
+            return Ok(());
+        }
+        let nearest = diffs.iter().copied().min_by(|a, b| score(a).total_cmp(&score(b)));
+        Err(ModelError::Mismatch(match nearest {
+            Some((k, deg, mm)) => format!(
+                "model was trained on {} rig(s) and this rig is none of them: camera {} (index {k}) is turned {deg:.1}° and moved {mm:.0} mm from where the nearest one had it (the same rig is within {RIG_TOLERANCE_DEG}° and {RIG_TOLERANCE_MM} mm); train a model for this rig, or fuse with \"robust\"",
+                rigs.len(),
+                self.parts.camera_ids.get(k).copied().unwrap_or(0),
+            ),
+            None => format!("model was trained on rigs of {:?} cameras, this rig has {}", rigs.iter().map(Vec::len).collect::<Vec<_>>(), world_from_camera.len()),
+        }))
+    }
+
     /// Parse a model file's bytes.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ModelError> {
         let st = SafeTensors::deserialize(bytes).map_err(|e| ModelError::Container(e.to_string()))?;
@@ -311,6 +363,17 @@ impl FusionModel {
             training: meta.get("training").cloned().unwrap_or_else(|| "{}".into()),
             output_offset,
             max_correction_mm,
+            trained_rigs: match meta.get("trained_rigs") {
+                None => Vec::new(),
+                Some(text) => serde_json::from_str::<Vec<Vec<Vec<f64>>>>(text)
+                    .ok()
+                    .and_then(|rigs| rigs.into_iter().map(|rig| rig.into_iter().map(|m| <[f64; 16]>::try_from(m).ok()).collect::<Option<Vec<_>>>()).collect::<Option<Vec<_>>>())
+                    .ok_or_else(|| ModelError::Metadata {
+                        key: "trained_rigs".into(),
+                        expected: "a JSON list of rigs, each a list of 16-value row-major world_from_camera matrices".into(),
+                        got: text.chars().take(80).collect(),
+                    })?,
+            },
         };
         Self::from_parts(parts)
     }
@@ -362,12 +425,24 @@ impl FusionModel {
         if let Some(limit) = p.max_correction_mm {
             meta.insert("max_correction_mm".into(), limit.to_string());
         }
+        if !p.trained_rigs.is_empty() {
+            meta.insert("trained_rigs".into(), serde_json::to_string(&p.trained_rigs).map_err(|e| ModelError::Container(e.to_string()))?);
+        }
         if let Some((inlier_distance_mm, iterations)) = offset_robust {
             meta.insert("offset_inlier_distance_mm".into(), inlier_distance_mm.to_string());
             meta.insert("offset_iterations".into(), iterations.to_string());
         }
         safetensors::serialize(views, Some(meta)).map_err(|e| ModelError::Container(e.to_string()))
     }
+}
+
+/// The rotation angle (degrees) and translation distance (mm) between a row-major 4×4 pose and another.
+fn pose_difference(a: &[f64; 16], b: &nalgebra::Matrix4<f64>) -> (f64, f64) {
+    let ra = nalgebra::Matrix3::from_fn(|r, c| a[4 * r + c]);
+    let rb = b.fixed_view::<3, 3>(0, 0).into_owned();
+    let cos = (((ra.transpose() * rb).trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    let moved = ((a[3] - b[(0, 3)]).powi(2) + (a[7] - b[(1, 3)]).powi(2) + (a[11] - b[(2, 3)]).powi(2)).sqrt();
+    (cos.acos().to_degrees(), moved)
 }
 
 fn le_bytes(values: &[f32]) -> Vec<u8> {
@@ -430,6 +505,13 @@ fn tensor_err(name: &str, expected: String, got: String) -> ModelError {
 
 fn validate(p: &ModelParts) -> Result<(), ModelError> {
     let (k, j) = (p.camera_ids.len(), p.joints);
+    if let Some(bad) = p.trained_rigs.iter().find(|rig| rig.len() != k || rig.iter().flatten().any(|v| !v.is_finite())) {
+        return Err(ModelError::Metadata {
+            key: "trained_rigs".into(),
+            expected: format!("{k} finite world_from_camera matrices per rig (one per camera)"),
+            got: format!("a rig of {} matrices", bad.len()),
+        });
+    }
     let (n, m) = (features::input_width(k, j), features::output_width(j));
     if let Some(limit) = p.max_correction_mm {
         if p.output_offset == OutputOffset::None || !(limit.is_finite() && limit > 0.0) {
@@ -533,7 +615,42 @@ mod tests {
             training: "{\"epochs\": 1}".into(),
             output_offset: OutputOffset::None,
             max_correction_mm: None,
+            trained_rigs: Vec::new(),
         }
+    }
+
+    /// A camera turned `deg` about y and moved `mm` along x from the identity, row-major.
+    fn pose(deg: f64, mm: f64) -> [f64; 16] {
+        let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+        [c, 0.0, s, mm, 0.0, 1.0, 0.0, 0.0, -s, 0.0, c, 0.0, 0.0, 0.0, 0.0, 1.0]
+    }
+
+    fn rig(poses: &[[f64; 16]]) -> Vec<RigidTransform> {
+        poses.iter().map(|m| RigidTransform::from_row_major(m).unwrap()).collect()
+    }
+
+    #[test]
+    fn a_model_refuses_a_rig_none_of_its_training_rigs_is() {
+        let trained = vec![pose(0.0, 0.0), pose(90.0, 2000.0)];
+        let other = vec![pose(0.0, 0.0), pose(-40.0, -1400.0)];
+        let model = FusionModel::from_parts(ModelParts { trained_rigs: vec![trained.clone(), other.clone()], ..tiny_parts(2, 25) }).unwrap();
+        // Each training rig, and either recalibrated a little: accepted.
+        for poses in [&trained, &other] {
+            assert!(model.check_rig(&rig(poses)).is_ok());
+        }
+        assert!(model.check_rig(&rig(&[pose(2.0, 15.0), pose(91.0, 2050.0)])).is_ok());
+        // A camera turned or moved too far from both: refused, naming it and by how much.
+        for (poses, deg, mm) in [([pose(0.0, 0.0), pose(75.0, 2000.0)], "15.0°", "0 mm"), ([pose(0.0, 0.0), pose(90.0, 2400.0)], "0.0°", "400 mm")] {
+            let e = model.check_rig(&rig(&poses)).unwrap_err().to_string();
+            assert!(e.contains("trained on 2 rig(s)") && e.contains("camera 1 (index 1)") && e.contains(deg) && e.contains(mm), "{e}");
+        }
+        // A model that recorded no rig is not checked.
+        let unchecked = FusionModel::from_parts(tiny_parts(2, 25)).unwrap();
+        assert!(unchecked.check_rig(&rig(&[pose(0.0, 0.0), pose(75.0, 9000.0)])).is_ok());
+        // The rigs go through the file, and a rig of the wrong size is refused.
+        let back = FusionModel::from_bytes(&model.to_bytes().unwrap()).unwrap();
+        assert_eq!(back.parts().trained_rigs, model.parts().trained_rigs);
+        assert!(FusionModel::from_parts(ModelParts { trained_rigs: vec![vec![pose(0.0, 0.0)]], ..tiny_parts(2, 25) }).is_err());
     }
 
     #[test]

@@ -43,6 +43,17 @@ impl PyFusionModel {
     }
 }
 
+/// `trained_rigs[i]`: float64[K, 4, 4] world_from_camera matrices → row-major 4×4s.
+fn rig_matrices(obj: &Bound<'_, PyAny>, i: usize) -> PyResult<Vec<[f64; 16]>> {
+    let a: numpy::PyReadonlyArray3<'_, f64> =
+        obj.extract().map_err(|_| error(Kind::Shape, format!("trained_rigs[{i}]: expected a float64 array of shape (K, 4, 4)")))?;
+    if a.shape()[1..] != [4, 4] {
+        return Err(error(Kind::Shape, format!("trained_rigs[{i}]: expected shape (K, 4, 4), got {:?}", a.shape())));
+    }
+    let a = a.as_array();
+    Ok((0..a.shape()[0]).map(|k| std::array::from_fn(|e| a[[k, e / 4, e % 4]])).collect())
+}
+
 fn f32_vec(obj: &Bound<'_, PyAny>, what: &str, len: Option<usize>) -> PyResult<Vec<f32>> {
     let a: PyReadonlyArrayDyn<'_, f32> = readonly(obj, what, "float32")?;
     if a.ndim() != 1 || len.is_some_and(|l| a.shape()[0] != l) {
@@ -149,11 +160,14 @@ impl PyFusionModel {
     /// ``offset_inlier_distance_mm`` (default 50) and ``offset_iterations`` (default 4): a residual
     /// network, see ``views_offset`` and ``world_offset``. ``max_correction_mm`` (residual models only): the most
     /// the network may move a joint from the offset (a longer correction is shortened to it).
+    /// ``trained_rigs`` (a list of float64[K, 4, 4] world_from_camera): the rigs it was trained on,
+    /// written to the file; a :class:`Fuser` then refuses a rig none of them is (a camera turned
+    /// more than 10° or moved more than 300 mm from every one), with a ``ModelError``.
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
                         topology=None, reference_bone_lengths_mm=None, training="{}", output_offset="none",
                         offset_level_weights=None, offset_inlier_distance_mm=None, offset_iterations=None,
-                        max_correction_mm=None))]
+                        max_correction_mm=None, trained_rigs=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         weights: Vec<Bound<'_, PyAny>>,
@@ -171,6 +185,7 @@ impl PyFusionModel {
         offset_inlier_distance_mm: Option<f32>,
         offset_iterations: Option<usize>,
         max_correction_mm: Option<f32>,
+        trained_rigs: Option<Vec<Bound<'_, PyAny>>>,
     ) -> PyResult<Self> {
         let output_offset = output_offset_of(output_offset, offset_level_weights, offset_inlier_distance_mm, offset_iterations)?;
         let t = topology_or_default(topology);
@@ -204,8 +219,24 @@ impl PyFusionModel {
             training: training.to_string(),
             output_offset,
             max_correction_mm,
+            trained_rigs: trained_rigs.unwrap_or_default().iter().enumerate().map(|(i, r)| rig_matrices(r, i)).collect::<PyResult<_>>()?,
         };
         Ok(Self::wrap(FusionModel::from_parts(parts).py()?))
+    }
+
+    /// The rigs it was trained on: a list of float64[K, 4, 4] world_from_camera (empty when the file
+    /// recorded none); a :class:`Fuser` refuses a rig none of them is.
+    #[getter]
+    fn trained_rigs<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, numpy::PyArray3<f64>>>> {
+        self.inner
+            .parts()
+            .trained_rigs
+            .iter()
+            .map(|rig| {
+                let flat: Vec<f64> = rig.iter().flatten().copied().collect();
+                PyArray1::from_vec(py, flat).reshape([rig.len(), 4, 4])
+            })
+            .collect()
     }
 
     /// Run the model on features: float32[B, n] (the ``views_normalized_xyzc_v1`` layout, not

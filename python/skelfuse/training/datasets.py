@@ -46,6 +46,9 @@ class Dataset:
     reference_bone_lengths_mm: np.ndarray
     info: dict = field(default_factory=dict)
     world_offsets: np.ndarray | None = None
+    #: The rigs the frames come from (each float64[K, 4, 4] world_from_camera, once each): the model
+    #: file records them, and a Fuser refuses a rig none of them is.
+    rigs: list = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.features)
@@ -60,6 +63,7 @@ class Dataset:
             self.reference_bone_lengths_mm,
             dict(self.info),
             None if self.world_offsets is None else self.world_offsets[index],
+            list(self.rigs),
         )
 
     @staticmethod
@@ -82,7 +86,18 @@ class Dataset:
             first.reference_bone_lengths_mm,
             {"frames": int(sum(len(p) for p in parts))},
             None if any(p.world_offsets is None for p in parts) else np.concatenate([p.world_offsets for p in parts]),
+            distinct_rigs([r for p in parts for r in p.rigs]),
         )
+
+
+def distinct_rigs(rigs: list) -> list:
+    """``rigs`` (float64[K, 4, 4] each) with repeats (the same matrices to 1e-9) left out, in order."""
+    out: list = []
+    for r in rigs:
+        r = np.asarray(r, np.float64)
+        if not any(o.shape == r.shape and np.allclose(o, r, rtol=0, atol=1e-9) for o in out):
+            out.append(r)
+    return out
 
 
 def topology_of(session):
@@ -260,6 +275,7 @@ def from_session(
         np.asarray(topology.reference_bone_lengths_mm, np.float32),
         {"frames": int(keep.sum()), "target": target},
         np.concatenate(offsets)[keep] if offsets else None,
+        [np.asarray(session.rig.world_from_camera, np.float64)],
     )
 
 

@@ -421,6 +421,7 @@ def to_model(
         offset_inlier_distance_mm=None if offset is None else offset.get("inlier_distance_mm"),
         offset_iterations=None if offset is None else offset.get("iterations"),
         max_correction_mm=max_correction_mm,
+        trained_rigs=[np.ascontiguousarray(r, np.float64) for r in data.rigs],
     )
 
 
