@@ -71,7 +71,8 @@ pub struct JointMemory {
     parents: Vec<Option<usize>>,
     /// Joints, every parent before its children.
     order: Vec<usize>,
-    /// Per joint: the last observed bone direction (unit, world orientation) and frames since.
+    /// Per joint: the last observed bone (its direction is what is remembered; world orientation,
+    /// normalised space) and frames since.
     direction: Vec<[f32; 3]>,
     age_frames: Vec<u32>,
     /// `[J*3]` this frame's bone vectors (scratch).
@@ -141,14 +142,14 @@ impl JointMemory {
                 continue;
             }
             let bone = [self.bones[3 * joint], self.bones[3 * joint + 1], self.bones[3 * joint + 2]];
-            let length = norm(bone);
-            let guess = (length.is_finite() && length > 0.0).then(|| bone.map(|v| v / length));
             let age = &mut self.age_frames[joint];
             if *age != NEVER {
                 *age = (*age + 1).min(NEVER - 1);
             }
-            if let (true, Some(d)) = (levels[joint] >= OBSERVED, guess) {
-                self.direction[joint] = d;
+            // An observed joint's bone is kept as it is (its length is the reference length): the
+            // direction is taken from it only when it is used, which is rare.
+            if levels[joint] >= OBSERVED && bone.iter().all(|v| v.is_finite()) && bone != [0.0; 3] {
+                self.direction[joint] = bone;
                 *age = 0;
                 continue;
             }
@@ -156,13 +157,12 @@ impl JointMemory {
                 continue;
             }
             let sigma = cfg.fresh_sigma_rad + cfg.sigma_growth_rad_per_frame * *age as f32;
-            let w_memory = 1.0 / (sigma * sigma);
+            let remembered = self.direction[joint];
+            let w_memory = 1.0 / (sigma * sigma * norm(remembered));
             // A joint no view reports (NONE) has no guess, whatever the fusion left there.
-            let (w_guess, guess) = match guess {
-                Some(g) if levels[joint] > 0.0 => (1.0 / (cfg.guess_sigma_rad * cfg.guess_sigma_rad), g),
-                _ => (0.0, [0.0; 3]),
-            };
-            let blend = [0, 1, 2].map(|a| w_memory * self.direction[joint][a] + w_guess * guess[a]);
+            let length = norm(bone);
+            let w_guess = if levels[joint] > 0.0 && length.is_finite() && length > 0.0 { 1.0 / (cfg.guess_sigma_rad * cfg.guess_sigma_rad * length) } else { 0.0 };
+            let blend = [0, 1, 2].map(|a| w_memory * remembered[a] + if w_guess > 0.0 { w_guess * bone[a] } else { 0.0 });
             let n = norm(blend);
             if !(n.is_finite() && n > 0.0) {
                 continue;
