@@ -1,7 +1,8 @@
 //! The per-frame pipeline (DESIGN §4): transform → fuse and normalise → denormalise.
 //!
-//! A [`Fuser`] holds the rig (camera ids and `world_from_camera`), the topology, the method and the
-//! running estimate of the user's bone lengths. For each frame of K views it
+//! A [`Fuser`] holds the rig (camera ids and `world_from_camera`), the topology, the method (a model
+//! must fit the rig: [`FusionModel::check_fits`], [`FusionModel::check_rig`]) and the running
+//! estimate of the user's bone lengths. For each frame of K views it
 //! 1. checks the input (shapes, levels ≤ 3, finite positions wherever the level is above NONE),
 //! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
 //! 3. maps every view into the world (`p_world = R_k p_camera + t_k`) and swaps back views whose
@@ -10,7 +11,9 @@
 //!    the kinematic tree with the reference bone lengths (Eq. 2–3; [`crate::world_fusion`] says why
 //!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
 //!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
-//!    then, in the fused normalised skeleton, pulls the hand joints towards where the forearm puts
+//!    then, in the fused normalised skeleton, gives each joint no view observes now the bone direction
+//!    the views last showed, blended with the guess as that memory ages ([`crate::memory`]: per
+//!    person, frames in time order; on by default, [`Fuser::set_memory`]), pulls the hand joints towards where the forearm puts
 //!    them and fits them as one rigid hand ([`crate::hand_prior`]: learned online per person; on by
 //!    default, [`Fuser::set_hand_prior`]),
 //! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
