@@ -168,8 +168,8 @@ impl JointMemory {
                 continue;
             }
             let l = reference_mm[joint];
-            for a in 0..3 {
-                self.bones[3 * joint + a] = blend[a] / n * l;
+            for (b, v) in self.bones[3 * joint..3 * joint + 3].iter_mut().zip(blend) {
+                *b = v / n * l;
             }
             levels[joint] = levels[joint].max(GUESSED);
             moved = true;
