@@ -90,7 +90,8 @@ def test_left_right_swapped_frames_are_detected_and_excluded():
     assert_rig_close(rig, truth, deg=0.1, mm=3.0)
 
 
-def test_time_offset_is_estimated_and_compensated():
+def late_camera_rig():
+    """A 2-camera rig whose camera 1 delivers each moment 4 ticks late, calibrated from skeletons."""
     rng = np.random.default_rng(3)
     truth = ring_rig(2)
     pos, conf = observe(walking_person(rng, 400), truth, rng, noise_mm=5)
@@ -98,9 +99,40 @@ def test_time_offset_is_estimated_and_compensated():
     pos[late:, 1] = pos[:-late, 1].copy()
     conf[:late, 1] = 0
     rig = sf.calibration.calibrate_from_skeletons(pos, conf, max_offset_frames=8, frame_period_us=33333)
+    return pos, conf, rig, late, truth
+
+
+def test_time_offset_is_estimated_and_compensated():
+    _, _, rig, late, truth = late_camera_rig()
     assert rig.residuals["time_offset_frames"]["1"] == pytest.approx(late, abs=0.3)
     assert rig.cameras[1].residuals["time_offset_us"] == pytest.approx(late * 33333, abs=0.3 * 33333)
     assert_rig_close(rig, truth, deg=0.1, mm=3.0)
+
+
+def test_the_measured_time_offset_is_applied_to_sessions_recordings_and_the_rig_file(tmp_path):
+    """What the calibration measured of time is used: a matched session (or one without timestamps)
+    is realigned by whole ticks, recordings are matched with the offsets, and the rig file keeps them."""
+    from skelfuse.session import Session
+
+    pos, conf, rig, late, _ = late_camera_rig()
+    t = len(pos)
+    aligned = Session(positions=pos, confidence=conf, timestamps_us=np.full((t, 2), -1, np.int64), rig=rig).aligned_in_time()
+    assert aligned.metadata["time_alignment"] == {"shift_frames": [0, late]}
+    np.testing.assert_array_equal(aligned.positions[: t - 2 * late, 1], pos[late : t - late, 1])
+    assert (aligned.confidence[t - late :, 1] == 0).all() and np.isnan(aligned.positions[t - late :, 1]).all()
+    # Recordings matched with the rig: camera 1's frame of an instant is paired with camera 0's.
+    ticks = np.arange(t, dtype=np.int64) * 33333
+    recs = [sf.io.Recording(ticks.copy(), np.zeros(t, np.int64), pos[:, k].copy(), conf[:, k].copy()) for k in range(2)]
+    matched = sf.io.match_frames(recs, tolerance_us=8000, rig=rig)
+    assert matched.metadata["matching"]["offsets_us"][1] == pytest.approx(late * 33333, abs=0.3 * 33333)
+    both = (matched.confidence[:, 0] > 0).any(axis=1) & (matched.confidence[:, 1] > 0).any(axis=1)
+    np.testing.assert_array_equal(matched.timestamps_us[both, 1] - matched.timestamps_us[both, 0], late * 33333)
+    # The rig file keeps them; a rig without a measurement has none.
+    rig.save(tmp_path / "rig.json")
+    np.testing.assert_allclose(sf.Rig.load(tmp_path / "rig.json").matching_offsets_us(), rig.matching_offsets_us())
+    assert sf.Rig(rig.world_from_camera).matching_offsets_us() is None
+    with pytest.raises(sf.ShapeError, match="one per camera"):
+        aligned.aligned_in_time([1, 2, 3])
 
 
 def test_pose_graph_connects_cameras_that_never_see_the_person_together():

@@ -299,3 +299,23 @@ def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
     finally:
         server.close()
     assert np.median(errors[-30:]) < 60  # facing the right way (a backwards fusion is ~300 mm off)
+
+
+def test_the_rigs_time_offsets_are_taken_off_before_matching(scene):
+    """A camera whose data the skeleton calibration found late (the rig's time_offset_us) is matched
+    that much earlier, beside the subordinates' depth delays, and the matcher waits for it as much
+    longer."""
+    import copy
+
+    rig = copy.deepcopy(scene.rig)
+    rig.cameras[1].residuals["time_offset_us"] = 66_667.0
+    delays = [c.depth_delay_us for c in scene.rig.cameras]
+    assert delays == [0, 160, 320]  # the simulated rig's subordinates
+    bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+    for r, want in [(scene.rig, delays), (rig, [0, 66_667 + 160, 320])]:
+        server = FusionServer(r, bind, pub, ServerConfig(sync="wired"))
+        try:
+            assert [server._matcher_time_us(k, 1_000_000) for k in range(3)] == [1_000_000 - w for w in want]
+            assert server.matcher._options["deadline_us"] == ServerConfig(sync="wired").resolved().deadline_us + max(want) - min(want)
+        finally:
+            server.close()

@@ -147,6 +147,36 @@ class Rig:
             out[k, :3, 3] = -r.T @ t
         return out
 
+    # ------------------------------------------------------------------- time
+    def time_offsets_frames(self) -> np.ndarray | None:
+        """float64[K]: per camera, how many frames its data runs late behind the reference camera's,
+        as the skeleton calibration measured it (``cameras[k].residuals["time_offset_frames"]``,
+        positive: late); None when no camera records one (a chessboard or manual rig)."""
+        return self._residual_per_camera("time_offset_frames")
+
+    def matching_offsets_us(self) -> np.ndarray | None:
+        """float64[K]: per camera, how late its device clock reads the same instant, µs, for matching
+        frames (:func:`skelfuse.io.match_frames`, the live server): its ``depth_delay_us`` plus the
+        data lag the skeleton calibration measured (``residuals["time_offset_us"]``, measured on
+        frames matched with the depth delays); None when the rig records neither."""
+        measured = self._residual_per_camera("time_offset_us")
+        delays = np.array([float(c.depth_delay_us) for c in self.cameras])
+        if measured is None and not delays.any():
+            return None
+        return delays + (0.0 if measured is None else measured)
+
+    def _residual_per_camera(self, key: str) -> np.ndarray | None:
+        values = [c.residuals.get(key) for c in self.cameras]
+        if all(v is None for v in values):
+            return None
+        try:
+            out = np.array([0.0 if v is None else float(v) for v in values])
+        except (TypeError, ValueError):
+            raise RigError(f"cameras[].residuals[{key!r}]: expected numbers, got {values}") from None
+        if not np.isfinite(out).all():
+            raise RigError(f"cameras[].residuals[{key!r}]: expected finite numbers, got {values}")
+        return out
+
     def camera_positions_mm(self) -> np.ndarray:
         """float64[K,3]: each camera's optical centre in the world frame, mm."""
         return self.world_from_camera[:, :3, 3].copy()

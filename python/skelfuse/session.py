@@ -114,6 +114,33 @@ class Session:
     def __len__(self) -> int:
         return self.num_frames
 
+    def aligned_in_time(self, shift_frames: "np.ndarray | None" = None) -> "Session":
+        """This session with each camera's frames moved by whole ticks so that every tick shows one
+        instant: camera k's tick t takes its tick t + shift_k (``shift_frames`` int[K], default the
+        rig's :meth:`~skelfuse.Rig.time_offsets_frames` rounded — what the skeleton calibration
+        measured); ticks left without a frame are NONE (NaN positions, timestamp
+        ``MISSING_TIMESTAMP_US``). For recordings without usable timestamps (NTU ``.skeleton``) or
+        matched without the rig's offsets. ``metadata["time_alignment"]`` records the shifts."""
+        if shift_frames is None:
+            lags = None if self.rig is None else self.rig.time_offsets_frames()
+            shift_frames = np.zeros(self.num_cameras) if lags is None else lags
+        shifts = np.rint(np.asarray(shift_frames, np.float64)).astype(np.int64)
+        if shifts.shape != (self.num_cameras,):
+            raise ShapeError(f"shift_frames: expected {self.num_cameras} values (one per camera), got shape {shifts.shape}")
+        out = Session(
+            positions=np.stack([shift_ticks(self.positions[:, k], s, np.nan) for k, s in enumerate(shifts)], axis=1),
+            confidence=np.stack([shift_ticks(self.confidence[:, k], s, 0) for k, s in enumerate(shifts)], axis=1),
+            timestamps_us=np.stack([shift_ticks(self.timestamps_us[:, k], s, MISSING_TIMESTAMP_US) for k, s in enumerate(shifts)], axis=1),
+            rig=self.rig,
+            topology=self.topology,
+            truth=self.truth,
+            orientations=None if self.orientations is None else np.stack([shift_ticks(self.orientations[:, k], s, np.nan) for k, s in enumerate(shifts)], axis=1),
+            body_ids=None if self.body_ids is None else np.stack([shift_ticks(self.body_ids[:, k], s, -1) for k, s in enumerate(shifts)], axis=1),
+            metadata=dict(self.metadata),
+        )
+        out.metadata["time_alignment"] = {"shift_frames": shifts.tolist()}
+        return out
+
     def slice(self, start: int, stop: int) -> "Session":
         """The ticks ``start:stop`` as a new session (arrays are views where numpy allows)."""
         s = slice(start, stop)
@@ -128,3 +155,16 @@ class Session:
             body_ids=None if self.body_ids is None else self.body_ids[s],
             metadata=dict(self.metadata),
         )
+
+
+def shift_ticks(values: np.ndarray, shift: int, fill) -> np.ndarray:
+    """``values`` [T, ...] with tick t taking tick t + ``shift`` (positive: the data ran late);
+    ticks with nothing to take get ``fill``."""
+    out = np.full_like(values, fill)
+    t = len(values)
+    shift = int(np.clip(shift, -t, t))
+    if shift >= 0:
+        out[: max(0, t - shift)] = values[shift:]
+    else:
+        out[-shift:] = values[: t + shift]
+    return out

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import CalibrationError, InputValueError, ShapeError
 from ..rig import CameraInfo, Rig
+from ..session import shift_ticks
 from .geometry import apply, rotation_angle_deg
 from .posegraph import Edge, require_connected, spanning_tree_poses
 from .robustfit import TRIM_KEEP, robust_fit, trimmed_kabsch
@@ -211,17 +212,8 @@ def _shift_cameras(pos: np.ndarray, valid: np.ndarray, lags: np.ndarray) -> tupl
     """Camera k's tick t moves to t - lag_k (its data runs lag_k ticks late); vacated ticks are invalid."""
     if not lags.any():
         return pos, valid
-    pos, valid = pos.copy(), valid.copy()
-    t = len(valid)
-    for k, lag in enumerate(lags):
-        if lag == 0:
-            continue
-        p, v = np.zeros_like(pos[:, k]), np.zeros_like(valid[:, k])
-        if lag > 0:
-            p[: t - lag], v[: t - lag] = pos[lag:, k], valid[lag:, k]
-        else:
-            p[-lag:], v[-lag:] = pos[: t + lag, k], valid[: t + lag, k]
-        pos[:, k], valid[:, k] = p, v
+    pos = np.stack([shift_ticks(pos[:, k], int(lag), 0.0) for k, lag in enumerate(lags)], axis=1)
+    valid = np.stack([shift_ticks(valid[:, k], int(lag), False) for k, lag in enumerate(lags)], axis=1)
     return pos, valid
 
 

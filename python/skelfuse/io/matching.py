@@ -51,7 +51,9 @@ def match_frames(
     tolerance_us: largest spread of corrected timestamps within one tick (µs). Must be below half the
         frame period, or pairing is ambiguous (:class:`InputValueError`).
     offsets_us: per camera, how late its clock reads the same instant (subordinate delay, estimated
-        clock offset), µs; default all 0. Tick times are on ``reference``'s clock.
+        clock offset), µs; default the rig's :meth:`~skelfuse.Rig.matching_offsets_us` (its depth
+        delays and the time offsets a skeleton calibration measured) when ``rig`` records any, else
+        all 0. Tick times are on ``reference``'s clock.
     reference: index of the camera whose clock the tick times use.
     min_cameras: ticks with fewer cameras are dropped (default 1: keep every frame).
     rig: the :class:`~skelfuse.Rig` to attach, or None.
@@ -78,6 +80,9 @@ def match_frames(
             )
     singles = [r if r.has_one_body_per_frame() else main_person(r) for r in recordings]
     _check_tolerance(singles, tolerance_us)
+    if offsets_us is None and rig is not None and len(rig.camera_ids) == len(recordings):
+        from_rig = rig.matching_offsets_us()
+        offsets_us = None if from_rig is None else [int(round(o)) for o in from_rig]
     tick_times, indices, counts = _core.match_timestamps(
         [r.timestamps_us for r in singles],
         tolerance_us=int(tolerance_us),

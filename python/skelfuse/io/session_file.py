@@ -124,8 +124,9 @@ class SessionFile:
         """Match the cameras' frames into a :class:`Session` (see :func:`~skelfuse.io.match_frames`).
 
         Cameras are in rig order; a rig with cameras missing from the file is dropped (the session
-        keeps ``metadata["rig_dropped"]``). Without ``offsets_us``, the rig's per-camera
-        ``depth_delay_us`` are used when it records any. Truth, if recorded, is attached at the ticks with a truth
+        keeps ``metadata["rig_dropped"]``). Without ``offsets_us``, the rig's
+        :meth:`~skelfuse.Rig.matching_offsets_us` are used (its depth delays and the time offsets
+        the skeleton calibration measured) when it records any. Truth, if recorded, is attached at the ticks with a truth
         frame within the tolerance (nearest one).
         """
         from .matching import DEFAULT_TOLERANCE_US, match_frames
@@ -134,8 +135,6 @@ class SessionFile:
         if not ids:
             raise RecordingError(f"{self.path}: no camera frames to match")
         rig = self.rig if self.rig is not None and list(self.rig.camera_ids) == ids else None
-        if offsets_us is None and rig is not None and any(c.depth_delay_us for c in rig.cameras):
-            offsets_us = [int(c.depth_delay_us) for c in rig.cameras]
         session = match_frames(
             [self.cameras[i] for i in ids],
             tolerance_us=DEFAULT_TOLERANCE_US if tolerance_us is None else tolerance_us,

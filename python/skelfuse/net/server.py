@@ -172,12 +172,18 @@ class FusionServer:
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
+        # Per camera, how late its device clock reads an instant (the rig's depth delays and the
+        # data lag its skeleton calibration measured): taken off before matching.
+        offsets = rig.matching_offsets_us()
+        self._time_offsets_us = [0] * rig.num_cameras if offsets is None else [int(round(o)) for o in offsets]
         self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
         self._last_tick_us: int | None = None
+        # A camera whose data runs late reaches its ticks that much later: wait for it too.
+        spread_us = max(self._time_offsets_us) - min(self._time_offsets_us)
         self.matcher = LiveMatcher(
             rig.num_cameras,
             tolerance_us=self.config.tolerance_us,
-            deadline_us=self.config.deadline_us,
+            deadline_us=self.config.deadline_us + spread_us,
             max_pending=self.config.max_pending,
             absent_after_s=self.config.absent_after_s,
         )
@@ -315,10 +321,11 @@ class FusionServer:
         cam.last_sequence = sequence
 
     def _matcher_time_us(self, k: int, device_us: int) -> int:
-        """The frame's time on the matcher's base: the device clock (wired) or the server clock."""
+        """The frame's time on the matcher's base: the device clock (wired) or the server clock, less
+        the camera's time offset from the rig (:meth:`~skelfuse.Rig.matching_offsets_us`)."""
         if self.config.sync == "wired":
-            return int(device_us)
-        return self._clocks[k].to_server_us(device_us)
+            return int(device_us) - self._time_offsets_us[k]
+        return self._clocks[k].to_server_us(device_us) - self._time_offsets_us[k]
 
     def _matcher_now_us(self) -> int | None:
         """The server's 'now' on the matcher's time base, for deadlines; None before any frame."""
