@@ -197,3 +197,16 @@ def test_rotations_between_take_a_onto_b(seed):
         np.einsum("nab,nb->na", r, a / np.linalg.norm(a, axis=1, keepdims=True)), np.tile(b, (8, 1)), atol=1e-9
     )
     np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)
+
+
+def test_sessions_of_different_topologies_are_refused_with_what_differs():
+    from skelfuse.training.datasets import Dataset
+
+    def part(topology, k=2):
+        n, m = k * topology.num_joints * 4, topology.num_joints * 3
+        return Dataset(np.zeros((3, n), np.float32), np.zeros((3, m), np.float32), np.ones((3, m), np.float32), [0, 1], topology,
+                       np.asarray(topology.reference_bone_lengths_mm, np.float32))
+
+    assert len(Dataset.concatenate([part(sf.K4ABT_32), part(sf.K4ABT_32)])) == 6
+    with pytest.raises(sf.InputValueError, match=r"session 1: topology kinect_v2_25 \(25 joints\) differs from session 0's k4abt_32 \(32\)"):
+        Dataset.concatenate([part(sf.K4ABT_32), part(sf.KINECT_V2_25)])

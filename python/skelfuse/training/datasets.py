@@ -72,6 +72,11 @@ class Dataset:
             raise InputValueError("no data: expected at least one session with frames")
         first = parts[0]
         for i, p in enumerate(parts[1:], 1):
+            if p.topology.name != first.topology.name or p.topology.num_joints != first.topology.num_joints:
+                raise InputValueError(
+                    f"session {i}: topology {p.topology.name} ({p.topology.num_joints} joints) differs from session 0's "
+                    f"{first.topology.name} ({first.topology.num_joints}); a model fuses one topology: train one model per topology"
+                )
             if p.camera_ids != first.camera_ids or p.features.shape[1] != first.features.shape[1]:
                 raise InputValueError(
                     f"session {i}: cameras {p.camera_ids} ({p.features.shape[1]} features) do not match "
