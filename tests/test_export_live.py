@@ -55,8 +55,9 @@ def test_vmc_messages_have_the_protocols_addresses_and_types():
     recorder = _OscRecorder()
     try:
         sink = VmcSink("127.0.0.1", recorder.port, rig=session.rig)
+        unix_us = 1_800_000_000_000_000  # a live server's timestamps: Unix µs (2027)
         for t in range(3):
-            assert sink.send(1_000_000 + 33_333 * t, 1, fused[t], conf[t])
+            assert sink.send(unix_us + 33_333 * t, 1, fused[t], conf[t])
         assert not sink.send(2_000_000, 2, fused[0], conf[0])  # another person: not this avatar
         per_frame = 1 + len(humanoid.UNITY_BONES) + 2
         recorder.wait_for(3 * per_frame)
@@ -78,7 +79,8 @@ def test_vmc_messages_have_the_protocols_addresses_and_types():
     assert [a for a in by_address["/VMC/Ext/OK"]] == [(1,), (1,), (1,), (0,)]
     assert all(isinstance(a[0], int) for a in by_address["/VMC/Ext/OK"])
     times = [a[0] for a in by_address["/VMC/Ext/T"]]
-    assert all(isinstance(t, float) for t in times) and np.allclose(times, [1.0, 1.033333, 1.066666], atol=1e-4)
+    # The sender's relative time: it advances by the frame interval (not Unix seconds in a float32).
+    assert all(isinstance(t, float) for t in times) and np.allclose(times, [0.0, 0.033333, 0.066666], atol=1e-6)
     hips = [a for a in by_address["/VMC/Ext/Bone/Pos"] if a[0] == "Hips"][0]
     assert 0.5 < hips[2] < 1.5  # the pelvis is ~1 m above the floor: Unity +y is up
 

@@ -9,7 +9,8 @@ listens on port 39539 by default. Each fused frame goes out as one OSC bundle of
   local position (m) and local rotation (x, y, z, w) in Unity's left-handed, y-up axes, relative to a
   VRM T-pose (see :mod:`.unity`);
 * ``/VMC/Ext/OK`` ``i`` — 1: an avatar is loaded (the data is valid);
-* ``/VMC/Ext/T`` ``f`` — the frame's time in seconds.
+* ``/VMC/Ext/T`` ``f`` — the frame's time in seconds since the sink's first frame (the sender's
+  relative time, as the spec means it: a float32 of Unix seconds would resolve 128 s).
 
 The argument types are those EVMC4U (the reference Unity receiver) checks before it applies a message.
 VMC drives one avatar: the sink follows one person (``person_id``, default the first it sees).
@@ -76,6 +77,8 @@ class VmcSink:
         self.person_id = person_id
         self._humanoid: HumanoidMap | None = None
         self.frames_sent = 0
+        #: The first sent frame's timestamp: ``/VMC/Ext/T`` counts from it.
+        self._start_us: int | None = None
 
     def send(
         self,
@@ -104,7 +107,9 @@ class VmcSink:
         for bone in self._humanoid.bones(filled, rotations, rest_bones):
             elements.append(self._bones.element(bone.name, *bone.position_m.tolist(), *bone.rotation_xyzw.tolist()))
         elements.append(self._ok)
-        elements.append(osc.element(osc.message(TIME_ADDRESS, "f", timestamp_us / 1e6)))
+        if self._start_us is None:
+            self._start_us = int(timestamp_us)
+        elements.append(osc.element(osc.message(TIME_ADDRESS, "f", (int(timestamp_us) - self._start_us) / 1e6)))
         self.client.send(osc.bundle(elements))
         self.frames_sent += 1
         return True
