@@ -158,3 +158,13 @@ def test_random_rotation_helper_is_a_rotation():
     r = random_rotation(np.random.default_rng(1))
     np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
     assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+def test_the_public_surface_is_all_and_the_sub_packages():
+    """``dir(skelfuse)`` shows ``__all__``, the sub-packages and the version, not what the package
+    file imports for itself (``Any``, ``annotations``, ``importlib`` ...); every name in it resolves."""
+    shown = set(dir(sf))
+    assert shown == {*sf.__all__, "io", "calibration", "sim", "training", "evaluation", "net", "export", "__version__"}
+    assert not shown & {"Any", "annotations", "importlib", "check_simd"}
+    for name in shown:
+        getattr(sf, name)

@@ -66,6 +66,11 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'skelfuse' has no attribute {name!r}")
 
 
+def __dir__() -> list[str]:
+    # The public surface: __all__, the sub-packages and the version; not what this file imports.
+    return sorted({*__all__, *_SUBPACKAGES, "__version__"})
+
+
 __all__ = [
     "K4ABT_32",
     "KINECT_V2_25",
