@@ -319,3 +319,19 @@ def test_the_rigs_time_offsets_are_taken_off_before_matching(scene):
             assert server.matcher._options["deadline_us"] == ServerConfig(sync="wired").resolved().deadline_us + max(want) - min(want)
         finally:
             server.close()
+
+
+def test_a_model_for_another_rig_is_refused_when_the_server_starts(scene):
+    """Not when the first frames arrive: the server checks its method against the rig at start."""
+    import skelfuse as sf
+
+    rig = scene.rig
+    n, m = rig.num_cameras * 32 * 4, 96
+    weights = [np.zeros((m, n), np.float32)]
+    other = rig.world_from_camera.copy()
+    other[1, :3, 3] += 1000.0
+    model = sf.FusionModel.from_arrays(weights, [np.zeros(m, np.float32)], camera_ids=rig.camera_ids, trained_rigs=[other],
+                                       input_mean=np.zeros(n, np.float32), input_std=np.ones(n, np.float32),
+                                       output_mean=np.zeros(m, np.float32), output_std=np.ones(m, np.float32))
+    with pytest.raises(sf.ModelError, match="none of them"):
+        FusionServer(rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(method=model))

@@ -169,6 +169,9 @@ class FusionServer:
         auth.check_bind_allowed(publish, self.config.token)
         self.topology = self.config.topology if self.config.topology is not None else _core.K4ABT_32
         self.num_joints = len(self.topology.names)
+        # Everything a person's fuser will check, checked now (a model of another rig or topology):
+        # a server that starts fine must not fail when the first frames arrive.
+        _core.Fuser(rig, self.config.method, topology=self.topology)
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
