@@ -93,3 +93,29 @@ def test_info_describes_a_fusion_model(tmp_path, capsys):
     (tmp_path / "bad.safetensors").write_bytes(b"not a model")
     with pytest.raises(sf.ModelError, match="safetensors"):
         run("info", tmp_path / "bad.safetensors")
+
+
+def test_a_reader_that_leaves_and_a_missing_file_get_one_line_not_a_traceback(tmp_path):
+    """``skelfuse info X | head``: the pipe closes early and the command stops quietly (exit 1, no
+    traceback); a file that is not there is one line naming it; ``--debug`` shows the traceback."""
+    import os
+    import subprocess
+    import sys
+
+    import skelfuse as sf
+
+    path = tmp_path / "s.mcap"
+    sf.io.write_session(path, sf.sim.simulate("paper3", "walk", seconds=1, seed=0))
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line
+    try:
+        done = subprocess.run([sys.executable, "-m", "skelfuse.cli", "info", str(path), "--json"], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    missing = subprocess.run([sys.executable, "-m", "skelfuse.cli", "info", str(tmp_path / "none.mcap")], capture_output=True, text=True, timeout=120)
+    assert missing.returncode != 0 and "Traceback" not in missing.stderr
+    assert missing.stderr.count("\n") == 1 and "none.mcap" in missing.stderr
+    debug = subprocess.run([sys.executable, "-m", "skelfuse.cli", "--debug", "info", str(tmp_path / "none.mcap")], capture_output=True, text=True, timeout=120)
+    assert "Traceback" in debug.stderr

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: Module of every sub-command, in --help order (each module's ``register`` holds its help text).
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"skelfuse {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback of an error instead of one line")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f".{name}", __name__).register(sub)
@@ -59,11 +61,24 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except SkelfuseError as e:
+        if args.debug:
+            raise
         print(f"skelfuse {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"skelfuse {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of the output left (`skelfuse info X | head`): stop quietly. Python would
+        # report the pipe again when it flushes stdout at exit, so stdout goes to /dev/null first.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except OSError as e:
+        if args.debug:
+            raise
+        what = f"{e.strerror}: {e.filename}" if e.filename else str(e)
+        print(f"skelfuse {args.command}: error: {what}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
