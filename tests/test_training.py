@@ -442,3 +442,13 @@ def test_optimisers_step_downhill_on_a_quadratic(rows, cols, seed):
         for _ in range(30):
             opt.step([p], [2 * (p - target)])
         assert float(((p - target) ** 2).sum()) < start
+
+
+def test_train_help_shows_the_defaults(capsys):
+    from skelfuse.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for shown in ["--batch-size BATCH_SIZE mini-batch size (default: 256)", "(default: paper3)", "(default: 100)", "(default: 8)"]:
+        assert shown in text, shown

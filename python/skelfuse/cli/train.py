@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from . import HelpFormatter
 from ._sessions import SPEC_HELP, load_session
 
 
@@ -23,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Examples:\n  skelfuse train sim:walk:120:1 sim:arms+squat:120:2 sim:turn+reach:120:3 -o model.safetensors\n"
             "  skelfuse train set01.mcap set02.mcap --rig rig.json --target consensus -o model.safetensors"
         ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("data", nargs="+", metavar="DATA", help=SPEC_HELP)
     p.add_argument("-o", "--output", required=True, help="model file to write (.safetensors)")
