@@ -267,3 +267,16 @@ def test_bundle_adjustment_matches_opencv_stereo_calibrate_on_real_images(shared
     )
     assert rotation_angle_deg(ours[:3, :3] @ r.T) < 1e-3  # measured 1e-6 deg
     assert np.linalg.norm(ours[:3, 3] - t.reshape(3)) < 1e-2  # measured 6e-6 mm
+
+
+def test_the_same_images_for_two_cameras_are_refused_not_made_an_identity_rig(three_cameras, tmp_path):
+    """One folder given for two cameras, or the same images under two names: an error that says so."""
+    _, _, images, dets = three_cameras
+    with pytest.raises(sf.CalibrationError, match="cameras 0 and 2 came out at the same pose"):
+        calibrate_from_detections({0: dets[0], 1: dets[1], 2: dets[0]}, BOARD, intrinsics={i: INTR for i in range(3)})
+    folder = tmp_path / "cam0"
+    folder.mkdir()
+    for i, image in enumerate(images[0]):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), image)
+    with pytest.raises(sf.CalibrationError, match="cameras 0 and 1 were given the same image folder"):
+        calibrate_chessboard({0: folder, 1: tmp_path / "cam0" / ".." / "cam0"}, BOARD)

@@ -114,6 +114,7 @@ def calibrate_chessboard(
     cameras' frames). world: "camera" (the first camera's depth frame) or "board" (the board in the
     first frame the first camera saw). serials / sync_roles go into the rig file.
     """
+    _refuse_shared_folders(image_sets)
     dets = detect_image_sets(image_sets, board, detector, progress)
     return calibrate_from_detections(
         dets,
@@ -371,7 +372,39 @@ def _assemble(ids, dets, poses, flips, intr, ba, obs, frame_keys, board, extras,
         },
     )
     rig.residuals_mm = float(np.median([r.residual_mm for r in reports]))
+    _refuse_cameras_at_one_place(rig)
     return ChessboardCalibration(rig, reports, world_from_board, frame_keys, rms, warns)
+
+
+#: Two cameras closer than this (mm and degrees) cannot both be real: the same images twice.
+SAME_POSE_MM, SAME_POSE_DEG = 1.0, 0.1
+
+
+def _refuse_shared_folders(image_sets: Mapping[int, Any]) -> None:
+    """The same image folder given for two cameras is a mistake (it makes an identity rig)."""
+    seen: dict[str, int] = {}
+    for camera, images in image_sets.items():
+        if isinstance(images, (str, os.PathLike)):
+            key = str(Path(images).resolve())
+            if key in seen:
+                raise CalibrationError(
+                    f"cameras {seen[key]} and {camera} were given the same image folder {images}: "
+                    "each camera needs the images it took itself (--camera ID=DIR, one folder per camera)"
+                )
+            seen[key] = camera
+
+
+def _refuse_cameras_at_one_place(rig: Rig) -> None:
+    """Two cameras the fit puts at one pose saw the same images: say so instead of writing the rig."""
+    w = rig.world_from_camera
+    for a in range(len(w)):
+        for b in range(a + 1, len(w)):
+            deg, mm = transform_difference(w[a], w[b])
+            if mm < SAME_POSE_MM and deg < SAME_POSE_DEG:
+                raise CalibrationError(
+                    f"cameras {rig.camera_ids[a]} and {rig.camera_ids[b]} came out at the same pose ({mm:.2f} mm, "
+                    f"{deg:.3f}° apart): they were given the same images; each camera needs the images it took itself"
+                )
 
 
 def _camera_reports(ids, dets, poses, flips, ba, obs, frame_keys, board) -> list[CameraReport]:
