@@ -311,9 +311,8 @@ def test_the_rigs_time_offsets_are_taken_off_before_matching(scene):
     rig.cameras[1].residuals["time_offset_us"] = 66_667.0
     delays = [c.depth_delay_us for c in scene.rig.cameras]
     assert delays == [0, 160, 320]  # the simulated rig's subordinates
-    bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
     for r, want in [(scene.rig, delays), (rig, [0, 66_667 + 160, 320])]:
-        server = FusionServer(r, bind, pub, ServerConfig(sync="wired"))
+        server = FusionServer(r, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(sync="wired"))
         try:
             assert [server._matcher_time_us(k, 1_000_000) for k in range(3)] == [1_000_000 - w for w in want]
             assert server.matcher._options["deadline_us"] == ServerConfig(sync="wired").resolved().deadline_us + max(want) - min(want)
