@@ -11,7 +11,9 @@ first-frame pelvis at x = z = 0.
 Rig maps exist for the four clips of ``shared/data/mocap_bvh``: CMU (cgspeed), the PyMO
 affective-walk rig, MocapBank and Mixamo (``mixamorig:`` prefix stripped), and for the Bandai Namco
 Research motion dataset (``shared/data/mocap_bvh_bandai_namco``, 22 nodes ``Hips`` … ``Toes_L``,
-centimetres). Another skeleton takes a map of one's own: ``bvh_to_k4abt(path, rig_map=...)`` (and
+centimetres), and for skelfuse's own export (:mod:`skelfuse.export.bvh`: the 32 K4ABT joints under
+their own names, read back as they were written: every joint from the file, face included, at the
+file's own size — see :data:`SKELFUSE_EXPORT`). Another skeleton takes a map of one's own: ``bvh_to_k4abt(path, rig_map=...)`` (and
 ``sf.sim.simulate(..., rig_map=...)``) with a :class:`RigMap` or a dict K4ABT name → BVH joint name
 (see :func:`as_rig_map`); a skeleton no map fits raises :class:`RecordingError` naming the K4ABT
 joints that were not found.
@@ -64,6 +66,11 @@ class RigMap:
     Namco's: every bone along its joint's own x axis), ``stature`` (standing height in file units)
     replaces the zero pose's height for scaling, and ``head_axes`` — the face's (forward, up, left)
     unit vectors in the ``head`` joint's own frame — replaces the zero pose's axes for the face.
+
+    Face joints (NOSE, EYES, EARS) that ``joints`` names are read from the file, not put at the
+    head's offsets. ``keeps_size``: the file is in millimetres, centimetres or metres of the person
+    it was recorded from (skelfuse's own export): unless a ``height_mm`` is asked for, the unit is
+    the one of those three that makes the zero pose a person's height, and the size is kept.
     """
 
     name: str
@@ -75,6 +82,7 @@ class RigMap:
     stand_ins: tuple[str, ...] = ()
     stature: float | None = None
     head_axes: tuple[tuple[float, float, float], ...] | None = None
+    keeps_size: bool = False
 
 
 def _sides(template: dict[str, str]) -> dict[str, str]:
@@ -265,6 +273,27 @@ BANDAI_NAMCO = RigMap(
 RIG_MAPS.append(BANDAI_NAMCO)
 
 
+def _skelfuse_export_map() -> RigMap:
+    from .. import K4ABT_32
+
+    names = {n: n for n in K4ABT_32.names}
+    return RigMap("skelfuse", names, head="HEAD", left_hip="HIP_LEFT", right_hip="HIP_RIGHT", keeps_size=True)
+
+
+#: skelfuse's own BVH export (``skelfuse export bvh``, :func:`skelfuse.export.bvh.write_bvh`): the K4ABT
+#: topology with the K4ABT joint names, every joint — the face too — a BVH joint of its own. Each is
+#: read from the file as written, at the file's size (mm, cm or m: see ``keeps_size``), so a fused
+#: skeleton reads back as it was fused up to the world frame (the file is in the person's own axes:
+#: it comes back in the y-down frame of :func:`bvh_to_k4abt`, floor at y = 0, first pelvis at x = z = 0).
+SKELFUSE_EXPORT = _skelfuse_export_map()
+RIG_MAPS.append(SKELFUSE_EXPORT)
+
+#: Millimetres per file unit that a ``keeps_size`` map tries: mm, cm, m.
+_MM_PER_UNIT = (1.0, 10.0, 1000.0)
+#: The height a zero pose is compared with to tell its unit (mm): a person's, any person's.
+_PERSON_HEIGHT_MM = 1700.0
+
+
 class K4abtMotion(NamedTuple):
     """positions_mm float32[T,32,3] (K4ABT joint order, y-down world, mm), frame_rate_hz, rig name,
     and the rig's ``stand_ins`` (K4ABT names of joints the clip does not record, see :class:`RigMap`)."""
@@ -371,6 +400,8 @@ def unresolved(rig: RigMap, bvh_names) -> tuple[dict[str, str], list[str]]:
             known.add(k4)
     extra = sorted({rig.head, rig.left_hip, rig.right_hip} - names)
     for face in FACE_OFFSETS_MM:
+        if face in rig.joints:
+            continue
         if "HEAD" not in known or rig.head not in names:
             why[face] = f"no head joint {rig.head!r}" if rig.head not in names else "no K4ABT 'HEAD'"
     for k4 in K4ABT_32.names:
@@ -415,10 +446,12 @@ def find_rig_map(clip: BvhClip, rig_maps: Sequence[RigMap] = RIG_MAPS) -> RigMap
 def bvh_to_k4abt(
     clip: BvhClip | str | os.PathLike[str],
     *,
-    height_mm: float = DEFAULT_HEIGHT_MM,
+    height_mm: float | None = None,
     rig_map: RigMapSpec | None = None,
 ) -> K4abtMotion:
-    """K4ABT joint positions of a BVH clip (path or :class:`BvhClip`), scaled to ``height_mm``.
+    """K4ABT joint positions of a BVH clip (path or :class:`BvhClip`), scaled to ``height_mm``
+    (default :data:`DEFAULT_HEIGHT_MM`; for a map that ``keeps_size``, such as skelfuse's own export,
+    the default is the file's own size).
 
     Returns :class:`K4abtMotion` with positions float32[T,32,3] in mm in a y-down world frame
     (floor y = 0, first-frame pelvis at x = z = 0), the clip's frame rate and the joints it does not
@@ -444,7 +477,13 @@ def bvh_to_k4abt(
                 f"{clip.path}: rig map {rig.name} does not fit this BVH skeleton: K4ABT joints not found: {details}. "
                 f"The clip's joints: {', '.join(n for n in clip.names if not n.endswith(END_SUFFIX))}"
             )
-    mm_per_unit = height_mm / (rig.stature if rig.stature is not None else _rest_height(clip))
+    if height_mm is None and rig.keeps_size:
+        rest = _rest_height(clip)
+        mm_per_unit = min(_MM_PER_UNIT, key=lambda unit: abs(np.log(rest * unit / _PERSON_HEIGHT_MM)))
+        height_mm = DEFAULT_HEIGHT_MM  # face offsets are not used: the map reads the face from the file
+    else:
+        height_mm = DEFAULT_HEIGHT_MM if height_mm is None else height_mm
+        mm_per_unit = height_mm / (rig.stature if rig.stature is not None else _rest_height(clip))
     global_positions, global_rotations = clip.forward_kinematics()
     stripped = [_strip(n) for n in clip.names]
     by_name = {n: global_positions[:, i] for i, n in enumerate(stripped)}
@@ -460,8 +499,10 @@ def bvh_to_k4abt(
         pa, pb = points[a], points[b]
         points[k4] = pa + f * (pb - pa) if kind == "lerp" else pb + f * (pb - pa)
     head_rotation = global_rotations[:, stripped.index(rig.head)]
-    basis = np.asarray(rig.head_axes, float) if rig.head_axes is not None else _rest_basis(clip, rig)
-    for k4, (fwd, up, left) in FACE_OFFSETS_MM.items():
+    face = {k4: offset for k4, offset in FACE_OFFSETS_MM.items() if k4 not in rig.joints}
+    if face:
+        basis = np.asarray(rig.head_axes, float) if rig.head_axes is not None else _rest_basis(clip, rig)
+    for k4, (fwd, up, left) in face.items():
         offset_units = (
             (fwd * basis[0] + up * basis[1] + left * basis[2]) * (height_mm / DEFAULT_HEIGHT_MM) / mm_per_unit
         )
