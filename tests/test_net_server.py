@@ -334,3 +334,40 @@ def test_a_model_for_another_rig_is_refused_when_the_server_starts(scene):
                                        output_mean=np.zeros(m, np.float32), output_std=np.ones(m, np.float32))
     with pytest.raises(sf.ModelError, match="none of them"):
         FusionServer(rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(method=model))
+
+
+def test_people_time_out_when_every_camera_stops_and_the_status_says_since_when(scene):
+    """Every camera stops: no tick comes to age the people, yet the count goes to 0 once they time
+    out, and the status gives the age of the last camera frame and of the last fused frame."""
+    from skelfuse.net.association import AssociationConfig
+
+    with Harness(scene, seconds=3.0, association=AssociationConfig(lost_after_s=0.3)) as h:
+        h.play(30)
+        h.drain(100)
+        stats = h.server.stats
+        assert stats.people == 1
+        sending = stats.as_dict(time.time())
+        assert sending["frame_age_s"] < 0.3 and sending["fused_age_s"] < 0.3
+        assert "no camera frame" not in stats.line(time.time())
+        time.sleep(0.5)  # lost_after_s (0.3 s) plus the deadline: timed out, though no tick came
+        assert stats.people == 0
+        time.sleep(0.7)
+        now = time.time()
+        silent = stats.as_dict(now)
+        assert silent["people"] == 0 and silent["frame_age_s"] > 1.1 and silent["fused_age_s"] > 1.1
+        line = stats.line(now)
+        assert "| 0 people" in line and "no camera frame for 1." in line, line
+        assert stats.as_dict(now + 2)["frame_age_s"] == pytest.approx(silent["frame_age_s"] + 2)
+        # The frames come back: the same person, re-identified, counted again.
+        h.play(15)
+        h.drain(100)
+        assert stats.people == 1 and {m.person_id for m in h.received} == {1}
+
+
+def test_status_line_before_any_frame_says_so(scene):
+    from skelfuse.net.status import ServerStats
+
+    stats = ServerStats(list(scene.rig.camera_ids))
+    d = stats.as_dict(time.time())
+    assert d["frame_age_s"] is None and d["fused_age_s"] is None and d["people"] == 0
+    assert stats.line(time.time()).endswith("0 people | no camera frame yet")

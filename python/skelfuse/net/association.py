@@ -215,6 +215,12 @@ class PersonTracker:
         person.last_seen_s = max(person.last_seen_s, t_s)
         person.hits += 1
 
+    def expire(self, t_s: float) -> None:
+        """Time out the people not seen for ``lost_after_s`` at ``t_s`` (the ticks' time base)
+        without a tick: with no frames at all there is no tick to do it, and the people seen last
+        would otherwise stay active (and be counted) for as long as the cameras are silent."""
+        self._age(t_s)
+
     # ------------------------------------------------------------------ steps
     def _match_to(self, people: list[Person], bodies: Bodies) -> np.ndarray:
         """int64[N]: per camera, the optimal gated assignment of its bodies to ``people`` — the

@@ -183,6 +183,9 @@ class FusionServer:
         self._last_tick_us: int | None = None
         # A camera whose data runs late reaches its ticks that much later: wait for it too.
         spread_us = max(self._time_offsets_us) - min(self._time_offsets_us)
+        # How far behind "now" ticks are decided: people are timed out only up to there.
+        self._decided_lag_us = self.config.deadline_us + spread_us
+        self._counted_people: set[int] = set()  # the people of the last tick, as counted in stats.people
         self.matcher = LiveMatcher(
             rig.num_cameras,
             tolerance_us=self.config.tolerance_us,
@@ -249,6 +252,8 @@ class FusionServer:
             self._last_tick_us = tick[0]
             self._fuse_tick(*tick)
             done += 1
+        if not done:
+            self._expire_people()
         self.stats.overflowed = self.matcher.overflowed
         self.stats.deadline_ticks = self.matcher.deadline_ticks
         return done
@@ -370,8 +375,22 @@ class FusionServer:
             if self._recorder is not None:
                 self._recorder.fused(time_us, a.person_id, out, fused.confidence, len(a.views))
                 self.stats.record_errors = self._recorder.errors
-        self.stats.people = sum(1 for a in assignments if a.confirmed)
+        self._counted_people = {a.person_id for a in assignments if a.confirmed}
+        self.stats.people = len(self._counted_people)
         self.stats.reidentified = self.tracker.reidentified
+        self._forget_tracks()
+
+    def _expire_people(self) -> None:
+        """Without a tick, time the people out on the server's clock: when every camera has stopped
+        there are no ticks, and the people of the last one would be counted for as long as the
+        silence lasts. A person is lost ``lost_after_s`` after its last view (the tracker's rule),
+        counted from the time up to which ticks are decided (now less the deadline)."""
+        now_us = self._matcher_now_us()
+        if now_us is None or not self._counted_people:
+            return
+        self.tracker.expire((now_us - self._decided_lag_us) / 1e6)
+        self._counted_people &= self.tracker.active.keys()
+        self.stats.people = len(self._counted_people)
         self._forget_tracks()
 
     def _bodies(self, present: list[tuple[int, dict[str, Any], int]]) -> Bodies:
@@ -422,6 +441,7 @@ class FusionServer:
 
     def _count_published(self, publish_us: int, send_us: int, last_arrival_us: int | None) -> None:
         self.stats.fused += 1
+        self.stats.last_fused_s = publish_us / 1e6
         self.stats.fused_rate.tick(publish_us / 1e6)
         self.stats.latency_ms.append((publish_us - send_us) / 1000)
         if last_arrival_us is not None:

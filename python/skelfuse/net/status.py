@@ -16,6 +16,8 @@ import numpy as np
 LATENCY_WINDOW = 900
 #: Seconds over which rates are measured.
 RATE_WINDOW_S = 2.0
+#: Seconds without any camera frame after which the status line says so.
+STALE_S = 1.0
 
 
 class Rate:
@@ -67,6 +69,7 @@ class ServerStats:
         self.people = 0
         self.reidentified = 0
         self.filter_lag_ms = 0.0
+        self.last_fused_s: float | None = None  # server time of the last fused frame published
         self.overflowed: list[int] = [0] * len(camera_ids)
         self.fused_rate = Rate()
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
@@ -79,8 +82,14 @@ class ServerStats:
         p50, p99 = np.percentile(np.fromiter(values, float), [50, 99])
         return float(p50), float(p99)
 
+    def last_frame_s(self) -> float | None:
+        """Server time at which the last camera frame (of any camera) arrived, or None."""
+        times = [c.last_arrival_s for c in self.cameras.values() if c.last_arrival_s is not None]
+        return max(times) if times else None
+
     def as_dict(self, now_s: float) -> dict[str, Any]:
-        """A JSON-able snapshot."""
+        """A JSON-able snapshot. ``frame_age_s`` / ``fused_age_s``: seconds since the last camera
+        frame arrived / since the last fused frame was published (None: none yet)."""
         lat50, lat99 = self._percentiles(self.latency_ms)
         srv50, srv99 = self._percentiles(self.server_ms)
         cams = {}
@@ -97,8 +106,11 @@ class ServerStats:
                 "drift_ppm": c.drift_ppm,
                 "clock_jumps": c.clock_jumps,
             }
+        last_frame = self.last_frame_s()
         return {
             "cameras": cams,
+            "frame_age_s": None if last_frame is None else now_s - last_frame,
+            "fused_age_s": None if self.last_fused_s is None else now_s - self.last_fused_s,
             "fused": self.fused,
             "fused_fps": self.fused_rate.per_second(now_s),
             "ticks": self.ticks,
@@ -134,4 +146,8 @@ class ServerStats:
         tail = f"{d['people']} {'person' if d['people'] == 1 else 'people'}" + (f" | refused {bad}" if bad else "")
         if d["ingest_dropped"]:
             tail += f" | queue dropped {d['ingest_dropped']}"
+        if d["frame_age_s"] is None:
+            tail += " | no camera frame yet"
+        elif d["frame_age_s"] > STALE_S:
+            tail += f" | no camera frame for {d['frame_age_s']:.1f}s"
         return " | ".join(parts + [fused, tail])
