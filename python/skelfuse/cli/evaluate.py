@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "real-data test: where one camera sees a joint MEDIUM and another LOW, the MEDIUM value is hidden "
             "and each method's error against it is reported beside the error of trusting the LOW view. "
             "Writes results.json, results.md and PNG plots (loss curves, a hand's trajectory, per-joint errors, "
-            "a 3D snapshot of an occluded pose) into the output folder."
+            "the most occluded frame: truth, fused and each view's guesses, the worst joints' errors in mm) into the output folder."
         ),
         epilog="Example: skelfuse evaluate --model model.safetensors --session sim:walk_in_place:20:99 -o report/",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -330,9 +330,9 @@ def as_rig_map(spec: RigMapSpec, name: str = "user") -> RigMap:
 
     The dict maps K4ABT joint names (``sf.K4ABT_32.names``) to the BVH joint of the clip that is that
     joint (``"PELVIS": "Hips"``; End Sites as ``<parent>_EndSite``; a ``prefix:`` is ignored), or to a
-    rule (see ``Rule``: ``("lerp", "NECK", "SHOULDER_LEFT", 0.2)``). The face (NOSE, EYES, EARS) always
-    comes from HEAD turned with the HEAD joint's rotation; the zero pose must stand upright facing
-    forward, as most exporters write it (else build a :class:`RigMap` with ``stature`` and
+    rule (see ``Rule``: ``("lerp", "NECK", "SHOULDER_LEFT", 0.2)``). The face (NOSE, EYES, EARS) comes
+    from HEAD turned with the HEAD joint's rotation (face joints the dict names are read from the
+    file); the zero pose must stand upright facing forward, as most exporters write it (else build a :class:`RigMap` with ``stature`` and
     ``head_axes``). Left out, the clavicles are put a fifth of the way from NECK to SHOULDER, and the
     hand joints on the forearm's line past the wrist — marked as stand-ins (not scored); every other
     body joint must be given.
