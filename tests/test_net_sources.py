@@ -14,7 +14,7 @@ import pytest
 import skelfuse as sf
 from net_helpers import CLI_MAIN, free_port
 from skelfuse.net import Subscriber
-from skelfuse.net.sources import SimScene, k4a_source, replay_source, sim_source
+from skelfuse.net.sources import ReplayWarning, SimScene, k4a_source, replay_source, sim_source
 
 
 def test_sim_scene_ping_pong_is_continuous_and_cameras_share_the_frame_clock():
@@ -49,12 +49,97 @@ def test_replay_source_plays_every_frame_of_a_session_at_its_pace(tmp_path):
     expected = session.timestamps_us[:, 2][session.timestamps_us[:, 2] >= 0]
     assert [f.device_timestamp_us for f in frames] == expected.tolist()
     assert all(f.send_at_s is None for f in frames)
-    paced = list(replay_source(path, cid, speed=2.0, start_s=100.0))
+    paced = list(replay_source(path, cid, speed=2.0, start_s=time.time() + 100.0))  # a past start joins late (below)
     assert paced[-1].send_at_s - paced[0].send_at_s == pytest.approx((expected[-1] - expected[0]) / 2e6)
     looped = [f.device_timestamp_us for _, f in zip(range(2 * len(expected)), replay_source(path, cid, speed=0, loop=True))]
     assert np.all(np.diff(looped) > 0)
     with pytest.raises(sf.RecordingError, match="no camera 99"):
         next(replay_source(path, 99))
+
+
+@pytest.fixture(scope="module")
+def replay_file(tmp_path_factory):
+    """A 3 s simulated session and camera 0's timestamps in it."""
+    session = sf.sim.simulate("paper3", seconds=3.0, seed=4)
+    path = tmp_path_factory.mktemp("replay") / "s.mcap"
+    sf.io.write_session(path, session)
+    ts = session.timestamps_us[:, 0]
+    return path, session.rig.camera_ids[0], ts[ts >= 0], int(session.timestamps_us[session.timestamps_us >= 0].min())
+
+
+def _assert_one_clock(frames, expected, start_s, anchor_us):
+    """Device timestamps are the file's, in order, from the first frame sent on (no jump), each
+    sent at start_s + (timestamp - anchor)."""
+    sent = np.array([f.device_timestamp_us for f in frames])
+    np.testing.assert_array_equal(sent, expected[expected >= sent[0]][:len(sent)])
+    np.testing.assert_allclose([f.send_at_s - start_s for f in frames], (sent - anchor_us) / 1e6, atol=1e-5)
+
+
+def test_replay_started_late_joins_at_the_frame_due_now(replay_file):
+    """--start-at in the past (a node started late): the frames already due are not sent in a burst
+    with the file's first timestamps; the replay joins where its clock is, and says so."""
+    path, cid, expected, first_us = replay_file
+    start_s = time.time() - 1.0
+    with pytest.warns(ReplayWarning, match=r"due to start 1\.\d s ago: it joins at the frame due now"):
+        frames = list(replay_source(path, cid, start_s=start_s))
+    now = time.time()
+    assert frames[0].send_at_s >= now - 0.1 and frames[0].send_at_s - now < 0.05  # due now, not 1 s ago
+    assert abs(frames[0].device_timestamp_us - (first_us + 1_000_000)) <= 34_000
+    _assert_one_clock(frames, expected, start_s, first_us)
+    assert len(frames) < len(expected) - 25
+    # Past the end of the file: nothing is left to send; refused, or the loop's next round.
+    with pytest.raises(sf.InputValueError, match="nothing is left to send.*--loop"):
+        next(replay_source(path, cid, start_s=time.time() - 10))
+    with pytest.warns(ReplayWarning):
+        looped = [f for _, f in zip(range(40), replay_source(path, cid, start_s=time.time() - 10, loop=True))]
+    assert looped[0].send_at_s >= time.time() - 0.1 and np.all(np.diff([f.device_timestamp_us for f in looped]) > 0)
+    assert looped[0].device_timestamp_us > expected[-1]  # a later round
+
+
+def test_replay_clock_starts_at_the_anchor(replay_file):
+    """--anchor-us after the file's start: the frames before it are not sent (they were due before
+    --start-at and used to go out at once); the first frame sent is the anchor's, at --start-at."""
+    path, cid, expected, first_us = replay_file
+    anchor_us = int(expected[30])
+    start_s = time.time() + 5.0
+    with pytest.warns(ReplayWarning, match="the 30 frames before the anchor"):
+        frames = list(replay_source(path, cid, start_s=start_s, anchor_us=anchor_us))
+    assert frames[0].device_timestamp_us == anchor_us and frames[0].send_at_s == pytest.approx(start_s)
+    _assert_one_clock(frames, expected, start_s, anchor_us)
+    assert len(frames) == len(expected) - 30
+    with pytest.raises(sf.InputValueError, match="after the last frame"):
+        next(replay_source(path, cid, anchor_us=int(expected[-1]) + 1))
+
+
+def test_replay_node_started_late_sends_on_one_clock(replay_file):
+    """`skelfuse capture --source replay F --start-at T` with T already past: every frame that goes
+    out is sent at its time (arrival − device timestamp stays put), timestamps in the file's order."""
+    import zmq
+    from skelfuse import _core
+
+    path, cid, expected, first_us = replay_file
+    bind = f"tcp://127.0.0.1:{free_port()}"
+    pull = zmq.Context.instance().socket(zmq.PULL)
+    pull.setsockopt(zmq.LINGER, 0)
+    pull.bind(bind)
+    node = subprocess.Popen([sys.executable, "-W", "default", "-c", CLI_MAIN, "capture", "--camera", str(cid), "--server", bind,
+                             "--source", "replay", str(path), "--start-at", str(time.time() - 0.3), "--seconds", "1.2", "--quiet"],
+                            stderr=subprocess.PIPE, text=True)
+    got = []
+    try:
+        while pull.poll(3000):
+            frame = _core.decode_wire_frame(pull.recv())
+            got.append((frame["device_timestamp_us"], time.time_ns() // 1000))
+    finally:
+        pull.close()
+        _, err = node.communicate(timeout=20)
+    assert node.returncode == 0, err
+    assert "joins at the frame due now" in err
+    device = np.array([d for d, _ in got])
+    assert len(got) > 20 and device[0] - first_us > 300_000  # not the file's first frame
+    np.testing.assert_array_equal(device, expected[expected >= device[0]][:len(device)])
+    lag = np.array([a - d for d, a in got])
+    assert lag.max() - lag.min() < 60_000, lag - lag.min()  # no burst: all on one clock
 
 
 def test_k4a_source_says_what_to_install():
@@ -151,7 +236,7 @@ def test_real_dual_recording_replayed_through_nodes_and_server(shared_data, tmp_
     rig.save(rig_path)
     bind, pub = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
     server = subprocess.Popen([sys.executable, "-c", CLI_MAIN, "serve", "--rig", str(rig_path), "--bind", bind, "--publish", pub, "--seconds", "30", "--quiet"])
-    # Both nodes start together at the later file's first frame (the earlier one's head goes out at once).
+    # Both nodes start together at the later file's first frame (the earlier one's head is not sent).
     start_at = time.time() + 3.0
     anchor_us = max(int(r.timestamps_us[0]) for r in recs)
     nodes = [

@@ -44,9 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim.add_argument("--clock-drift-ppm", type=float, default=0.0, help="make this node's device clock drift (fault injection)")
     rep = p.add_argument_group("replay source")
     rep.add_argument("--speed", type=float, default=1.0, help="replay speed; 0 = as fast as possible (default %(default)s)")
-    rep.add_argument("--start-at", type=float, default=None, help="Unix time to start the replay at (give all nodes the same)")
+    rep.add_argument("--start-at", type=float, default=None,
+                     help="Unix time to start the replay at (give all nodes the same); a node started after it joins at "
+                          "the frame due now, the frames it missed are not sent")
     rep.add_argument("--anchor-us", type=int, default=None,
-                     help="device timestamp sent at --start-at (default: the session's first; give all nodes the same when replaying separate files)")
+                     help="device timestamp sent at --start-at (default: the session's first; give all nodes the same when "
+                          "replaying separate files); frames before it are not sent")
     rep.add_argument("--loop", action="store_true", help="replay the file forever")
     p.add_argument("--device", type=int, default=0, help="k4a source: device index (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any, Iterator
 
@@ -138,6 +139,10 @@ def sim_source(scene: SimScene, camera_index: int, *, clock_offset_us: int = 0, 
 
 
 # ---------------------------------------------------------------------------- replay
+class ReplayWarning(UserWarning):
+    """Frames of a replay that are not sent: before its anchor, or due before the replay began."""
+
+
 def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float = 1.0, start_s: float | None = None,
                   anchor_us: int | None = None, loop: bool = False) -> Iterator[SourceFrame]:
     """Frames of camera ``camera_id`` from a session file (``.mcap``) or a one-camera recording.
@@ -147,6 +152,13 @@ def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float 
     rig the same ``start_s`` and ``anchor_us`` so that frames of the same instant are sent together;
     ``anchor_us`` defaults to the session's earliest timestamp (all cameras) for ``.mcap`` files and
     to the recording's first one otherwise. ``loop`` replays forever (timestamps keep increasing).
+
+    The replay's clock starts at the anchor: every frame is sent at its own time, none in a burst.
+    Frames before ``anchor_us`` are not sent (they would be due before ``start_s``), and a paced
+    replay that begins after ``start_s`` (a node started or restarted late) joins at the frame due
+    now, where the other nodes are, instead of sending the frames it missed at once with their old
+    timestamps; each of these says so with a :class:`ReplayWarning`. A replay that begins after the
+    whole file was due (without ``loop``) is refused (:class:`~skelfuse.InputValueError`).
     """
     recording, session_start_us = _load_recording(os.fspath(path), camera_id)
     frames = _frames_of(recording)
@@ -154,18 +166,45 @@ def replay_source(path: str | os.PathLike[str], camera_id: int, *, speed: float 
         raise RecordingError(f"{path}: camera {camera_id} has no frames")
     if speed < 0:
         raise InputValueError(f"speed: expected >= 0 (0 = as fast as possible), got {speed}")
-    start_s = time.time() if start_s is None else start_s
+    now_s = time.time()
+    start_s = now_s if start_s is None else start_s
     t0 = anchor_us if anchor_us is not None else (session_start_us if session_start_us is not None else frames[0][0])
     span_us = frames[-1][0] - frames[0][0] + _frame_period_us(frames)
+    before_anchor = sum(1 for t, _ in frames if t < t0)
+    if before_anchor == len(frames) and not loop:
+        raise InputValueError(f"anchor: device time {t0} us is after the last frame of {path} (camera {camera_id}, "
+                              f"{frames[-1][0]} us): nothing to send")
+    if before_anchor:
+        warnings.warn(ReplayWarning(
+            f"{path}: camera {camera_id}: the {before_anchor} frames before the anchor (device time {t0} us, "
+            f"{(t0 - frames[0][0]) / 1e6:.2f} s into the file) are not sent: the replay starts at the anchor"), stacklevel=2)
+    # The device time due now, when the replay begins after start_s: frames before it are not sent.
+    due_us = None if speed == 0 or now_s <= start_s else t0 + int((now_s - start_s) * speed * 1e6)
     repeat = 0
+    if due_us is not None:
+        if due_us > frames[-1][0]:
+            if not loop:
+                raise InputValueError(
+                    f"start-at: the replay of {path} (camera {camera_id}) was due to start {now_s - start_s:.1f} s ago and "
+                    f"to end {(now_s - start_s) - (frames[-1][0] - t0) / 1e6 / speed:.1f} s ago: nothing is left to send; "
+                    "give a later --start-at, or --loop")
+            repeat = -(-(due_us - frames[-1][0]) // span_us)  # the first repeat with a frame still to come
+    if due_us is not None and (repeat or any(t0 <= t < due_us for t, _ in frames)):
+        warnings.warn(ReplayWarning(
+            f"{path}: camera {camera_id}: the replay was due to start {now_s - start_s:.1f} s ago: it joins at the "
+            f"frame due now (device time {due_us} us) and the {(due_us - max(t0, frames[0][0])) / 1e6:.1f} s before it "
+            "are not sent"), stacklevel=2)
     while True:
         shift = repeat * span_us
         for timestamp_us, rows in frames:
+            t_us = timestamp_us + shift
+            if t_us < t0 or (due_us is not None and t_us < due_us):
+                continue
             positions, confidence = sanitize(recording.positions[rows], recording.confidence[rows])
             orientations = None if recording.orientations is None else np.nan_to_num(recording.orientations[rows]).astype(np.float32)
-            send_at = None if speed == 0 else start_s + (timestamp_us + shift - t0) / 1e6 / speed
+            send_at = None if speed == 0 else start_s + (t_us - t0) / 1e6 / speed
             ids = recording.body_ids[rows].astype(np.int64) % (2**32)
-            yield SourceFrame(timestamp_us + shift, ids.astype(np.uint32), positions, confidence, orientations, send_at)
+            yield SourceFrame(t_us, ids.astype(np.uint32), positions, confidence, orientations, send_at)
         if not loop:
             return
         repeat += 1
