@@ -8,7 +8,8 @@
 4. evaluate every method — each camera alone, mean, confidence, robust, the network, the network
    with the One-Euro filter — on a session it was not trained on, and time ``fuse()``;
 5. write a report: results.json, results.md and plots (loss curves, a hand's trajectory in each
-   view and fused, per-joint errors, a 3D snapshot of an occluded pose).
+   view and fused, per-joint errors, the most occluded frame from the front and the side with each
+   view's guesses and their errors in mm).
 
 ``--live`` instead runs three simulated capture nodes, the fusion server and a subscriber on
 loopback, with the server's status line.
