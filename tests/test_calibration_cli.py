@@ -157,3 +157,7 @@ def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
         == 2
     )
     assert "--sync-role" in capsys.readouterr().err
+    for extra, message in [(["--floor", "--gravity", "0,1"], "--gravity: expected three numbers X,Y,Z"),
+                           (["--gravity", "0,1,0"], "give it with --floor")]:
+        assert main(["calibrate", "skeletons", str(tmp_path / "a"), str(tmp_path / "a"), "-o", "x.json", *extra]) == 2
+        assert message in capsys.readouterr().err

@@ -7,6 +7,10 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
+
+from ..errors import InputValueError
+
 _EXAMPLES = """examples:
   skelfuse calibrate chessboard --board 9x6 --square-mm 15 --camera 0=cam0/ --camera 1=cam1/ \\
       --factory 0=cam0/calibration.json --factory 1=cam1/calibration.json -o rig.json
@@ -163,8 +167,26 @@ def _add_skeletons(sub: argparse._SubParsersAction) -> None:
     )
     _add_sync_role(s)
     s.add_argument("--floor", action="store_true", help="floor-aligned world frame (z up) from the feet")
+    s.add_argument(
+        "--gravity",
+        metavar="X,Y,Z",
+        default=None,
+        help="with --floor: gravity in the first camera's depth frame, as 'skelfuse devices --imu SERIAL' prints it "
+        "(then the feet only fix the floor's height)",
+    )
     s.add_argument("--plot", help="PNG picture of the rig (default: OUTPUT with .png)")
     s.set_defaults(func=run_skeletons)
+
+
+def _vector(text: str, option: str) -> np.ndarray:
+    """``X,Y,Z`` → float64[3]; an :class:`InputValueError` naming ``option`` otherwise."""
+    try:
+        v = np.array([float(p) for p in text.split(",")], np.float64)
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise InputValueError(f"{option}: expected three numbers X,Y,Z (e.g. 0.02,0.99,-0.12), got {text!r}")
+    return v
 
 
 def run_skeletons(args: argparse.Namespace) -> int:
@@ -172,6 +194,9 @@ def run_skeletons(args: argparse.Namespace) -> int:
     from ..calibration.report import plot_rig, rig_summary
 
     roles = _sync_roles(args.sync_role)
+    gravity = _vector(args.gravity, "--gravity") if args.gravity else None
+    if gravity is not None and not args.floor:
+        raise InputValueError("--gravity sets the floor frame's up direction: give it with --floor")
     session, ids = _load_session(args.inputs, args.tolerance_us)
     t, k = session.positions.shape[:2]
     print(f"matched {t} ticks of {k} cameras {ids}; fitting ...")
@@ -185,7 +210,7 @@ def run_skeletons(args: argparse.Namespace) -> int:
         frame_period_us=period_us,
     )
     if args.floor:
-        rig = floor_frame(rig, session.positions, session.confidence, topology=session.topology)
+        rig = floor_frame(rig, session.positions, session.confidence, topology=session.topology, gravity_in_camera=gravity)
     for cid, role in roles.items():
         rig.cameras[rig.index_of(cid)].sync_role = role
     rig.save(args.output)
