@@ -118,6 +118,11 @@ def test_cli_view_png(tmp_path, capsys):
     assert out.exists() and "frame 5 of 30" in capsys.readouterr().out
     assert main(["view", "sim:walk:1", "-o", str(tmp_path / "view.mp4")]) == 2
     assert main(["view"]) == 2
+    # --rig takes a simulator rig's name, as the other commands do, and says what it takes otherwise.
+    assert main(["view", "sim:walk:1", "--rig", "ring:4", "-o", str(out), "--frame", "5"]) == 0
+    capsys.readouterr()
+    assert main(["view", "sim:walk:1", "--rig", "paper9", "-o", str(out)]) == 2
+    assert "expected a rig file (.json, from skelfuse calibrate) or a simulator rig name" in capsys.readouterr().err
 
 
 def test_cli_view_live_from_a_publisher(tmp_path, capsys):

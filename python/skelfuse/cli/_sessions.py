@@ -15,18 +15,33 @@ SPEC_HELP = (
 )
 
 
-def load_session(arg: str, *, rig_path: str | None = None, sim_rig: str = "paper3"):
-    """One :class:`~skelfuse.session.Session` from a file or a ``sim:`` spec; ``rig_path`` replaces its rig."""
+def rig_from_arg(value: str):
+    """A ``--rig`` value: a rig file (``skelfuse calibrate``'s JSON) or a simulator rig's name
+    (``paper3``, ``ring:N``, ``dual_real``); an error naming both kinds otherwise."""
+    import os
+
     from ..rig import Rig
 
+    if value.lower().endswith(".json") or os.path.exists(value):
+        return Rig.load(value)
+    from ..sim import make_rig
+
+    try:
+        return make_rig(value)
+    except InputValueError as e:
+        raise InputValueError(f"--rig {value}: expected a rig file (.json, from skelfuse calibrate) or a simulator rig name ({e})") from None
+
+
+def load_session(arg: str, *, rig_path: str | None = None, sim_rig: str = "paper3"):
+    """One :class:`~skelfuse.session.Session` from a file or a ``sim:`` spec; ``rig_path`` replaces its rig."""
     if arg.startswith("sim:"):
-        session = _simulated(arg, Rig.load(rig_path) if rig_path else sim_rig)
+        session = _simulated(arg, rig_from_arg(rig_path) if rig_path else sim_rig)
     elif arg.lower().endswith(".mcap"):
         from ..io import read_session
 
         session = read_session(arg).to_session()
         if rig_path:
-            session.rig = Rig.load(rig_path)
+            session.rig = rig_from_arg(rig_path)
     else:
         raise InputValueError(f"{arg}: expected a .mcap session file or a sim:MOTION[:SECONDS[:SEED]] spec")
     if session.rig is None:

@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="fuser when no --model (default %(default)s)",
     )
     p.add_argument("--model", default=None, help="fusion model (.safetensors)")
-    p.add_argument("--rig", default=None, help="rig JSON (replaces the session's; live: draws the cameras)")
+    p.add_argument("--rig", default=None, help="rig JSON or simulator rig name (paper3, ring:N, dual_real); replaces the session's; live: draws the cameras")
     p.add_argument("--frame", type=int, default=None, help=".png: the frame to draw (default the middle one)")
     p.add_argument("--every", type=int, default=None, help=".gif: draw every N-th frame (default: at most 90 frames)")
     p.add_argument("--seconds", type=float, default=10.0, help="--live: how long to watch (default %(default)s s)")
@@ -111,10 +111,10 @@ def _watch(args: argparse.Namespace, kind: str, output: str | None):
 
     from .. import K4ABT_32
     from ..net import Subscriber
-    from ..rig import Rig
     from ..viz import scene_from_fused_frames
+    from ._sessions import rig_from_arg
 
-    rig = Rig.load(args.rig) if args.rig else None
+    rig = rig_from_arg(args.rig) if args.rig else None
     rr = None
     if kind == "rerun":
         from ..viz.rerun_view import _view_coordinates, import_rerun, log_cameras, log_frame
