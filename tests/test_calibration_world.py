@@ -77,7 +77,7 @@ def test_real_squat_recording_is_refused_as_a_floor(shared_data):
     recs = [sf.io.read_k4abt_csv(d / f"01_{r}" / "positions_3d.csv", orientations=False) for r in ("master", "sub")]
     s = sf.io.match_frames(recs, tolerance_us=8_000, min_cameras=2)
     rig = sf.calibration.calibrate_from_skeletons(s.positions, s.confidence)
-    with pytest.raises(sf.CalibrationError, match="walking around the room, or give the IMU gravity"):
+    with pytest.raises(sf.CalibrationError, match="walking around the room, or give the IMU.s gravity .gravity_in_camera; on the command line --gravity X,Y,Z"):
         floor_frame(rig, s.positions, s.confidence)
     # with gravity known, the feet only set the height of the floor
     gravity_in_master = np.array([0.0, 1.0, 0.0])  # assume the master stands level (no IMU in this data)

@@ -119,3 +119,21 @@ def test_a_reader_that_leaves_and_a_missing_file_get_one_line_not_a_traceback(tm
     assert missing.stderr.count("\n") == 1 and "none.mcap" in missing.stderr
     debug = subprocess.run([sys.executable, "-m", "skelfuse.cli", "--debug", "info", str(tmp_path / "none.mcap")], capture_output=True, text=True, timeout=120)
     assert "Traceback" in debug.stderr
+
+
+def test_warnings_and_errors_are_one_line_each_and_a_warning_is_said_once(monkeypatch, capsys):
+    import warnings
+
+    import skelfuse as sf
+    from skelfuse import cli
+    from skelfuse.cli import info as info_cli
+
+    def warns_then_fails(args):
+        for _ in range(2):
+            warnings.warn("the board is seen\nface-on in every image", UserWarning)
+        raise sf.InputValueError("bad\nthing")
+
+    monkeypatch.setattr(info_cli, "run", warns_then_fails)
+    assert cli.main(["info", "--cpu"]) == 2
+    err = capsys.readouterr().err
+    assert err == "skelfuse info: warning: the board is seen face-on in every image\nskelfuse info: error: bad thing\n", err

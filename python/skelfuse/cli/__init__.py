@@ -11,6 +11,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 #: Module of every sub-command, in --help order (each module's ``register`` holds its help text).
 COMMANDS: list[str] = [
@@ -69,15 +70,19 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    say = _Messages(args.command)
+    previous = warnings.showwarning
+    if not args.debug:
+        warnings.showwarning = say.warning
     try:
         return int(args.func(args) or 0)
     except SkelfuseError as e:
         if args.debug:
             raise
-        print(f"skelfuse {args.command}: error: {e}", file=sys.stderr)
+        say.line(f"error: {e}")
         return 2
     except KeyboardInterrupt:
-        print(f"skelfuse {args.command}: interrupted", file=sys.stderr)
+        say.line("interrupted")
         return 130
     except BrokenPipeError:
         # The reader of the output left (`skelfuse info X | head`): stop quietly. Python would
@@ -88,8 +93,31 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         what = f"{e.strerror}: {e.filename}" if e.filename else str(e)
-        print(f"skelfuse {args.command}: error: {what}", file=sys.stderr)
+        say.line(f"error: {what}")
         return 1
+    finally:
+        warnings.showwarning = previous
+
+
+class _Messages:
+    """A command's errors and warnings, each one line of its own on stderr ("skelfuse CMD: ..."),
+    written above any progress bar rather than onto its line; a warning said once however often
+    it is raised."""
+
+    def __init__(self, command: str) -> None:
+        self.command = command
+        self.warned: set[str] = set()
+
+    def line(self, text: str) -> None:
+        from tqdm import tqdm
+
+        tqdm.write(f"skelfuse {self.command}: {' '.join(str(text).split())}", file=sys.stderr)
+
+    def warning(self, message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ARG002 (warnings' signature)
+        text = f"warning: {message}"
+        if text not in self.warned:
+            self.warned.add(text)
+            self.line(text)
 
 
 if __name__ == "__main__":  # pragma: no cover
