@@ -23,6 +23,16 @@ from .metrics import LOW, occlusion_masks
 
 #: Methods drawn in the per-joint and 3D plots (when present), with their colours.
 MAIN_METHODS = {"confidence": "tab:orange", "robust": "tab:green", "mlp": "tab:red", "mlp+filter": "tab:purple"}
+#: What the methods table measures, said once above it (results.md, `skelfuse evaluate`, the demo).
+TABLE_LEGEND = (
+    "Errors in mm against the truth, in the world frame. MPJPE: the mean 3D distance of a fused joint "
+    "from the true one, over every joint of every frame; occl. ≥1 view / occl. all: the same over the "
+    "joints occluded in at least one / in every camera; bone len.: mean |fused − true| bone length; "
+    "jitter: mean ‖p[t+1] − 2p[t] + p[t−1]‖; swap rate: frames whose limbs fit the truth better "
+    "mirrored; coverage: joints with an answer. Last column: MPJPE ÷ the confidence fuser's "
+    "(all joints / occluded in ≥1 view)."
+)
+
 TABLE_COLUMNS = [
     ("MPJPE", "mpjpe_mm"),
     ("occl. ≥1 view", "mpjpe_occluded_any_mm"),
@@ -56,7 +66,8 @@ def markdown_table(result: dict, baseline: str = "confidence") -> str:
     methods = result["methods"]
     base = methods.get(baseline, {})
     header = ["method"] + [c for c, _ in TABLE_COLUMNS] + [f"÷ {baseline} (all / occl.)"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    legend = TABLE_LEGEND.replace("the confidence fuser's", f"`{baseline}`'s")
+    lines = [legend, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for name, m in methods.items():
         ratio = "–"
         if (
@@ -73,7 +84,7 @@ def markdown_table(result: dict, baseline: str = "confidence") -> str:
     groups = list(next(iter(methods.values()))["groups_mm"])
     lines += [
         "",
-        "Per joint group, MPJPE mm:",
+        "Per joint group, MPJPE (mm, against the truth):",
         "",
         "| method | " + " | ".join(groups) + " |",
         "|" + "---|" * (len(groups) + 1),
@@ -104,7 +115,7 @@ def plot_loss_curves(history: list[dict], path) -> None:
         ax.semilogy(epochs, [h["val_loss"] for h in history], label="validation loss")
         ax2 = ax.twinx()
         ax2.plot(epochs, [h["val_rmse_mm"] for h in history], "k:", label="validation RMSE (mm)")
-        ax2.set_ylabel("validation RMSE per coordinate (mm)")
+        ax2.set_ylabel("validation RMSE per x/y/z coordinate (mm)\nof the normalised skeleton, not MPJPE")
         ax2.legend(loc="upper center")
     else:
         ax.text(0.5, 0.5, "no training history in this model", ha="center", transform=ax.transAxes)
@@ -445,6 +456,10 @@ def write_report(
 def real_data_markdown(real: dict) -> str:
     lines = [
         f"## Real-data test: {real['cases']} hidden MEDIUM joints in {real['frames']} frames",
+        "",
+        "Where one camera sees a joint MEDIUM and another only guesses it (LOW), the MEDIUM value is hidden "
+        "from the fusers; error in mm of each method's answer against that hidden value (no truth in a real "
+        "recording), mean and median over the cases, and the mean ÷ trusting the LOW guess.",
         "",
         "| method | mean error mm | median mm | ÷ trusting LOW |",
         "|---|---|---|---|",
