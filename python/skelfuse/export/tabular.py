@@ -24,6 +24,22 @@ JSON_VERSION = 1
 #: Decimal places written for millimetres (0.001 mm) and for unitless values.
 MM_DECIMALS = 3
 UNIT_DECIMALS = 6
+#: CSV layout (what :func:`write_csv` writes and ``skelfuse.io.fused_tables`` reads): the leading
+#: columns, then per joint ``<JOINT><suffix>`` for each position suffix, then (with rotations) per
+#: joint each orientation suffix.
+CSV_LEADING_COLUMNS = ("frame", "timestamp_us")
+CSV_POSITION_SUFFIXES = ("_x_mm", "_y_mm", "_z_mm", "_confidence")
+CSV_ORIENTATION_SUFFIXES = ("_qw", "_qx", "_qy", "_qz")
+
+
+def csv_header(joint_names: Any, orientations: bool = False) -> list[str]:
+    """The header row of a fused CSV of ``joint_names`` (with quaternion columns when ``orientations``)."""
+    header = list(CSV_LEADING_COLUMNS)
+    for name in joint_names:
+        header += [f"{name}{suffix}" for suffix in CSV_POSITION_SUFFIXES]
+    if orientations:
+        header += [f"{name}{suffix}" for name in joint_names for suffix in CSV_ORIENTATION_SUFFIXES]
+    return header
 
 
 def _check(positions: np.ndarray, confidence: np.ndarray, timestamps_us: np.ndarray, topology: Any, quats: Any) -> None:
@@ -49,11 +65,7 @@ def write_csv(
     positions, confidence = np.asarray(positions), np.asarray(confidence)
     timestamps_us = np.asarray(timestamps_us)
     _check(positions, confidence, timestamps_us, topology, orientations_wxyz)
-    header = ["frame", "timestamp_us"]
-    for name in topology.names:
-        header += [f"{name}_x_mm", f"{name}_y_mm", f"{name}_z_mm", f"{name}_confidence"]
-    if orientations_wxyz is not None:
-        header += [f"{name}_q{c}" for name in topology.names for c in "wxyz"]
+    header = csv_header(topology.names, orientations_wxyz is not None)
     with open(os.fspath(path), "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
         writer.writerow(header)
