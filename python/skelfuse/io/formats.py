@@ -11,7 +11,17 @@ format                  file                        read / write
 ``offline_json``        ``*.json``                  read + write
 ``ntu_skeleton``        ``*.skeleton``              read
 ``bvh``                 ``*.bvh``                   read (mapped onto K4ABT, world frame)
+``fused_csv``           ``*.csv`` (``skelfuse       read (world frame, one fused "camera")
+                        export csv``)
+``fused_json``          ``*.json`` (``skelfuse      read (world frame, one fused "camera")
+                        export json``)
+``sim_npz``             ``*.npz`` (``skelfuse       read (its cameras; truth and rig via
+                        simulate -o x.npz``)        :func:`~.sim_npz.read_simulated_npz`)
 ======================  ==========================  =============
+
+A ``.csv`` file whose header line starts ``frame,timestamp_us,`` is a fused CSV (a K4ABT CSV's is
+``;``-separated ``timestamp;body_idx;...``); a ``.json`` file whose top-level ``"format"`` is
+``"skelfuse-fused"`` is a fused JSON. Only the first few KiB are read to tell them apart.
 """
 
 from __future__ import annotations
@@ -25,7 +35,7 @@ import numpy as np
 from ..errors import InputValueError
 from .recording import Recording
 
-READABLE = ("session", "k4abt_csv", "offline_json", "ntu_skeleton", "bvh")
+READABLE = ("session", "k4abt_csv", "offline_json", "ntu_skeleton", "bvh", "fused_csv", "fused_json", "sim_npz")
 WRITABLE = ("session", "k4abt_csv", "offline_json")
 _SUFFIXES = {
     ".mcap": "session",
@@ -33,11 +43,34 @@ _SUFFIXES = {
     ".json": "offline_json",
     ".skeleton": "ntu_skeleton",
     ".bvh": "bvh",
+    ".npz": "sim_npz",
 }
+#: Bytes read from the start of a .csv / .json file to tell its layout.
+SNIFF_BYTES = 4096
 
 
 def detect_format(path: str | os.PathLike[str]) -> str:
-    """The format name of ``path`` (see the module table); :class:`InputValueError` if unknown."""
+    """The format name of ``path`` (see the module table); :class:`InputValueError` if unknown.
+
+    By extension, except that an existing ``.csv`` / ``.json`` is sniffed (its first
+    :data:`SNIFF_BYTES`) for the fused export's layout."""
+    fmt = _format_by_name(path)
+    p = Path(path)
+    if fmt in ("k4abt_csv", "offline_json") and p.is_file():
+        try:
+            with open(p, "rb") as f:
+                head = f.read(SNIFF_BYTES)
+        except OSError:
+            return fmt
+        if fmt == "k4abt_csv" and _is_fused_csv(head):
+            return "fused_csv"
+        if fmt == "offline_json" and _is_fused_json(head):
+            return "fused_json"
+    return fmt
+
+
+def _format_by_name(path: str | os.PathLike[str]) -> str:
+    """The format ``path``'s name says (folders and suffix-less names: K4ABT CSV)."""
     p = Path(path)
     if p.is_dir() or p.suffix == "":
         return "k4abt_csv"
@@ -49,9 +82,58 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     return fmt
 
 
+def _is_fused_csv(head: bytes) -> bool:
+    from .fused_tables import CSV_HEADER_PREFIX
+
+    return head.lstrip(b"\xef\xbb\xbf").startswith(CSV_HEADER_PREFIX.encode())
+
+
+def _is_fused_json(head: bytes) -> bool:
+    """True when the top-level ``"format"`` key among the keys fully inside ``head`` is the fused one."""
+    from ..export.tabular import JSON_FORMAT
+
+    keys = _top_level_items(head.decode("utf-8", errors="ignore").lstrip("\ufeff"))
+    return keys.get("format") == JSON_FORMAT
+
+
+def _top_level_items(text: str) -> dict[str, Any]:
+    """The top-level ``key: value`` pairs of a JSON object that lie wholly in ``text`` (its start),
+    stopping at the first value cut off (e.g. the long ``frames`` list)."""
+    import json
+    import re
+
+    decoder = json.JSONDecoder()
+    space = re.compile(r"\s*")
+    out: dict[str, Any] = {}
+    i = space.match(text).end()
+    if not text.startswith("{", i):
+        return out
+    i += 1
+    try:
+        while True:
+            i = space.match(text, i).end()
+            if text.startswith("}", i):
+                return out
+            key, i = decoder.raw_decode(text, i)
+            i = space.match(text, i).end()
+            if not isinstance(key, str) or not text.startswith(":", i):
+                return out
+            i = space.match(text, i + 1).end()
+            value, i = decoder.raw_decode(text, i)
+            out[key] = value
+            i = space.match(text, i).end()
+            if not text.startswith(",", i):
+                return out
+            i += 1
+    except (ValueError, RecursionError):
+        return out
+
+
 def read_recordings(path: str | os.PathLike[str]) -> dict[str, Recording]:
     """Read any supported file into ``{camera label: Recording}``."""
     from . import bvh_to_k4abt, read_k4abt_csv, read_ntu_skeleton, read_offline_json, read_session
+    from .fused_tables import read_fused_csv, read_fused_json
+    from .sim_npz import npz_recordings
 
     fmt = detect_format(path)
     label = Path(path).stem if not Path(path).is_dir() else Path(path).name
@@ -64,6 +146,12 @@ def read_recordings(path: str | os.PathLike[str]) -> dict[str, Recording]:
         return {label: read_offline_json(path)}
     if fmt == "ntu_skeleton":
         return {label: read_ntu_skeleton(path)}
+    if fmt == "fused_csv":
+        return {label: read_fused_csv(path)}
+    if fmt == "fused_json":
+        return {label: read_fused_json(path)}
+    if fmt == "sim_npz":
+        return npz_recordings(path)
     return {label: _bvh_recording(bvh_to_k4abt(path), str(path))}
 
 
@@ -105,7 +193,7 @@ def write_recordings(path: str | os.PathLike[str], recordings: dict[str, Recordi
     from .offline_json import write_offline_json
     from .session_file import SessionWriter
 
-    fmt = detect_format(path)
+    fmt = _format_by_name(path)  # the name decides: overwriting a fused .csv writes K4ABT CSV
     if fmt not in WRITABLE:
         raise InputValueError(f"{path}: cannot write format {fmt} (writable: {', '.join(WRITABLE)})")
     if not recordings:
