@@ -13,7 +13,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Read one or more recordings and write them in the format OUT's name says: .mcap (a session, "
             "any number of cameras: several inputs become cameras 0, 1, ... in the order given), .json "
             "(offline_processor layout plus per-joint confidence) or .csv / a folder (K4ABT CSV: positions "
-            "and orientations). NTU .skeleton and .bvh are read-only. BVH clips are mapped onto the 32 "
+            "and orientations). NTU .skeleton, .bvh, skelfuse export's fused .csv/.json (one world-frame "
+            "\"camera\") and skelfuse simulate's .npz (its cameras; not its truth or rig) are read-only. "
+            "BVH clips are mapped onto the 32 "
             "K4ABT joints in a y-down world frame. Every body of every frame is kept."
         ),
         epilog=(

@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "1.5x the median: dropped frames), the tracked body ids, and the share of joints at each "
             "confidence level (NONE / LOW / MEDIUM / HIGH). Session files (.mcap) also show the rig, "
             "fused and truth tracks, whether the file was closed, and how the cameras' frames pair up. "
-            "Reads .mcap sessions, K4ABT CSV (file or folder), offline_processor .json, NTU .skeleton and .bvh. "
+            "Reads .mcap sessions, K4ABT CSV (file or folder), offline_processor .json, NTU .skeleton, .bvh, "
+            "the fused .csv / .json of skelfuse export and the .npz of skelfuse simulate. "
             "A fusion model (.safetensors) shows its rig, network, output offset and training."
         ),
         epilog="Example: skelfuse info ../shared/data/azure_kinect_dual_bodytracking_csv/bjarne_trial/01_master",

@@ -7,7 +7,10 @@
 * :func:`match_frames` — pair K recordings' frames by timestamp into a :class:`~skelfuse.session.Session`;
   :func:`streaming_matcher` — the same matcher fed frame by frame (live server).
 * :class:`SessionWriter` / :func:`read_session` — the MCAP session format (``docs/session-format.md``).
-* :func:`read_any` / :func:`read_recordings` / :func:`write_recordings` — any format by file name.
+* :func:`read_fused_csv` / :func:`read_fused_json` (``skelfuse export csv|json``, world frame) and
+  :func:`read_simulated_npz` (``skelfuse simulate -o x.npz``, with truth and rig).
+* :func:`read_any` / :func:`read_recordings` / :func:`write_recordings` — any format by file name
+  (``.csv`` / ``.json`` sniffed for the fused layout).
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ from __future__ import annotations
 from .bvh import BvhClip, read_bvh
 from .bvh_k4abt import RIG_MAPS, K4abtMotion, RigMap, bvh_to_k4abt
 from .formats import detect_format, read_any, read_recordings, write_recordings
+from .fused_tables import read_fused_csv, read_fused_json
 from .k4abt_csv import read_k4abt_csv, write_k4abt_csv
 from .matching import DEFAULT_TOLERANCE_US, match_frames, streaming_matcher
 from .ntu import read_ntu_skeleton
 from .offline_json import read_offline_json, write_offline_json
 from .recording import Recording, main_person
+from .sim_npz import read_simulated_npz
 from .session_file import (
     FusedTrack,
     SessionFile,
@@ -41,6 +46,9 @@ __all__ = [
     "read_offline_json",
     "write_offline_json",
     "read_ntu_skeleton",
+    "read_fused_csv",
+    "read_fused_json",
+    "read_simulated_npz",
     "read_bvh",
     "BvhClip",
     "bvh_to_k4abt",
