@@ -381,14 +381,20 @@ class FusionServer:
         self._forget_tracks()
 
     def _expire_people(self) -> None:
-        """Without a tick, time the people out on the server's clock: when every camera has stopped
-        there are no ticks, and the people of the last one would be counted for as long as the
-        silence lasts. A person is lost ``lost_after_s`` after its last view (the tracker's rule),
-        counted from the time up to which ticks are decided (now less the deadline)."""
-        now_us = self._matcher_now_us()
-        if now_us is None or not self._counted_people:
+        """Without a tick, time the people out once every camera has been silent: when every camera
+        has stopped there are no ticks, and the people of the last one would be counted for as long
+        as the silence lasts. The silence is measured on the server's clock (since the last frame
+        arrived, less the deadline), and added to the last tick's time, the tracker's time base: so
+        a clock estimate still settling at start-up can time nobody out early."""
+        if self._last_tick_us is None or not self._counted_people:
             return
-        self.tracker.expire((now_us - self._decided_lag_us) / 1e6)
+        arrivals = [c.last_arrival_s for c in self.stats.cameras.values() if c.last_arrival_s is not None]
+        if not arrivals:
+            return
+        silent_s = now_us() / 1e6 - max(arrivals) - self._decided_lag_us / 1e6
+        if silent_s <= 0:
+            return
+        self.tracker.expire(self._last_tick_us / 1e6 + silent_s)
         self._counted_people &= self.tracker.active.keys()
         self.stats.people = len(self._counted_people)
         self._forget_tracks()
