@@ -160,6 +160,11 @@ def model_report(model) -> dict[str, object]:
         "network": f"{model.num_inputs} -> {' -> '.join(map(str, model.hidden))} -> {model.num_outputs} "
         f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
         "feature_layout": model.feature_layout,
+        "rigs": (
+            f"trained on {len(model.trained_rigs)} rig(s); a Fuser refuses a rig none of them is (a camera turned > 10° or moved > 300 mm)"
+            if model.trained_rigs
+            else "not recorded (a file from before trained_rigs): any rig of these camera ids is taken"
+        ),
         "output_offset": offset_description(model),
         "target": record.get("target"),
         "train_frames": record.get("train_frames"),
