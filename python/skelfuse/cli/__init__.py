@@ -49,7 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
             "into one reliable skeleton. Positions are millimetres; camera frames are the depth "
             "camera's (+x right, +y down, +z forward)."
         ),
-        epilog="Run 'skelfuse COMMAND --help' for the options of one command.",
+        epilog=(
+            "Run 'skelfuse COMMAND --help' for the options of one command. Exit status: 0 done; 2 a usage or "
+            "input error (bad option, missing or unreadable file, data that cannot be used: one line says what "
+            "was expected); 1 the system failed it (an OS error) or the reader of its output left; 130 "
+            "interrupted. --debug shows the traceback instead of the one line."
+        ),
     )
     from .. import __version__
 
