@@ -303,15 +303,14 @@ def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
 
 def test_the_rigs_time_offsets_are_taken_off_before_matching(scene):
     """A camera whose data the skeleton calibration found late (the rig's time_offset_us) is matched
-    that much earlier, beside the subordinates' depth delays, and the matcher waits for it as much
-    longer."""
+    that much earlier, and the matcher waits for it as much longer; a rig without offsets (the
+    subordinates' depth delays alone) changes nothing."""
     import copy
 
     rig = copy.deepcopy(scene.rig)
     rig.cameras[1].residuals["time_offset_us"] = 66_667.0
-    delays = [c.depth_delay_us for c in scene.rig.cameras]
-    assert delays == [0, 160, 320]  # the simulated rig's subordinates
-    for r, want in [(scene.rig, delays), (rig, [0, 66_667 + 160, 320])]:
+    assert [c.depth_delay_us for c in scene.rig.cameras] == [0, 160, 320]  # the simulated rig's subordinates
+    for r, want in [(scene.rig, [0, 0, 0]), (rig, [0, 66_667, 0])]:
         server = FusionServer(r, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig(sync="wired"))
         try:
             assert [server._matcher_time_us(k, 1_000_000) for k in range(3)] == [1_000_000 - w for w in want]

@@ -154,12 +154,17 @@ class Rig:
         positive: late); None when no camera records one (a chessboard or manual rig)."""
         return self._residual_per_camera("time_offset_frames")
 
+    def time_offsets_us(self) -> np.ndarray | None:
+        """float64[K]: per camera, how late its data runs behind the reference camera's, µs, as the
+        skeleton calibration measured it (``residuals["time_offset_us"]``); None when none records one."""
+        return self._residual_per_camera("time_offset_us")
+
     def matching_offsets_us(self) -> np.ndarray | None:
         """float64[K]: per camera, how late its device clock reads the same instant, µs, for matching
         frames (:func:`skelfuse.io.match_frames`, the live server): its ``depth_delay_us`` plus the
         data lag the skeleton calibration measured (``residuals["time_offset_us"]``, measured on
         frames matched with the depth delays); None when the rig records neither."""
-        measured = self._residual_per_camera("time_offset_us")
+        measured = self.time_offsets_us()
         delays = np.array([float(c.depth_delay_us) for c in self.cameras])
         if measured is None and not delays.any():
             return None

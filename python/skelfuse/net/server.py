@@ -175,9 +175,11 @@ class FusionServer:
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
-        # Per camera, how late its device clock reads an instant (the rig's depth delays and the
-        # data lag its skeleton calibration measured): taken off before matching.
-        offsets = rig.matching_offsets_us()
+        # Per camera, how late its data runs (the lag the rig's skeleton calibration measured):
+        # taken off before matching. (Not the depth delays: the nodes' device timestamps carry no
+        # sub-frame delay the matcher's tolerance does not already absorb, and tick times stay the
+        # reference camera's.)
+        offsets = rig.time_offsets_us()
         self._time_offsets_us = [0] * rig.num_cameras if offsets is None else [int(round(o)) for o in offsets]
         self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
         self._last_tick_us: int | None = None
@@ -330,7 +332,7 @@ class FusionServer:
 
     def _matcher_time_us(self, k: int, device_us: int) -> int:
         """The frame's time on the matcher's base: the device clock (wired) or the server clock, less
-        the camera's time offset from the rig (:meth:`~skelfuse.Rig.matching_offsets_us`)."""
+        the camera's data lag from the rig (:meth:`~skelfuse.Rig.time_offsets_us`)."""
         if self.config.sync == "wired":
             return int(device_us) - self._time_offsets_us[k]
         return self._clocks[k].to_server_us(device_us) - self._time_offsets_us[k]
