@@ -19,12 +19,16 @@ pub fn readonly<'py, T: Element>(obj: &Bound<'py, PyAny>, what: &str, dtype: &st
     Err(error(Kind::Shape, format!("{what}: expected a numpy array of dtype {dtype}, got {got} (convert with np.asarray(x, dtype=np.{dtype}))")))
 }
 
-/// The array's data as a slice: borrowed when C-contiguous, else copied once.
+/// The array's data as a slice in C (row-major) order: borrowed when C-contiguous, else copied once
+/// in logical order. (`as_slice` also succeeds on a Fortran-ordered array, whose memory is in
+/// column-major order: borrowing that would read every value at the wrong index.)
 pub fn contiguous<'a, T: Element + Clone>(a: &'a PyReadonlyArrayDyn<'_, T>) -> std::borrow::Cow<'a, [T]> {
-    match a.as_slice() {
-        Ok(s) => std::borrow::Cow::Borrowed(s),
-        Err(_) => std::borrow::Cow::Owned(a.as_array().iter().cloned().collect()),
+    if a.is_c_contiguous() {
+        if let Ok(s) = a.as_slice() {
+            return std::borrow::Cow::Borrowed(s);
+        }
     }
+    std::borrow::Cow::Owned(a.as_array().iter().cloned().collect())
 }
 
 /// Describe a shape with named axes, e.g. `(K=3, J=32, 3)`.
