@@ -246,13 +246,19 @@ class Rig:
             mats.append(check_rigid(m, f"{source}: cameras[{i}].world_from_camera") if m.shape == (4, 4) else m)
             if m.shape != (4, 4):
                 raise RigError(f"{source}: cameras[{i}].world_from_camera must be 4x4, got shape {m.shape}")
+            delay = c.get("depth_delay_us", 0) or 0
+            if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or abs(delay) > 1e6:
+                raise RigError(f"{source}: cameras[{i}].depth_delay_us: expected microseconds (a number, |delay| <= 1 s), got {delay!r}")
+            residuals = c.get("residuals") or {}
+            if not isinstance(residuals, dict):
+                raise RigError(f"{source}: cameras[{i}].residuals: expected an object, got {residuals!r:.60}")
             infos.append(
                 CameraInfo(
                     serial=c.get("serial"),
                     depth_from_color=d,
                     sync_role=c.get("sync_role"),
-                    depth_delay_us=int(c.get("depth_delay_us", 0) or 0),
-                    residuals=dict(c.get("residuals") or {}),
+                    depth_delay_us=int(delay),
+                    residuals=dict(residuals),
                 )
             )
         return cls(

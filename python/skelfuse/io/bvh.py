@@ -25,6 +25,8 @@ _AXES = {"X": 0, "Y": 1, "Z": 2}
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 #: Suffix given to End Site pseudo-joints: ``<parent name><END_SUFFIX>``.
 END_SUFFIX = "_EndSite"
+#: Deepest joint nesting the reader takes (a body is about 30 levels deep; far below Python's stack).
+MAX_DEPTH = 200
 
 
 @dataclass
@@ -134,6 +136,7 @@ class _Parser:
         self.parents: list[int] = []
         self.offsets: list[list[float]] = []
         self.channels: list[tuple[str, ...]] = []
+        self.depth = 0
 
     def fail(self, message: str, line: int | None = None) -> RecordingError:
         if line is None:
@@ -168,7 +171,7 @@ class _Parser:
         self.expect("MOTION")
         self.expect("Frames:")
         line, token = self.next("frame count")
-        if not token.isdigit():
+        if not (token.isascii() and token.isdigit()):
             raise self.fail(f"Frames: {token!r} is not a frame count", line)
         num_frames = int(token)
         self.expect("Frame")
@@ -188,6 +191,15 @@ class _Parser:
         )
 
     def joint(self, parent: int) -> None:
+        if self.depth >= MAX_DEPTH:
+            raise self.fail(f"joints nested more than {MAX_DEPTH} deep (a body has about 30 levels): not a skeleton")
+        self.depth += 1
+        try:
+            self._joint(parent)
+        finally:
+            self.depth -= 1
+
+    def _joint(self, parent: int) -> None:
         line, name = self.next("joint name")
         index = len(self.names)
         if name in self.names:
@@ -213,7 +225,7 @@ class _Parser:
 
     def channel_list(self) -> tuple[str, ...]:
         line, token = self.next("channel count")
-        if not token.isdigit() or int(token) > 6:
+        if not (token.isascii() and token.isdigit()) or int(token) > 6:
             raise self.fail(f"CHANNELS count must be 0..6, got {token!r}", line)
         channels = []
         for _ in range(int(token)):

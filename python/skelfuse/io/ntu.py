@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError
+from ..errors import InputValueError, RecordingError
 from .recording import Recording
 
 NTU_FRAME_RATE_HZ = 30.0
@@ -63,6 +63,8 @@ def read_ntu_skeleton(path: str | os.PathLike[str], *, frame_rate_hz: float = NT
     """Read an NTU RGB+D ``.skeleton`` file into a :class:`Recording` of topology ``KINECT_V2_25``."""
     from .. import KINECT_V2_25
 
+    if isinstance(frame_rate_hz, bool) or not isinstance(frame_rate_hz, (int, float)) or not 0 < frame_rate_hz <= 10_000:
+        raise InputValueError(f"frame_rate_hz: expected a frame rate in (0, 10000] Hz, got {frame_rate_hz!r}")
     path = Path(path)
     lines = _Lines(path)
     num_joints = len(KINECT_V2_25.names)

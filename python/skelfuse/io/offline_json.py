@@ -118,6 +118,8 @@ def _int_field(obj: Any, key: str, where: str) -> int:
     value = obj.get(key)
     if isinstance(value, bool) or not isinstance(value, int):
         raise RecordingError(f"{where}.{key}: expected an integer, got {value!r}")
+    if not -(2**63) <= value < 2**63:
+        raise RecordingError(f"{where}.{key}: {value} does not fit a 64-bit integer (microseconds)")
     return value
 
 
