@@ -161,7 +161,7 @@ class Rig:
 
     def matching_offsets_us(self) -> np.ndarray | None:
         """float64[K]: per camera, how late its device clock reads the same instant, µs, for matching
-        frames (:func:`skelfuse.io.match_frames`, the live server): its ``depth_delay_us`` plus the
+        recorded frames (:func:`skelfuse.io.match_frames`): its ``depth_delay_us`` plus the
         data lag the skeleton calibration measured (``residuals["time_offset_us"]``, measured on
         frames matched with the depth delays); None when the rig records neither."""
         measured = self.time_offsets_us()

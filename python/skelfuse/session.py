@@ -127,15 +127,18 @@ class Session:
         shifts = np.rint(np.asarray(shift_frames, np.float64)).astype(np.int64)
         if shifts.shape != (self.num_cameras,):
             raise ShapeError(f"shift_frames: expected {self.num_cameras} values (one per camera), got shape {shifts.shape}")
+        def shifted(per_tick: np.ndarray | None, fill) -> np.ndarray | None:
+            return None if per_tick is None else shift_cameras(per_tick, shifts, fill)
+
         out = Session(
-            positions=np.stack([shift_ticks(self.positions[:, k], s, np.nan) for k, s in enumerate(shifts)], axis=1),
-            confidence=np.stack([shift_ticks(self.confidence[:, k], s, 0) for k, s in enumerate(shifts)], axis=1),
-            timestamps_us=np.stack([shift_ticks(self.timestamps_us[:, k], s, MISSING_TIMESTAMP_US) for k, s in enumerate(shifts)], axis=1),
+            positions=shifted(self.positions, np.nan),
+            confidence=shifted(self.confidence, 0),
+            timestamps_us=shifted(self.timestamps_us, MISSING_TIMESTAMP_US),
             rig=self.rig,
             topology=self.topology,
             truth=self.truth,
-            orientations=None if self.orientations is None else np.stack([shift_ticks(self.orientations[:, k], s, np.nan) for k, s in enumerate(shifts)], axis=1),
-            body_ids=None if self.body_ids is None else np.stack([shift_ticks(self.body_ids[:, k], s, -1) for k, s in enumerate(shifts)], axis=1),
+            orientations=shifted(self.orientations, np.nan),
+            body_ids=shifted(self.body_ids, -1),
             metadata=dict(self.metadata),
         )
         out.metadata["time_alignment"] = {"shift_frames": shifts.tolist()}
@@ -155,6 +158,11 @@ class Session:
             body_ids=None if self.body_ids is None else self.body_ids[s],
             metadata=dict(self.metadata),
         )
+
+
+def shift_cameras(per_tick: np.ndarray, shifts, fill) -> np.ndarray:
+    """``per_tick`` [T, K, ...] with camera k's column moved by ``shifts[k]`` ticks (:func:`shift_ticks`)."""
+    return np.stack([shift_ticks(per_tick[:, k], int(s), fill) for k, s in enumerate(shifts)], axis=1)
 
 
 def shift_ticks(values: np.ndarray, shift: int, fill) -> np.ndarray:

@@ -59,18 +59,17 @@ impl MemoryConfig {
     }
 }
 
-/// The fused level from which a joint counts as observed (MEDIUM), and the level a joint filled
-/// from memory alone reports (LOW).
-const OBSERVED: f32 = 2.0;
+/// The fused level from which a joint counts as observed (MEDIUM, the bone-length estimate's), and
+/// the level a joint filled from memory alone reports (LOW).
+const OBSERVED: f32 = crate::normalize::OBSERVED_LEVEL as f32;
 const GUESSED: f32 = 1.0;
 
 /// One person's memory of every joint's bone direction; see the module docs.
 #[derive(Debug, Clone)]
 pub struct JointMemory {
     config: MemoryConfig,
-    parents: Vec<Option<usize>>,
-    /// Joints, every parent before its children.
-    order: Vec<usize>,
+    /// The topology's bones (parent, child), root first: every parent is placed before its children.
+    tree: Vec<(usize, usize)>,
     /// Per joint: the last observed bone (its direction is what is remembered; world orientation,
     /// normalised space) and frames since.
     direction: Vec<[f32; 3]>,
@@ -86,21 +85,7 @@ impl JointMemory {
     /// An empty memory for `topology`'s joints (settings checked by the caller: [`MemoryConfig::check`]).
     pub fn new(topology: &Topology, config: MemoryConfig) -> Self {
         let j = topology.num_joints();
-        let parents: Vec<Option<usize>> = topology.parents().iter().map(|&p| usize::try_from(p).ok()).collect();
-        let depth = |mut joint: usize| {
-            let mut d = 0;
-            while let Some(p) = parents[joint] {
-                joint = p;
-                d += 1;
-                if d > j {
-                    break;
-                }
-            }
-            d
-        };
-        let mut order: Vec<usize> = (0..j).collect();
-        order.sort_by_key(|&joint| depth(joint));
-        Self { config, parents, order, direction: vec![[0.0; 3]; j], age_frames: vec![NEVER; j], bones: vec![0.0; j * 3] }
+        Self { config, tree: topology.bones().to_vec(), direction: vec![[0.0; 3]; j], age_frames: vec![NEVER; j], bones: vec![0.0; j * 3] }
     }
 
     /// The settings.
@@ -123,24 +108,19 @@ impl JointMemory {
     /// `levels` `[J]` are the fused levels (a joint filled from memory alone is raised from NONE to
     /// LOW). Inputs of other sizes are left as they are.
     pub fn apply(&mut self, normalized: &mut [f32], levels: &mut [f32], reference_mm: &[f32]) {
-        let j = self.parents.len();
+        let j = self.age_frames.len();
         if normalized.len() != j * 3 || levels.len() != j || reference_mm.len() != j {
             return;
         }
         // This frame's bones, before any joint moves.
-        for joint in 0..j {
-            let b = match self.parents[joint] {
-                Some(p) => [0, 1, 2].map(|a| normalized[3 * joint + a] - normalized[3 * p + a]),
-                None => [0.0; 3],
-            };
-            self.bones[3 * joint..3 * joint + 3].copy_from_slice(&b);
+        for &(parent, joint) in &self.tree {
+            for a in 0..3 {
+                self.bones[3 * joint + a] = normalized[3 * joint + a] - normalized[3 * parent + a];
+            }
         }
         let cfg = self.config;
         let mut moved = false;
-        for &joint in &self.order {
-            if self.parents[joint].is_none() {
-                continue;
-            }
+        for &(_, joint) in &self.tree {
             let bone = [self.bones[3 * joint], self.bones[3 * joint + 1], self.bones[3 * joint + 2]];
             let age = &mut self.age_frames[joint];
             if *age != NEVER {
@@ -175,15 +155,13 @@ impl JointMemory {
             moved = true;
         }
         if moved {
-            for &joint in &self.order {
+            for &(parent, joint) in &self.tree {
                 // A joint whose bone is not known (no place this frame, none remembered) stays where
                 // it is, and so do the joints below it.
-                if let Some(p) = self.parents[joint] {
-                    let bone = &self.bones[3 * joint..3 * joint + 3];
-                    if bone.iter().all(|v| v.is_finite()) {
-                        for a in 0..3 {
-                            normalized[3 * joint + a] = normalized[3 * p + a] + bone[a];
-                        }
+                let bone = &self.bones[3 * joint..3 * joint + 3];
+                if bone.iter().all(|v| v.is_finite()) {
+                    for a in 0..3 {
+                        normalized[3 * joint + a] = normalized[3 * parent + a] + bone[a];
                     }
                 }
             }

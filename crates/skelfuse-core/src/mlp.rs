@@ -260,17 +260,13 @@ unsafe fn zero_upper() {
 
 /// The one-frame kernel of `path`, or of the widest narrower path the CPU runs.
 fn select_kernel(path: SimdPath) -> MatVecKernel {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if path >= SimdPath::Avx512 && SimdPath::Avx512.runs_here() {
-            return matvec_avx512_entry;
-        }
-        if path >= SimdPath::Avx2 && SimdPath::Avx2.runs_here() {
-            return matvec_avx2_entry;
-        }
+    match path.within_cpu() {
+        #[cfg(target_arch = "x86_64")]
+        SimdPath::Avx512 => matvec_avx512_entry,
+        #[cfg(target_arch = "x86_64")]
+        SimdPath::Avx2 => matvec_avx2_entry,
+        _ => matvec_portable,
     }
-    let _ = path;
-    matvec_portable
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -32,21 +32,15 @@ fn sigmoid<const BIAS: bool>(values: &mut [f32], bias: &[f32]) {
 /// (the compiler vectorises it 8 wide) or for the baseline. A path the CPU lacks runs the widest
 /// narrower one it has, so any path may be asked for (the tests compare them all).
 pub(crate) fn sigmoid_on<const BIAS: bool>(path: SimdPath, values: &mut [f32], bias: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if path >= SimdPath::Avx512 && SimdPath::Avx512.runs_here() {
-            // SAFETY: the CPU reported AVX-512F just above.
-            unsafe { sigmoid_avx512::<BIAS>(values, bias) };
-            return;
-        }
-        if path >= SimdPath::Avx2 && SimdPath::Avx2.runs_here() {
-            // SAFETY: the CPU reported AVX2 and FMA just above.
-            unsafe { sigmoid_avx2::<BIAS>(values, bias) };
-            return;
-        }
+    match path.within_cpu() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `within_cpu` returns only paths the CPU runs: AVX-512F here.
+        SimdPath::Avx512 => unsafe { sigmoid_avx512::<BIAS>(values, bias) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above: AVX2 and FMA.
+        SimdPath::Avx2 => unsafe { sigmoid_avx2::<BIAS>(values, bias) },
+        _ => sigmoid_portable::<false, BIAS>(values, bias),
     }
-    let _ = path;
-    sigmoid_portable::<false, BIAS>(values, bias);
 }
 
 /// Where the sigmoid is exactly 0: below this, e^-x overflows f32 (ln of f32::MAX is 88.72), so

@@ -47,6 +47,13 @@ impl SimdPath {
         SimdPath::ALL.into_iter().find(|p| p.name() == name)
     }
 
+    /// The widest path this CPU runs that is not wider than this one (a kernel asked for a path
+    /// the CPU lacks runs that instead, never an instruction the CPU lacks). No allocation.
+    #[inline]
+    pub fn within_cpu(self) -> SimdPath {
+        SimdPath::ALL.into_iter().rev().find(|p| *p <= self && p.runs_here()).unwrap_or(SimdPath::Portable)
+    }
+
     /// Whether this CPU runs the path's instructions.
     pub fn runs_here(self) -> bool {
         match self {
@@ -185,6 +192,10 @@ mod tests {
             }
         }
         assert!(supported().contains(&SimdPath::Portable) && supported().contains(&best()));
+        for p in SimdPath::ALL {
+            let runs = p.within_cpu();
+            assert!(runs <= p && runs.runs_here() && (p.runs_here() == (runs == p)), "{p} -> {runs}");
+        }
     }
 
     #[test]

@@ -132,13 +132,14 @@ fn method_arg(method: &Bound<'_, PyAny>, weights: Option<[f32; 4]>, inlier_dista
 }
 
 /// A stage's settings argument `name`: ``True`` (`default`), ``False`` (off) or a dict of some of
-/// `keys` (numbers; the ones left out keep their defaults), each given to `set`, then `check`ed.
+/// `keys` (numbers; the ones left out keep their defaults), each given to `set` (which may refuse a
+/// value, saying what it expected), then `check`ed.
 fn settings_arg<C: Clone>(
     name: &str,
     arg: &Bound<'_, PyAny>,
     keys: &[&str],
     default: C,
-    mut set: impl FnMut(&mut C, &str, f64),
+    mut set: impl FnMut(&mut C, &str, f64) -> Result<(), String>,
     check: impl Fn(&C) -> Result<(), String>,
 ) -> PyResult<Option<C>> {
     if let Ok(on) = arg.extract::<bool>() {
@@ -153,7 +154,7 @@ fn settings_arg<C: Clone>(
             return Err(error(Kind::Value, format!("{}, got key {key:?}", expected())));
         }
         let value: f64 = value.extract().map_err(|_| error(Kind::Value, format!("{name}[{key:?}]: expected a number")))?;
-        set(&mut config, &key, value);
+        set(&mut config, &key, value).map_err(|e| error(Kind::Value, format!("{name}: expected {e}, got {value}")))?;
     }
     check(&config).map_err(|e| error(Kind::Value, format!("{name}: expected {e}")))?;
     Ok(Some(config))
@@ -173,6 +174,7 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
             "min_bend_sin" => c.min_bend_sin = v,
             _ => c.shape_weight = v,
         }
+        Ok(())
     };
     settings_arg("hand_prior", arg, &KEYS, HandPriorConfig::default(), set, |c| c.check())
 }
@@ -181,19 +183,17 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
 /// (``fresh_sigma_rad``, ``sigma_growth_rad_per_frame``, ``guess_sigma_rad``, ``max_age_frames``).
 fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
     const KEYS: [&str; 4] = ["fresh_sigma_rad", "sigma_growth_rad_per_frame", "guess_sigma_rad", "max_age_frames"];
-    let mut bad_age = None;
-    let set = |c: &mut MemoryConfig, key: &str, v: f64| match key {
-        "fresh_sigma_rad" => c.fresh_sigma_rad = v as f32,
-        "sigma_growth_rad_per_frame" => c.sigma_growth_rad_per_frame = v as f32,
-        "guess_sigma_rad" => c.guess_sigma_rad = v as f32,
-        _ if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX - 1)).contains(&v) => c.max_age_frames = v as u32,
-        _ => bad_age = Some(v),
+    let set = |c: &mut MemoryConfig, key: &str, v: f64| {
+        match key {
+            "fresh_sigma_rad" => c.fresh_sigma_rad = v as f32,
+            "sigma_growth_rad_per_frame" => c.sigma_growth_rad_per_frame = v as f32,
+            "guess_sigma_rad" => c.guess_sigma_rad = v as f32,
+            _ if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX - 1)).contains(&v) => c.max_age_frames = v as u32,
+            _ => return Err("max_age_frames a whole number of frames >= 0".to_string()),
+        }
+        Ok(())
     };
-    let config = settings_arg("memory", arg, &KEYS, MemoryConfig::default(), set, |c| c.check())?;
-    match bad_age {
-        Some(v) => Err(error(Kind::Value, format!("memory: expected max_age_frames a whole number of frames >= 0, got {v}"))),
-        None => Ok(config),
-    }
+    settings_arg("memory", arg, &KEYS, MemoryConfig::default(), set, |c| c.check())
 }
 
 impl PyFuser {

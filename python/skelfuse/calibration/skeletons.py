@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import CalibrationError, InputValueError, ShapeError
 from ..rig import CameraInfo, Rig
-from ..session import shift_ticks
+from ..session import shift_cameras
 from .geometry import apply, rotation_angle_deg
 from .posegraph import Edge, require_connected, spanning_tree_poses
 from .robustfit import TRIM_KEEP, robust_fit, trimmed_kabsch
@@ -212,9 +212,7 @@ def _shift_cameras(pos: np.ndarray, valid: np.ndarray, lags: np.ndarray) -> tupl
     """Camera k's tick t moves to t - lag_k (its data runs lag_k ticks late); vacated ticks are invalid."""
     if not lags.any():
         return pos, valid
-    pos = np.stack([shift_ticks(pos[:, k], int(lag), 0.0) for k, lag in enumerate(lags)], axis=1)
-    valid = np.stack([shift_ticks(valid[:, k], int(lag), False) for k, lag in enumerate(lags)], axis=1)
-    return pos, valid
+    return shift_cameras(pos, lags, 0.0), shift_cameras(valid, lags, False)
 
 
 def _correspondences(pos: np.ndarray, valid: np.ndarray, a: int, b: int) -> _Pair | None:

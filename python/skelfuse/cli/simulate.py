@@ -98,19 +98,6 @@ def write_output(session, path: str) -> None:
 
         write_session(path, session)
         return
-    import json
+    from ..io.sim_npz import write_simulated_npz
 
-    import numpy as np
-
-    np.savez_compressed(
-        path,
-        positions=session.positions,
-        confidence=session.confidence,
-        timestamps_us=session.timestamps_us,
-        truth=session.truth,
-        body_ids=session.body_ids,
-        world_from_camera=session.rig.world_from_camera,
-        camera_ids=np.asarray(session.rig.camera_ids),
-        rig_json=json.dumps(session.rig.to_dict()),
-        metadata_json=json.dumps(session.metadata),
-    )
+    write_simulated_npz(path, session)

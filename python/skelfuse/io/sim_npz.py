@@ -21,7 +21,7 @@ from ..errors import RecordingError
 from ..session import MISSING_TIMESTAMP_US, Session
 from .recording import Recording
 
-#: The arrays ``write_output`` stores.
+#: The arrays :func:`write_simulated_npz` stores.
 NPZ_KEYS = (
     "positions",
     "confidence",
@@ -33,6 +33,22 @@ NPZ_KEYS = (
     "rig_json",
     "metadata_json",
 )
+
+
+def write_simulated_npz(path: str | os.PathLike[str], session: Session) -> None:
+    """``session`` (simulated: with truth and a rig) as a compressed ``.npz`` of :data:`NPZ_KEYS`."""
+    arrays = {
+        "positions": session.positions,
+        "confidence": session.confidence,
+        "timestamps_us": session.timestamps_us,
+        "truth": session.truth,
+        "body_ids": session.body_ids,
+        "world_from_camera": session.rig.world_from_camera,
+        "camera_ids": np.asarray(session.rig.camera_ids),
+        "rig_json": json.dumps(session.rig.to_dict()),
+        "metadata_json": json.dumps(session.metadata),
+    }
+    np.savez_compressed(path, **arrays)
 
 
 def read_simulated_npz(path: str | os.PathLike[str]) -> Session:

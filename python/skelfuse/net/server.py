@@ -176,22 +176,20 @@ class FusionServer:
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
         # Per camera, how late its data runs (the lag the rig's skeleton calibration measured):
-        # taken off before matching. (Not the depth delays: the nodes' device timestamps carry no
-        # sub-frame delay the matcher's tolerance does not already absorb, and tick times stay the
-        # reference camera's.)
+        # taken off before matching. Not the sub-millisecond depth delays, which the matcher's
+        # tolerance absorbs: taking them off moved tick times off the reference camera's.
         offsets = rig.time_offsets_us()
         self._time_offsets_us = [0] * rig.num_cameras if offsets is None else [int(round(o)) for o in offsets]
         self._last_matcher_us: list[int | None] = [None] * rig.num_cameras
         self._last_tick_us: int | None = None
-        # A camera whose data runs late reaches its ticks that much later: wait for it too.
-        spread_us = max(self._time_offsets_us) - min(self._time_offsets_us)
-        # How far behind "now" ticks are decided: people are timed out only up to there.
-        self._decided_lag_us = self.config.deadline_us + spread_us
+        # How far behind "now" ticks are decided: the deadline, and as much longer as a camera's data
+        # runs late (it reaches its ticks that much later). People are timed out only up to there.
+        self._decided_lag_us = self.config.deadline_us + max(self._time_offsets_us) - min(self._time_offsets_us)
         self._counted_people: set[int] = set()  # the people of the last tick, as counted in stats.people
         self.matcher = LiveMatcher(
             rig.num_cameras,
             tolerance_us=self.config.tolerance_us,
-            deadline_us=self.config.deadline_us + spread_us,
+            deadline_us=self._decided_lag_us,
             max_pending=self.config.max_pending,
             absent_after_s=self.config.absent_after_s,
         )
