@@ -353,16 +353,19 @@ def test_hand_prior_settings_are_taken_and_checked():
 
 
 def test_memory_settings_are_taken_and_checked():
-    """``memory`` takes a dict of settings; a memory that may not be used (``max_age_frames`` 0)
-    is no memory at all, the others keep their defaults; bad settings are refused."""
+    """``memory`` takes a dict of settings, the ones left out keep their defaults; a view's own
+    memory counts less the older it is (a short ``max_age_frames`` moves the lost hands elsewhere);
+    bad settings are refused."""
     session = sf.sim.simulate("paper3", "hands_behind_back", seconds=3, seed=3)
     fuse = lambda memory: sf.Fuser(session.rig, "robust", memory=memory).fuse_batch(session.positions, session.confidence)  # noqa: E731
     plain, default = fuse(False), fuse(True)
     assert np.nanmax(np.abs(default - plain)) > 1.0, "the hands behind the back are remembered"
-    np.testing.assert_array_equal(fuse({"max_age_frames": 0}), plain)
-    np.testing.assert_array_equal(fuse({"guess_sigma_rad": 0.6}), default)
-    for bad, message in [({"fresh_sigma_rad": 0}, "fresh_sigma_rad and guess_sigma_rad finite and > 0"),
-                         ({"sigma_growth_rad_per_frame": -1}, "sigma_growth_rad_per_frame finite and >= 0"),
+    np.testing.assert_array_equal(fuse({"guess_sigma_mm": 200.0}), default)
+    assert np.nanmax(np.abs(fuse({"max_age_frames": 0}) - default)) > 1.0
+    for bad, message in [({"fresh_sigma_mm": 0}, "fresh_sigma_mm finite and > 0, got 0"),
+                         ({"guess_sigma_mm": float("nan")}, "guess_sigma_mm finite and > 0"),
+                         ({"sigma_growth_mm_per_frame": -1}, "sigma_growth_mm_per_frame finite and >= 0"),
+                         ({"guessing_view_factor": 0.5}, "guessing_view_factor finite and >= 1"),
                          ({"max_age_frames": 2.5}, "max_age_frames a whole number"),
                          ({"age": 3}, 'got key "age"'), ("long", "expected True, False or a dict")]:
         with pytest.raises(sf.InputValueError, match=message):

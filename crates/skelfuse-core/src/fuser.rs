@@ -26,7 +26,7 @@ use crate::features;
 use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
 use crate::hand_prior::{self, HandPrior, HandPriorConfig};
 use crate::lanes::{self, LANES};
-use crate::memory::{JointMemory, MemoryConfig};
+use crate::memory::{self, MemoryConfig, ViewMemory};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
@@ -118,7 +118,9 @@ pub struct Fuser {
     levels: Vec<u8>,
     mirror: Option<MirrorFixer>,
     hand_prior: Option<HandPrior>,
-    memory: Option<JointMemory>,
+    memory: Option<ViewMemory>,
+    /// `[J*3]` world mm: the memory's places for this frame's joints no view observes (NaN: none).
+    memory_fill: Vec<f32>,
     camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
@@ -160,6 +162,8 @@ struct BatchScratch {
     offset_tile: Vec<[f32; LANES]>,
     /// `[J]` rows: the tile's frames' user's bone lengths (models with a world offset).
     lengths_tile: Vec<[f32; LANES]>,
+    /// `[T*J*3]` world mm: per frame, the memory's places for the joints no view observes (NaN: none).
+    memory_fill: Vec<f32>,
 }
 
 impl Fuser {
@@ -197,7 +201,8 @@ impl Fuser {
             levels: vec![0; k * j],
             mirror: Some(MirrorFixer::new(&topology, k, MirrorConfig::default())),
             hand_prior: Some(HandPrior::new(&topology, HandPriorConfig::default())),
-            memory: Some(JointMemory::new(&topology, MemoryConfig::default())),
+            memory: Some(ViewMemory::new(&topology, k, MemoryConfig::default())),
+            memory_fill: vec![f32::NAN; j * 3],
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -256,7 +261,7 @@ impl Fuser {
         if let Some(c) = &config {
             c.check().map_err(|expected| FuseError::Value(format!("memory: expected {expected}")))?;
         }
-        self.memory = config.map(|c| JointMemory::new(&self.topology, c));
+        self.memory = config.map(|c| ViewMemory::new(&self.topology, self.camera_ids.len(), c));
         Ok(())
     }
 
@@ -299,9 +304,9 @@ impl Fuser {
                 features::highest_levels(&self.input, j, &mut out.confidence);
             }
         }
-        self.remember(&mut out.normalized, &mut out.confidence);
         self.apply_hand_prior(&mut out.normalized);
         self.finish(&out.normalized, &mut out.positions, &out.confidence);
+        self.remember(&mut out.positions, &mut out.confidence);
         Ok(())
     }
 
@@ -328,9 +333,10 @@ impl Fuser {
                 self.prepare(p, c);
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
                 self.fuse_world(&h, on, oc);
-                self.remember(on, oc);
                 self.apply_hand_prior(on);
-                self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
+                let op = &mut out_positions[t * j3..(t + 1) * j3];
+                self.finish(on, op, oc);
+                self.remember(op, oc);
             }
             return Ok(());
         }
@@ -349,9 +355,6 @@ impl Fuser {
             let (normalized, positions, confidence) = (&mut out_normalized[c3.clone()], &mut out_positions[c3], &mut out_confidence[c1]);
             for t in 0..chunk.len() {
                 let frame = &mut normalized[t * j3..(t + 1) * j3];
-                if let Some(m) = self.memory.as_mut() {
-                    m.apply(frame, &mut confidence[t * j..(t + 1) * j], &self.reference_mm);
-                }
                 if let Some(h) = self.hand_prior.as_mut() {
                     let seen = &batch.well_seen[t * j..(t + 1) * j];
                     h.apply(frame, |joint| seen[joint]);
@@ -360,6 +363,9 @@ impl Fuser {
                 let out = &mut positions[t * j3..(t + 1) * j3];
                 denormalize_into(&self.topology, frame, &batch.lengths[t * j..(t + 1) * j], root, out);
                 mark_unseen(out, &confidence[t * j..(t + 1) * j]);
+                if self.memory.is_some() {
+                    memory::apply_fill(&batch.memory_fill[t * j3..(t + 1) * j3], out, &mut confidence[t * j..(t + 1) * j]);
+                }
             }
         }
         self.batch = batch;
@@ -411,7 +417,10 @@ impl Fuser {
         batch.fused_levels.resize(per_frame / 3, [0.0; LANES]);
         batch.offset_tile.resize(per_frame, [0.0; LANES]);
         batch.lengths_tile.resize(per_frame / 3, [0.0; LANES]);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile } = batch;
+        if self.memory.is_some() {
+            batch.memory_fill.resize(frames * j * 3, f32::NAN);
+        }
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -435,6 +444,12 @@ impl Fuser {
             transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
+            }
+            if let Some(m) = self.memory.as_mut() {
+                for (lane, t) in tile.clone().enumerate() {
+                    let (w, l) = (&*world, &*levels);
+                    m.step(|v, joint| lanes::point(w, v * j + joint, lane), |v, joint| l[v * j + joint][lane], &mut memory_fill[t * j * 3..(t + 1) * j * 3]);
+                }
             }
             if let Some(h) = &self.hand_prior {
                 for joint in h.joints() {
@@ -574,11 +589,13 @@ impl Fuser {
         self.fix_mirrored(confidence);
     }
 
-    /// The memory across frames on this frame's fused normalised skeleton and its levels.
-    fn remember(&mut self, normalized: &mut [f32], levels: &mut [f32]) {
-        if let Some(m) = self.memory.as_mut() {
-            m.apply(normalized, levels, &self.reference_mm);
-        }
+    /// The memory across frames: learn from this frame's views and put its places for the joints
+    /// no view observes into the fused skeleton (`positions` `[J*3]` world mm, `levels` `[J]`).
+    fn remember(&mut self, positions: &mut [f32], levels: &mut [f32]) {
+        let Some(m) = self.memory.as_mut() else { return };
+        let (j, world, views) = (self.topology.num_joints(), &self.world, &self.levels);
+        m.step(|k, joint| [0, 1, 2].map(|a| world[(k * j + joint) * 3 + a]), |k, joint| views[k * j + joint], &mut self.memory_fill);
+        memory::apply_fill(&self.memory_fill, positions, levels);
     }
 
     /// The hand prior on this frame's fused normalised skeleton, with this frame's levels.

@@ -1,44 +1,67 @@
-//! Memory across frames: where a joint is lost, its bone keeps the direction the views last showed.
+//! Memory across frames: where no view observes a joint, each view's own recent geometry completes it.
 //!
 //! A real tracker's guess (LOW) at a joint it cannot see is poor — on the real dual recordings a
 //! median 77–262 mm from where the other camera sees it — and where no view reports a joint at all
-//! the fusers have nothing. What the views showed of the joint a moment ago is a better guess: per
-//! joint, the direction of its bone (from its parent, world orientation) the last time the fused
-//! skeleton had it observed (MEDIUM or better), and how many frames ago that was.
+//! the fusers have nothing. What a view showed of the joint a moment ago is a better guess, and it
+//! is best kept *per view and relative to the body*: the views disagree with each other by tens of
+//! millimetres on the same joint (calibration, each tracker's own skeleton fit), so a memory of the
+//! fused skeleton averages that disagreement into every remembered joint, while each view's own
+//! bones stay consistent with that view.
 //!
-//! The stage runs on the fused skeleton normalised on the kinematic tree (`[J*3]`, root at the
-//! origin, each bone at its reference length) with the fused levels (`[J]`), after the fusion and
-//! before the hand prior and the rebuild, for every method. Root first, each joint that is observed
-//! now updates its memory; each joint that is not, and whose memory is younger than
-//! [`MemoryConfig::max_age_frames`], gets the bone direction
+//! Per view and joint the stage keeps the joint's last observed offset from its parent (both ends
+//! MEDIUM or better in that view; world orientation, mm) and how many frames ago that was. Each
+//! frame, after the views are in the world (and mirrored views swapped back), it
+//! 1. updates the offsets of every bone a view observes now;
+//! 2. completes every view, root first: a joint the view observes keeps its value; any other joint
+//!    whose parent has a place is put at the parent plus the inverse-variance mean of the bone's
+//!    estimates — the view's own memory (`σ = min(fresh + growth·age, max)`, times
+//!    [`MemoryConfig::guessing_view_factor`] when the view reports the joint LOW now: on both real
+//!    rigs a view's last MEDIUM frames before it falls back to LOW disagree with the other view
+//!    ≈ 1.45× as much as usual and move ≈ 1.2–1.3× as jerkily, so what it last showed is suspect),
+//!    the bone as another view observes it now (`other_view_sigma_mm`) and the bone as each LOW
+//!    guess has it (`guess_sigma_mm`); the variances add down the chain;
+//! 3. for every joint **no view observes** (all NONE or LOW), offers the inverse-variance mean of the
+//!    views' completions ([`ViewMemory::fill`]); the pipeline puts it in the fused skeleton after
+//!    the rebuild, at level LOW (a joint no view reported at all is raised from NONE to LOW).
 //!
-//! `normalise(w_memory · remembered + w_guess · guessed)`, with `w = 1 / σ²`,
-//! `σ_memory = fresh_sigma_rad + sigma_growth_rad_per_frame · age` and `σ_guess = guess_sigma_rad`,
-//!
-//! i.e. the two estimates weighted by how far each is from the truth as the memory ages (a joint
-//! no view reports has no guess: the memory alone). The joints below it move with it (their own
-//! bones are kept), and a joint filled from memory alone reports LOW (a guess) instead of NONE.
-//! Age counts calls, one per camera frame. [`JointMemory::reset`] forgets everything (a person left).
+//! Joints some view observes are not touched. It adds no lag: only past frames are used. Age counts
+//! calls, one per camera frame; [`ViewMemory::reset`] forgets everything (a person left). The
+//! defaults were chosen on the masked-joint completion of one real rig (`bjarne_trial`) and measured
+//! on the other (`arne_flywheel`, held out): docs/learning.md, "Memory across frames".
 
+use crate::normalize::OBSERVED_LEVEL;
 use crate::topology::Topology;
 
-/// The memory's settings. The defaults were fitted on the real dual recordings of one rig
-/// (`bjarne_trial`) and hold on the other (docs/learning.md, "Memory across frames").
+/// The memory's settings (σ: how far an estimate of a bone typically is from the truth, mm).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MemoryConfig {
-    /// How far (radians) a just-remembered bone direction is from the truth.
-    pub fresh_sigma_rad: f32,
-    /// How much (radians) that grows per frame the joint stays lost.
-    pub sigma_growth_rad_per_frame: f32,
-    /// How far (radians) the fused guess of a lost joint's bone is from the truth (a LOW guess).
-    pub guess_sigma_rad: f32,
-    /// Frames after which a memory is not used (the joint is left to the guesses, or to NaN).
+    /// σ of a view's just-remembered bone.
+    pub fresh_sigma_mm: f32,
+    /// How much that σ grows per frame the view has not observed the bone.
+    pub sigma_growth_mm_per_frame: f32,
+    /// The most that σ grows to.
+    pub max_sigma_mm: f32,
+    /// The factor on a view's memory σ where that view reports the joint LOW now (≥ 1).
+    pub guessing_view_factor: f32,
+    /// σ of the bone as another view observes it now.
+    pub other_view_sigma_mm: f32,
+    /// σ of the bone as a LOW guess has it.
+    pub guess_sigma_mm: f32,
+    /// Frames after which a view's memory of a bone is not used.
     pub max_age_frames: u32,
 }
 
 impl Default for MemoryConfig {
     fn default() -> Self {
-        Self { fresh_sigma_rad: 0.05, sigma_growth_rad_per_frame: 0.01, guess_sigma_rad: 0.6, max_age_frames: 150 }
+        Self {
+            fresh_sigma_mm: 15.0,
+            sigma_growth_mm_per_frame: 3.0,
+            max_sigma_mm: 70.0,
+            guessing_view_factor: 10.0,
+            other_view_sigma_mm: 20.0,
+            guess_sigma_mm: 200.0,
+            max_age_frames: 150,
+        }
     }
 }
 
@@ -46,46 +69,63 @@ impl MemoryConfig {
     /// `Err(what was expected)` for settings the stage cannot use.
     pub fn check(&self) -> Result<(), String> {
         let positive = |v: f32| v.is_finite() && v > 0.0;
-        if !positive(self.fresh_sigma_rad) || !positive(self.guess_sigma_rad) {
-            return Err(format!(
-                "fresh_sigma_rad and guess_sigma_rad finite and > 0, got {} and {}",
-                self.fresh_sigma_rad, self.guess_sigma_rad
-            ));
+        for (name, v) in [
+            ("fresh_sigma_mm", self.fresh_sigma_mm),
+            ("max_sigma_mm", self.max_sigma_mm),
+            ("other_view_sigma_mm", self.other_view_sigma_mm),
+            ("guess_sigma_mm", self.guess_sigma_mm),
+        ] {
+            if !positive(v) {
+                return Err(format!("{name} finite and > 0, got {v}"));
+            }
         }
-        if !(self.sigma_growth_rad_per_frame.is_finite() && self.sigma_growth_rad_per_frame >= 0.0) {
-            return Err(format!("sigma_growth_rad_per_frame finite and >= 0, got {}", self.sigma_growth_rad_per_frame));
+        if !(self.sigma_growth_mm_per_frame.is_finite() && self.sigma_growth_mm_per_frame >= 0.0) {
+            return Err(format!("sigma_growth_mm_per_frame finite and >= 0, got {}", self.sigma_growth_mm_per_frame));
+        }
+        if !(self.guessing_view_factor.is_finite() && self.guessing_view_factor >= 1.0) {
+            return Err(format!("guessing_view_factor finite and >= 1, got {}", self.guessing_view_factor));
         }
         Ok(())
     }
 }
 
-/// The fused level from which a joint counts as observed (MEDIUM, the bone-length estimate's), and
-/// the level a joint filled from memory alone reports (LOW).
-const OBSERVED: f32 = crate::normalize::OBSERVED_LEVEL as f32;
-const GUESSED: f32 = 1.0;
+/// The level a joint filled from memory reports (LOW: a guess).
+pub const FILLED_LEVEL: f32 = 1.0;
 
-/// One person's memory of every joint's bone direction; see the module docs.
-#[derive(Debug, Clone)]
-pub struct JointMemory {
-    config: MemoryConfig,
-    /// The topology's bones (parent, child), root first: every parent is placed before its children.
-    tree: Vec<(usize, usize)>,
-    /// Per joint: the last observed bone (its direction is what is remembered; world orientation,
-    /// normalised space) and frames since.
-    direction: Vec<[f32; 3]>,
-    age_frames: Vec<u32>,
-    /// `[J*3]` this frame's bone vectors (scratch).
-    bones: Vec<f32>,
-}
-
-/// Age of a joint never observed since the last reset.
+/// Age of a bone never observed since the last reset.
 const NEVER: u32 = u32::MAX;
 
-impl JointMemory {
-    /// An empty memory for `topology`'s joints (settings checked by the caller: [`MemoryConfig::check`]).
-    pub fn new(topology: &Topology, config: MemoryConfig) -> Self {
-        let j = topology.num_joints();
-        Self { config, tree: topology.bones().to_vec(), direction: vec![[0.0; 3]; j], age_frames: vec![NEVER; j], bones: vec![0.0; j * 3] }
+/// One person's memory of every view's bones; see the module docs.
+#[derive(Debug, Clone)]
+pub struct ViewMemory {
+    config: MemoryConfig,
+    cameras: usize,
+    /// The topology's bones (parent, child), root first: every parent is placed before its children.
+    tree: Vec<(usize, usize)>,
+    root: usize,
+    /// `[K*J]`: per view and joint, the last observed offset from the parent (world mm) and frames since.
+    offset_mm: Vec<[f32; 3]>,
+    age_frames: Vec<u32>,
+    /// `[K*J]` this frame's completed views (world mm) and their variances (mm², ∞: no place).
+    completed_mm: Vec<[f32; 3]>,
+    variance_mm2: Vec<f32>,
+}
+
+impl ViewMemory {
+    /// An empty memory for `cameras` views of `topology`'s joints (settings checked by the caller:
+    /// [`MemoryConfig::check`]).
+    pub fn new(topology: &Topology, cameras: usize, config: MemoryConfig) -> Self {
+        let kj = cameras * topology.num_joints();
+        Self {
+            config,
+            cameras,
+            tree: topology.bones().to_vec(),
+            root: topology.root(),
+            offset_mm: vec![[0.0; 3]; kj],
+            age_frames: vec![NEVER; kj],
+            completed_mm: vec![[0.0; 3]; kj],
+            variance_mm2: vec![f32::INFINITY; kj],
+        }
     }
 
     /// The settings.
@@ -93,84 +133,124 @@ impl JointMemory {
         &self.config
     }
 
-    /// Forget every joint (a new person).
+    /// Forget every bone (a new person).
     pub fn reset(&mut self) {
         self.age_frames.fill(NEVER);
     }
 
-    /// Frames since each joint was last observed (`None`: not since the last reset).
+    /// `[K*J]`: frames since each view last observed each joint's bone (`None`: not since the last reset).
     pub fn ages_frames(&self) -> impl Iterator<Item = Option<u32>> + '_ {
         self.age_frames.iter().map(|&a| (a != NEVER).then_some(a))
     }
 
-    /// One frame: update the memory from the observed joints of `normalized` (`[J*3]`, the fused
-    /// skeleton on the tree, bones at `reference_mm` `[J]`) and fill in the lost ones, in place;
-    /// `levels` `[J]` are the fused levels (a joint filled from memory alone is raised from NONE to
-    /// LOW). Inputs of other sizes are left as they are.
-    pub fn apply(&mut self, normalized: &mut [f32], levels: &mut [f32], reference_mm: &[f32]) {
-        let j = self.age_frames.len();
-        if normalized.len() != j * 3 || levels.len() != j || reference_mm.len() != j {
-            return;
-        }
-        // This frame's bones, before any joint moves.
-        for &(parent, joint) in &self.tree {
-            for a in 0..3 {
-                self.bones[3 * joint + a] = normalized[3 * joint + a] - normalized[3 * parent + a];
+    /// One frame of `K` views, `point(k, joint)` world mm and `level(k, joint)` (after the
+    /// mirrored-view fix): update the memory and write into `fill` (`[J*3]` world mm) the memory's
+    /// place for every joint no view observes, NaN elsewhere (observed, or no place known). Frames
+    /// in time order, one call each.
+    pub fn step(&mut self, point: impl Fn(usize, usize) -> [f32; 3], level: impl Fn(usize, usize) -> u8, fill: &mut [f32]) {
+        let j = fill.len() / 3;
+        let observed = |k: usize, joint: usize| level(k, joint) >= OBSERVED_LEVEL;
+        let guessed = |k: usize, joint: usize| (1..OBSERVED_LEVEL).contains(&level(k, joint));
+        for k in 0..self.cameras {
+            for &(parent, joint) in &self.tree {
+                let i = k * j + joint;
+                if observed(k, joint) && observed(k, parent) {
+                    let (c, p) = (point(k, joint), point(k, parent));
+                    self.offset_mm[i] = [c[0] - p[0], c[1] - p[1], c[2] - p[2]];
+                    self.age_frames[i] = 0;
+                } else if self.age_frames[i] != NEVER {
+                    self.age_frames[i] = (self.age_frames[i] + 1).min(NEVER - 1);
+                }
             }
         }
         let cfg = self.config;
-        let mut moved = false;
-        for &(_, joint) in &self.tree {
-            let bone = [self.bones[3 * joint], self.bones[3 * joint + 1], self.bones[3 * joint + 2]];
-            let age = &mut self.age_frames[joint];
-            if *age != NEVER {
-                *age = (*age + 1).min(NEVER - 1);
-            }
-            // An observed joint's bone is kept as it is (its length is the reference length): the
-            // direction is taken from it only when it is used, which is rare.
-            if levels[joint] >= OBSERVED && bone.iter().all(|v| v.is_finite()) && bone != [0.0; 3] {
-                self.direction[joint] = bone;
-                *age = 0;
-                continue;
-            }
-            if *age == NEVER || *age > cfg.max_age_frames {
-                continue;
-            }
-            let sigma = cfg.fresh_sigma_rad + cfg.sigma_growth_rad_per_frame * *age as f32;
-            let remembered = self.direction[joint];
-            let w_memory = 1.0 / (sigma * sigma * norm(remembered));
-            // A joint no view reports (NONE) has no guess, whatever the fusion left there.
-            let length = norm(bone);
-            let w_guess = if levels[joint] > 0.0 && length.is_finite() && length > 0.0 { 1.0 / (cfg.guess_sigma_rad * cfg.guess_sigma_rad * length) } else { 0.0 };
-            let blend = [0, 1, 2].map(|a| w_memory * remembered[a] + if w_guess > 0.0 { w_guess * bone[a] } else { 0.0 });
-            let n = norm(blend);
-            if !(n.is_finite() && n > 0.0) {
-                continue;
-            }
-            let l = reference_mm[joint];
-            for (b, v) in self.bones[3 * joint..3 * joint + 3].iter_mut().zip(blend) {
-                *b = v / n * l;
-            }
-            levels[joint] = levels[joint].max(GUESSED);
-            moved = true;
-        }
-        if moved {
+        let (w_other, w_guess) = (1.0 / (cfg.other_view_sigma_mm * cfg.other_view_sigma_mm), 1.0 / (cfg.guess_sigma_mm * cfg.guess_sigma_mm));
+        for k in 0..self.cameras {
+            let root = k * j + self.root;
+            (self.completed_mm[root], self.variance_mm2[root]) = if observed(k, self.root) {
+                (point(k, self.root), 0.0)
+            } else if guessed(k, self.root) {
+                (point(k, self.root), 1.0 / w_guess)
+            } else {
+                ([0.0; 3], f32::INFINITY)
+            };
             for &(parent, joint) in &self.tree {
-                // A joint whose bone is not known (no place this frame, none remembered) stays where
-                // it is, and so do the joints below it.
-                let bone = &self.bones[3 * joint..3 * joint + 3];
-                if bone.iter().all(|v| v.is_finite()) {
+                let (i, ip) = (k * j + joint, k * j + parent);
+                if observed(k, joint) {
+                    (self.completed_mm[i], self.variance_mm2[i]) = (point(k, joint), 0.0);
+                    continue;
+                }
+                let mut sum = [0.0f32; 3];
+                let mut weight = 0.0f32;
+                let mut add = |offset: [f32; 3], w: f32| {
                     for a in 0..3 {
-                        normalized[3 * joint + a] = normalized[3 * parent + a] + bone[a];
+                        sum[a] += w * offset[a];
                     }
+                    weight += w;
+                };
+                if self.age_frames[i] <= cfg.max_age_frames {
+                    let fresh = (cfg.fresh_sigma_mm + cfg.sigma_growth_mm_per_frame * self.age_frames[i] as f32).min(cfg.max_sigma_mm);
+                    let sigma = if guessed(k, joint) { fresh * cfg.guessing_view_factor } else { fresh };
+                    add(self.offset_mm[i], 1.0 / (sigma * sigma));
+                }
+                for o in 0..self.cameras {
+                    let bone = || {
+                        let (c, p) = (point(o, joint), point(o, parent));
+                        [c[0] - p[0], c[1] - p[1], c[2] - p[2]]
+                    };
+                    if o != k && observed(o, joint) && observed(o, parent) {
+                        add(bone(), w_other);
+                    } else if guessed(o, joint) && level(o, parent) > 0 {
+                        add(bone(), w_guess);
+                    }
+                }
+                let parent_place = self.completed_mm[ip];
+                let parent_variance = self.variance_mm2[ip];
+                (self.completed_mm[i], self.variance_mm2[i]) = if parent_variance.is_finite() && weight > 0.0 {
+                    ([0, 1, 2].map(|a| parent_place[a] + sum[a] / weight), parent_variance + 1.0 / weight)
+                } else if guessed(k, joint) {
+                    (point(k, joint), 1.0 / w_guess)
+                } else {
+                    ([0.0; 3], f32::INFINITY)
+                };
+            }
+        }
+        for (joint, out) in fill.chunks_exact_mut(3).enumerate() {
+            out.fill(f32::NAN);
+            if (0..self.cameras).any(|k| observed(k, joint)) {
+                continue;
+            }
+            let mut sum = [0.0f32; 3];
+            let mut weight = 0.0f32;
+            for k in 0..self.cameras {
+                let v = self.variance_mm2[k * j + joint];
+                if v.is_finite() {
+                    let w = 1.0 / v.max(f32::MIN_POSITIVE);
+                    let p = self.completed_mm[k * j + joint];
+                    for a in 0..3 {
+                        sum[a] += w * p[a];
+                    }
+                    weight += w;
+                }
+            }
+            if weight > 0.0 && weight.is_finite() {
+                for a in 0..3 {
+                    out[a] = sum[a] / weight;
                 }
             }
         }
     }
 }
 
-fn norm(v: [f32; 3]) -> f32 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+/// Put the memory's places (`fill` `[J*3]` world mm, NaN: none) into a fused skeleton (`positions`
+/// `[J*3]` world mm, `levels` `[J]`): a filled joint reports at least [`FILLED_LEVEL`].
+pub fn apply_fill(fill: &[f32], positions: &mut [f32], levels: &mut [f32]) {
+    for ((f, p), level) in fill.chunks_exact(3).zip(positions.chunks_exact_mut(3)).zip(levels.iter_mut()) {
+        if f.iter().all(|v| v.is_finite()) {
+            p.copy_from_slice(f);
+            *level = level.max(FILLED_LEVEL);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -183,115 +263,113 @@ mod tests {
         Topology::new("chain", vec!["root".into(), "a".into(), "b".into(), "c".into()], vec![-1, 0, 1, 2], vec![0.0, 100.0, 100.0, 100.0]).unwrap()
     }
 
-    /// The chain's normalised skeleton with bone b (a → b) pointing along `b_direction`.
-    fn skeleton(b_direction: [f32; 3]) -> Vec<f32> {
-        let n = norm(b_direction);
-        let b = b_direction.map(|v| 100.0 * v / n);
-        vec![0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 100.0 + b[0], b[1], b[2], 200.0 + b[0], b[1], b[2]]
+    /// One view's chain, bone a → b along `b_dir` (100 mm), the other bones along +x, root at `root`.
+    fn view(root: [f32; 3], b_dir: [f32; 3]) -> Vec<[f32; 3]> {
+        let a = [root[0] + 100.0, root[1], root[2]];
+        let b = [a[0] + 100.0 * b_dir[0], a[1] + 100.0 * b_dir[1], a[2] + 100.0 * b_dir[2]];
+        vec![root, a, b, [b[0] + 100.0, b[1], b[2]]]
     }
 
-    fn angle_deg(u: [f32; 3], v: [f32; 3]) -> f32 {
-        let dot = (u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) / (norm(u) * norm(v));
-        dot.clamp(-1.0, 1.0).acos().to_degrees()
+    struct Frame {
+        views: Vec<Vec<[f32; 3]>>,
+        levels: Vec<Vec<u8>>,
     }
 
-    fn bone(n: &[f32], joint: usize, parent: usize) -> [f32; 3] {
-        [0, 1, 2].map(|a| n[3 * joint + a] - n[3 * parent + a])
+    fn step(m: &mut ViewMemory, f: &Frame) -> Vec<f32> {
+        let mut fill = vec![0.0; 12];
+        m.step(|k, j| f.views[k][j], |k, j| f.levels[k][j], &mut fill);
+        fill
     }
 
-    const REFERENCE: [f32; 4] = [0.0, 100.0, 100.0, 100.0];
-
-    #[test]
-    fn observed_joints_are_left_bit_for_bit() {
-        let mut m = JointMemory::new(&chain(), MemoryConfig::default());
-        for dir in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.3, -0.4, 0.2]] {
-            let mut n = skeleton(dir);
-            let want = n.clone();
-            let mut levels = vec![2.0; 4];
-            m.apply(&mut n, &mut levels, &REFERENCE);
-            assert_eq!(n, want);
-            assert_eq!(levels, vec![2.0; 4]);
-        }
+    fn dist(a: &[f32], b: [f32; 3]) -> f32 {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
     }
 
     #[test]
-    fn a_lost_joint_keeps_its_remembered_bone_and_its_children_follow() {
-        let mut m = JointMemory::new(&chain(), MemoryConfig::default());
-        let mut n = skeleton([0.0, 1.0, 0.0]);
-        m.apply(&mut n, &mut [2.0; 4], &REFERENCE);
-        // b is lost: no view reports it (NONE), and the fusion left it somewhere else.
-        let mut n = skeleton([1.0, 0.0, 0.0]);
-        let mut levels = [2.0, 2.0, 0.0, 2.0];
-        m.apply(&mut n, &mut levels, &REFERENCE);
-        assert!(angle_deg(bone(&n, 2, 1), [0.0, 1.0, 0.0]) < 1e-3, "{n:?}");
-        assert!((norm(bone(&n, 2, 1)) - 100.0).abs() < 1e-3);
-        assert_eq!(levels[2], 1.0, "filled from memory alone: a guess");
-        // c keeps its own bone (+x) from b's new place.
-        assert_eq!(bone(&n, 3, 2), [100.0, 0.0, 0.0]);
-        assert_eq!(m.ages_frames().collect::<Vec<_>>(), vec![None, Some(0), Some(1), Some(0)]);
+    fn observed_joints_get_no_fill() {
+        let mut m = ViewMemory::new(&chain(), 2, MemoryConfig::default());
+        let f = Frame { views: vec![view([0.0; 3], [0.0, 1.0, 0.0]); 2], levels: vec![vec![2, 2, 2, 2], vec![1, 0, 2, 1]] };
+        assert!(step(&mut m, &f).iter().all(|v| v.is_nan()));
     }
 
     #[test]
-    fn a_guess_gains_weight_as_the_memory_ages_and_an_old_memory_is_not_used() {
+    fn a_lost_joint_is_completed_from_each_views_own_bones() {
+        let mut m = ViewMemory::new(&chain(), 2, MemoryConfig::default());
+        // Two views that disagree: view 1 sits 30 mm higher and bends b the other way.
+        let (v0, v1) = (view([0.0; 3], [0.0, 1.0, 0.0]), view([0.0, 30.0, 0.0], [0.0, 0.0, 1.0]));
+        step(&mut m, &Frame { views: vec![v0.clone(), v1.clone()], levels: vec![vec![2; 4], vec![2; 4]] });
+        // View 0 loses b and c (NONE); view 1 no longer sees c either: nobody observes c.
+        let f = Frame { views: vec![v0.clone(), v1.clone()], levels: vec![vec![2, 2, 0, 0], vec![2, 2, 2, 0]] };
+        let fill = step(&mut m, &f);
+        assert!(fill[6..9].iter().all(|v| v.is_nan()), "b is observed by view 1");
+        // c: each view completes it from its own chain (view 0 from its memory of b, pulled towards
+        // the b view 1 observes now; view 1 from b observed): between the two views' own places,
+        // nearer view 1's, whose chain is observed up to c's parent.
+        let (to0, to1, apart) = (dist(&fill[9..12], v0[3]), dist(&fill[9..12], v1[3]), dist(&v0[3], v1[3]));
+        assert!(to1 < to0 && to0 < apart && to1 + to0 < apart * 1.2, "{fill:?}: {to0} {to1} {apart}");
+        assert_eq!(m.ages_frames().collect::<Vec<_>>()[3], Some(1));
+    }
+
+    #[test]
+    fn a_view_that_guesses_the_joint_counts_less_than_one_that_lost_it() {
+        let mut m = ViewMemory::new(&chain(), 2, MemoryConfig::default());
+        let (v0, v1) = (view([0.0; 3], [0.0, 1.0, 0.0]), view([0.0; 3], [0.0, 0.0, 1.0]));
+        step(&mut m, &Frame { views: vec![v0.clone(), v1.clone()], levels: vec![vec![2; 4], vec![2; 4]] });
+        // View 0 drops b to NONE (out of range), view 1 reports it LOW (its own guess, kept where it was).
+        let fill = step(&mut m, &Frame { views: vec![v0.clone(), v1.clone()], levels: vec![vec![2, 2, 0, 2], vec![2, 2, 1, 2]] });
+        assert!(dist(&fill[6..9], v0[2]) < dist(&fill[6..9], v1[2]) / 10.0, "{fill:?}");
+    }
+
+    #[test]
+    fn the_memory_ages_and_an_old_memory_is_not_used() {
         let config = MemoryConfig::default();
-        let mut m = JointMemory::new(&chain(), config);
-        m.apply(&mut skeleton([0.0, 1.0, 0.0]), &mut [2.0; 4], &REFERENCE);
+        let mut m = ViewMemory::new(&chain(), 1, config);
+        let remembered = view([0.0; 3], [0.0, 1.0, 0.0]);
+        step(&mut m, &Frame { views: vec![remembered.clone()], levels: vec![vec![2; 4]] });
+        // From now on b is guessed (LOW) along +x every frame.
+        let guess = view([0.0; 3], [1.0, 0.0, 0.0]);
         let mut previous = 0.0;
         for age in 1..=config.max_age_frames + 1 {
-            // Guessed (LOW) along +x every frame; remembered along +y.
-            let mut n = skeleton([1.0, 0.0, 0.0]);
-            let mut levels = [2.0, 2.0, 1.0, 2.0];
-            m.apply(&mut n, &mut levels, &REFERENCE);
-            let towards_memory = angle_deg(bone(&n, 2, 1), [1.0, 0.0, 0.0]);
+            let fill = step(&mut m, &Frame { views: vec![guess.clone()], levels: vec![vec![2, 2, 1, 2]] });
+            let off_guess = dist(&fill[6..9], guess[2]);
             if age == 1 {
-                assert!(towards_memory > 85.0, "a fresh memory outweighs a LOW guess: {towards_memory}°");
+                assert!(dist(&fill[6..9], remembered[2]) < off_guess, "a fresh memory outweighs a LOW guess: {fill:?}");
             } else if age <= config.max_age_frames {
-                assert!(towards_memory < previous, "age {age}: {towards_memory}° after {previous}°");
+                assert!(off_guess <= previous, "age {age}: {off_guess} after {previous}");
             } else {
-                assert_eq!(towards_memory, 0.0, "older than max_age_frames: the guess alone");
+                assert!(off_guess < 1e-3, "older than max_age_frames: the guess alone, {off_guess}");
             }
-            previous = towards_memory;
-            assert_eq!(levels[2], 1.0);
+            previous = off_guess;
         }
-        // Past max_age a joint no view reports stays NONE, where the fusion left it.
-        let mut n = skeleton([1.0, 0.0, 0.0]);
-        let want = n.clone();
-        let mut levels = [2.0, 2.0, 0.0, 2.0];
-        m.apply(&mut n, &mut levels, &REFERENCE);
-        assert_eq!((n, levels[2]), (want, 0.0));
+        // With nothing at all, no fill.
+        let fill = step(&mut m, &Frame { views: vec![guess.clone()], levels: vec![vec![2, 2, 0, 0]] });
+        assert!(fill[6..].iter().all(|v| v.is_nan()), "{fill:?}");
     }
 
     #[test]
-    fn reset_forgets_and_bad_input_is_left_alone() {
-        let mut m = JointMemory::new(&chain(), MemoryConfig::default());
-        m.apply(&mut skeleton([0.0, 1.0, 0.0]), &mut [2.0; 4], &REFERENCE);
+    fn reset_forgets_and_the_fill_is_applied_at_level_low() {
+        let mut m = ViewMemory::new(&chain(), 1, MemoryConfig::default());
+        let v = view([0.0; 3], [0.0, 1.0, 0.0]);
+        step(&mut m, &Frame { views: vec![v.clone()], levels: vec![vec![2; 4]] });
+        let lost = Frame { views: vec![v.clone()], levels: vec![vec![2, 2, 0, 2]] };
+        let fill = step(&mut m, &lost);
+        let mut positions = vec![f32::NAN; 12];
+        let mut levels = vec![2.0, 2.0, 0.0, 2.0];
+        apply_fill(&fill, &mut positions, &mut levels);
+        assert!(dist(&positions[6..9], v[2]) < 1e-3 && levels == vec![2.0, 2.0, 1.0, 2.0], "{positions:?} {levels:?}");
+        assert!(positions[..6].iter().all(|p| p.is_nan()), "observed joints are not touched");
         m.reset();
-        let mut n = skeleton([1.0, 0.0, 0.0]);
-        let want = n.clone();
-        let mut levels = [2.0, 2.0, 0.0, 2.0];
-        m.apply(&mut n, &mut levels, &REFERENCE);
-        assert_eq!((n, levels[2]), (want, 0.0), "nothing remembered after reset");
-        assert!(m.ages_frames().all(|a| a.is_none() || a == Some(0)));
-        // NaN where the fusion had no place for a joint: it and its children stay as they were.
-        let mut n = skeleton([1.0, 0.0, 0.0]);
-        n[6..9].fill(f32::NAN);
-        let want = n.clone();
-        m.reset();
-        m.apply(&mut n, &mut [2.0, 2.0, 0.0, 0.0], &REFERENCE);
-        assert_eq!(format!("{n:?}"), format!("{want:?}"));
-        // Wrong sizes: untouched.
-        let mut short = vec![1.0; 9];
-        m.apply(&mut short, &mut [2.0; 3], &REFERENCE[..3]);
-        assert_eq!(short, vec![1.0; 9]);
+        assert!(step(&mut m, &lost).iter().all(|v| v.is_nan()), "nothing remembered after reset");
     }
 
     #[test]
     fn settings_are_checked() {
         assert!(MemoryConfig::default().check().is_ok());
         for bad in [
-            MemoryConfig { fresh_sigma_rad: 0.0, ..MemoryConfig::default() },
-            MemoryConfig { guess_sigma_rad: f32::NAN, ..MemoryConfig::default() },
-            MemoryConfig { sigma_growth_rad_per_frame: -1.0, ..MemoryConfig::default() },
+            MemoryConfig { fresh_sigma_mm: 0.0, ..MemoryConfig::default() },
+            MemoryConfig { guess_sigma_mm: f32::NAN, ..MemoryConfig::default() },
+            MemoryConfig { sigma_growth_mm_per_frame: -1.0, ..MemoryConfig::default() },
+            MemoryConfig { guessing_view_factor: 0.5, ..MemoryConfig::default() },
         ] {
             assert!(bad.check().is_err(), "{bad:?}");
         }

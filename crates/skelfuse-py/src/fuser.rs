@@ -63,10 +63,12 @@ impl PyFusedFrame {
 /// pulls the fused hand joints towards where the forearm puts them and fits them as one rigid hand,
 /// from what it learned of this person's hands in the frames so far (``skelfuse_core::hand_prior``;
 /// forgotten on :meth:`reset`). ``memory`` (True, False or a dict of its settings:
-/// ``fresh_sigma_rad``, ``sigma_growth_rad_per_frame``, ``guess_sigma_rad``, ``max_age_frames``)
-/// gives a joint that no view observes now (NONE, or only guessed LOW) the bone direction the views
-/// last showed, blended with the guess by how old that memory is (``skelfuse_core::memory``; frames
-/// are counted per call, so feed one person's frames in time order; forgotten on :meth:`reset`).
+/// ``fresh_sigma_mm``, ``sigma_growth_mm_per_frame``, ``max_sigma_mm``, ``guessing_view_factor``,
+/// ``other_view_sigma_mm``, ``guess_sigma_mm``, ``max_age_frames``) puts a joint that no view observes
+/// now (NONE, or only guessed LOW) where each view's own recent bones put it, blended with the other
+/// views' bones and the guesses by how far each is typically from the truth, and reports it LOW
+/// (``skelfuse_core::memory``; frames are counted per call, so feed one person's frames in time
+/// order; forgotten on :meth:`reset`).
 #[pyclass(name = "Fuser", module = "skelfuse._core")]
 pub struct PyFuser {
     inner: Fuser,
@@ -180,14 +182,25 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
 }
 
 /// The ``memory`` argument: ``True`` (the default settings), ``False`` (off) or a dict of settings
-/// (``fresh_sigma_rad``, ``sigma_growth_rad_per_frame``, ``guess_sigma_rad``, ``max_age_frames``).
+/// (the [`MemoryConfig`] fields by name; the ones left out keep their defaults).
 fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
-    const KEYS: [&str; 4] = ["fresh_sigma_rad", "sigma_growth_rad_per_frame", "guess_sigma_rad", "max_age_frames"];
+    const KEYS: [&str; 7] = [
+        "fresh_sigma_mm",
+        "sigma_growth_mm_per_frame",
+        "max_sigma_mm",
+        "guessing_view_factor",
+        "other_view_sigma_mm",
+        "guess_sigma_mm",
+        "max_age_frames",
+    ];
     let set = |c: &mut MemoryConfig, key: &str, v: f64| {
         match key {
-            "fresh_sigma_rad" => c.fresh_sigma_rad = v as f32,
-            "sigma_growth_rad_per_frame" => c.sigma_growth_rad_per_frame = v as f32,
-            "guess_sigma_rad" => c.guess_sigma_rad = v as f32,
+            "fresh_sigma_mm" => c.fresh_sigma_mm = v as f32,
+            "sigma_growth_mm_per_frame" => c.sigma_growth_mm_per_frame = v as f32,
+            "max_sigma_mm" => c.max_sigma_mm = v as f32,
+            "guessing_view_factor" => c.guessing_view_factor = v as f32,
+            "other_view_sigma_mm" => c.other_view_sigma_mm = v as f32,
+            "guess_sigma_mm" => c.guess_sigma_mm = v as f32,
             _ if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX - 1)).contains(&v) => c.max_age_frames = v as u32,
             _ => return Err("max_age_frames a whole number of frames >= 0".to_string()),
         }
