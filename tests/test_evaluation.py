@@ -157,8 +157,9 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
     features = sf.Fuser(walk.rig, residual).features(walk.positions, walk.confidence)
     np.testing.assert_allclose(alone.forward(features), sf._core.views_level_mean(features, [0, 0.05, 1, 1], 32), atol=1e-3)
     world_alone = residual_model("world_level_mean_v1").offset_only()
-    got = sf.Fuser(walk.rig, world_alone).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
-    want = sf.Fuser(walk.rig, "confidence", weights=[0, 0.05, 1, 1]).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
+    # (without the memory, which a hand-made fusion puts in before normalising, the network after its rebuild)
+    got = sf.Fuser(walk.rig, world_alone, memory=False).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
+    want = sf.Fuser(walk.rig, "confidence", weights=[0, 0.05, 1, 1], memory=False).fuse_batch(walk.positions, walk.confidence, with_confidence=True)[2]
     np.testing.assert_allclose(got, want, atol=1e-3)
     direct = random_model(np.random.default_rng(6), walk.rig)[0]
     assert direct.offset_only() is None

@@ -290,10 +290,15 @@ def test_fuses_the_real_dual_recording(shared_data):
     valid = np.all(session.timestamps_us >= 0, axis=1)  # ticks where both cameras delivered a frame
     fused, fconf, _ = sf.Fuser(rig, "confidence").fuse_batch(pos[valid], conf[valid], with_confidence=True)
     assert np.isfinite(fused).all()
-    # Bone lengths are constant after the first second (the user's own lengths, fixed by the median).
-    lengths = np.stack([np.linalg.norm(fused[:, c] - fused[:, p], axis=-1) for p, c in sf.K4ABT_32.bones], axis=1)
-    settled = lengths[60:]
-    assert np.max(np.std(settled, axis=0)) < 2.0, np.std(settled, axis=0)
+    # The bones are this frame's where the views observe them (the tracker's bones stretch with the
+    # pose): within a few mm of the views' mean length.
+    def lengths(p):
+        return np.stack([np.linalg.norm(p[..., c, :] - p[..., pa, :], axis=-1) for pa, c in sf.K4ABT_32.bones], axis=-1)
+    views_w = np.stack([pos[valid][:, 0], sf.transform_points(m, pos[valid][:, 1])], axis=1)
+    cv = conf[valid]
+    seen = np.stack([(cv[:, :, c] >= 2).all(1) & (cv[:, :, pa] >= 2).all(1) for pa, c in sf.K4ABT_32.bones], axis=-1)
+    off = np.abs(lengths(fused) - lengths(views_w).mean(1))[seen]
+    assert np.median(off) < 3.0 and np.quantile(off, 0.9) < 10.0, (np.median(off), np.quantile(off, 0.9))
     # The fused skeleton lies between the two views: closer to each than they are to each other.
     master_w = pos[valid][:, 0]
     sub_w = sf.transform_points(m, pos[valid][:, 1])

@@ -29,7 +29,7 @@ use crate::lanes::{self, LANES};
 use crate::memory::{self, MemoryConfig, ViewMemory};
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
-use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator};
+use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator, OBSERVED_LEVEL};
 use crate::topology::Topology;
 use crate::transform::{self, RigidTransform, RigidTransformF32};
 use crate::world_fusion::{fuse_and_normalize, fuse_and_normalize_lanes, FusedTile, WorldTile};
@@ -121,6 +121,8 @@ pub struct Fuser {
     memory: Option<ViewMemory>,
     /// `[J*3]` world mm: the memory's places for this frame's joints no view observes (NaN: none).
     memory_fill: Vec<f32>,
+    /// `[J]` mm: this frame's bone lengths for the rebuild of a hand-made fusion (see `finish`).
+    frame_lengths_mm: Vec<f32>,
     camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
@@ -203,6 +205,7 @@ impl Fuser {
             hand_prior: Some(HandPrior::new(&topology, HandPriorConfig::default())),
             memory: Some(ViewMemory::new(&topology, k, MemoryConfig::default())),
             memory_fill: vec![f32::NAN; j * 3],
+            frame_lengths_mm: vec![0.0; j],
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -289,6 +292,7 @@ impl Fuser {
     pub fn fuse(&mut self, positions: &[f32], confidence: &[u8], out: &mut FusedFrame) -> Result<(), FuseError> {
         self.check(1, positions, confidence)?;
         self.prepare(positions, confidence);
+        self.memory_step();
         let j = self.topology.num_joints();
         match &self.method {
             Method::Hand(h) => {
@@ -306,7 +310,9 @@ impl Fuser {
         }
         self.apply_hand_prior(&mut out.normalized);
         self.finish(&out.normalized, &mut out.positions, &out.confidence);
-        self.remember(&mut out.positions, &mut out.confidence);
+        if let (Method::Mlp(_), Some(_)) = (&self.method, &self.memory) {
+            memory::apply_fill(&self.memory_fill, &mut out.positions, &mut out.confidence);
+        }
         Ok(())
     }
 
@@ -331,12 +337,11 @@ impl Fuser {
             for t in 0..frames {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
                 self.prepare(p, c);
+                self.memory_step();
                 let (on, oc) = (&mut out_normalized[t * j3..(t + 1) * j3], &mut out_confidence[t * j..(t + 1) * j]);
                 self.fuse_world(&h, on, oc);
                 self.apply_hand_prior(on);
-                let op = &mut out_positions[t * j3..(t + 1) * j3];
-                self.finish(on, op, oc);
-                self.remember(op, oc);
+                self.finish(on, &mut out_positions[t * j3..(t + 1) * j3], oc);
             }
             return Ok(());
         }
@@ -589,13 +594,14 @@ impl Fuser {
         self.fix_mirrored(confidence);
     }
 
-    /// The memory across frames: learn from this frame's views and put its places for the joints
-    /// no view observes into the fused skeleton (`positions` `[J*3]` world mm, `levels` `[J]`).
-    fn remember(&mut self, positions: &mut [f32], levels: &mut [f32]) {
+    /// The memory across frames: learn from this frame's views (after the mirrored-view fix) and
+    /// find its places for the joints no view observes (`memory_fill`). A hand-made fusion puts
+    /// them in its world skeleton before bridging and normalising; the network's rebuilt skeleton
+    /// gets them after the rebuild.
+    fn memory_step(&mut self) {
         let Some(m) = self.memory.as_mut() else { return };
         let (j, world, views) = (self.topology.num_joints(), &self.world, &self.levels);
         m.step(|k, joint| [0, 1, 2].map(|a| world[(k * j + joint) * 3 + a]), |k, joint| views[k * j + joint], &mut self.memory_fill);
-        memory::apply_fill(&self.memory_fill, positions, levels);
     }
 
     /// The hand prior on this frame's fused normalised skeleton, with this frame's levels.
@@ -611,7 +617,7 @@ impl Fuser {
     fn fuse_world(&mut self, fuser: &HandFuser, out_normalized: &mut [f32], out_confidence: &mut [f32]) {
         let k = self.camera_ids.len();
         let views = WorldTile::frame(&self.topology, &self.reference_mm, self.bones.lengths_mm(), k, &self.world, &self.levels);
-        fuse_and_normalize(fuser, &views, FusedTile::frame(&mut self.fused_world, out_confidence, out_normalized));
+        fuse_and_normalize(fuser, &views, self.memory.is_some().then_some(&self.memory_fill[..]), FusedTile::frame(&mut self.fused_world, out_confidence, out_normalized));
     }
 
     /// The hand-made fusion of the method's world offset, if it is a model with one.
@@ -629,12 +635,50 @@ impl Fuser {
         true
     }
 
-    /// Step 5: rebuild at the fused root with the user's bone lengths.
-    fn finish(&self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
-        let j = self.topology.num_joints();
-        let (root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, self.topology.root(), &self.world, &self.levels);
-        denormalize_into(&self.topology, normalized, self.bones.lengths_mm(), root, out_positions);
+    /// Step 5: rebuild at the fused root with the user's bone lengths — for a hand-made fusion,
+    /// this frame's bones where its world skeleton has both ends observed or placed by the memory
+    /// (the trackers' bones stretch with the pose by 10–20 mm, both views alike: on the real
+    /// recordings a rebuild at constant lengths moved the hands 40–50 mm off every view), and the
+    /// running estimate elsewhere; for the network, the running estimate.
+    fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
+        let (j, root) = (self.topology.num_joints(), self.topology.root());
+        let (fused_root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels);
+        let lengths = if let Method::Hand(_) = self.method {
+            let fill = self.memory.as_ref().map(|_| &self.memory_fill[..]);
+            let placed = |joint: usize| out_confidence[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+            frame_lengths_into(&self.topology, &self.fused_world, placed, self.bones.lengths_mm(), &mut self.frame_lengths_mm);
+            &self.frame_lengths_mm[..]
+        } else {
+            self.bones.lengths_mm()
+        };
+        let world_root = [0, 1, 2].map(|a| self.fused_world[3 * root + a]);
+        let root_mm = if matches!(self.method, Method::Hand(_)) && world_root.iter().all(|v| v.is_finite()) { world_root } else { fused_root };
+        denormalize_into(&self.topology, normalized, lengths, root_mm, out_positions);
         mark_unseen(out_positions, out_confidence);
+        if let (Method::Hand(_), Some(m)) = (&self.method, &self.memory) {
+            // The memory's surest places stay where it put them (see `MemoryConfig::keep_sigma_mm`).
+            let keep = m.config().keep_sigma_mm;
+            for ((p, f), &sigma) in out_positions.chunks_exact_mut(3).zip(self.memory_fill.chunks_exact(3)).zip(m.fill_sigma_mm()) {
+                if sigma < keep && f.iter().all(|v| v.is_finite()) {
+                    p.copy_from_slice(f);
+                }
+            }
+        }
+    }
+}
+
+/// `out` `[J]` mm: per joint, the length of its bone in `world` `[J*3]` where `placed` holds for
+/// both ends and the length is finite and > 0, else `fallback_mm` (the root's entry: the fallback's).
+fn frame_lengths_into(topology: &Topology, world: &[f32], placed: impl Fn(usize) -> bool, fallback_mm: &[f32], out: &mut [f32]) {
+    out.copy_from_slice(fallback_mm);
+    for &(parent, joint) in topology.bones() {
+        if placed(parent) && placed(joint) {
+            let d = [0, 1, 2].map(|a| world[3 * joint + a] - world[3 * parent + a]);
+            let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if length.is_finite() && length > 0.0 {
+                out[joint] = length;
+            }
+        }
     }
 }
 

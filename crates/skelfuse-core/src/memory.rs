@@ -49,6 +49,10 @@ pub struct MemoryConfig {
     pub guess_sigma_mm: f32,
     /// Frames after which a view's memory of a bone is not used.
     pub max_age_frames: u32,
+    /// A place the memory is surer of than this σ (mm) is kept after the body-model stages of a
+    /// hand-made fusion (bridging, the hand prior, the rebuild at the user's bone lengths), whose
+    /// own places are typically 30–40 mm off (docs/learning.md); a less sure one is left to them.
+    pub keep_sigma_mm: f32,
 }
 
 impl Default for MemoryConfig {
@@ -61,6 +65,7 @@ impl Default for MemoryConfig {
             other_view_sigma_mm: 20.0,
             guess_sigma_mm: 200.0,
             max_age_frames: 150,
+            keep_sigma_mm: 40.0,
         }
     }
 }
@@ -74,6 +79,7 @@ impl MemoryConfig {
             ("max_sigma_mm", self.max_sigma_mm),
             ("other_view_sigma_mm", self.other_view_sigma_mm),
             ("guess_sigma_mm", self.guess_sigma_mm),
+            ("keep_sigma_mm", self.keep_sigma_mm),
         ] {
             if !positive(v) {
                 return Err(format!("{name} finite and > 0, got {v}"));
@@ -109,6 +115,8 @@ pub struct ViewMemory {
     /// `[K*J]` this frame's completed views (world mm) and their variances (mm², ∞: no place).
     completed_mm: Vec<[f32; 3]>,
     variance_mm2: Vec<f32>,
+    /// `[J]` σ (mm) of the last frame's fill (∞: none).
+    fill_sigma_mm: Vec<f32>,
 }
 
 impl ViewMemory {
@@ -125,6 +133,7 @@ impl ViewMemory {
             age_frames: vec![NEVER; kj],
             completed_mm: vec![[0.0; 3]; kj],
             variance_mm2: vec![f32::INFINITY; kj],
+            fill_sigma_mm: vec![f32::INFINITY; topology.num_joints()],
         }
     }
 
@@ -136,6 +145,11 @@ impl ViewMemory {
     /// Forget every bone (a new person).
     pub fn reset(&mut self) {
         self.age_frames.fill(NEVER);
+    }
+
+    /// `[J]`: the σ (mm) of each place of the last [`Self::step`]'s fill (∞ where it has none).
+    pub fn fill_sigma_mm(&self) -> &[f32] {
+        &self.fill_sigma_mm
     }
 
     /// `[K*J]`: frames since each view last observed each joint's bone (`None`: not since the last reset).
@@ -215,8 +229,10 @@ impl ViewMemory {
                 };
             }
         }
+        self.fill_sigma_mm.resize(j, f32::INFINITY);
         for (joint, out) in fill.chunks_exact_mut(3).enumerate() {
             out.fill(f32::NAN);
+            self.fill_sigma_mm[joint] = f32::INFINITY;
             if (0..self.cameras).any(|k| observed(k, joint)) {
                 continue;
             }
@@ -237,6 +253,7 @@ impl ViewMemory {
                 for a in 0..3 {
                     out[a] = sum[a] / weight;
                 }
+                self.fill_sigma_mm[joint] = (1.0 / weight).sqrt();
             }
         }
     }

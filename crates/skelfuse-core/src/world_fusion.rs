@@ -82,10 +82,11 @@ impl<'a> FusedTile<'a, 1> {
     }
 }
 
-/// Fuse one frame's K world views with `fuser` joint by joint, place the unreported joints, bridge
-/// the guessed ones and normalise the result: the reference the tile versions below give the bits
-/// of.
-pub fn fuse_and_normalize(fuser: &HandFuser, tile: &WorldTile<'_, 1>, out: FusedTile<'_, 1>) {
+/// Fuse one frame's K world views with `fuser` joint by joint, place the unreported joints, put in
+/// the memory's places (`fill` `[J*3]` world mm, NaN: none; [`crate::memory`]), bridge the guessed
+/// ones and normalise the result: without a fill, the reference the tile versions below give the
+/// bits of.
+pub fn fuse_and_normalize(fuser: &HandFuser, tile: &WorldTile<'_, 1>, fill: Option<&[f32]>, out: FusedTile<'_, 1>) {
     let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
     let FusedTile { world: fused_world, levels: fused_levels, normalized } = out;
     let joints = topology.num_joints();
@@ -98,6 +99,9 @@ pub fn fuse_and_normalize(fuser: &HandFuser, tile: &WorldTile<'_, 1>, out: Fused
         fused_levels[j][0] = level;
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    if let Some(fill) = fill {
+        crate::memory::apply_fill(fill, fused_world.as_flattened_mut(), fused_levels.as_flattened_mut());
+    }
     bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_into(topology, fused_world.as_flattened(), reference_mm, normalized.as_flattened_mut());
 }
@@ -350,7 +354,7 @@ mod tests {
         let weights = [0.0, 0.05, 1.0, 1.0];
         let fuser = HandFuser::Confidence(ConfidenceWeights { per_level: weights });
         let r = t.reference_bone_lengths_mm();
-        fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, cameras, &world, levels), FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
+        fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, cameras, &world, levels), None, FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
         // The lanes' level mean, one frame as a one-lane tile, gives the same bits.
         let (mut f1, mut c1, mut n1) = (vec![[0.0]; 9], vec![[0.0]; 3], vec![[0.0]; 9]);
         let (levels1, _) = levels.as_chunks::<1>();
@@ -399,7 +403,7 @@ mod tests {
             let (mut fused, mut normalized, mut confidence) = (vec![0.0; 9], vec![0.0; 9], vec![0.0; 3]);
             let fuser = HandFuser::Confidence(ConfidenceWeights::default());
             let r = t.reference_bone_lengths_mm();
-            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, 1, &world, &levels), FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
+            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, 1, &world, &levels), None, FusedTile::frame(&mut fused, &mut confidence, &mut normalized));
             (fused, normalized, confidence)
         };
         let (fused, normalized, confidence) = fuse([300.0, 400.0, 0.0], [2, 1, 2]);
@@ -458,7 +462,7 @@ mod robust_lane_props {
             let config = RobustConfig { weights: ConfidenceWeights { per_level: [0.0, low, 0.6, 1.0] }, inlier_distance_mm: inlier, iterations };
             let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
             let (r, fuser) = (t.reference_bone_lengths_mm(), HandFuser::Robust(config));
-            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, k, &world, &levels), FusedTile::frame(&mut f1, &mut c1, &mut n1));
+            fuse_and_normalize(&fuser, &WorldTile::frame(&t, r, r, k, &world, &levels), None, FusedTile::frame(&mut f1, &mut c1, &mut n1));
             let (mut f2, mut c2, mut n2) = (vec![0.0; j * 3], vec![0.0; j], vec![0.0; j * 3]);
             let (levels1, _) = levels.as_chunks::<1>();
             let tile = WorldTile { topology: &t, reference_mm: r, bone_lengths_mm: lanes::rows(r), cameras: k, world: lanes::rows(&world), levels: levels1 };
@@ -514,7 +518,7 @@ mod lane_tests {
                 let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
                 let frame_lengths: Vec<f32> = lengths.iter().map(|r| r[lane]).collect();
                 let frame = WorldTile::frame(&t, t.reference_bone_lengths_mm(), &frame_lengths, k, w, l);
-                fuse_and_normalize(&fuser, &frame, FusedTile::frame(&mut f1, &mut c1, &mut n1));
+                fuse_and_normalize(&fuser, &frame, None, FusedTile::frame(&mut f1, &mut c1, &mut n1));
                 let lane_of = |tile: &[[f32; LANES]]| tile.iter().map(|r| r[lane].to_bits()).collect::<Vec<_>>();
                 assert_eq!(lane_of(&normalized), n1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");
                 assert_eq!(lane_of(&levels), c1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{fuser:?}, lane {lane}");

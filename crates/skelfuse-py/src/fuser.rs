@@ -64,7 +64,7 @@ impl PyFusedFrame {
 /// from what it learned of this person's hands in the frames so far (``skelfuse_core::hand_prior``;
 /// forgotten on :meth:`reset`). ``memory`` (True, False or a dict of its settings:
 /// ``fresh_sigma_mm``, ``sigma_growth_mm_per_frame``, ``max_sigma_mm``, ``guessing_view_factor``,
-/// ``other_view_sigma_mm``, ``guess_sigma_mm``, ``max_age_frames``) puts a joint that no view observes
+/// ``other_view_sigma_mm``, ``guess_sigma_mm``, ``max_age_frames``, ``keep_sigma_mm``) puts a joint that no view observes
 /// now (NONE, or only guessed LOW) where each view's own recent bones put it, blended with the other
 /// views' bones and the guesses by how far each is typically from the truth, and reports it LOW
 /// (``skelfuse_core::memory``; frames are counted per call, so feed one person's frames in time
@@ -184,7 +184,7 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
 /// The ``memory`` argument: ``True`` (the default settings), ``False`` (off) or a dict of settings
 /// (the [`MemoryConfig`] fields by name; the ones left out keep their defaults).
 fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
-    const KEYS: [&str; 7] = [
+    const KEYS: [&str; 8] = [
         "fresh_sigma_mm",
         "sigma_growth_mm_per_frame",
         "max_sigma_mm",
@@ -192,6 +192,7 @@ fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
         "other_view_sigma_mm",
         "guess_sigma_mm",
         "max_age_frames",
+        "keep_sigma_mm",
     ];
     let set = |c: &mut MemoryConfig, key: &str, v: f64| {
         match key {
@@ -201,6 +202,7 @@ fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
             "guessing_view_factor" => c.guessing_view_factor = v as f32,
             "other_view_sigma_mm" => c.other_view_sigma_mm = v as f32,
             "guess_sigma_mm" => c.guess_sigma_mm = v as f32,
+            "keep_sigma_mm" => c.keep_sigma_mm = v as f32,
             _ if v.fract() == 0.0 && (0.0..=f64::from(u32::MAX - 1)).contains(&v) => c.max_age_frames = v as u32,
             _ => return Err("max_age_frames a whole number of frames >= 0".to_string()),
         }
