@@ -220,7 +220,11 @@ def main() -> None:
     npipe = NumpyPipeline(rig, weights, biases, std)
     B = min(args.batch, len(pos))
 
-    ours_batch = fuser.fuse_batch(pos[:B], conf[:B])
+    # The NumPy pipeline has no memory across frames: the agreement is checked without it (the
+    # timings below are of the default fuser, memory on).
+    plain = sf.Fuser(rig, model, memory=False)
+    plain.fuse_batch(pos, conf)
+    ours_batch = plain.fuse_batch(pos[:B], conf[:B])
     np_batch = npipe(pos[:B], conf[:B], lengths)
     agree = float(np.nanmax(np.abs(ours_batch - np_batch)))
 
