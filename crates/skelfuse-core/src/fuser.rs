@@ -7,18 +7,21 @@
 //! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
 //! 3. maps every view into the world (`p_world = R_k p_camera + t_k`) and swaps back views whose
 //!    left and right are mirrored ([`crate::mirror`]; on by default, [`Fuser::set_mirror_fix`]),
-//! 4. fuses the views: a hand-made fuser fuses the world views and normalises the fused skeleton on
-//!    the kinematic tree with the reference bone lengths (Eq. 2–3; [`crate::world_fusion`] says why
-//!    in this order); the BP network takes every view normalised ([`crate::features`] layout), and a
-//!    residual one with the `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`],
-//!    then, in the fused normalised skeleton, gives each joint no view observes now the bone direction
-//!    the views last showed, blended with the guess as that memory ages ([`crate::memory`]: per
-//!    person, frames in time order; on by default, [`Fuser::set_memory`]), pulls the hand joints towards where the forearm puts
-//!    them and fits them as one rigid hand ([`crate::hand_prior`]: learned online per person; on by
-//!    default, [`Fuser::set_hand_prior`]),
-//! 5. rebuilds the fused skeleton with the user's bone lengths at the fused root position (the root is
-//!    fused in the world by the hand-made fuser; for the network by its world offset's fusion, else by
-//!    `confidence`; training hangs its `truth` targets from the same root).
+//! 4. completes every view from its own recent bones where it does not observe a joint
+//!    ([`crate::memory`]: per person, frames in time order; on by default, [`Fuser::set_memory`]),
+//!    and fuses the views: a hand-made fuser fuses the world views, puts in the memory's places for
+//!    the joints no view observes, and normalises the fused skeleton on the kinematic tree with the
+//!    reference bone lengths (Eq. 2–3; [`crate::world_fusion`] says why in this order); the BP
+//!    network takes every view normalised ([`crate::features`] layout), and a residual one with the
+//!    `world_level_mean_v1` offset gets that offset from [`crate::world_fusion`]; then the hand
+//!    joints are pulled towards where the forearm puts them and fitted as one rigid hand
+//!    ([`crate::hand_prior`]: learned online per person; on by default, [`Fuser::set_hand_prior`]),
+//! 5. rebuilds the fused skeleton at the fused root position (the root is fused in the world by the
+//!    hand-made fuser; for the network by its world offset's fusion, else by `confidence`; training
+//!    hangs its `truth` targets from the same root): a hand-made fusion with this frame's bone
+//!    lengths where its world skeleton has both ends observed or placed by the memory (and the
+//!    memory's surest places kept), the user's estimated lengths elsewhere; the network with the
+//!    user's lengths, then the memory's places for the joints no view observes.
 
 use thiserror::Error;
 

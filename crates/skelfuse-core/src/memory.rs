@@ -21,7 +21,7 @@
 //!    the bone as another view observes it now (`other_view_sigma_mm`) and the bone as each LOW
 //!    guess has it (`guess_sigma_mm`); the variances add down the chain;
 //! 3. for every joint **no view observes** (all NONE or LOW), offers the inverse-variance mean of the
-//!    views' completions ([`ViewMemory::fill`]); the pipeline puts it in the fused skeleton after
+//!    views' completions (the `fill` of [`ViewMemory::step`]); the pipeline puts it in the fused skeleton after
 //!    the rebuild, at level LOW (a joint no view reported at all is raised from NONE to LOW).
 //!
 //! Joints some view observes are not touched. It adds no lag: only past frames are used. Age counts
@@ -177,6 +177,13 @@ impl ViewMemory {
                 }
             }
         }
+        self.fill_sigma_mm.resize(j, f32::INFINITY);
+        if (0..j).all(|joint| (0..self.cameras).any(|k| observed(k, joint))) {
+            // Every joint is observed by some view (the common case): nothing to place.
+            fill.fill(f32::NAN);
+            self.fill_sigma_mm.fill(f32::INFINITY);
+            return;
+        }
         let cfg = self.config;
         let (w_other, w_guess) = (1.0 / (cfg.other_view_sigma_mm * cfg.other_view_sigma_mm), 1.0 / (cfg.guess_sigma_mm * cfg.guess_sigma_mm));
         for k in 0..self.cameras {
@@ -229,7 +236,6 @@ impl ViewMemory {
                 };
             }
         }
-        self.fill_sigma_mm.resize(j, f32::INFINITY);
         for (joint, out) in fill.chunks_exact_mut(3).enumerate() {
             out.fill(f32::NAN);
             self.fill_sigma_mm[joint] = f32::INFINITY;
