@@ -42,7 +42,9 @@ from .errors import (
     RecordingError,
     RigError,
     ShapeError,
+    RecordingWarning,
     SkelfuseError,
+    SkelfuseWarning,
     TopologyError,
     WireError,
 )
@@ -97,4 +99,6 @@ __all__ = [
     "CalibrationError",
     "WireError",
     "DeviceError",
+    "SkelfuseWarning",
+    "RecordingWarning",
 ]

@@ -4,6 +4,11 @@ Every error skelfuse raises on purpose is a :class:`SkelfuseError`. Errors about
 or value are also :class:`ValueError`, so generic code that catches ``ValueError`` keeps working.
 The Rust extension raises these same classes (it imports this module), so a caller never has to
 know on which side of the boundary a check was made.
+
+Every warning skelfuse issues on purpose is a :class:`SkelfuseWarning` (a :class:`UserWarning`):
+something was read or computed, but not as the user would assume (a joint set to NONE, a calibration
+whose residuals say it cannot be trusted). ``warnings.simplefilter("error", SkelfuseWarning)`` turns
+all of them into errors.
 """
 
 from __future__ import annotations
@@ -49,6 +54,14 @@ class DeviceError(SkelfuseError):
     """A camera could not be found, opened or talked to."""
 
 
+class SkelfuseWarning(UserWarning):
+    """Base class of every warning skelfuse issues on purpose."""
+
+
+class RecordingWarning(SkelfuseWarning):
+    """A recording was read, but something in it was changed or dropped; the message names the file and the place."""
+
+
 __all__ = [
     "SkelfuseError",
     "ShapeError",
@@ -60,4 +73,6 @@ __all__ = [
     "CalibrationError",
     "WireError",
     "DeviceError",
+    "SkelfuseWarning",
+    "RecordingWarning",
 ]

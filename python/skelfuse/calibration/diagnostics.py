@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 
+from ..errors import SkelfuseWarning
 from .factory import CameraIntrinsics
 
 #: A view counts as "tilted" when the board normal is at least this far from the optical axis.
@@ -24,7 +25,7 @@ FOV_RANGE_DEG = (15.0, 150.0)
 MAX_ASPECT_DEVIATION = 0.05
 
 
-class CalibrationWarning(UserWarning):
+class CalibrationWarning(SkelfuseWarning):
     """A calibration finished but its geometry is degenerate or its result implausible."""
 
 

@@ -25,7 +25,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.stream_reader import breakup_chunk
 
-from ..errors import RecordingError
+from ..errors import RecordingError, RecordingWarning
 from ..session import TRUTH_STAND_INS, Session
 from . import _framecodec as codec
 from .recording import Recording
@@ -58,7 +58,7 @@ __all__ = [
 ]
 
 
-class TruncatedSessionWarning(UserWarning):
+class TruncatedSessionWarning(RecordingWarning):
     """A session file ends before its footer: it was not closed (crash, power loss, still being written)."""
 
 
