@@ -421,3 +421,43 @@ def test_crossed_arms_hang_the_seen_hands_from_bridged_wrists():
     session = sf.sim.simulate("paper3", "hands_chest", seconds=6, seed=3)
     fused = sf.Fuser(session.rig, "robust").fuse_batch(session.positions, session.confidence)
     assert float(np.nanmean(np.linalg.norm(fused - session.truth, axis=-1))) < 45.0
+
+
+def test_a_fuser_shared_by_threads_takes_turns():
+    """Threads fusing through one Fuser take turns (each waits with the GIL released) instead of
+    failing with "Already borrowed"; every call returns a whole result, the same as alone."""
+    import threading
+
+    session = sf.sim.simulate("paper3", "walk", seconds=3, seed=1)
+    alone = sf.Fuser(session.rig, "robust", memory=False).fuse_batch(session.positions, session.confidence)
+    fuser = sf.Fuser(session.rig, "robust", memory=False)
+    failures, results = [], []
+
+    def work():
+        try:
+            for _ in range(6):
+                fuser.reset()
+                results.append(fuser.fuse_batch(session.positions, session.confidence))
+                fuser.fuse(session.positions[0], session.confidence[0])
+                assert fuser.bone_lengths_mm.shape == (32,) and repr(fuser).startswith("Fuser(")
+        except Exception as e:  # noqa: BLE001 - the test reports whatever a thread raised
+            failures.append(e)
+
+    threads = [threading.Thread(target=work) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not failures, failures
+    assert len(results) == 18 and all(r.shape == alone.shape for r in results)
+
+
+def test_a_shape_error_says_the_whole_shape_and_suggests_the_topology_that_fits():
+    """The message's expected shape is balanced, and 25 joints on a 32-joint fuser point to
+    ``topology=skelfuse.KINECT_V2_25``."""
+    session = sf.sim.simulate("paper3", "walk", seconds=1, seed=1)
+    fuser = sf.Fuser(session.rig, "robust")
+    with pytest.raises(sf.ShapeError, match=r"expected shape \(T, K, J, 3\) = \(T, 3, 32, 3\) .*got \[4, 3, 25, 3\] \(for KINECT_V2_25 joints pass topology=skelfuse.KINECT_V2_25\)"):
+        fuser.fuse_batch(np.zeros((4, 3, 25, 3), np.float32), np.zeros((4, 3, 25), np.uint8))
+    with pytest.raises(sf.ShapeError, match=r"= \(3, 32, 3\) .*got \[3, 20, 3\]$"):
+        fuser.fuse(np.zeros((3, 20, 3), np.float32), np.zeros((3, 20), np.uint8))

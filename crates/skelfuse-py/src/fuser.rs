@@ -1,5 +1,7 @@
 //! `skelfuse.Fuser` and `skelfuse.FusedFrame`: the per-frame pipeline from Python.
 
+use std::sync::{Mutex, MutexGuard, TryLockError};
+
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use skelfuse_core::hand_prior::HandPriorConfig;
@@ -69,8 +71,15 @@ impl PyFusedFrame {
 /// views' bones and the guesses by how far each is typically from the truth, and reports it LOW
 /// (``skelfuse_core::memory``; frames are counted per call, so feed one person's frames in time
 /// order; forgotten on :meth:`reset`).
-#[pyclass(name = "Fuser", module = "skelfuse._core")]
+#[pyclass(name = "Fuser", module = "skelfuse._core", frozen)]
 pub struct PyFuser {
+    /// Behind a lock: a `Fuser` keeps per-person state frame to frame, so calls from several
+    /// threads take turns (each waits with the GIL released) instead of failing.
+    state: Mutex<FuserState>,
+}
+
+/// What a [`PyFuser`] holds.
+struct FuserState {
     inner: Fuser,
     frame: FusedFrame,
     /// `fuse_batch`'s per-joint confidence and normalised skeleton when the caller does not want them.
@@ -214,9 +223,23 @@ fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
 impl PyFuser {
     fn wrap(inner: Fuser) -> Self {
         let j = inner.topology().num_joints();
-        Self { inner, frame: FusedFrame::new(j), unrequested: (Vec::new(), Vec::new()) }
+        Self { state: Mutex::new(FuserState { inner, frame: FusedFrame::new(j), unrequested: (Vec::new(), Vec::new()) }) }
     }
 
+    /// The fuser's state, waiting with the GIL released while another thread has it (a thread that
+    /// panicked inside leaves it as it was: still usable).
+    fn lock(&self, py: Python<'_>) -> MutexGuard<'_, FuserState> {
+        loop {
+            match self.state.try_lock() {
+                Ok(state) => return state,
+                Err(TryLockError::Poisoned(p)) => return p.into_inner(),
+                Err(TryLockError::WouldBlock) => py.detach(|| drop(self.state.lock())),
+            }
+        }
+    }
+}
+
+impl FuserState {
     fn dims(&self) -> (usize, usize) {
         (self.inner.camera_ids().len(), self.inner.topology().num_joints())
     }
@@ -231,14 +254,14 @@ impl PyFuser {
         let (k, j) = self.dims();
         let p = readonly::<f32>(positions, "positions", "float32")?;
         let c = readonly::<u8>(confidence, "confidence", "uint8")?;
-        let axes = if lead == 1 { "(T, K, J, 3)" } else { "(K, J, 3)" };
+        let (axes, values) = if lead == 1 { ("(T, K, J, 3)", format!("(T, {k}, {j}, 3)")) } else { ("(K, J, 3)", format!("({k}, {j}, 3)")) };
         let (ps, cs) = (p.shape(), c.shape());
         let ok = ps.len() == 3 + lead && ps[lead..] == [k, j, 3];
         if !ok {
+            let topology = self.inner.topology().name();
             return Err(error(
                 Kind::Shape,
-                format!("positions: expected shape {axes} = {}({k}, {j}, 3) for a {k}-camera rig and topology {}, got {ps:?}",
-                    if lead == 1 { "(T, " } else { "(" }.trim_end_matches('('), self.inner.topology().name()),
+                format!("positions: expected shape {axes} = {values} for a {k}-camera rig and topology {topology}, got {ps:?}{}", other_topology_hint(ps, lead, j)),
             ));
         }
         let frames = if lead == 1 { ps[0] } else { 1 };
@@ -248,6 +271,15 @@ impl PyFuser {
         }
         Ok((p, c, frames))
     }
+}
+
+/// Where the positions' joint axis fits a built-in topology other than the fuser's, how to ask for it.
+fn other_topology_hint(shape: &[usize], lead: usize, joints: usize) -> String {
+    let given = (shape.len() == 3 + lead).then(|| shape[lead + 1]).filter(|&g| g != joints);
+    [("K4ABT_32", Topology::k4abt_32()), ("KINECT_V2_25", Topology::kinect_v2_25())]
+        .into_iter()
+        .find(|(_, t)| Some(t.num_joints()) == given)
+        .map_or_else(String::new, |(name, _)| format!(" (for {name} joints pass topology=skelfuse.{name})"))
 }
 
 #[pymethods]
@@ -289,14 +321,16 @@ impl PyFuser {
 
     /// Fuse one frame: ``positions`` float32[K,J,3] (each camera's depth frame, mm), ``confidence``
     /// uint8[K,J] (0 NONE … 3 HIGH; NaN positions are allowed only where NONE) → :class:`FusedFrame`.
-    fn fuse<'py>(&mut self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<PyFusedFrame> {
-        let (p, c, _) = self.inputs(positions, confidence, 0)?;
+    fn fuse<'py>(&self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<PyFusedFrame> {
+        let mut guard = self.lock(py);
+        let s = &mut *guard;
+        let (p, c, _) = s.inputs(positions, confidence, 0)?;
         let (pp, cc) = (contiguous(&p), contiguous(&c));
-        self.inner.fuse(&pp, &cc, &mut self.frame).py()?;
+        s.inner.fuse(&pp, &cc, &mut s.frame).py()?;
         Ok(PyFusedFrame {
-            positions: points_array(py, &self.frame.positions)?.unbind(),
-            confidence: PyArray1::from_slice(py, &self.frame.confidence).unbind(),
-            normalized: self.frame.normalized.clone(),
+            positions: points_array(py, &s.frame.positions)?.unbind(),
+            confidence: PyArray1::from_slice(py, &s.frame.confidence).unbind(),
+            normalized: s.frame.normalized.clone(),
         })
     }
 
@@ -305,12 +339,67 @@ impl PyFuser {
     /// normalized float32[T,J,3]). Releases the GIL.
     #[pyo3(signature = (positions, confidence, *, with_confidence=false))]
     fn fuse_batch<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         positions: &Bound<'py, PyAny>,
         confidence: &Bound<'py, PyAny>,
         with_confidence: bool,
     ) -> PyResult<Py<PyAny>> {
+        self.lock(py).fuse_batch(py, positions, confidence, with_confidence)
+    }
+
+    /// The network's input for T frames, float32[T, n] (layout ``views_normalized_xyzc_v1``), from the
+    /// same code as live fusion. Does not change the bone-length estimate.
+    fn features<'py>(&self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        self.lock(py).features(py, positions, confidence)
+    }
+
+    /// list[bool]: per camera, whether its view was swapped back (left/right) in the last frame.
+    #[getter]
+    fn mirrored_views(&self, py: Python<'_>) -> Vec<bool> {
+        self.lock(py).inner.mirrored_views()
+    }
+
+    /// Forget the user's bone lengths and the mirrored-view history (a new person).
+    fn reset(&self, py: Python<'_>) {
+        self.lock(py).inner.reset();
+    }
+
+    /// float32[J]: the current estimate of the user's bone lengths (mm).
+    #[getter]
+    fn bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, self.lock(py).inner.bone_lengths_mm())
+    }
+    /// float32[J]: bone lengths of the normalised space (mm).
+    #[getter]
+    fn reference_bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, self.lock(py).inner.reference_bone_lengths_mm())
+    }
+    /// ``"mean"``, ``"confidence"``, ``"robust"`` or ``"mlp"``.
+    #[getter]
+    fn method(&self, py: Python<'_>) -> &'static str {
+        self.lock(py).inner.method().name()
+    }
+    /// Camera ids in rig order.
+    #[getter]
+    fn camera_ids(&self, py: Python<'_>) -> Vec<u32> {
+        self.lock(py).inner.camera_ids().to_vec()
+    }
+    /// The topology.
+    #[getter]
+    fn topology(&self, py: Python<'_>) -> PyTopology {
+        PyTopology { inner: self.lock(py).inner.topology().clone() }
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let s = self.lock(py);
+        format!("Fuser(method={:?}, cameras={:?}, topology={})", s.inner.method().name(), s.inner.camera_ids(), s.inner.topology().name())
+    }
+}
+
+impl FuserState {
+    /// [`PyFuser::fuse_batch`] with the lock held.
+    fn fuse_batch<'py>(&mut self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>, with_confidence: bool) -> PyResult<Py<PyAny>> {
         let (p, c, t) = self.inputs(positions, confidence, 1)?;
         let (pp, cc) = (contiguous(&p), contiguous(&c));
         let j = self.dims().1;
@@ -336,8 +425,7 @@ impl PyFuser {
         Ok((positions, conf, norm).into_pyobject(py)?.into_any().unbind())
     }
 
-    /// The network's input for T frames, float32[T, n] (layout ``views_normalized_xyzc_v1``), from the
-    /// same code as live fusion. Does not change the bone-length estimate.
+    /// [`PyFuser::features`] with the lock held.
     fn features<'py>(&mut self, py: Python<'py>, positions: &Bound<'py, PyAny>, confidence: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let (p, c, t) = self.inputs(positions, confidence, 1)?;
         let (pp, cc) = (contiguous(&p), contiguous(&c));
@@ -347,47 +435,6 @@ impl PyFuser {
         let inner = &mut self.inner;
         py.detach(|| inner.features(t, &pp, &cc, &mut out)).py()?;
         PyArray1::from_vec(py, out).reshape([t, n])
-    }
-
-    /// list[bool]: per camera, whether its view was swapped back (left/right) in the last frame.
-    #[getter]
-    fn mirrored_views(&self) -> Vec<bool> {
-        self.inner.mirrored_views()
-    }
-
-    /// Forget the user's bone lengths and the mirrored-view history (a new person).
-    fn reset(&mut self) {
-        self.inner.reset();
-    }
-
-    /// float32[J]: the current estimate of the user's bone lengths (mm).
-    #[getter]
-    fn bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        PyArray1::from_slice(py, self.inner.bone_lengths_mm())
-    }
-    /// float32[J]: bone lengths of the normalised space (mm).
-    #[getter]
-    fn reference_bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        PyArray1::from_slice(py, self.inner.reference_bone_lengths_mm())
-    }
-    /// ``"mean"``, ``"confidence"``, ``"robust"`` or ``"mlp"``.
-    #[getter]
-    fn method(&self) -> &'static str {
-        self.inner.method().name()
-    }
-    /// Camera ids in rig order.
-    #[getter]
-    fn camera_ids(&self) -> Vec<u32> {
-        self.inner.camera_ids().to_vec()
-    }
-    /// The topology.
-    #[getter]
-    fn topology(&self) -> PyTopology {
-        PyTopology { inner: self.inner.topology().clone() }
-    }
-
-    fn __repr__(&self) -> String {
-        format!("Fuser(method={:?}, cameras={:?}, topology={})", self.inner.method().name(), self.inner.camera_ids(), self.inner.topology().name())
     }
 }
 
@@ -404,8 +451,7 @@ pub fn mlp_features<'py>(
     reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
     topology: Option<PyRef<'py, PyTopology>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let mut f = sequence_fuser(rig, HandFuser::Mean, reference_bone_lengths_mm, topology)?;
-    f.features(py, positions, confidence)
+    sequence_fuser(rig, HandFuser::Mean, reference_bone_lengths_mm, topology)?.features(py, positions, confidence)
 }
 
 /// A world offset of a residual model for a matched sequence, float32[T, J*3] (mm, normalised
@@ -449,7 +495,7 @@ fn sequence_fuser<'py>(
     fuser: HandFuser,
     reference_bone_lengths_mm: Option<&Bound<'py, PyAny>>,
     topology: Option<PyRef<'py, PyTopology>>,
-) -> PyResult<PyFuser> {
+) -> PyResult<FuserState> {
     let (ids, transforms) = rig_arg(rig)?;
     let mut t = topology_or_default(topology);
     if let Some(r) = reference_bone_lengths_mm {
@@ -461,5 +507,6 @@ fn sequence_fuser<'py>(
     // A model's offset and input are the fusion's own, before the hand prior (which acts on the model's output).
     inner.set_hand_prior(None).py()?;
     inner.set_memory(None).py()?;
-    Ok(PyFuser::wrap(inner))
+    let j = inner.topology().num_joints();
+    Ok(FuserState { inner, frame: FusedFrame::new(j), unrequested: (Vec::new(), Vec::new()) })
 }
