@@ -461,3 +461,22 @@ def test_a_shape_error_says_the_whole_shape_and_suggests_the_topology_that_fits(
         fuser.fuse_batch(np.zeros((4, 3, 25, 3), np.float32), np.zeros((4, 3, 25), np.uint8))
     with pytest.raises(sf.ShapeError, match=r"= \(3, 32, 3\) .*got \[3, 20, 3\]$"):
         fuser.fuse(np.zeros((3, 20, 3), np.float32), np.zeros((3, 20), np.uint8))
+
+
+def test_a_view_no_depth_camera_could_have_tracked_does_not_move_the_fusion():
+    """One camera reporting every joint at 1e10 mm (a corrupt frame, a hostile sender) moved
+    ``robust`` by 24.8 m: the plausibility gate treats joints beyond any depth camera's range as
+    NONE, so the fusion is the other cameras' alone."""
+    session = sf.sim.simulate("paper3", "walk", seconds=2, seed=2)
+    others = session.confidence.copy()
+    others[:, 1] = 0
+    want = sf.Fuser(session.rig, "robust").fuse_batch(session.positions, others)
+    hostile = session.positions.copy()
+    hostile[:, 1] = 1e10
+    for method in ("robust", "confidence", "mean"):
+        got = sf.Fuser(session.rig, method).fuse_batch(hostile, session.confidence)
+        assert np.isfinite(got).all()
+        if method == "robust":
+            np.testing.assert_array_equal(got, want)
+        base = sf.Fuser(session.rig, method).fuse_batch(session.positions, others)
+        np.testing.assert_array_equal(got, base)

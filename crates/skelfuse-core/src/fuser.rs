@@ -4,6 +4,8 @@
 //! must fit the rig: [`FusionModel::check_fits`], [`FusionModel::check_rig`]) and the running
 //! estimate of the user's bone lengths. For each frame of K views it
 //! 1. checks the input (shapes, levels ≤ 3, finite positions wherever the level is above NONE),
+//!    and treats a joint no depth camera could have tracked (far beyond its range) as NONE
+//!    ([`crate::plausibility`]),
 //! 2. feeds the observed bones (both ends MEDIUM) to the bone-length estimate,
 //! 3. maps every view into the world (`p_world = R_k p_camera + t_k`) and swaps back views whose
 //!    left and right are mirrored ([`crate::mirror`]; on by default, [`Fuser::set_mirror_fix`]),
@@ -30,6 +32,7 @@ use crate::fusion::{is_finite3, ConfidenceWeights, HandFuser};
 use crate::hand_prior::{self, HandPrior, HandPriorConfig};
 use crate::lanes::{self, LANES};
 use crate::memory::{self, MemoryConfig, ViewMemory};
+use crate::plausibility;
 use crate::mirror::{MirrorConfig, MirrorFixer};
 use crate::model::{FusionModel, ModelError};
 use crate::normalize::{denormalize_into, normalize_into, normalize_lanes_into, BoneLengthConfig, BoneLengthEstimator, OBSERVED_LEVEL};
@@ -124,6 +127,8 @@ pub struct Fuser {
     memory: Option<ViewMemory>,
     /// `[J*3]` world mm: the memory's places for this frame's joints no view observes (NaN: none).
     memory_fill: Vec<f32>,
+    /// `[K*J]`: this frame's levels with implausible joints set to NONE ([`crate::plausibility`]).
+    gated: Vec<u8>,
     /// `[J]` mm: this frame's bone lengths for the rebuild of a hand-made fusion (see `finish`).
     frame_lengths_mm: Vec<f32>,
     camera_centres_mm: Vec<[f32; 3]>,
@@ -209,6 +214,7 @@ impl Fuser {
             memory: Some(ViewMemory::new(&topology, k, MemoryConfig::default())),
             memory_fill: vec![f32::NAN; j * 3],
             frame_lengths_mm: vec![0.0; j],
+            gated: vec![0; k * j],
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -434,9 +440,11 @@ impl Fuser {
             let tile = first..frames.min(first + LANES);
             for (lane, t) in tile.clone().enumerate() {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
-                self.bones.observe(&self.topology, p, c);
+                self.gated.resize(kj, 0);
+                plausibility::gate_into(p, c, &mut self.gated);
+                self.bones.observe(&self.topology, p, &self.gated);
                 lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
-                for (row, &level) in levels.iter_mut().zip(c) {
+                for (row, &level) in levels.iter_mut().zip(&self.gated) {
                     row[lane] = level;
                 }
             }
@@ -511,10 +519,12 @@ impl Fuser {
             return Err(FuseError::Shape { what: "features".into(), expected: format!("{} values", frames * n), got: out.len().to_string() });
         }
         let history = self.mirror.clone();
+        let mut gated = vec![0; k * j];
         for t in 0..frames {
-            let c = &confidence[t * k * j..(t + 1) * k * j];
-            self.world_views(&positions[t * k * j * 3..(t + 1) * k * j * 3]);
-            self.fix_mirrored(c);
+            let p = &positions[t * k * j * 3..(t + 1) * k * j * 3];
+            plausibility::gate_into(p, &confidence[t * k * j..(t + 1) * k * j], &mut gated);
+            self.world_views(p);
+            self.fix_mirrored(&gated);
             self.normalize_views();
             features::write_input(&self.normalized, &self.levels, &mut out[t * n..(t + 1) * n]);
         }
@@ -592,9 +602,13 @@ impl Fuser {
 
     /// Steps 2–3 for one frame (already checked): bone lengths, world views, mirrored-view fix.
     fn prepare(&mut self, positions: &[f32], confidence: &[u8]) {
-        self.bones.observe(&self.topology, positions, confidence);
+        let mut gated = std::mem::take(&mut self.gated);
+        gated.resize(confidence.len(), 0);
+        plausibility::gate_into(positions, confidence, &mut gated);
+        self.bones.observe(&self.topology, positions, &gated);
         self.world_views(positions);
-        self.fix_mirrored(confidence);
+        self.fix_mirrored(&gated);
+        self.gated = gated;
     }
 
     /// The memory across frames: learn from this frame's views (after the mirrored-view fix) and

@@ -40,6 +40,7 @@ pub mod model;
 pub mod normalize;
 pub mod offset;
 pub mod one_euro;
+pub mod plausibility;
 pub mod quaternion;
 pub mod rigid_fit;
 pub mod rotations;
