@@ -240,6 +240,14 @@ impl FusionModel {
                 p.camera_ids, camera_ids
             )));
         }
+        // Every bone of the normalised space has a length (the rebuild would fold a limb onto its parent).
+        if let Some(&(_, joint)) = topology.bones().iter().find(|&&(_, joint)| p.reference_bone_lengths_mm[joint] <= 0.0) {
+            return Err(tensor_err(
+                "reference_bone_lengths_mm",
+                "a length > 0 mm for every bone".into(),
+                format!("{} mm for the bone to {} (joint {joint})", p.reference_bone_lengths_mm[joint], topology.names()[joint]),
+            ));
+        }
         Ok(())
     }
 
@@ -771,6 +779,13 @@ mod tests {
         assert!(e.contains("2-camera") && e.contains("3 cameras"), "{e}");
         assert!(m.check_fits(&t, &[1, 0]).is_err());
         assert!(m.check_fits(&Topology::k4abt_32(), &[0, 1]).is_err());
+        // A bone of length 0 (or less) in the normalised space is refused where the model meets its topology.
+        for bad in [0.0, -100.0] {
+            let mut p = tiny_parts(2, 25);
+            p.reference_bone_lengths_mm[4] = bad;
+            let e = FusionModel::from_parts(p).unwrap().check_fits(&t, &[0, 1]).unwrap_err().to_string();
+            assert!(e.contains("reference_bone_lengths_mm") && e.contains("> 0 mm") && e.contains("joint 4"), "{e}");
+        }
         // A truncated file is refused, whatever the cut.
         let bytes = m.to_bytes().unwrap();
         for cut in [0, 7, 8, 50, bytes.len() / 2, bytes.len() - 1] {
