@@ -24,7 +24,8 @@ def _recording(n=4):
         orientations=rng.normal(0, 1, (n, J, 4)).astype(np.float32),
         empty_timestamps_us=np.array([100_009]),
     )
-    rec.positions[min(2, n - 1), 5] = np.nan
+    rec.positions[min(2, n - 1), 5] = np.nan  # a joint without a position is NONE (DESIGN §3)
+    rec.confidence[min(2, n - 1), 5] = 0
     return rec
 
 
@@ -58,11 +59,15 @@ def test_sdk_layout_without_confidence_is_filled(tmp_path):
     ]
     assert doc["frames"][-1]["bodies"] == [], "frames without bodies are kept"
     assert doc["frames"][1]["bodies"][0]["joint_positions"][5] == [None, None, None], "NaN -> null"
-    back = read_offline_json(tmp_path / "sdk.json")
+    with pytest.warns(sf.RecordingWarning, match=r"1 joint\(s\) have a null position .* set to NONE \(first: .*sdk.json: frames\[1\]\.bodies\[0\]\.joint_positions\[5\]\)"):
+        back = read_offline_json(tmp_path / "sdk.json")
+    assert back.confidence[2, 5] == 0, "null position in a file without confidences: NONE, said in a warning"
+    back.confidence[2, 5] = 2
     assert np.all(back.confidence == 2), "no confidence in the SDK format: MEDIUM is filled in"
     assert "filled with 2" in back.metadata["confidence"]
     assert back.metadata["k4abt_sdk_version"] == "1.1.2"
-    assert np.all(read_offline_json(tmp_path / "sdk.json", fill_confidence=1).confidence == 1)
+    with pytest.warns(sf.RecordingWarning):
+        assert np.sum(read_offline_json(tmp_path / "sdk.json", fill_confidence=1).confidence != 1) == 1
 
 
 def test_joint_names_in_another_order_are_reordered(tmp_path):

@@ -21,7 +21,11 @@
     12     4     reserved, 0
     16     f32[J,3] positions mm (world), f32[J] confidence (0..3, fractional for fused joints)
 
-Sizes are checked exactly: a payload of the wrong length is rejected, never half-read.
+Sizes are checked exactly: a payload of the wrong length is rejected, never half-read. Values are
+checked as the wire decoder checks them: a confidence above 3 (HIGH), or a tracked joint (LOW or
+above) whose position is not finite or beyond ±1e6 mm, raises :class:`RecordingError` naming the
+record's byte offset, the body and the joint. A session is written from validated frames, so such a
+value is a corrupt file; a NONE joint may hold anything.
 """
 
 from __future__ import annotations
@@ -32,6 +36,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import RecordingError
+from ._values import (
+    EXPECTED_POSITION,
+    MAX_CONFIDENCE_LEVEL,
+    describe_point,
+    first_index,
+    implausible_tracked_joints,
+)
 
 CAMERA_FRAME_ENCODING = "skelfuse.camera_frame.v1"
 FUSED_FRAME_ENCODING = "skelfuse.fused_frame.v1"
@@ -114,6 +125,7 @@ def decode_camera_frame(payload: bytes, where: str) -> CameraFrame:
             f"{where}: camera frame with {num_bodies} bodies of {num_joints} joints must be {expected} bytes, got {len(payload)}"
         )
     bodies = np.frombuffer(payload, dtype, count=num_bodies, offset=_CAMERA_HEADER.size)
+    _check_body_values(bodies["positions"], bodies["confidence"], camera_id, where)
     return CameraFrame(
         camera_id=camera_id,
         sequence=sequence,
@@ -124,6 +136,24 @@ def decode_camera_frame(payload: bytes, where: str) -> CameraFrame:
         confidence=bodies["confidence"].astype(np.uint8),
         orientations=bodies["orientations"].astype(np.float32) if flags & FLAG_ORIENTATIONS else None,
     )
+
+
+def _check_body_values(positions_mm: np.ndarray, confidence: np.ndarray, camera_id: int, where: str) -> None:
+    """:class:`RecordingError` at the first confidence above HIGH or implausible tracked joint (float32[B,J,3], uint8[B,J])."""
+    bad = first_index(confidence > MAX_CONFIDENCE_LEVEL)
+    if bad is not None:
+        b, j = bad
+        raise RecordingError(
+            f"{where}: camera {camera_id} body {b} joint {j}: confidence {int(confidence[b, j])}, "
+            f"expected a level 0..{MAX_CONFIDENCE_LEVEL}"
+        )
+    bad = first_index(implausible_tracked_joints(positions_mm, confidence))
+    if bad is not None:
+        b, j = bad
+        raise RecordingError(
+            f"{where}: camera {camera_id} body {b} joint {j}: position {describe_point(positions_mm[b, j])} with "
+            f"confidence {int(confidence[b, j])}: expected {EXPECTED_POSITION}"
+        )
 
 
 def encode_fused_frame(frame: FusedFrame) -> bytes:

@@ -9,6 +9,12 @@ translation instead of its OFFSET (the exporters of the clips in ``shared/data/m
 the root's absolute position there). Units are the exporter's; files are Y-up.
 
 :func:`bvh_to_k4abt` maps a clip onto the 32 K4ABT joints (:mod:`skelfuse.io.bvh_k4abt`).
+
+Numbers: every OFFSET and motion value must be finite and within ±:data:`MAX_BVH_VALUE`, and
+``Frame Time`` within [:data:`MIN_FRAME_TIME_S`, :data:`MAX_FRAME_TIME_S`]; anything else (``nan``,
+``inf``, ``1e39``, ``Frame Time: inf``, which made every timestamp INT64_MIN) raises
+:class:`RecordingError` naming the line. BVH has no confidence (every joint is tracked), so no
+value can be set aside as NONE: a bad number is a corrupt file.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RecordingError
+from ._values import finite_within
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -27,6 +34,13 @@ _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Z
 END_SUFFIX = "_EndSite"
 #: Deepest joint nesting the reader takes (a body is about 30 levels deep; far below Python's stack).
 MAX_DEPTH = 200
+#: Largest |value| of an OFFSET or motion channel, file units or degrees. 1e6 is a kilometre in the
+#: millimetres of the smallest unit exporters use and far beyond any capture volume in cm, inches
+#: or m; angles beyond it are garbage too. It keeps every value far inside float32 after scaling.
+MAX_BVH_VALUE = 1e6
+#: Frame Time range, s: up to 10 kHz (the readers' highest frame rate) and down to one frame a minute.
+MIN_FRAME_TIME_S = 1e-4
+MAX_FRAME_TIME_S = 60.0
 
 
 @dataclass
@@ -158,9 +172,12 @@ class _Parser:
     def number(self, what: str) -> float:
         line, token = self.next(what)
         try:
-            return float(token)
+            value = float(token)
         except ValueError:
             raise self.fail(f"{what}: {token!r} is not a number", line) from None
+        if not finite_within(value, MAX_BVH_VALUE):
+            raise self.fail(f"{what}: expected a finite number within ±{MAX_BVH_VALUE:g}, got {token!r}", line)
+        return value
 
     def parse(self) -> BvhClip:
         self.expect("HIERARCHY")
@@ -176,9 +193,14 @@ class _Parser:
         num_frames = int(token)
         self.expect("Frame")
         self.expect("Time:")
-        frame_time = self.number("frame time")
-        if not frame_time > 0:
-            raise self.fail(f"Frame Time must be > 0 s, got {frame_time}")
+        line, token = self.next("frame time")
+        frame_time = _frame_time_s(token)
+        if frame_time is None:
+            raise self.fail(
+                f"Frame Time: expected seconds in [{MIN_FRAME_TIME_S:g}, {MAX_FRAME_TIME_S:g}] "
+                f"(10 kHz to one frame a minute), got {token!r}",
+                line,
+            )
         motion = self.motion(num_frames)
         return BvhClip(
             str(self.path),
@@ -260,7 +282,7 @@ class _Parser:
             if len(row) != num_channels:
                 raise self.fail(f"motion frame {i}: expected {num_channels} channel values, got {len(row)}", line)
         try:
-            return np.array([row for _, row in rows], dtype=np.float64).reshape(num_frames, num_channels)
+            motion = np.array([row for _, row in rows], dtype=np.float64).reshape(num_frames, num_channels)
         except ValueError:
             for i, (line, row) in enumerate(rows):
                 for value in row:
@@ -269,3 +291,24 @@ class _Parser:
                     except ValueError:
                         raise self.fail(f"motion frame {i}: {value!r} is not a number", line) from None
             raise
+        self.check_motion_values(motion, rows)
+        return motion
+
+    def check_motion_values(self, motion: np.ndarray, rows: list[tuple[int, list[str]]]) -> None:
+        bad = np.argwhere(~finite_within(motion, MAX_BVH_VALUE))
+        if bad.size:
+            i, c = (int(v) for v in bad[0])
+            raise self.fail(
+                f"motion frame {i}, channel {c + 1}: expected a finite number within ±{MAX_BVH_VALUE:g}, "
+                f"got {rows[i][1][c]!r}",
+                rows[i][0],
+            )
+
+
+def _frame_time_s(token: str) -> float | None:
+    """The Frame Time in seconds, or None when it is no number or outside the allowed range."""
+    try:
+        value = float(token)
+    except ValueError:
+        return None
+    return value if MIN_FRAME_TIME_S <= value <= MAX_FRAME_TIME_S else None

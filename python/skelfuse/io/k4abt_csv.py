@@ -8,6 +8,12 @@ Columns may come in any order; every joint of the topology must be present exact
 
 Numbers are parsed in one call by the Rust core's strict parser (``skelfuse_core::delimited``),
 or NumPy's ``loadtxt`` with an extension built before it; both name the bad line and column.
+
+Values the parser takes but no tracker writes are refused with a :class:`RecordingError` naming the
+line and the column: a tracked joint (confidence LOW or MEDIUM) whose coordinate is ``nan``,
+``inf`` or beyond ±1e6 mm (``1e39`` would become float32 inf), and a confidence that is not a level
+0..3. The SDK writes a position for every joint, so such a value means a corrupt file: it is not
+guessed away as NONE. A NONE joint may hold anything (its position is ignored by the contract).
 """
 
 from __future__ import annotations
@@ -22,6 +28,13 @@ import numpy as np
 
 from ..errors import RecordingError
 from ._topology import joint_indices, topology_for_names
+from ._values import (
+    EXPECTED_POSITION,
+    blank_implausible_untracked,
+    describe_point,
+    first_index,
+    implausible_tracked_joints,
+)
 from .recording import Recording
 
 DELIMITER = b";"
@@ -46,7 +59,9 @@ def read_k4abt_csv(path: str | os.PathLike[str], *, orientations: bool = True) -
     topology, columns = _joint_columns(header, POSITION_FIELDS, positions_path)
     timestamps, body_ids = _leading_columns(header, table, positions_path, lines)
     confidence = _confidence(table[:, columns[:, 0]], positions_path, lines, header, columns[:, 0])
-    positions = table[:, columns[:, 1:]].astype(np.float32)
+    positions_mm = table[:, columns[:, 1:]]
+    _check_tracked_positions(positions_mm, confidence, positions_path, lines, header, columns[:, 1:])
+    positions = blank_implausible_untracked(positions_mm, confidence).astype(np.float32)
     orientation_path = positions_path.with_name(positions_path.name.replace("positions", "orientations"))
     quats, join_stats = None, {}
     if orientations and orientation_path != positions_path and orientation_path.exists():
@@ -221,6 +236,22 @@ def _confidence(raw: np.ndarray, path: Path, lines: np.ndarray, header: Sequence
             f"{path}:{lines[r]}: column {header[cols[j]]!r}: confidence {float(raw[r, j])!r} is not a level 0..3"
         )
     return raw.astype(np.uint8)
+
+
+def _check_tracked_positions(
+    positions_mm: np.ndarray, confidence: np.ndarray, path: Path, lines: np.ndarray, header: Sequence[str], cols: np.ndarray
+) -> None:
+    """:class:`RecordingError` at the first tracked joint whose position float64[N,J,3] is implausible."""
+    bad = first_index(implausible_tracked_joints(positions_mm, confidence))
+    if bad is None:
+        return
+    r, j = bad
+    match = _COLUMN.match(header[cols[j][0]])
+    joint = match.group(1) if match else header[cols[j][0]]
+    raise RecordingError(
+        f"{path}:{lines[r]}: joint {joint} (columns {cols[j].min() + 1}-{cols[j].max() + 1}): position {describe_point(positions_mm[r, j])} with confidence "
+        f"{int(confidence[r, j])}: expected {EXPECTED_POSITION}"
+    )
 
 
 def write_k4abt_csv(recording: Recording, path: str | os.PathLike[str]) -> None:

@@ -10,6 +10,10 @@ rotation about z, and orientations get the same rotation on the left: ``q' = q_z
 (KINECT.md §1.5). The sensors' origins differ by a few cm, which this does not model. Tracking
 state maps onto confidence: NotTracked 0 → NONE, Inferred 1 → LOW, Tracked 2 → MEDIUM. The pixel
 coordinates are dropped. NTU has no timestamps: frames are placed at ``frame_rate_hz`` (30).
+
+A tracked joint (Inferred or Tracked) whose x, y or z is ``nan``, ``inf`` or beyond ±1 km raises
+:class:`RecordingError` naming the line: Kinect v2 reports a position for every joint it tracks, so
+such a value is a corrupt file, not a joint to guess away. NotTracked joints may hold anything.
 """
 
 from __future__ import annotations
@@ -20,6 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputValueError, RecordingError
+from ._values import (
+    EXPECTED_POSITION,
+    blank_implausible_untracked,
+    describe_point,
+    first_index,
+    implausible_tracked_joints,
+)
 from .recording import Recording
 
 NTU_FRAME_RATE_HZ = 30.0
@@ -72,7 +83,7 @@ def read_ntu_skeleton(path: str | os.PathLike[str], *, frame_rate_hz: float = NT
     if num_frames < 0:
         raise RecordingError(f"{path}:1: negative frame count {num_frames}")
     period_us = 1e6 / frame_rate_hz
-    timestamps, ids, joints, empty = [], [], [], []
+    timestamps, ids, joints, empty, joint_lines = [], [], [], [], []
     for frame in range(num_frames):
         ts = int(round(frame * period_us))
         num_bodies = lines.integer(f"body count of frame {frame}")
@@ -91,13 +102,15 @@ def read_ntu_skeleton(path: str | os.PathLike[str], *, frame_rate_hz: float = NT
                 )
             rows = [lines.take(JOINT_FIELDS, f"{where} joint {j}") for j in range(num_joints)]
             joints.append(_numbers(rows, path))
+            joint_lines.append([number for number, _ in rows])
             timestamps.append(ts)
     if lines.next != len(lines.lines):
         raise RecordingError(
             f"{path}:{lines.lines[lines.next][0]}: unexpected data after the {num_frames} frames the header announced"
         )
     table = np.stack(joints) if joints else np.zeros((0, num_joints, JOINT_FIELDS))
-    return _recording(table, timestamps, ids, empty, path, frame_rate_hz)
+    lines_of_joints = np.asarray(joint_lines, np.int64).reshape(-1, num_joints)
+    return _recording(table, lines_of_joints, timestamps, ids, empty, path, frame_rate_hz)
 
 
 def _body_id(token: str, path: Path, number: int) -> int:
@@ -123,8 +136,27 @@ def _numbers(rows: list[tuple[int, list[str]]], path: Path) -> np.ndarray:
         raise
 
 
+def _check_tracked_positions(table: np.ndarray, joint_lines: np.ndarray, path: Path) -> None:
+    """:class:`RecordingError` at the line of the first tracked joint whose x y z (m) is implausible."""
+    positions_mm = table[..., 0:3] * 1000.0
+    bad = first_index(implausible_tracked_joints(positions_mm, table[..., 11]))
+    if bad is None:
+        return
+    n, j = bad
+    raise RecordingError(
+        f"{path}:{joint_lines[n, j]}: joint {j} (trackingState {int(table[n, j, 11])}): position "
+        f"{describe_point(positions_mm[n, j])} (x y z in m × 1000): expected {EXPECTED_POSITION}"
+    )
+
+
 def _recording(
-    table: np.ndarray, timestamps: list[int], ids: list[int], empty: list[int], path: Path, rate: float
+    table: np.ndarray,
+    joint_lines: np.ndarray,
+    timestamps: list[int],
+    ids: list[int],
+    empty: list[int],
+    path: Path,
+    rate: float,
 ) -> Recording:
     from .. import KINECT_V2_25
 
@@ -137,10 +169,11 @@ def _recording(
         raise RecordingError(
             f"{path}: joint trackingState must be 0, 1 or 2, found {sorted(set(np.unique(state)) - {0, 1, 2})}"
         )
+    _check_tracked_positions(table, joint_lines, path)
     return Recording(
         timestamps_us=np.asarray(timestamps, np.int64),
         body_ids=np.asarray(ids, np.int64),
-        positions=positions,
+        positions=blank_implausible_untracked(positions, state),
         confidence=state.astype(np.uint8),
         orientations=orientations,
         topology=KINECT_V2_25,

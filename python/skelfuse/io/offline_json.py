@@ -8,6 +8,17 @@ recordings we have, so MEDIUM is the right guess for almost every joint, and it 
 ``metadata["confidence"]`` says so). :func:`write_offline_json` writes the SDK layout and, unless
 told not to, one extra key per body, ``"joint_confidences"`` (ignored by other readers, read back
 here), so a skelfuse write → read is the identity.
+
+Numbers the reader refuses or changes (the JSON path names the place; ``json`` keeps no lines):
+
+* an entry of ``joint_positions`` / ``joint_orientations`` that is neither a number nor ``null``
+  (``true``, ``"12"``, a list) → :class:`RecordingError`: no writer puts those there;
+* a tracked joint whose position is ``Infinity``, ``-Infinity`` or beyond ±1e6 mm (``1e39`` is
+  float32 inf) → :class:`RecordingError`: a position that cannot be, not a missing one;
+* ``null`` (or ``NaN``) in a tracked joint's position: with stored ``joint_confidences`` the file
+  contradicts itself → :class:`RecordingError`; without them (every SDK file) ``null`` is how JSON
+  writes the NaN of a joint that has no position, and the confidence was our guess, so the joint
+  is set to NONE with a :class:`~skelfuse.RecordingWarning` that counts them and names the first.
 """
 
 from __future__ import annotations
@@ -15,13 +26,22 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import RecordingError
+from ..errors import RecordingError, RecordingWarning
 from ._topology import joint_indices, topology_for_names
+from ._values import (
+    EXPECTED_POSITION,
+    MAX_COORDINATE_MM,
+    blank_implausible_untracked,
+    describe_point,
+    first_index,
+    implausible_tracked_joints,
+)
 from .recording import Recording
 
 #: Confidence given to every joint of a file that stores none (2 = MEDIUM, "observed").
@@ -80,6 +100,7 @@ def read_offline_json(path: str | os.PathLike[str], *, fill_confidence: int = DE
                 stored_confidence = has_conf
             elif stored_confidence != has_conf:
                 raise RecordingError(f"{where}.bodies[{b}]: {CONFIDENCE_KEY} present in some bodies but not in others")
+    _warn_joints_set_to_none(rows.set_to_none, path)
     inverse = np.argsort(order)  # file column -> topology joint
     recording = rows.build(topology, inverse)
     recording.metadata.update(
@@ -112,6 +133,16 @@ def _load(path: Path) -> dict[str, Any]:
     return doc
 
 
+def _warn_joints_set_to_none(places: list[str], path: Path) -> None:
+    if places:
+        warnings.warn(
+            f"{path}: {len(places)} joint(s) have a null position and no stored confidence: set to NONE "
+            f"(first: {places[0]})",
+            RecordingWarning,
+            stacklevel=3,
+        )
+
+
 def _int_field(obj: Any, key: str, where: str) -> int:
     if not isinstance(obj, dict):
         raise RecordingError(f"{where}: expected an object, got {type(obj).__name__}")
@@ -134,33 +165,47 @@ class _Rows:
         self.orientations: list[Any] = []
         self.confidence: list[Any] = []
         self.empty: list[int] = []
+        #: JSON paths of joints whose null position made them NONE (file without confidences).
+        self.set_to_none: list[str] = []
 
     def add(self, ts: int, body: Any, where: str, fill: int) -> bool:
         body_id = _int_field(body, "body_id", where)
-        self.positions.append(self._array(body, "joint_positions", 3, where))
+        positions = self._array(body, "joint_positions", 3, where)
         self.orientations.append(self._array(body, "joint_orientations", 4, where))
         has_conf = CONFIDENCE_KEY in body
         if has_conf:
             conf = self._array(body, CONFIDENCE_KEY, 0, where)
             if not np.all(np.isin(conf, (0, 1, 2, 3))):
                 raise RecordingError(f"{where}.{CONFIDENCE_KEY}: values must be levels 0..3")
-            self.confidence.append(conf)
         else:
-            self.confidence.append(np.full(self.num_joints, fill))
+            conf = self._filled_confidence(positions, fill, where)
+        _check_tracked_positions(positions, conf, f"{where}.joint_positions")
+        self.positions.append(blank_implausible_untracked(positions, conf))
+        self.confidence.append(conf)
         self.timestamps.append(ts)
         self.ids.append(body_id)
         return has_conf
+
+    def _filled_confidence(self, positions_mm: np.ndarray, fill: int, where: str) -> np.ndarray:
+        """``fill`` for every joint, NONE for those whose position is null (NaN)."""
+        conf = np.full(self.num_joints, fill)
+        missing = np.isnan(positions_mm).any(axis=1)
+        if fill > 0 and missing.any():
+            conf[missing] = 0
+            self.set_to_none += [f"{where}.joint_positions[{j}]" for j in np.flatnonzero(missing)]
+        return conf
 
     def _array(self, body: dict[str, Any], key: str, width: int, where: str) -> np.ndarray:
         value = body.get(key)
         shape = (self.num_joints, width) if width else (self.num_joints,)
         try:
             array = np.array(value, dtype=np.float64) if value is not None else None
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             array = None
         if array is None or array.shape != shape:
             got = "missing" if value is None else f"shape {getattr(array, 'shape', '?')}"
             raise RecordingError(f"{where}.{key}: expected {shape[0]} entries of {width or 1} numbers, got {got}")
+        _check_entry_types(value if width else [value], f"{where}.{key}")
         return array
 
     def build(self, topology: Any, inverse: np.ndarray) -> Recording:
@@ -178,6 +223,31 @@ class _Rows:
             topology=topology,
             empty_timestamps_us=np.asarray(self.empty, np.int64),
         )
+
+
+def _check_entry_types(rows: list[Any], where: str) -> None:
+    """:class:`RecordingError` at the first entry that is not a number or null (``true``, ``"12"``).
+
+    NumPy would read ``true`` as 1.0 and ``"12"`` as 12.0: a JSON writer never puts those in a
+    number array, so they are a corrupt (or hand-edited) file, not data."""
+    for i, row in enumerate(rows):
+        for c, v in enumerate(row):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise RecordingError(f"{where}[{i}][{c}]: expected a number or null, got {json.dumps(v)[:40]}")
+
+
+def _check_tracked_positions(positions_mm: np.ndarray, confidence: np.ndarray, where: str) -> None:
+    """:class:`RecordingError` at the first tracked joint whose position float64[J,3] is implausible."""
+    bad = first_index(implausible_tracked_joints(positions_mm, confidence))
+    if bad is None:
+        return
+    (j,) = bad
+    point = positions_mm[j]
+    if np.isnan(point).any():
+        got = f"null in {describe_point(point)} with stored confidence {int(confidence[j])}"
+    else:
+        got = f"{describe_point(point)} (beyond ±{MAX_COORDINATE_MM:g} mm, or infinite)"
+    raise RecordingError(f"{where}[{j}]: expected {EXPECTED_POSITION}, got {got}")
 
 
 def write_offline_json(
