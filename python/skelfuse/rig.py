@@ -31,6 +31,10 @@ RIG_FORMAT = "skelfuse-rig"
 RIG_VERSION = 1
 #: Largest allowed deviation of R^T R from identity (max abs element) for a rotation block.
 ORTHONORMAL_TOLERANCE = 1e-4
+#: Largest |translation| component of a rig transform, mm (100 m). Depth cameras see a person up to
+#: about 6 m away, so the cameras of one rig are a room apart, not 100 m; a larger value is a
+#: corrupt or hand-typed file (1e30), and would lose every millimetre of a joint in float32.
+MAX_TRANSLATION_MM = 1e5
 
 
 def check_rigid(matrix: np.ndarray, what: str = "transform") -> np.ndarray:
@@ -40,6 +44,11 @@ def check_rigid(matrix: np.ndarray, what: str = "transform") -> np.ndarray:
         raise RigError(f"{what}: expected a 4x4 matrix, got shape {m.shape}")
     if not np.all(np.isfinite(m)):
         raise RigError(f"{what}: contains NaN or inf")
+    if np.max(np.abs(m[:3, 3])) > MAX_TRANSLATION_MM:
+        raise RigError(
+            f"{what}: translation {m[:3, 3].tolist()} mm: expected millimetres within ±{MAX_TRANSLATION_MM:g} "
+            f"(100 m; depth cameras of one rig are a room apart)"
+        )
     if np.max(np.abs(m[3] - [0.0, 0.0, 0.0, 1.0])) > 1e-9:
         raise RigError(f"{what}: last row must be [0, 0, 0, 1], got {m[3].tolist()}")
     r = m[:3, :3]
