@@ -61,7 +61,11 @@ def test_two_cameras_recover_the_truth_with_outliers():
     pos, conf = observe(walking_person(rng, 300), truth, rng)
     bad = rng.random(pos.shape[:3]) < 0.1  # 10 % of joints off by decimetres (occlusion, mistracking)
     pos[bad] += rng.normal(0, 300, (bad.sum(), 3)).astype(np.float32)
-    rig = sf.calibration.calibrate_from_skeletons(pos, conf)
+    # the robust fit ignores them, but a tenth of the observed joints half a metre apart is no tracker
+    # to trust: the residuals' p90 says so (issue 22 C)
+    with pytest.warns(sf.calibration.CalibrationWarning, match=r"median 2\d mm \(p90 4\d\d mm\)"):
+        rig = sf.calibration.calibrate_from_skeletons(pos, conf)
+    assert rig.residuals["trusted"] is False
     assert isinstance(rig, sf.Rig) and rig.method == "skeletons"
     assert_rig_close(rig, truth, deg=0.2, mm=5.0)
     assert rig.residuals_mm == rig.residuals["median_mm"] and 10 < rig.residuals_mm < 25

@@ -9,18 +9,25 @@ a disagreement cannot be attributed: both are reported as suspects.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import CalibrationError, RigError
 from ..rig import Rig
+from .diagnostics import emit
 from .geometry import apply, transform_difference
 from .robustfit import trimmed_kabsch
 from .skeletons import MEDIUM, MIN_PAIR_CORRESPONDENCES, _validated
 
 #: A pair whose median disagreement exceeds max(this, 2 × its calibration-time median) is inconsistent.
 DRIFT_THRESHOLD_MM = 40.0
+
+
+_POOR_RIG_NOTE = (
+    "the rig was a poor calibration (its cameras disagreed when it was made), so a disagreement now cannot "
+    "tell a moved camera from a bad rig: recalibrate before trusting this check"
+)
 
 
 @dataclass
@@ -42,6 +49,9 @@ class DriftReport:
     #: float64[K,K] median disagreement of each pair in the world frame, mm (NaN: no shared joints)
     pair_median_mm: np.ndarray
     ambiguous: bool
+    #: why the rig itself cannot be trusted (its calibration was poor): then a disagreement does not
+    #: tell a moved camera from a bad rig
+    rig_problems: list[str] = field(default_factory=list)
 
     @property
     def moved(self) -> list[int]:
@@ -49,9 +59,10 @@ class DriftReport:
         return [c.camera_id for c in self.cameras if c.moved]
 
     def summary(self) -> str:
+        lines = [_POOR_RIG_NOTE] if self.rig_problems else []
         if not self.moved:
-            return "no camera moved: every pair agrees as at calibration"
-        lines = [
+            return "\n".join([*lines, "no camera moved: every pair agrees as at calibration"])
+        lines += [
             f"camera {c.camera_id} moved by {c.moved_deg:.2f} deg / {c.moved_mm:.0f} mm "
             f"(disagrees by {c.median_disagreement_mm:.0f} mm)"
             for c in self.cameras
@@ -65,7 +76,14 @@ class DriftReport:
 def check_drift(
     rig: Rig, positions: np.ndarray, confidence: np.ndarray, *, threshold_mm: float = DRIFT_THRESHOLD_MM
 ) -> DriftReport:
-    """Which cameras of ``rig`` moved, from live frames positions float32[T,K,J,3], confidence uint8[T,K,J]."""
+    """Which cameras of ``rig`` moved, from live frames positions float32[T,K,J,3], confidence uint8[T,K,J].
+
+    A rig its calibration marked untrusted (``residuals["trusted"]`` False) is checked all the same,
+    with a :class:`CalibrationWarning` and the reasons in ``rig_problems``: its cameras never agreed.
+    """
+    rig_problems = [str(w) for w in rig.residuals.get("warnings", [])] if rig.residuals.get("trusted") is False else []
+    if rig_problems:
+        emit([f"{_POOR_RIG_NOTE} (at calibration: {rig_problems[0]})"])
     pos, valid = _validated(positions, confidence, MEDIUM)
     k_count = pos.shape[1]
     if k_count != rig.num_cameras:
@@ -91,7 +109,7 @@ def check_drift(
         else:
             worst = float(np.nanmax(med[k])) if np.isfinite(med[k]).any() else float("nan")
             cams.append(CameraDrift(rig.camera_ids[k], k in suspects, float("nan"), float("nan"), worst))
-    return DriftReport(cams, med, ambiguous)
+    return DriftReport(cams, med, ambiguous, rig_problems)
 
 
 def _suspects(bad: np.ndarray) -> set[int]:

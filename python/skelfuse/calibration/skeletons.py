@@ -9,7 +9,14 @@ are 3D correspondences of one rigid transform. Steps:
 3. left/right swaps: frames where one view's skeleton fits much better mirrored (the tracker saw
    the person from behind) are detected and excluded, then the pair is refitted;
 4. pose graph: cameras chained from the reference along the best pairs, then a joint multi-view
-   refinement (each camera refitted to all others) when there are more than two.
+   refinement (each camera refitted to all others) when there are more than two;
+5. quality: a rig whose views still disagree by far more than real good fits do, or whose pairs
+   share too few ticks, is flagged (:mod:`skelfuse.calibration.quality`): a
+   :class:`CalibrationWarning` per reason, and ``rig.residuals["trusted"]`` / ``["warnings"]``.
+
+The topology is the data's (``session.topology``; by default the known topology with J joints):
+it names the left/right joints the swap check needs, so one of another joint count is refused. A clip
+too short for the asked time offset search has the search shrunk to what it allows, with a warning.
 """
 
 from __future__ import annotations
@@ -19,11 +26,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import CalibrationError, InputValueError, ShapeError
+from ..errors import CalibrationError, InputValueError, ShapeError, TopologyError
 from ..rig import CameraInfo, Rig
 from ..session import shift_cameras
+from .diagnostics import emit
 from .geometry import apply, rotation_angle_deg
 from .posegraph import Edge, require_connected, spanning_tree_poses
+from .quality import skeleton_rig_problems
 from .robustfit import TRIM_KEEP, robust_fit, trimmed_kabsch
 
 #: K4ABT confidence level MEDIUM: the joint was observed, not predicted.
@@ -39,6 +48,9 @@ SWAP_MIN_MM = 40.0
 LAG_TRIM_ITERATIONS = 5
 #: Joint refinement sweeps over all cameras (K > 2).
 REFINE_SWEEPS = 5
+#: Every candidate lag of the time offset search must leave at least this fraction of the clip
+#: overlapping, so that all lags are scored on mostly the same motion (and none on nothing).
+MIN_LAG_OVERLAP_FRACTION = 0.5
 
 
 @dataclass
@@ -82,19 +94,29 @@ def calibrate_from_skeletons(
     """A :class:`~skelfuse.Rig` from a matched sequence of skeletons, world = camera ``reference``'s frame.
 
     positions: float32[T,K,J,3] mm, each camera's depth frame; confidence: uint8[T,K,J].
+    ``topology``: the joints' topology (``session.topology``); None: the known topology with J
+    joints (K4ABT 32 or Kinect v2 25). One with another joint count is a :class:`TopologyError`.
     ``max_offset_frames``: search time offsets up to this many ticks (0: cameras are synchronised);
+    a clip of T ticks allows at most min(T - 10, T / 2) (every lag keeps half the clip and a pair's
+    10 ticks overlapping): a longer search is shrunk to that with a :class:`CalibrationWarning`, and
+    a clip under 10 ticks is a :class:`CalibrationError`.
     ``frame_period_us`` converts the found offsets to microseconds in the report.
     The rig carries ``residuals_mm`` (median over every pair's shared joints, mm) as an attribute
-    and, with per-pair details, time offsets and swapped frames, in ``rig.residuals``.
+    and, with per-pair details, time offsets and swapped frames, in ``rig.residuals``. A rig that
+    cannot be trusted (:mod:`~skelfuse.calibration.quality`) is still returned, with one
+    :class:`CalibrationWarning` per reason, ``residuals["trusted"] = False`` and the reasons in
+    ``residuals["warnings"]``.
     """
     pos, valid = _validated(positions, confidence, min_confidence)
     t_count, k_count, j_count = valid.shape
     ids = list(range(k_count)) if camera_ids is None else [int(i) for i in camera_ids]
     if not 0 <= reference < k_count:
         raise InputValueError(f"reference: expected a camera index in 0..{k_count - 1}, got {reference}")
-    mirror = mirror_permutation(topology, j_count)
+    mirror = mirror_permutation(data_topology(topology, j_count), j_count)
+    max_lag, notes = usable_max_offset_frames(t_count, max_offset_frames)
+    emit(notes)
 
-    lags = estimate_lags(pos, valid, reference, max_offset_frames) if max_offset_frames > 0 else np.zeros(k_count)
+    lags = estimate_lags(pos, valid, reference, max_lag) if max_lag > 0 else np.zeros(k_count)
     pos, valid = _shift_cameras(pos, valid, np.round(lags).astype(int))
 
     pairs, edges = [], []
@@ -116,22 +138,69 @@ def calibrate_from_skeletons(
     world_from_camera = spanning_tree_poses(k_count, edges, reference)
     if k_count > 2:
         world_from_camera = _refine(world_from_camera, pairs, reference)
-    return _make_rig(world_from_camera, pairs, ids, lags, frame_period_us, k_count, reference)
+    rig = _make_rig(world_from_camera, pairs, ids, lags, frame_period_us, k_count, reference)
+    emit(_mark_quality(rig, max_lag))
+    return rig
+
+
+def data_topology(topology: Any, num_joints: int) -> Any:
+    """The topology of data with ``num_joints`` joints: ``topology`` if its joint count agrees
+    (:class:`TopologyError` if not), else the known topology of that many joints, else None."""
+    if topology is not None:
+        if len(topology.names) != num_joints:
+            raise TopologyError(
+                f"topology: {getattr(topology, 'name', '?')} has {len(topology.names)} joints but positions have "
+                f"{num_joints}; pass the data's own topology (session.topology)"
+            )
+        return topology
+    from ..io._topology import known_topologies
+
+    return next((t for t in known_topologies() if len(t.names) == num_joints), None)
+
+
+def usable_max_offset_frames(num_ticks: int, max_offset_frames: int) -> tuple[int, list[str]]:
+    """The time offset search a clip of ``num_ticks`` allows, and a note when it is less than asked.
+
+    Each candidate lag must leave :data:`MIN_LAG_OVERLAP_FRACTION` of the clip and
+    :data:`MIN_PAIR_FRAMES` ticks overlapping; a clip shorter than MIN_PAIR_FRAMES cannot calibrate.
+    """
+    if isinstance(max_offset_frames, bool) or not isinstance(max_offset_frames, (int, np.integer)) or max_offset_frames < 0:
+        raise InputValueError(f"max_offset_frames: expected a whole number of ticks >= 0, got {max_offset_frames!r}")
+    if num_ticks < MIN_PAIR_FRAMES:
+        raise CalibrationError(
+            f"the clip has {num_ticks} ticks; calibration needs at least {MIN_PAIR_FRAMES} where two cameras see the "
+            f"person (record a few seconds of someone walking through the space)"
+        )
+    allowed = max(0, min(num_ticks - MIN_PAIR_FRAMES, int(num_ticks * MIN_LAG_OVERLAP_FRACTION)))
+    if max_offset_frames <= allowed:
+        return int(max_offset_frames), []
+    searched = f"searched up to ±{allowed} ticks" if allowed else "not searched (cameras taken as synchronised)"
+    return allowed, [
+        f"the clip has {num_ticks} ticks: time offsets {searched} instead of ±{max_offset_frames}, so that every "
+        f"candidate offset leaves {MIN_LAG_OVERLAP_FRACTION:.0%} of the clip (and {MIN_PAIR_FRAMES} ticks) "
+        f"overlapping; record a longer clip for the full search"
+    ]
+
+
+def _mark_quality(rig: Rig, max_lag: int) -> list[str]:
+    """Store whether ``rig`` can be trusted (``residuals["trusted"]``, reasons in ``["warnings"]``); the reasons."""
+    camera_medians = {cid: info.residuals.get("median_mm") for cid, info in zip(rig.camera_ids, rig.cameras)}
+    problems = skeleton_rig_problems(rig.residuals, camera_medians, max_lag)
+    rig.residuals["trusted"] = not problems
+    rig.residuals["warnings"] = problems
+    return problems
 
 
 def mirror_permutation(topology: Any, num_joints: int) -> np.ndarray | None:
     """int[J]: joint j's left/right counterpart (itself on the mid-line), from the topology's names.
 
-    None when no topology with ``num_joints`` joints is known (swap detection is then skipped).
+    None when there is no topology (no known one has ``num_joints`` joints: swap detection is then
+    skipped); a topology with another joint count is a :class:`TopologyError`.
     """
+    topology = data_topology(topology, num_joints)
     if topology is None:
-        try:
-            from .. import K4ABT_32 as topology  # noqa: N811 - the default topology
-        except ImportError:
-            return None
-    names = [str(n).upper() for n in topology.names]
-    if len(names) != num_joints:
         return None
+    names = [str(n).upper() for n in topology.names]
     index = {n: i for i, n in enumerate(names)}
     perm = np.arange(num_joints)
     for i, n in enumerate(names):

@@ -20,7 +20,8 @@ import numpy as np
 from ..errors import CalibrationError
 from ..rig import Rig
 from .geometry import apply, make_transform
-from .skeletons import MEDIUM, _validated
+from ..io._topology import joint_key
+from .skeletons import MEDIUM, _validated, data_topology
 
 #: Joints that stand on the floor, by topology name. Ankles are left out: they sit ~80 mm above the
 #: foot joints and behind them, so a plane through both tilts towards where the person faces.
@@ -110,10 +111,12 @@ def fit_floor(points: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float, np.
 
 
 def _foot_points(rig: Rig, pos: np.ndarray, valid: np.ndarray, topology: Any) -> np.ndarray:
+    topology = data_topology(topology, pos.shape[2])
     if topology is None:
-        from .. import K4ABT_32 as topology  # noqa: N811
-    names = [str(n).upper() for n in topology.names]
-    idx = [names.index(n) for n in FOOT_JOINTS if n in names]
+        raise CalibrationError(f"floor: no known topology has {pos.shape[2]} joints; pass topology= (session.topology)")
+    # by key, so Kinect v2's FootLeft is K4ABT's FOOT_LEFT
+    keys = [joint_key(str(n)) for n in topology.names]
+    idx = [keys.index(joint_key(n)) for n in FOOT_JOINTS if joint_key(n) in keys]
     if not idx:
         raise CalibrationError(f"floor: topology {getattr(topology, 'name', '?')} has none of the joints {FOOT_JOINTS}")
     if pos.shape[1] != rig.num_cameras:
