@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "Run 'skelfuse COMMAND --help' for the options of one command. Exit status: 0 done; 2 a usage or "
             "input error (bad option, missing or unreadable file, data that cannot be used: one line says what "
-            "was expected); 1 the system failed it (an OS error) or the reader of its output left; 130 "
+            "was expected); 1 the system failed it (an OS error) or the reader of its output left; 3 done, but "
+            "the result cannot be trusted (skelfuse calibrate: a poor rig, written; the warnings say why); 130 "
             "interrupted. --debug shows the traceback instead of the one line."
         ),
     )

@@ -5,11 +5,15 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputValueError
+
+#: Exit status of a calibration written but not to be trusted (documented in ``skelfuse --help``).
+EXIT_UNTRUSTED = 3
 
 _EXAMPLES = """examples:
   skelfuse calibrate chessboard --board 9x6 --square-mm 15 --camera 0=cam0/ --camera 1=cam1/ \\
@@ -154,7 +158,10 @@ def _add_skeletons(sub: argparse._SubParsersAction) -> None:
             "Fit every camera pair's shared MEDIUM-confidence joints with an outlier-robust rigid fit (RANSAC, then "
             "trimmed Kabsch), excluding frames where one view swapped left and right, estimating time offsets of "
             "unsynchronised cameras, and chaining cameras through a pose graph. INPUTS is one session (.mcap) or "
-            "one recording per camera (K4ABT CSV folder/file, offline_processor JSON), the first being camera 0."
+            "one recording per camera (K4ABT CSV folder/file, offline_processor JSON), the first being camera 0. "
+            "A rig that cannot be trusted (views still disagreeing by a median over 60 mm or a p90 over 150 mm, a "
+            "good real fit being 22-33 / 50-77 mm; or fewer than 90 shared ticks) is written, with a warning per "
+            "reason, and the exit status is 3."
         ),
         epilog=_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -218,6 +225,9 @@ def run_skeletons(args: argparse.Namespace) -> int:
     plot_rig(rig, plot)
     print(rig_summary(rig))
     print(f"wrote {args.output} and {plot}")
+    if rig.residuals.get("trusted") is False:
+        _say_untrusted(f"the rig in {args.output} cannot be trusted (the warnings say why)")
+        return EXIT_UNTRUSTED
     return 0
 
 
@@ -244,7 +254,14 @@ def run_check(args: argparse.Namespace) -> int:
     session, _ids = _load_session(args.inputs, args.tolerance_us)
     report = check_drift(rig, session.positions, session.confidence)
     print(report.summary())
+    if report.rig_problems:
+        _say_untrusted(f"{args.rig} was a poor calibration: this check cannot tell which camera moved")
+        return EXIT_UNTRUSTED
     return 1 if report.moved else 0
+
+
+def _say_untrusted(text: str) -> None:
+    print(f"skelfuse calibrate: {text}; exit status {EXIT_UNTRUSTED}", file=sys.stderr)
 
 
 # ----------------------------------------------------------------------------- helpers
