@@ -22,6 +22,9 @@ from . import _framecodec as codec
 from .recording import Recording
 
 SESSION_FORMAT_VERSION = 1
+#: Timestamps the file can hold: MCAP log times are u64 nanoseconds (µs × 1000), the payloads' i64.
+MAX_TIMESTAMP_US = (2**63 - 1) // 1000
+MIN_TIMESTAMP_US = -(2**63) // 1000
 PROFILE = "skelfuse"
 SESSION_METADATA_NAME = "skelfuse.session"
 FUSED_TOPIC = "/fused"
@@ -127,6 +130,9 @@ class SessionWriter:
         self._check("body_ids", ids, (num_bodies,))
         if num_bodies > codec.MAX_BODIES:
             raise InputValueError(f"write_camera_frame: {num_bodies} bodies, at most {codec.MAX_BODIES}")
+        _check_time("timestamp_us", int(timestamp_us))
+        if not -(2**63) <= int(host_timestamp_ns) < 2**63:
+            raise InputValueError(f"SessionWriter: host_timestamp_ns out of range: {host_timestamp_ns}, expected an i64 (ns)")
         topic = camera_topic(int(camera_id))
         seq = self._next_sequence(topic) if sequence is None else int(sequence)
         frame = codec.CameraFrame(
@@ -159,6 +165,7 @@ class SessionWriter:
         confidence = np.asarray(confidence, np.float32)
         self._check("positions", positions, (self.num_joints, 3))
         self._check("confidence", confidence, (self.num_joints,))
+        _check_time("timestamp_us", int(timestamp_us))
         topic, channel_meta = TRUTH_TOPIC if truth else FUSED_TOPIC, {}
         if person_id is not None:
             topic, channel_meta = person_topic(int(person_id)), {"person_id": str(int(person_id))}
@@ -225,17 +232,24 @@ class SessionWriter:
             raise InputValueError(
                 f"{self.path}: {topic}: timestamp {timestamp_us} us is not after the previous {last} us"
             )
+        _check_time("timestamp_us", timestamp_us)  # checked before anything is written or remembered
         if topic not in self._channels:
             self._channels[topic] = self._writer.register_channel(topic, encoding, schema_id, channel_meta)
-        self._last_timestamp_us[topic] = timestamp_us
         log_time_ns = max(timestamp_us, 0) * 1000
         self._writer.add_message(self._channels[topic], log_time=log_time_ns, data=payload, publish_time=log_time_ns)
+        self._last_timestamp_us[topic] = timestamp_us
         self._sync()
 
     def _sync(self) -> None:
         self._writer.flush()
         if self._fsync:
             os.fsync(self._file.fileno())
+
+
+def _check_time(name: str, value_us: int) -> None:
+    """Refuse a time the file cannot hold, before the writer's state or the file changes."""
+    if not MIN_TIMESTAMP_US <= value_us <= MAX_TIMESTAMP_US:
+        raise InputValueError(f"SessionWriter: {name} out of range: {value_us} us, expected {MIN_TIMESTAMP_US}..{MAX_TIMESTAMP_US} us (what i64 nanoseconds hold)")
 
 
 def write_session(
