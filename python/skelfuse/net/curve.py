@@ -22,6 +22,9 @@ from zmq.auth.thread import ThreadAuthenticator
 from ..errors import InputValueError
 
 CLIENTS_DIR = "clients"
+#: Bytes CURVE adds to each message part on the wire (libzmq's MESSAGE command: the name "\x07MESSAGE"
+#: 8, the nonce 8, the Poly1305 tag 16, the flags byte 1); ZeroMQ's size limit counts them.
+CURVE_MESSAGE_OVERHEAD_BYTES = 8 + 8 + 16 + 1
 
 
 def make_keys(directory: str | os.PathLike[str], name: str) -> tuple[Path, Path]:
