@@ -12,7 +12,10 @@ world frame the views of one person lie close together, so :class:`PersonTracker
    reference lengths — is a body's most stable signature; a 12 cm height difference is 7 %, one
    view's estimate scatters by about 1.7 %, the median of three views by about 1.2 %), else a new id;
 4. publishes a person once seen in ``confirm_ticks`` ticks (a one-frame ghost is not a person) and
-   loses it after ``lost_after_s`` without views.
+   loses it after ``lost_after_s`` without views;
+5. tracks at most ``max_people`` people at a time: the groups left over beyond it are not tracked
+   (counted in ``untracked_groups``), so a burst of fake bodies cannot multiply the published frames
+   and the people already tracked keep theirs.
 
 The numbers that run for every body every tick — distances, grouping, body sizes, the optimal
 assignment — are the Rust core's (``skelfuse_core::association``); the bookkeeping (ids,
@@ -52,6 +55,10 @@ class AssociationConfig:
     lost_after_s: float = 0.5
     #: Seconds after which a lost person is forgotten.
     forget_after_s: float = 60.0
+    #: Most people tracked (and so published) per tick: 8 people × ~0.13 ms of fusing and filtering
+    #: each keeps the server's own time per tick near its 2 ms goal (docs/live.md); a lab's capture
+    #: volume holds fewer.
+    max_people: int = 8
 
 
 @dataclass
@@ -174,6 +181,7 @@ class PersonTracker:
         self.lost: dict[int, Person] = {}
         self._next_id = 1
         self.reidentified = 0
+        self.untracked_groups = 0  # groups of bodies not tracked: max_people were tracked already
 
     # ------------------------------------------------------------------ per tick
     def associate(self, t_s: float, observations: list[Observation]) -> list[Assignment]:
@@ -195,6 +203,9 @@ class PersonTracker:
         if leftovers:
             group_of_body = _core.group_bodies(bodies.joints_in_world[leftovers], bodies.confidence[leftovers], bodies.camera[leftovers], self.mirror, self.config.gate_mm)
             for g in range(int(group_of_body.max()) + 1):
+                if len(self.active) >= self.config.max_people:
+                    self.untracked_groups += int(group_of_body.max()) + 1 - g
+                    break
                 rows = [leftovers[i] for i in np.flatnonzero(group_of_body == g)]
                 members[self._new_person(t_s, bodies, rows).person_id] = rows
         cameras, indices = bodies.camera.tolist(), bodies.body.tolist()
