@@ -71,6 +71,10 @@ class ClockEstimator:
         elif self._fit is None:
             self._fit = self._fit_line()  # a first estimate from the first frame on
 
+    def error_us(self, device_us: int, arrival_us: int) -> float:
+        """How far a frame is from the estimate (µs): > 0 late, < 0 early (0 before any estimate)."""
+        return float(arrival_us - device_us) - self._predict(float(device_us)) if self._fit is not None else 0.0
+
     def _is_jump(self, device_us: int, residual: float) -> bool:
         error = residual - self._predict(float(device_us))
         if error < -self.config.jump_threshold_us:

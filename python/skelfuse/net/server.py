@@ -5,8 +5,11 @@ The loop, step by step (one :meth:`FusionServer.step` per wake-up):
 1. **ingest** (own thread): receive from the PULL socket into a bounded queue; when it is full the
    oldest frame is dropped and counted, so memory stays bounded however fast frames come;
 2. **accept**: check the token tag, decode and validate in Rust (malformed: counted, dropped), refuse
-   cameras not in the rig, count sequence gaps, update the node's clock estimate, and push the
-   frame into the streaming frame matcher (:class:`skelfuse._core.StreamingMatcher`) on the common
+   cameras not in the rig and timestamps the pipeline cannot compute with (:mod:`.door`), count
+   sequence gaps (a jump beyond what the time since the last frame allows restarts the count),
+   update the node's clock estimate, set aside the frames of a camera whose time ran away from its
+   clock or (wired) from the rig's shared clock (:mod:`.timebase`), and push the frame into the
+   streaming frame matcher (:class:`skelfuse._core.StreamingMatcher`) on the common
    time base — the rig's device clock for wired sync, the server clock (through each node's
    offset/drift estimate) otherwise; record the raw frame;
 3. **match**: pop every tick that is complete, or whose latency deadline (default one frame period)
@@ -21,6 +24,8 @@ The loop, step by step (one :meth:`FusionServer.step` per wake-up):
 from __future__ import annotations
 
 import json
+import logging
+import math
 import os
 import threading
 import time
@@ -34,13 +39,22 @@ import zmq
 from .. import _core
 from ..errors import InputValueError, WireError
 from ..one_euro import OneEuroConfig, OneEuroFilter
-from . import auth
+from . import auth, door
 from .association import AssociationConfig, Bodies, PersonTracker
 from .clock import ClockConfig, ClockEstimator
 from .published import TOPIC, FusedMessage, encode_fused
 from .recorder import Recorder
 from .status import ServerStats
 from .ticks import LiveMatcher
+from .timebase import SharedTime, TimeGate
+
+log = logging.getLogger(__name__)
+
+#: A sequence gap counts as lost frames only up to what the camera could have sent since its last
+#: frame arrived, at twice the nominal rate, plus one second of frames; a larger jump (a spoofed or
+#: corrupted sequence number) restarts the count and is counted as a ``sequence_jump``.
+SEQUENCE_RATE_MARGIN = 2.0
+SEQUENCE_SLACK_S = 1.0
 
 
 @dataclass
@@ -175,6 +189,8 @@ class FusionServer:
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
+        self._shared_time = SharedTime(self._clocks, self.config.clock.jump_threshold_us, int(self.config.absent_after_s * 1e6))
+        self._gate = TimeGate([f"camera {cid}" for cid in rig.camera_ids])
         # Per camera, how late its data runs (the lag the rig's skeleton calibration measured):
         # taken off before matching. Not the sub-millisecond depth delays, which the matcher's
         # tolerance absorbs: taking them off moved tick times off the reference camera's.
@@ -198,6 +214,8 @@ class FusionServer:
         self._context = context or zmq.Context.instance()
         self._pull = self._context.socket(zmq.PULL)
         self._pull.setsockopt(zmq.RCVHWM, self.config.queue_frames)
+        # Before authentication and before anything is held: no part larger than a valid frame.
+        self._pull.setsockopt(zmq.MAXMSGSIZE, door.max_message_bytes(curve=self.config.curve_keys is not None))
         self._pull.setsockopt(zmq.LINGER, 0)
         self._curve = None
         if self.config.curve_keys is not None:
@@ -255,6 +273,7 @@ class FusionServer:
         if not done:
             self._expire_people()
         self.stats.overflowed = self.matcher.overflowed
+        self.stats.late_frames = self.matcher.late_frames
         self.stats.deadline_ticks = self.matcher.deadline_ticks
         return done
 
@@ -290,24 +309,58 @@ class FusionServer:
         if frame["num_joints"] != self.num_joints:
             self.stats.malformed += 1  # a node with another topology: valid bytes, wrong content
             return
+        refusal = door.timestamp_refusal(frame)
+        if refusal is not None:
+            self._refuse(*refusal)
+            return
         cam = self.stats.cameras[frame["camera_id"]]
-        self._count_sequence(cam, frame["sequence"])
-        clock = self._clocks[k]
-        clock.update(frame["device_timestamp_us"], arrival_us)
-        cam.offset_ms, cam.drift_ppm, cam.clock_jumps = clock.offset_us / 1000, clock.drift_ppm, clock.jumps
-        t_us = self._matcher_time_us(k, frame["device_timestamp_us"])
+        self._count_sequence(cam, frame["sequence"], arrival_us)
+        t_us = self._admit_time(k, frame["device_timestamp_us"], arrival_us)
+        if t_us is None:
+            return
         last = self._last_matcher_us[k]
         if last is not None and t_us <= last:
-            cam.rejected += 1  # the clock went back (a jump, a duplicate): this frame cannot be placed
+            cam.rejected += 1  # a duplicate, or a clock that went back within the jump threshold
             return
-        self.matcher.push(k, t_us, (frame, arrival_us))
         self._last_matcher_us[k] = t_us
+        cam.last_arrival_s = arrival_us / 1e6  # live, even when this frame is late for its tick
+        if not self.matcher.push(k, t_us, (frame, arrival_us)):
+            return  # its tick went out already: counted in late_frames, never a second tick
         cam.frames += 1
-        cam.last_arrival_s = arrival_us / 1e6
         cam.rate.tick(arrival_us / 1e6)
         if self._recorder is not None:
             self._recorder.camera_frame(frame)
             self.stats.record_errors = self._recorder.errors
+
+    def _refuse(self, reason: str, message: str) -> None:
+        """Count a frame refused at the door; log the first of each reason."""
+        count = self.stats.refused.get(reason, 0) + 1
+        self.stats.refused[reason] = count
+        if count == 1:
+            log.warning("frame refused: %s (further ones are counted in refused[%r])", message, reason)
+
+    def _admit_time(self, k: int, device_us: int, arrival_us: int) -> int | None:
+        """Update camera k's clock; the frame's matcher time when it agrees with the other cameras',
+        else None: the frame is set aside (counted, logged once per episode) and the camera is not
+        waited for."""
+        clock = self._clocks[k]
+        clock.update(device_us, arrival_us)
+        cam = self.stats.cameras[self.rig.camera_ids[k]]
+        cam.offset_ms, cam.drift_ppm, cam.clock_jumps = clock.offset_us / 1000, clock.drift_ppm, clock.jumps
+        t_us = self._matcher_time_us(k, device_us)
+        reason = self._shared_time.refusal(k, t_us, arrival_us)
+        was_admitted = self._gate.admitted(k)
+        line = self._gate.verdict(k, reason, arrival_us / 1e6)
+        if line is not None:
+            log.warning(line)
+        if reason is None:
+            self._shared_time.admit(k, t_us, device_us, arrival_us)
+            return t_us
+        cam.set_aside += 1
+        cam.set_aside_reason = reason
+        if was_admitted:
+            self.matcher.set_absent(k)  # the others never wait for it
+        return None
 
     def _authenticated(self, parts: list[bytes]) -> bytes | None:
         token = self.config.token
@@ -319,14 +372,25 @@ class FusionServer:
         self.stats.auth_failed += 1
         return None
 
-    @staticmethod
-    def _count_sequence(cam: Any, sequence: int) -> None:
+    def _count_sequence(self, cam: Any, sequence: int, arrival_us: int) -> None:
+        """Count the frames lost in a sequence gap, a node restart, or a jump too large to be losses."""
         if cam.last_sequence is not None:
-            if sequence > cam.last_sequence:
-                cam.lost += sequence - cam.last_sequence - 1
-            else:
+            gap = sequence - cam.last_sequence - 1
+            if gap < 0:
                 cam.restarts += 1  # numbering started over
-        cam.last_sequence = sequence
+            elif gap > self._plausible_gap(arrival_us - cam.last_sequence_arrival_us):
+                cam.sequence_jumps += 1  # not losses: the count restarts from here
+                if cam.sequence_jumps == 1:
+                    log.warning("camera %d: sequence number jumped from %d to %d, expected at most %d frames lost since its last frame; "
+                                "counting restarts (further jumps are counted in sequence_jumps)",
+                                cam.camera_id, cam.last_sequence, sequence, self._plausible_gap(arrival_us - cam.last_sequence_arrival_us))
+            else:
+                cam.lost += gap
+        cam.last_sequence, cam.last_sequence_arrival_us = sequence, arrival_us
+
+    def _plausible_gap(self, elapsed_us: int) -> int:
+        """The most frames a camera can have sent unseen in ``elapsed_us`` (see SEQUENCE_RATE_MARGIN)."""
+        return math.ceil((max(elapsed_us, 0) / 1e6 * SEQUENCE_RATE_MARGIN + SEQUENCE_SLACK_S) * self.config.fps)
 
     def _matcher_time_us(self, k: int, device_us: int) -> int:
         """The frame's time on the matcher's base: the device clock (wired) or the server clock, less
@@ -340,8 +404,7 @@ class FusionServer:
         server_now = now_us()
         if self.config.sync == "unsynchronised":
             return server_now
-        ready = [c for c in self._clocks if c.ready]
-        return ready[0].to_device_us(server_now) if ready else None
+        return self._shared_time.now_us(server_now)
 
     # ------------------------------------------------------------------ fuse
     def _fuse_tick(self, time_us: int, frames: list[tuple[int, Any]]) -> None:
@@ -378,6 +441,7 @@ class FusionServer:
         self._counted_people = {a.person_id for a in assignments if a.confirmed}
         self.stats.people = len(self._counted_people)
         self.stats.reidentified = self.tracker.reidentified
+        self.stats.untracked_groups = self.tracker.untracked_groups
         self._forget_tracks()
 
     def _expire_people(self) -> None:

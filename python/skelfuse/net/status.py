@@ -44,8 +44,12 @@ class CameraStats:
     lost: int = 0  # sequence-number gaps: frames sent but never received
     rejected: int = 0  # timestamps not increasing (clock jumped back, duplicated frames)
     restarts: int = 0  # sequence numbers starting over: the node was restarted
+    sequence_jumps: int = 0  # sequence gaps too large to be losses (the count restarted there)
+    set_aside: int = 0  # frames whose time ran away from the camera's clock or the rig's (not matched)
+    set_aside_reason: str | None = None  # why the last of them was set aside
     last_arrival_s: float | None = None
     last_sequence: int | None = None
+    last_sequence_arrival_us: int = 0
     offset_ms: float = 0.0
     drift_ppm: float = 0.0
     clock_jumps: int = 0
@@ -68,9 +72,12 @@ class ServerStats:
         self.late_ticks = 0
         self.people = 0
         self.reidentified = 0
+        self.untracked_groups = 0  # groups of bodies beyond AssociationConfig.max_people: not tracked
         self.filter_lag_ms = 0.0
         self.last_fused_s: float | None = None  # server time of the last fused frame published
         self.overflowed: list[int] = [0] * len(camera_ids)
+        self.late_frames: list[int] = [0] * len(camera_ids)  # per camera: came after their tick went out
+        self.refused: dict[str, int] = {}  # frames refused at the door, by reason (net/door.py)
         self.fused_rate = Rate()
         self.latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.server_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
@@ -102,6 +109,10 @@ class ServerStats:
                 "overflowed": self.overflowed[k],
                 "rejected": c.rejected,
                 "restarts": c.restarts,
+                "sequence_jumps": c.sequence_jumps,
+                "set_aside": c.set_aside,
+                "set_aside_reason": c.set_aside_reason,
+                "late_frames": self.late_frames[k],
                 "offset_ms": c.offset_ms,
                 "drift_ppm": c.drift_ppm,
                 "clock_jumps": c.clock_jumps,
@@ -118,6 +129,7 @@ class ServerStats:
             "late_ticks": self.late_ticks,
             "people": self.people,
             "reidentified": self.reidentified,
+            "untracked_groups": self.untracked_groups,
             "latency_ms_p50": lat50,
             "latency_ms_p99": lat99,
             "server_ms_p50": srv50,
@@ -126,6 +138,7 @@ class ServerStats:
             "malformed": self.malformed,
             "unknown_camera": self.unknown_camera,
             "auth_failed": self.auth_failed,
+            "refused": dict(self.refused),
             "ingest_dropped": self.ingest_dropped,
             "record_errors": self.record_errors,
         }
@@ -136,9 +149,9 @@ class ServerStats:
         parts = []
         for cid, c in d["cameras"].items():
             age = "   -" if c["age_ms"] is None else f"{c['age_ms']:4.0f}ms"
-            drops = c["lost"] + c["overflowed"] + c["rejected"]
+            drops = c["lost"] + c["overflowed"] + c["rejected"] + c["set_aside"] + c["late_frames"]
             parts.append(f"cam{cid} {c['fps']:5.1f}fps {age} drop{drops} off{c['offset_ms']:+.1f}ms")
-        bad = d["malformed"] + d["unknown_camera"] + d["auth_failed"]
+        bad = d["malformed"] + d["unknown_camera"] + d["auth_failed"] + sum(d["refused"].values())
         fused = (
             f"fused {d['fused_fps']:5.1f}fps latency p50 {d['latency_ms_p50']:.1f} p99 {d['latency_ms_p99']:.1f}ms "
             f"(server p99 {d['server_ms_p99']:.2f}ms, filter lag {d['filter_lag_ms']:.0f}ms)"
