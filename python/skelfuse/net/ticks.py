@@ -76,12 +76,6 @@ class LiveMatcher:
         if k in self._slot and len(self.live) > 1:
             self._set_live([j for j in self.live if j != k])
 
-    def restart(self) -> None:
-        """Forget every waiting frame and every decided instant (the time base itself moved)."""
-        self._fold_counts(self._matcher, self.live)
-        self._matcher = self._new(len(self.live))
-        self.decided_until_us = None
-
     def update_live(self, now_s: float, last_arrival_s: list[float | None]) -> None:
         """Take out cameras silent for ``absent_after_s`` (never the last live one); a camera never
         heard from counts as silent since this matcher was made (a node that was never started)."""
