@@ -22,8 +22,8 @@
 //!    hand-made fuser; for the network by its world offset's fusion, else by `confidence`; training
 //!    hangs its `truth` targets from the same root): a hand-made fusion with this frame's bone
 //!    lengths where its world skeleton has both ends observed or placed by the memory (and the
-//!    memory's surest places kept), the user's estimated lengths elsewhere; the network with the
-//!    user's lengths, then the memory's places for the joints no view observes.
+//!    memory's surest places kept), the network with its views' observed lengths (then the memory's
+//!    places for the joints no view observes), the user's estimated lengths elsewhere.
 
 use thiserror::Error;
 
@@ -174,6 +174,8 @@ struct BatchScratch {
     lengths_tile: Vec<[f32; LANES]>,
     /// `[T*J*3]` world mm: per frame, the memory's places for the joints no view observes (NaN: none).
     memory_fill: Vec<f32>,
+    /// `[T*J]` mm: per frame, the rebuild's bone lengths (the views' observed ones; `lengths` elsewhere).
+    rebuild_lengths: Vec<f32>,
 }
 
 impl Fuser {
@@ -375,7 +377,7 @@ impl Fuser {
                 }
                 let root = [batch.roots[3 * t], batch.roots[3 * t + 1], batch.roots[3 * t + 2]];
                 let out = &mut positions[t * j3..(t + 1) * j3];
-                denormalize_into(&self.topology, frame, &batch.lengths[t * j..(t + 1) * j], root, out);
+                denormalize_into(&self.topology, frame, &batch.rebuild_lengths[t * j..(t + 1) * j], root, out);
                 mark_unseen(out, &confidence[t * j..(t + 1) * j]);
                 if self.memory.is_some() {
                     memory::apply_fill(&batch.memory_fill[t * j3..(t + 1) * j3], out, &mut confidence[t * j..(t + 1) * j]);
@@ -434,7 +436,8 @@ impl Fuser {
         if self.memory.is_some() {
             batch.memory_fill.resize(frames * j * 3, f32::NAN);
         }
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill } = batch;
+        batch.rebuild_lengths.resize(frames * j, 0.0);
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill, rebuild_lengths } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -460,6 +463,11 @@ impl Fuser {
             transform::views_into_tile(&self.world_from_camera, frames_in_tile, tile.len(), world);
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
+            }
+            for (lane, t) in tile.clone().enumerate() {
+                let (w, l) = (&*world, &*levels);
+                let (point, level) = (|v: usize, joint: usize| lanes::point(w, v * j + joint, lane), |v: usize, joint: usize| l[v * j + joint][lane]);
+                observed_view_lengths_into(&self.topology, k, point, level, &lengths[t * j..(t + 1) * j], &mut rebuild_lengths[t * j..(t + 1) * j]);
             }
             if let Some(m) = self.memory.as_mut() {
                 for (lane, t) in tile.clone().enumerate() {
@@ -652,22 +660,26 @@ impl Fuser {
         true
     }
 
-    /// Step 5: rebuild at the fused root with the user's bone lengths — for a hand-made fusion,
-    /// this frame's bones where its world skeleton has both ends observed or placed by the memory
-    /// (the trackers' bones stretch with the pose by 10–20 mm, both views alike: on the real
-    /// recordings a rebuild at constant lengths moved the hands 40–50 mm off every view), and the
-    /// running estimate elsewhere; for the network, the running estimate.
+    /// Step 5: rebuild at the fused root with this frame's bone lengths where they are known — for
+    /// a hand-made fusion, its world skeleton's where both ends are observed or placed by the
+    /// memory; for the network, the mean of the views' that observe both ends — and the user's
+    /// running estimate elsewhere (the trackers' bones stretch with the pose by 10–20 mm, both views
+    /// alike: on the real recordings a rebuild at constant lengths moved the hands 40–50 mm off
+    /// every view).
     fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
         let (j, root) = (self.topology.num_joints(), self.topology.root());
         let (fused_root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels);
-        let lengths = if let Method::Hand(_) = self.method {
+        if let Method::Hand(_) = self.method {
             let fill = self.memory.as_ref().map(|_| &self.memory_fill[..]);
-            let placed = |joint: usize| out_confidence[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
-            frame_lengths_into(&self.topology, &self.fused_world, placed, self.bones.lengths_mm(), &mut self.frame_lengths_mm);
-            &self.frame_lengths_mm[..]
+            let placed = |_, joint: usize| out_confidence[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+            let fused = &self.fused_world;
+            frame_lengths_into(&self.topology, 1, |_, joint| [0, 1, 2].map(|a| fused[3 * joint + a]), placed, self.bones.lengths_mm(), &mut self.frame_lengths_mm);
         } else {
-            self.bones.lengths_mm()
-        };
+            let (world, levels) = (&self.world, &self.levels);
+            let point = |k: usize, joint: usize| [0, 1, 2].map(|a| world[(k * j + joint) * 3 + a]);
+            observed_view_lengths_into(&self.topology, self.camera_ids.len(), point, |k, joint| levels[k * j + joint], self.bones.lengths_mm(), &mut self.frame_lengths_mm);
+        }
+        let lengths = &self.frame_lengths_mm[..];
         let world_root = [0, 1, 2].map(|a| self.fused_world[3 * root + a]);
         let root_mm = if matches!(self.method, Method::Hand(_)) && world_root.iter().all(|v| v.is_finite()) { world_root } else { fused_root };
         denormalize_into(&self.topology, normalized, lengths, root_mm, out_positions);
@@ -684,19 +696,47 @@ impl Fuser {
     }
 }
 
-/// `out` `[J]` mm: per joint, the length of its bone in `world` `[J*3]` where `placed` holds for
-/// both ends and the length is finite and > 0, else `fallback_mm` (the root's entry: the fallback's).
-fn frame_lengths_into(topology: &Topology, world: &[f32], placed: impl Fn(usize) -> bool, fallback_mm: &[f32], out: &mut [f32]) {
+/// `out` `[J]` mm: per joint, the mean length of its bone over the `views` skeletons (`point(view,
+/// joint)` mm) where `placed(view, joint)` holds for both ends and the length is finite and > 0,
+/// else `fallback_mm` (the root's entry: the fallback's). The rebuild's lengths of this frame.
+fn frame_lengths_into(
+    topology: &Topology,
+    views: usize,
+    point: impl Fn(usize, usize) -> [f32; 3],
+    placed: impl Fn(usize, usize) -> bool,
+    fallback_mm: &[f32],
+    out: &mut [f32],
+) {
     out.copy_from_slice(fallback_mm);
     for &(parent, joint) in topology.bones() {
-        if placed(parent) && placed(joint) {
-            let d = [0, 1, 2].map(|a| world[3 * joint + a] - world[3 * parent + a]);
-            let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            if length.is_finite() && length > 0.0 {
-                out[joint] = length;
+        let (mut sum, mut count) = (0.0f32, 0u32);
+        for v in 0..views {
+            if placed(v, parent) && placed(v, joint) {
+                let (c, p) = (point(v, joint), point(v, parent));
+                let length = ((c[0] - p[0]).powi(2) + (c[1] - p[1]).powi(2) + (c[2] - p[2]).powi(2)).sqrt();
+                if length.is_finite() && length > 0.0 {
+                    sum += length;
+                    count += 1;
+                }
             }
         }
+        if count > 0 {
+            out[joint] = sum / count as f32;
+        }
     }
+}
+
+/// The network's rebuild lengths of one frame: its views' bones where they observe both ends
+/// ([`frame_lengths_into`]), the running estimate elsewhere.
+fn observed_view_lengths_into(
+    topology: &Topology,
+    cameras: usize,
+    point: impl Fn(usize, usize) -> [f32; 3],
+    level: impl Fn(usize, usize) -> u8,
+    fallback_mm: &[f32],
+    out: &mut [f32],
+) {
+    frame_lengths_into(topology, cameras, point, |v, joint| level(v, joint) >= OBSERVED_LEVEL, fallback_mm, out);
 }
 
 /// Every value is finite (its exponent bits are not all ones), tested on the bits so the loop
