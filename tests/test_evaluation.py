@@ -291,7 +291,8 @@ def test_real_data_self_supervised_network_beats_trusting_the_low_view(shared_da
     train_set, test_set = load_dual(shared_data, "02"), load_dual(shared_data, "01")
     test_set.rig = train_set.rig
     model = sf.training.train(
-        [train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64)
+        [train_set], target="consensus", seed=0, progress=False, augment_copies=5, max_epochs=25, hidden=(64, 64, 64),
+        residual=False,  # the direct network: the one that rebuilds a lost joint from the rest of its view
     )
     methods = real_data_test(test_set, model, fuser_options={"memory": False})["methods"]
     assert methods["mlp"]["ratio_to_low"] < 0.8

@@ -45,7 +45,7 @@ class TrainConfig:
     #: Hidden layer widths (the paper's Table I: three hidden layers).
     hidden: tuple[int, ...] = (128, 128, 128)
     #: Learn a correction to a hand-made fusion of the views (True; which one: ``offset``) or the
-    #: skeleton itself (False, the paper's network; the default of ``target="consensus"``).
+    #: skeleton itself (False, the paper's network).
     residual: bool = True
     #: What a residual network corrects, fused as the hand-made fusers fuse (the world views, then
     #: normalised): ``"world_robust"`` (the default: the ``robust`` fuser, ~1–3 µs per frame for 3
@@ -221,9 +221,10 @@ def train(
         # to rebuild a lost joint from the rest of that view. Measured on the real dual recording.
         options.setdefault("augment", OcclusionAugment(pair_prob=1.0))
         options.setdefault("augment_copies", CONSENSUS_COPIES)
-        # The direct network rebuilds a lost joint from the rest of its view; the residual one,
-        # starting from the lone LOW guess, did not learn to (real-data test: 0.52 vs 0.84 × LOW).
-        options.setdefault("residual", False)
+        # Residual, as everywhere: the memory across frames places the joints no view observes (the
+        # direct network's one gain, rebuilding them from the rest of the view: 0.52 vs 0.84 × LOW
+        # without the memory), and a direct network learns the rig: on the other shared rig it was
+        # 214–323 mm from the views where they see the joint, the residual one 6–8 mm (robust 2–3).
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
