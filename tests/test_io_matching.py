@@ -127,8 +127,15 @@ def test_several_bodies_are_reduced_to_the_main_person():
     rec.positions[rec.body_ids == 9, :, 2] = 1200.0  # body 9 is closer: it wins the tie
     main = main_person(rec)
     assert main.body_id_counts() == {9: 4}
-    s = match_frames([rec, _recording(np.arange(4) * 33_333 + 100)])
-    assert np.all(s.body_ids[:, 0] == 9)
+    # Without a rig, camera 0's two bodies cannot be told apart from camera 1's one: refused,
+    # unless the body to keep is named.
+    other = _recording(np.arange(4) * 33_333 + 100)
+    with pytest.raises(RecordingError, match=r"several people and no rig .*\[1\.0, 0\.0\].*body_ids="):
+        match_frames([rec, other])
+    s = match_frames([rec, other], body_ids=[9, None])
+    assert np.all(s.body_ids[:, 0] == 9) and s.metadata["people"]["method"] == "body_ids"
+    with pytest.raises(InputValueError, match=r"body_ids\[0\] = 4: <memory> has no body 4; its body ids .* are \{5: 4, 9: 4\}"):
+        match_frames([rec, other], body_ids=[4, None])
 
 
 def test_main_person_follows_a_new_id_when_the_old_one_is_gone():
