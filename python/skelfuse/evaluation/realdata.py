@@ -357,9 +357,11 @@ def evaluate_real_sets(
     "model": {...} (with a ``model``: its test on every set, refusals included)}``. Errors in mm
     against the hidden MEDIUM value; ``ratio_to_low`` ÷ trusting the LOW guess.
     """
+    if network:
+        rigs = find_real_sets(root)  # before minutes of reading and calibrating
+        if len(rigs) < 2:
+            raise InputValueError(f"{root}: leave-one-rig-out needs at least two rig folders of sets, found {len(rigs)} ({', '.join(rigs)})")
     sets = read_real_sets(root, progress=progress)
-    if network and len(sets) < 2:
-        raise InputValueError(f"{root}: leave-one-rig-out needs at least two rig folders of sets, found {len(sets)} ({', '.join(sets)})")
     out: dict = {"root": str(root), "rigs": {}}
     every = []
     for rig, sessions in sets.items():
@@ -438,8 +440,8 @@ def real_sets_markdown(results: dict) -> str:
             lines.append(f"| {rig} | {name} | {s['frames']} | {cells[0]} | {pose} | {resid} | " + " | ".join(cells[1:]) + " |")
     lines.append("")
     for rig, r in rigs.items():
-        lines += _section(f"## {rig}", r["pooled"], "sets")
-    lines += _section(f"## {'All rigs' if len(rigs) > 2 else 'Both rigs' if len(rigs) == 2 else 'All sets'} pooled", results["pooled"], "sets")
+        lines += _section(f"## {rig}", r["pooled"], "")
+    lines += _section(f"## {'All rigs' if len(rigs) > 2 else 'Both rigs' if len(rigs) == 2 else 'All sets'} pooled", results["pooled"], "")
     if "model" in results:
         lines += ["## The given model", ""]
         for rig, r in results["model"]["rigs"].items():
@@ -456,7 +458,7 @@ def real_sets_markdown(results: dict) -> str:
         ]
         for e in results["leave_one_rig_out"]:
             title = (
-                f"### trained on {e['trained_on']} ({len(e['train_sets'])} sets, {e['epochs']} epochs, "
+                f"### trained on {e['trained_on']} ({_count(len(e['train_sets']), 'set')}, {_count(e['epochs'], 'epoch')}, "
                 f"{e['train_seconds']:.0f} s), tested on {e['tested_on']}"
             )
             lines += _tested(title, e)
@@ -466,21 +468,26 @@ def real_sets_markdown(results: dict) -> str:
 def _tested(title: str, entry: dict) -> list[str]:
     lines = []
     if entry["pooled"] is not None:
-        lines += _section(title, entry["pooled"], "sets accepted")
+        lines += _section(title, entry["pooled"], " accepted")
     else:
         lines += [f"{title}: refused", ""]
     refused = entry["refused"]
     if refused:
-        messages = sorted(set(refused.values()))
-        lines += [f"Refused on {len(refused)} of {len(entry['sets'])} sets ({', '.join(refused)}):", ""]
-        lines += [f"> {m}" for m in messages] + [""]
+        first, message = next(iter(refused.items()))
+        lines += [f"Refused on {_count(len(refused), 'set')} of {len(entry['sets'])} ({', '.join(refused)}); on {first}:", "", f"> {message}", ""]
+        if len(set(refused.values())) > 1:
+            lines += ["(on the others alike, with their own figures: every message is in results.json)", ""]
     return lines
 
 
-def _section(title: str, summary: dict | None, sets_word: str) -> list[str]:
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _section(title: str, summary: dict | None, suffix: str) -> list[str]:
     if summary is None:
         return [f"{title}: no set with a hidden joint", ""]
-    return [f"{title}: {summary['cases']} hidden MEDIUM joints in {summary['sets']} {sets_word}", "", completion_table(summary)]
+    return [f"{title}: {summary['cases']} hidden MEDIUM joints in {_count(summary['sets'], 'set')}{suffix}", "", completion_table(summary)]
 
 
 def _mm(m: dict) -> str:
