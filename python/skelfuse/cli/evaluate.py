@@ -30,8 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "mean, confidence and robust. --network also trains the network self-supervised "
             "(target consensus) on each rig's sets in turn and tests it on the other rigs' (leave one rig out); "
             "a model records its training rigs and is refused for another rig (reported as refused, with the "
-            "reason: that is the correct answer). Nothing is tuned to these sets: the fusers' and the "
-            "trainer's defaults."
+            "reason: that is the correct answer). Nothing is tuned to these sets here: the fusers' and the "
+            "trainer's defaults are measured as they are (the memory's settings were chosen once on "
+            "bjarne_trial, arne_flywheel held out: docs/learning.md)."
         ),
         epilog=(
             "Examples:\n"

@@ -404,7 +404,8 @@ REAL_SETS_INTRO = (
     "against it, and that mean ÷ trusting the LOW guess (below 1: better than the guess). Beside the "
     "fusers (with their memory across frames) the baselines that learn nothing — trusting LOW, holding "
     "the joint's last observed value — and `robust` without its memory. Every set is calibrated from its "
-    "own skeletons; nothing is tuned to these sets (the fusers' and the trainer's defaults). Pooled "
+    "own skeletons; nothing is tuned to these sets here (the fusers' and the trainer's defaults; the "
+    "memory's settings were chosen once on bjarne_trial, arne_flywheel held out). Pooled "
     "figures are over every hidden joint of the sets pooled (case-weighted)."
 )
 
