@@ -156,3 +156,22 @@ def test_a_few_ghost_bodies_keep_each_cameras_main_person_silently(sim):
     people = session.metadata["people"]
     assert people["method"] == "main_person" and people["several_bodies_share"] == [0.025, 0.0]
     assert np.all(session.body_ids[session.timestamps_us[:, 0] >= 0, 0] == 1)
+
+
+def test_a_session_files_rig_keeps_the_same_person_and_person_picks(sim, tmp_path):
+    from skelfuse.io import SessionWriter, read_session
+
+    recordings = _two_people(sim)
+    rig = sf.Rig(sim.rig.world_from_camera, camera_ids=[0, 1, 2])
+    path = tmp_path / "two.mcap"
+    with SessionWriter(path, rig=rig) as w:
+        for k, r in enumerate(recordings):
+            for ts in r.frame_timestamps_us():
+                rows = np.flatnonzero(r.timestamps_us == ts)
+                w.write_camera_frame(k, int(ts), r.positions[rows], r.confidence[rows], body_ids=r.body_ids[rows])
+    f = read_session(path)
+    first, second = f.to_session(), f.to_session(person=2)
+    assert first.metadata["people"]["body_ids"] == {"0": [1], "1": [2], "2": [1]}
+    assert second.metadata["people"]["body_ids"] == {"0": [2], "1": [1], "2": [2]}
+    who = _person_of_views(second, sim)
+    assert np.all(who[who >= 0] == 1)

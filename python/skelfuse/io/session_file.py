@@ -120,8 +120,14 @@ class SessionFile:
         offsets_us: Sequence[int] | None = None,
         reference: int = 0,
         min_cameras: int = 1,
+        *,
+        person: int | None = None,
+        body_ids: Sequence[int | None] | None = None,
     ) -> Session:
         """Match the cameras' frames into a :class:`Session` (see :func:`~skelfuse.io.match_frames`).
+
+        With several people, the file's rig (when it covers the cameras) associates them by world
+        position; ``person`` and ``body_ids`` choose who is kept, as in ``match_frames``.
 
         Cameras are in rig order; a rig with cameras missing from the file is dropped (the session
         keeps ``metadata["rig_dropped"]``). Without ``offsets_us``, the rig's
@@ -142,6 +148,8 @@ class SessionFile:
             reference=reference,
             min_cameras=min_cameras,
             rig=rig,
+            person=person,
+            body_ids=body_ids,
         )
         session.metadata.update({"camera_ids": ids, "source": self.path, "recorded": self.metadata})
         if self.rig is not None and rig is None:
