@@ -117,6 +117,8 @@ pub struct ViewMemory {
     variance_mm2: Vec<f32>,
     /// `[J]` σ (mm) of the last frame's fill (∞: none).
     fill_sigma_mm: Vec<f32>,
+    /// `[J]` this frame's joints whose completion is needed (no view observes them, or one below).
+    needed: Vec<bool>,
 }
 
 impl ViewMemory {
@@ -134,6 +136,7 @@ impl ViewMemory {
             completed_mm: vec![[0.0; 3]; kj],
             variance_mm2: vec![f32::INFINITY; kj],
             fill_sigma_mm: vec![f32::INFINITY; topology.num_joints()],
+            needed: vec![false; topology.num_joints()],
         }
     }
 
@@ -178,11 +181,19 @@ impl ViewMemory {
             }
         }
         self.fill_sigma_mm.resize(j, f32::INFINITY);
-        if (0..j).all(|joint| (0..self.cameras).any(|k| observed(k, joint))) {
+        // The joints no view observes, and the joints above them: the only completions needed.
+        self.needed.resize(j, false);
+        for (joint, needed) in self.needed.iter_mut().enumerate() {
+            *needed = !(0..self.cameras).any(|k| observed(k, joint));
+        }
+        if !self.needed.contains(&true) {
             // Every joint is observed by some view (the common case): nothing to place.
             fill.fill(f32::NAN);
             self.fill_sigma_mm.fill(f32::INFINITY);
             return;
+        }
+        for &(parent, joint) in self.tree.iter().rev() {
+            self.needed[parent] |= self.needed[joint];
         }
         let cfg = self.config;
         let (w_other, w_guess) = (1.0 / (cfg.other_view_sigma_mm * cfg.other_view_sigma_mm), 1.0 / (cfg.guess_sigma_mm * cfg.guess_sigma_mm));
@@ -197,6 +208,10 @@ impl ViewMemory {
             };
             for &(parent, joint) in &self.tree {
                 let (i, ip) = (k * j + joint, k * j + parent);
+                if !self.needed[joint] {
+                    self.variance_mm2[i] = f32::INFINITY;
+                    continue;
+                }
                 if observed(k, joint) {
                     (self.completed_mm[i], self.variance_mm2[i]) = (point(k, joint), 0.0);
                     continue;
