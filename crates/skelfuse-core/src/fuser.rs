@@ -174,6 +174,8 @@ struct BatchScratch {
     lengths_tile: Vec<[f32; LANES]>,
     /// `[T*J*3]` world mm: per frame, the memory's places for the joints no view observes (NaN: none).
     memory_fill: Vec<f32>,
+    /// `[T*J]` mm: per frame, the σ of each of the memory's places (∞: none).
+    memory_sigma: Vec<f32>,
     /// `[T*J]` mm: per frame, the rebuild's bone lengths (the views' observed ones; `lengths` elsewhere).
     rebuild_lengths: Vec<f32>,
 }
@@ -320,9 +322,9 @@ impl Fuser {
             }
         }
         self.apply_hand_prior(&mut out.normalized);
-        self.finish(&out.normalized, &mut out.positions, &out.confidence);
-        if let (Method::Mlp(_), Some(_)) = (&self.method, &self.memory) {
-            memory::apply_fill(&self.memory_fill, &mut out.positions, &mut out.confidence);
+        self.finish(&out.normalized, &mut out.positions, &mut out.confidence);
+        if let (Method::Mlp(_), Some(m)) = (&self.method, &self.memory) {
+            memory::apply_sure_fill(&self.memory_fill, m.fill_sigma_mm(), m.config().keep_sigma_mm, &mut out.positions, &mut out.confidence);
         }
         Ok(())
     }
@@ -379,8 +381,9 @@ impl Fuser {
                 let out = &mut positions[t * j3..(t + 1) * j3];
                 denormalize_into(&self.topology, frame, &batch.rebuild_lengths[t * j..(t + 1) * j], root, out);
                 mark_unseen(out, &confidence[t * j..(t + 1) * j]);
-                if self.memory.is_some() {
-                    memory::apply_fill(&batch.memory_fill[t * j3..(t + 1) * j3], out, &mut confidence[t * j..(t + 1) * j]);
+                if let Some(m) = &self.memory {
+                    let (fill, sigma) = (&batch.memory_fill[t * j3..(t + 1) * j3], &batch.memory_sigma[t * j..(t + 1) * j]);
+                    memory::apply_sure_fill(fill, sigma, m.config().keep_sigma_mm, out, &mut confidence[t * j..(t + 1) * j]);
                 }
             }
         }
@@ -435,9 +438,10 @@ impl Fuser {
         batch.lengths_tile.resize(per_frame / 3, [0.0; LANES]);
         if self.memory.is_some() {
             batch.memory_fill.resize(frames * j * 3, f32::NAN);
+            batch.memory_sigma.resize(frames * j, f32::INFINITY);
         }
         batch.rebuild_lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill, rebuild_lengths } = batch;
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill, memory_sigma, rebuild_lengths } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -473,6 +477,7 @@ impl Fuser {
                 for (lane, t) in tile.clone().enumerate() {
                     let (w, l) = (&*world, &*levels);
                     m.step(|v, joint| lanes::point(w, v * j + joint, lane), |v, joint| l[v * j + joint][lane], &mut memory_fill[t * j * 3..(t + 1) * j * 3]);
+                    memory_sigma[t * j..(t + 1) * j].copy_from_slice(m.fill_sigma_mm());
                 }
             }
             if let Some(h) = &self.hand_prior {
@@ -666,7 +671,7 @@ impl Fuser {
     /// running estimate elsewhere (the trackers' bones stretch with the pose by 10–20 mm, both views
     /// alike: on the real recordings a rebuild at constant lengths moved the hands 40–50 mm off
     /// every view).
-    fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &[f32]) {
+    fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &mut [f32]) {
         let (j, root) = (self.topology.num_joints(), self.topology.root());
         let (fused_root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels);
         if let Method::Hand(_) = self.method {
@@ -685,13 +690,9 @@ impl Fuser {
         denormalize_into(&self.topology, normalized, lengths, root_mm, out_positions);
         mark_unseen(out_positions, out_confidence);
         if let (Method::Hand(_), Some(m)) = (&self.method, &self.memory) {
-            // The memory's surest places stay where it put them (see `MemoryConfig::keep_sigma_mm`).
-            let keep = m.config().keep_sigma_mm;
-            for ((p, f), &sigma) in out_positions.chunks_exact_mut(3).zip(self.memory_fill.chunks_exact(3)).zip(m.fill_sigma_mm()) {
-                if sigma < keep && f.iter().all(|v| v.is_finite()) {
-                    p.copy_from_slice(f);
-                }
-            }
+            // The memory's surest places stay where it put them (its other places went in before
+            // the body-model stages, and their levels are raised already).
+            memory::apply_sure_fill(&self.memory_fill, m.fill_sigma_mm(), m.config().keep_sigma_mm, out_positions, out_confidence);
         }
     }
 }

@@ -21,8 +21,12 @@
 //!    the bone as another view observes it now (`other_view_sigma_mm`) and the bone as each LOW
 //!    guess has it (`guess_sigma_mm`); the variances add down the chain;
 //! 3. for every joint **no view observes** (all NONE or LOW), offers the inverse-variance mean of the
-//!    views' completions (the `fill` of [`ViewMemory::step`]); the pipeline puts it in the fused skeleton after
-//!    the rebuild, at level LOW (a joint no view reported at all is raised from NONE to LOW).
+//!    views' completions (the `fill` of [`ViewMemory::step`]) and its σ. A hand-made fusion puts it
+//!    into its world skeleton before bridging and normalising (the real trackers' guesses are so poor
+//!    that even an old memory is better: 0.39× trusting LOW, against 0.56× using only the sure
+//!    places), and puts the sure places (σ < [`MemoryConfig::keep_sigma_mm`]) back after the hand
+//!    prior and the rebuild; the network's rebuilt skeleton gets the sure ones, and every place of
+//!    a joint no view reported. A filled joint reports at least LOW.
 //!
 //! Joints some view observes are not touched. It adds no lag: only past frames are used. Age counts
 //! calls, one per camera frame; [`ViewMemory::reset`] forgets everything (a person left). The
@@ -283,8 +287,20 @@ impl ViewMemory {
 /// Put the memory's places (`fill` `[J*3]` world mm, NaN: none) into a fused skeleton (`positions`
 /// `[J*3]` world mm, `levels` `[J]`): a filled joint reports at least [`FILLED_LEVEL`].
 pub fn apply_fill(fill: &[f32], positions: &mut [f32], levels: &mut [f32]) {
-    for ((f, p), level) in fill.chunks_exact(3).zip(positions.chunks_exact_mut(3)).zip(levels.iter_mut()) {
-        if f.iter().all(|v| v.is_finite()) {
+    apply_fill_where(fill, positions, levels, |_, _| true);
+}
+
+/// [`apply_fill`] where the place is surer than `keep_sigma_mm` (`sigma_mm` `[J]`, the fill's σ:
+/// [`ViewMemory::fill_sigma_mm`]), or where the fused skeleton has nothing (level 0): after the
+/// body-model stages (bridging, the hand prior, the network), which place a long-lost joint better
+/// than an old memory in simulation (see [`MemoryConfig::keep_sigma_mm`]).
+pub fn apply_sure_fill(fill: &[f32], sigma_mm: &[f32], keep_sigma_mm: f32, positions: &mut [f32], levels: &mut [f32]) {
+    apply_fill_where(fill, positions, levels, |joint, level| level <= 0.0 || sigma_mm[joint] < keep_sigma_mm);
+}
+
+fn apply_fill_where(fill: &[f32], positions: &mut [f32], levels: &mut [f32], take: impl Fn(usize, f32) -> bool) {
+    for (joint, ((f, p), level)) in fill.chunks_exact(3).zip(positions.chunks_exact_mut(3)).zip(levels.iter_mut()).enumerate() {
+        if f.iter().all(|v| v.is_finite()) && take(joint, *level) {
             p.copy_from_slice(f);
             *level = level.max(FILLED_LEVEL);
         }
