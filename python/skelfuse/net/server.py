@@ -309,7 +309,7 @@ class FusionServer:
         if frame["num_joints"] != self.num_joints:
             self.stats.malformed += 1  # a node with another topology: valid bytes, wrong content
             return
-        refusal = door.timestamp_refusal(frame)
+        refusal = door.timestamp_refusal(frame) or door.position_refusal(frame)
         if refusal is not None:
             self._refuse(*refusal)
             return
