@@ -40,8 +40,8 @@ The guarantees checked (docs/live.md's fault table), each a test of the one run:
    once per tick, in time order. The person is recognised by position, not by id: its id is not
    asserted, because a flood of stale frames can make the server lose it for > 0.5 s and give it
    a new id (seen while this test was written: 1 → 11 → 16, a stale flood let a lone camera set
-   the shared time 10 s back and the real frames were set aside as "ahead"; not fixed here). Before the attack its frames are within ~30–60 mm; during it a view is
-   sometimes missing (set aside, replaced, dropped in a flood), which costs tens of mm. A spoofed
+   the shared time 10 s back and the real frames were set aside as "ahead"; not fixed here).
+   Before the attack its frames are within ~30–60 mm; during it a view is sometimes missing (set aside, replaced, dropped in a flood), which costs tens of mm. A spoofed
    body fused into the person would pull it by a third or more of its ≥ 3 m offset (≥ 1000 mm
    with three views), so the bound sits between the two: 250 mm, ten times under that pull;
 4. the recording (closed by SIGTERM) opens with ``sf.io.read_session`` without a warning and holds
