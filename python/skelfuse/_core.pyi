@@ -38,6 +38,13 @@ class Topology:
     def __len__(self) -> int: ...
 
 K4ABT_32: Topology
+#: The tracker's confidence levels (skelfuse_core::levels): NONE 0, LOW 1, MEDIUM 2, HIGH 3; OBSERVED
+#: the lowest level that counts as observed (MEDIUM).
+NONE: int
+LOW: int
+MEDIUM: int
+HIGH: int
+OBSERVED: int
 KINECT_V2_25: Topology
 
 def cpu_features() -> dict[str, Any]: ...

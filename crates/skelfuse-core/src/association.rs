@@ -18,9 +18,9 @@ pub use assignment::{gated_assignment, gated_assignment_per_group, linear_sum_as
 
 /// Confidence level from which a joint counts as observed for distances (LOW = predicted, still
 /// near the body).
-pub const OBSERVED_LEVEL: u8 = 1;
+pub const DISTANCE_LEVEL: u8 = crate::levels::LOW;
 /// Confidence level from which a bone's length is trusted for the size (MEDIUM = seen).
-pub const MEASURED_LEVEL: u8 = 2;
+pub const MEASURED_LEVEL: u8 = crate::levels::OBSERVED;
 /// Bones shorter than this (mm, reference) are left out of the size: hands and face are noisy.
 pub const SIZE_MIN_BONE_MM: f64 = 80.0;
 /// Fewest measured long bones for a size: with fewer the median is one or two noisy bones.
@@ -125,7 +125,7 @@ impl<'a> Bodies<'a> {
 }
 
 /// `[N, P]` row-major: the mean distance (mm) of each body's observed joints (confidence ≥
-/// [`OBSERVED_LEVEL`]; all joints when a body has none) to each skeleton `[P, J, 3]`.
+/// [`DISTANCE_LEVEL`]; all joints when a body has none) to each skeleton `[P, J, 3]`.
 ///
 /// With `mirror` each entry is the smaller of the body's and its left/right mirror image's
 /// distance: a tracker that swaps sides (a person seen from behind) still sees the same person.
@@ -142,9 +142,9 @@ pub fn distance_matrix_mm(bodies: &Bodies<'_>, skeletons_in_world: &[f64], mirro
     let mut seen = vec![false; j];
     for b in 0..bodies.len() {
         let levels = bodies.levels(b);
-        let any_seen = levels.iter().any(|&c| c >= OBSERVED_LEVEL);
+        let any_seen = levels.iter().any(|&c| c >= DISTANCE_LEVEL);
         for (s, &c) in seen.iter_mut().zip(levels) {
-            *s = !any_seen || c >= OBSERVED_LEVEL;
+            *s = !any_seen || c >= DISTANCE_LEVEL;
         }
         let joints = bodies.joints(b);
         for skeleton in skeletons_in_world.chunks_exact(3 * j) {

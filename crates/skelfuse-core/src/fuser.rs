@@ -41,7 +41,7 @@ use crate::transform::{self, RigidTransform, RigidTransformF32};
 use crate::world_fusion::{fuse_and_normalize, fuse_and_normalize_lanes, FusedTile, WorldTile};
 
 /// Highest valid confidence level (K4ABT HIGH).
-pub const MAX_LEVEL: u8 = 3;
+pub const MAX_LEVEL: u8 = crate::levels::HIGH;
 
 /// Frames per network call in [`Fuser::fuse_batch`]: the buffers of the network path stay at a
 /// chunk's size (1.5 MB of inputs for 3 cameras × 32 joints) however long the batch. The network

@@ -164,7 +164,7 @@ impl HandFuser {
 
 /// The lowest level a view must report for `robust` to test it against the others: below it (LOW)
 /// a joint is the tracker's guess, not an observation.
-pub(crate) const OBSERVED: u8 = 2;
+pub(crate) const OBSERVED: u8 = crate::levels::OBSERVED;
 
 /// `robust` on the valid views of one joint, starting from their weighted mean; a joint that only
 /// guesses report (no view at [`OBSERVED`] or above) is that weighted mean.

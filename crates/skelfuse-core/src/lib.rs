@@ -32,6 +32,7 @@ pub mod fuser;
 pub mod fusion;
 pub mod hand_prior;
 pub mod lanes;
+pub mod levels;
 pub mod matching;
 pub mod memory;
 pub mod mirror;

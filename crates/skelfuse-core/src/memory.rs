@@ -100,7 +100,7 @@ impl MemoryConfig {
 }
 
 /// The level a joint filled from memory reports (LOW: a guess).
-pub const FILLED_LEVEL: f32 = 1.0;
+pub const FILLED_LEVEL: f32 = crate::levels::LOW as f32;
 
 /// Age of a bone never observed since the last reset.
 const NEVER: u32 = u32::MAX;

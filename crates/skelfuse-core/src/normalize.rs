@@ -11,7 +11,7 @@ use crate::topology::Topology;
 pub const DEGENERATE_BONE_MM: f32 = 1e-6;
 
 /// Confidence level from which a joint counts as observed (K4ABT MEDIUM).
-pub const OBSERVED_LEVEL: u8 = 2;
+pub const OBSERVED_LEVEL: u8 = crate::levels::OBSERVED;
 
 /// Walk the bones root first, placing each child at `parent + length * direction(source)`.
 /// One division per bone (`length / |d|`); a bone shorter than [`DEGENERATE_BONE_MM`] puts the child

@@ -24,6 +24,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<topology::PyTopology>()?;
     m.add("K4ABT_32", topology::PyTopology { inner: skelfuse_core::Topology::k4abt_32() })?;
     m.add("KINECT_V2_25", topology::PyTopology { inner: skelfuse_core::Topology::kinect_v2_25() })?;
+    // The confidence levels (one home: skelfuse_core::levels).
+    use skelfuse_core::levels;
+    for (name, level) in [("NONE", levels::NONE), ("LOW", levels::LOW), ("MEDIUM", levels::MEDIUM), ("HIGH", levels::HIGH), ("OBSERVED", levels::OBSERVED)] {
+        m.add(name, level)?;
+    }
     m.add_function(wrap_pyfunction!(geometry::transform_points, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::normalize, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::denormalize, m)?)?;

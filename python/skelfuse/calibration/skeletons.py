@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .._core import MEDIUM
 from ..errors import CalibrationError, InputValueError, ShapeError, TopologyError
 from ..rig import CameraInfo, Rig
 from ..session import shift_cameras
@@ -35,8 +36,6 @@ from .posegraph import Edge, require_connected, spanning_tree_poses
 from .quality import skeleton_rig_problems
 from .robustfit import TRIM_KEEP, robust_fit, trimmed_kabsch
 
-#: K4ABT confidence level MEDIUM: the joint was observed, not predicted.
-MEDIUM = 2
 #: A pair needs this many shared MEDIUM joints, over at least MIN_PAIR_FRAMES ticks, to be an edge.
 MIN_PAIR_CORRESPONDENCES = 60
 MIN_PAIR_FRAMES = 10

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._core import LOW
 from ..errors import ShapeError
-
-LOW = 1
 
 #: Joint groups by name prefix (checked in this order; the first match wins).
 GROUP_PREFIXES: dict[str, tuple[str, ...]] = {

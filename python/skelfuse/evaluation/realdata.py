@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._core import LOW, MEDIUM, NONE
 from .. import _core
 from ..errors import InputValueError
 from .evaluate import HAND_METHODS, fused, single_view
-
-NONE, LOW, MEDIUM = 0, 1, 2
 
 
 def hidden_cases(confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -30,6 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .._core import MEDIUM
 from .recording import Recording
 
 #: A camera "sees several people" when at least this share of its frames (with a body) has two or more.
@@ -54,8 +55,6 @@ MAX_POINTS_PER_PAIR = 1500
 TRIM_KEEP = 0.8
 #: Fusion method fed back to the tracker as each person's state (the live server's default).
 TRACKER_FUSION_METHOD = "robust"
-
-MEDIUM = 2
 
 
 @dataclass

@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._core import LOW, MEDIUM, NONE
 from ..errors import InputValueError, ShapeError
-
-NONE, LOW, MEDIUM = 0, 1, 2
 #: Share of the pairs kept by each trimming round of the Kabsch fit (the worst 20 % are outliers:
 #: LOW predictions, left/right swaps).
 TRIM_KEEP = 0.8

@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._core import LOW, MEDIUM, NONE
 from ..errors import InputValueError
 from .skeleton import JOINT_NAMES, PARENTS, J, mirror_index
-
-NONE, LOW, MEDIUM = 0, 1, 2
 FIT_FILE = Path(__file__).with_name("tracker_fit.json")
 HAND_JOINTS = {"LEFT": ("HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"), "RIGHT": ("HAND_RIGHT", "HANDTIP_RIGHT", "THUMB_RIGHT")}
 #: Joints whose spontaneous LOW flicker the real recording shows (tips of the limbs, the ears).

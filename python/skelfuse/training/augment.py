@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._core import LOW, MEDIUM, NONE
 from ..errors import InputValueError
-
-NONE, LOW, MEDIUM = 0, 1, 2
 
 #: Joints at which a hidden limb starts (its whole subtree is hidden), matched by name prefix.
 LIMB_ROOT_PREFIXES = ("ELBOW", "WRIST", "HAND_", "KNEE", "ANKLE", "SHOULDER", "HEAD")

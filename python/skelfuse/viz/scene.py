@@ -7,9 +7,11 @@ from typing import Any
 
 import numpy as np
 
+from .. import _core
+
 #: A fused joint is drawn as occluded when no camera observed it (best level below MEDIUM: only
 #: predicted, LOW, or not seen at all).
-OBSERVED_LEVEL = 2
+OBSERVED_LEVEL = _core.OBSERVED
 #: Length of the drawn camera viewing direction (mm).
 CAMERA_ARROW_MM = 400.0
 

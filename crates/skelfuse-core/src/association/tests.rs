@@ -116,11 +116,11 @@ proptest! {
         prop_assert_eq!(got.len(), n * p);
         for b in 0..n {
             let conf = &confidence[b * j..(b + 1) * j];
-            let none_seen = conf.iter().all(|&c| c < OBSERVED_LEVEL);
+            let none_seen = conf.iter().all(|&c| c < DISTANCE_LEVEL);
             let reference = |perm: &dyn Fn(usize) -> usize, s: usize| {
                 let (mut sum, mut count) = (0.0, 0.0);
                 for i in 0..j {
-                    if none_seen || conf[perm(i)] >= OBSERVED_LEVEL {
+                    if none_seen || conf[perm(i)] >= DISTANCE_LEVEL {
                         let a = &joints[(b * j + perm(i)) * 3..][..3];
                         let t = &skeletons[(s * j + i) * 3..][..3];
                         sum += ((a[0] - t[0]).powi(2) + (a[1] - t[1]).powi(2) + (a[2] - t[2]).powi(2)).sqrt();
@@ -171,7 +171,7 @@ fn the_reference_body_has_size_one_and_too_few_bones_give_nan() {
     let (joints, mut confidence, bones, reference) = k4abt_body(&t, &[3.0; 96]);
     let size = |c: &[u8]| body_sizes(&Bodies::new(&joints, c, 32).unwrap(), &bones, &reference).unwrap()[0];
     assert!((size(&confidence) - 1.0).abs() < 1e-12);
-    confidence.fill(OBSERVED_LEVEL);
+    confidence.fill(DISTANCE_LEVEL);
     assert!(size(&confidence).is_nan());
 }
 
