@@ -212,7 +212,7 @@ impl<T> StreamingMatcher<T> {
             if config.offsets_us.is_empty() { vec![0; cameras] } else { config.offsets_us.clone() };
         let reference_offset = offsets[config.reference];
         Ok(Self {
-            relative_offsets_us: offsets.iter().map(|o| o - reference_offset).collect(),
+            relative_offsets_us: offsets.iter().map(|o| o.saturating_sub(reference_offset)).collect(),
             queues: (0..cameras).map(|_| VecDeque::new()).collect(),
             last_us: vec![None; cameras],
             newest_corrected_us: None,
@@ -591,6 +591,11 @@ mod tests {
     }
 
     /// Streams of K cameras with a common period, jitter, per-camera offsets and dropped frames.
+    /// Timestamps a hostile sender may put on the wire: anything, the extremes more often.
+    fn extreme_i64() -> impl Strategy<Value = i64> {
+        prop_oneof![Just(i64::MIN), Just(i64::MAX), Just(i64::MIN + 1), Just(i64::MAX - 1), Just(0i64), -100_000i64..100_000, any::<i64>()]
+    }
+
     fn streams() -> impl Strategy<Value = Vec<Vec<i64>>> {
         (1usize..4, 1usize..40).prop_flat_map(|(k, n)| {
             proptest::collection::vec(
@@ -660,6 +665,46 @@ mod tests {
             while let Some(t) = m.flush() { push_tick(t, &mut got); }
             prop_assert_eq!(got, batch.frame_indices);
             prop_assert_eq!(times, batch.tick_times_us);
+        }
+
+        /// The live server's admission path with extreme values (issue #22): any i64 timestamps —
+        /// ±2^63, jumps both ways — any offsets, tolerance and deadline, and any reference clock:
+        /// the matcher never panics (no overflow), every accepted frame comes out at most once (exactly
+        /// once after a flush), and a frame not after its camera's previous one is refused, counted.
+        #[test]
+        fn extreme_timestamps_never_panic_and_lose_or_repeat_no_frame(
+            events in proptest::collection::vec((0usize..3, extreme_i64(), prop_oneof![Just(None), extreme_i64().prop_map(Some)]), 0..80),
+            offsets in proptest::collection::vec(extreme_i64(), 3),
+            tol in prop_oneof![Just(0i64), 0i64..5_000, Just(i64::MAX / 2), Just(i64::MAX)],
+            extra in prop_oneof![Just(0i64), 0i64..100_000, Just(i64::MAX)],
+            max_pending in 1usize..6,
+        ) {
+            let config = MatchConfig { tolerance_us: tol, offsets_us: offsets, deadline_us: tol.saturating_add(extra), max_pending, min_cameras: 1, ..MatchConfig::default() };
+            let mut m = StreamingMatcher::new(3, config).unwrap();
+            let (mut accepted, mut refused, mut out) = (0u64, 0u64, Vec::new());
+            for (i, (camera, t, now)) in events.iter().enumerate() {
+                match m.push(*camera, *t, i) {
+                    Ok(()) => accepted += 1,
+                    Err(MatchError::NotIncreasing { .. }) => refused += 1,
+                    Err(e) => prop_assert!(false, "unexpected error {e}"),
+                }
+                if let Some(now_us) = now {
+                    while let Some(tick) = m.pop_tick_at(*now_us) {
+                        out.extend(tick.frames.into_iter().flatten().map(|f| f.item));
+                    }
+                }
+            }
+            while let Some(tick) = m.flush() {
+                out.extend(tick.frames.into_iter().flatten().map(|f| f.item));
+            }
+            let overflowed: u64 = m.counts().overflowed.iter().sum();
+            let rejected: u64 = m.counts().rejected.iter().sum();
+            prop_assert_eq!(rejected, refused);
+            let mut unique = out.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            prop_assert_eq!(unique.len(), out.len(), "a frame came out twice");
+            prop_assert_eq!(out.len() as u64 + overflowed, accepted, "every accepted frame is out or counted as overflowed");
         }
 
         #[test]
