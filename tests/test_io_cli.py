@@ -85,7 +85,7 @@ def test_info_describes_a_fusion_model(tmp_path, capsys):
     assert report["format"] == "model" and report["camera_ids"] == list(session.rig.camera_ids)
     assert report["network"].startswith("384 -> 16 -> 8 -> 96") and report["epochs"] == 2
     assert report["output_offset"].startswith("world_robust_v1") and report["target"] == "truth"
-    assert report["rigs"].startswith("trained on 1 rig(s); a Fuser refuses a rig none of them is")
+    assert report["rigs"].startswith("trained on 1 rig(s) (1 calibration(s)); a Fuser refuses a rig none of them is")
     robust = sf.training.train([session], target="truth", hidden=(16, 8), seed=0, progress=False, max_epochs=1, offset="robust")
     robust.save(tmp_path / "r.safetensors")
     assert run("info", tmp_path / "r.safetensors", "--json") == 0

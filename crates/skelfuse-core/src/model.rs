@@ -251,6 +251,26 @@ impl FusionModel {
         Ok(())
     }
 
+    /// How many different rigs the model was trained on: its training rigs grouped by "the same
+    /// rig" (every camera within [`RIG_TOLERANCE_DEG`] and [`RIG_TOLERANCE_MM`] of the group's
+    /// first), so that sets of one rig, each calibrated on its own, count once.
+    pub fn distinct_trained_rigs(&self) -> usize {
+        let same = |a: &Vec<[f64; 16]>, b: &Vec<[f64; 16]>| {
+            a.len() == b.len()
+                && a.iter().zip(b).all(|(x, y)| {
+                    let (deg, mm) = pose_difference(x, &nalgebra::Matrix4::from_row_slice(y));
+                    deg <= RIG_TOLERANCE_DEG && mm <= RIG_TOLERANCE_MM
+                })
+        };
+        let mut firsts: Vec<&Vec<[f64; 16]>> = Vec::new();
+        for rig in &self.parts.trained_rigs {
+            if !firsts.iter().any(|f| same(f, rig)) {
+                firsts.push(rig);
+            }
+        }
+        firsts.len()
+    }
+
     /// Refuse the model unless the rig's cameras (`world_from_camera`, rig order) are where one of
     /// its training rigs had them, within [`RIG_TOLERANCE_DEG`] and [`RIG_TOLERANCE_MM`]; a model
     /// that recorded no rig is not checked.
@@ -282,7 +302,8 @@ impl FusionModel {
         let nearest = diffs.iter().copied().min_by(|a, b| score(a).total_cmp(&score(b)));
         Err(ModelError::Mismatch(match nearest {
             Some((k, deg, mm)) => format!(
-                "model was trained on {} rig(s) and this rig is none of them: camera {} (index {k}) is turned {deg:.1}° and moved {mm:.0} mm from where the nearest one had it (the same rig is within {RIG_TOLERANCE_DEG}° and {RIG_TOLERANCE_MM} mm); train a model for this rig, or fuse with \"robust\"",
+                "model was trained on {} rig(s) ({} calibration(s)) and this rig is none of them: camera {} (index {k}) is turned {deg:.1}° and moved {mm:.0} mm from where the nearest one had it (the same rig is within {RIG_TOLERANCE_DEG}° and {RIG_TOLERANCE_MM} mm); train a model for this rig, or fuse with \"robust\"",
+                self.distinct_trained_rigs(),
                 rigs.len(),
                 self.parts.camera_ids.get(k).copied().unwrap_or(0),
             ),
@@ -650,8 +671,12 @@ mod tests {
         // A camera turned or moved too far from both: refused, naming it and by how much.
         for (poses, deg, mm) in [([pose(0.0, 0.0), pose(75.0, 2000.0)], "15.0°", "0 mm"), ([pose(0.0, 0.0), pose(90.0, 2400.0)], "0.0°", "400 mm")] {
             let e = model.check_rig(&rig(&poses)).unwrap_err().to_string();
-            assert!(e.contains("trained on 2 rig(s)") && e.contains("camera 1 (index 1)") && e.contains(deg) && e.contains(mm), "{e}");
+            assert!(e.contains("trained on 2 rig(s) (2 calibration(s))") && e.contains("camera 1 (index 1)") && e.contains(deg) && e.contains(mm), "{e}");
         }
+        // Sets of one rig calibrated apart (a few degrees and mm between them) count as one rig.
+        let sets = vec![trained.clone(), vec![pose(1.0, 5.0), pose(89.0, 2010.0)], other.clone()];
+        let counted = FusionModel::from_parts(ModelParts { trained_rigs: sets, ..tiny_parts(2, 25) }).unwrap();
+        assert_eq!(counted.distinct_trained_rigs(), 2);
         // A model that recorded no rig is not checked.
         let unchecked = FusionModel::from_parts(tiny_parts(2, 25)).unwrap();
         assert!(unchecked.check_rig(&rig(&[pose(0.0, 0.0), pose(75.0, 9000.0)])).is_ok());

@@ -224,6 +224,13 @@ impl PyFusionModel {
         Ok(Self::wrap(FusionModel::from_parts(parts).py()?))
     }
 
+    /// How many different rigs it was trained on (its training rigs grouped by "the same rig":
+    /// within the tolerance a :class:`Fuser` checks; sets of one rig calibrated apart count once).
+    #[getter]
+    fn distinct_trained_rigs(&self) -> usize {
+        self.inner.distinct_trained_rigs()
+    }
+
     /// The rigs it was trained on: a list of float64[K, 4, 4] world_from_camera (empty when the file
     /// recorded none); a :class:`Fuser` refuses a rig none of them is.
     #[getter]

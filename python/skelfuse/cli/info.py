@@ -161,7 +161,7 @@ def model_report(model) -> dict[str, object]:
         f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
         "feature_layout": model.feature_layout,
         "rigs": (
-            f"trained on {len(model.trained_rigs)} rig(s); a Fuser refuses a rig none of them is (a camera turned > 10° or moved > 300 mm)"
+            f"trained on {model.distinct_trained_rigs} rig(s) ({len(model.trained_rigs)} calibration(s)); a Fuser refuses a rig none of them is (a camera turned > 10° or moved > 300 mm)"
             if model.trained_rigs
             else "not recorded (a file from before trained_rigs): any rig of these camera ids is taken"
         ),
