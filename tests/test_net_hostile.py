@@ -101,6 +101,71 @@ def test_unsynchronised_node_whose_clock_jumps_back_is_placed_again_after_a_few_
     assert recent_views(h, 25) == [3] * 25
 
 
+STALE_US = 10 * 10**6
+
+
+def flood_script(n0: int, agree: int = 30, flood: int = 9, resume: int = 30) -> list[tuple[int, int, int]]:
+    """(camera, frame n, device time shift) in arrival order: 3 cameras agree for ``agree`` frames;
+    then for ``flood`` frames (0.3 s) the ingest queue drops cameras 0 and 1 while camera 2 delivers
+    frames stamped 10 s in the past (the chaos run's stale flood); then all three resume."""
+    script = [(k, n0 + i, 0) for i in range(agree) for k in range(3)]
+    script += [(2, n0 + agree + i, -STALE_US) for i in range(flood)]
+    return script + [(k, n0 + agree + flood + i, 0) for i in range(resume) for k in range(3)]
+
+
+def test_a_camera_alone_during_a_flood_does_not_become_the_reference_with_stale_frames(scene, caplog):
+    """The chaos run's finding: the flood left camera 2 alone (no other camera heard from for 0.1 s),
+    its frames 10 s old were taken as they were and became the shared time, and the real cameras'
+    frames were then set aside as 9 s ahead: the person came back under new ids. Scripted arrivals
+    (1.5 ms after capture), straight into the server's admission: no timing involved."""
+    caplog.set_level(logging.WARNING, "skelfuse.net.server")
+    server = FusionServer(scene.rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig())
+    n0 = 1_700_000_000_000_000 // PERIOD_US
+    pinned = PinnedScene(scene, n0)
+    ids = scene.rig.camera_ids
+    sequence = [0, 0, 0]
+    try:
+        for k, n, shift_us in flood_script(n0):
+            device_us, body_ids, pos, conf = pinned.camera_frame(k, n)
+            arrival_us = n * PERIOD_US + 1_500 + 100 * k
+            sequence[k] += 1
+            server._accept([_core.encode_wire_frame(ids[k], sequence[k], device_us + shift_us, arrival_us, pos, conf, body_ids)], arrival_us)
+    finally:
+        server.close()
+    cams = [server.stats.cameras[cid] for cid in ids]
+    assert [c.set_aside for c in cams] == [0, 0, 9], [c.set_aside_reason for c in cams]
+    assert [c.frames for c in cams] == [60, 60, 60] and [c.rejected for c in cams] == [0, 0, 0]
+    assert "behind the other cameras' last agreed time" in cams[2].set_aside_reason
+    messages = [r.message for r in caplog.records]
+    assert any(f"camera {ids[2]}: frames set aside" in m for m in messages) and any(f"camera {ids[2]}: admitted again" in m for m in messages)
+    assert "alone" in fault_row("a frame stamped far ahead or behind") and "last agreed" in fault_row("a frame stamped far ahead or behind")
+
+
+def test_the_shared_time_holds_the_cameras_last_agreed_time_for_a_camera_alone():
+    """SharedTime alone: a camera with no frame of its own before (a node restarted on a stale clock)
+    and no other camera heard from for 0.1 s is compared with the others' last admitted frames, carried
+    forward, for HOLD_US; only a camera with nobody admitted for that long is taken as it is."""
+    from skelfuse.net.clock import ClockEstimator
+    from skelfuse.net.timebase import HOLD_US, SharedTime
+
+    shared = SharedTime([ClockEstimator() for _ in range(3)], threshold_us=100_000, recent_us=100_000)
+    t0 = 1_700_000_000_000_000
+    for i in range(30):
+        for k in (0, 1):
+            t = t0 + i * PERIOD_US
+            assert shared.refusal(k, t, t + 1_500) is None
+            shared._clocks[k].update(t, t + 1_500)
+            shared.admit(k, t, t, t + 1_500)
+    last_us = t0 + 29 * PERIOD_US + 1_500
+    for age_us in (150_000, 500_000, HOLD_US - 1_000):
+        now = last_us + age_us
+        assert "behind the other cameras' last agreed time (median of 2" in shared.refusal(2, now - STALE_US, now)
+        assert shared.refusal(2, now - 1_500, now) is None  # a real frame of camera 2 agrees
+        assert shared.refusal(0, now - 1_500, now) is None  # and so does camera 0's own next one
+    later = last_us + HOLD_US + 1_000
+    assert shared.refusal(2, later - STALE_US, later) is None  # nobody admitted for HOLD_US: taken as it is
+
+
 # ----------------------------------------------------------------------------- 2. values the pipeline cannot take
 def test_timestamps_out_of_range_are_refused_at_the_door_and_the_recording_stays_readable(scene, tmp_path):
     import skelfuse as sf

@@ -189,7 +189,8 @@ class FusionServer:
         self.stats = ServerStats(list(rig.camera_ids))
         self._index = {cid: k for k, cid in enumerate(rig.camera_ids)}
         self._clocks = [ClockEstimator(self.config.clock) for _ in rig.camera_ids]
-        self._shared_time = SharedTime(self._clocks, self.config.clock.jump_threshold_us, int(self.config.absent_after_s * 1e6))
+        self._shared_time = SharedTime(self._clocks, self.config.clock.jump_threshold_us, int(self.config.absent_after_s * 1e6),
+                                       on_device_clock=self.config.sync == "wired")
         self._gate = TimeGate([f"camera {cid}" for cid in rig.camera_ids])
         # Per camera, how late its data runs (the lag the rig's skeleton calibration measured):
         # taken off before matching. Not the sub-millisecond depth delays, which the matcher's
@@ -318,10 +319,6 @@ class FusionServer:
         t_us = self._admit_time(k, frame["device_timestamp_us"], arrival_us)
         if t_us is None:
             return
-        last = self._last_matcher_us[k]
-        if last is not None and t_us <= last:
-            cam.rejected += 1  # a duplicate, or a clock that went back within the jump threshold
-            return
         self._last_matcher_us[k] = t_us
         cam.last_arrival_s = arrival_us / 1e6  # live, even when this frame is late for its tick
         if not self.matcher.push(k, t_us, (frame, arrival_us)):
@@ -340,9 +337,10 @@ class FusionServer:
             log.warning("frame refused: %s (further ones are counted in refused[%r])", message, reason)
 
     def _admit_time(self, k: int, device_us: int, arrival_us: int) -> int | None:
-        """Update camera k's clock; the frame's matcher time when it agrees with the other cameras',
-        else None: the frame is set aside (counted, logged once per episode) and the camera is not
-        waited for."""
+        """Update camera k's clock; the frame's matcher time when it agrees with the other cameras'
+        and comes after the camera's last frame, else None: set aside (counted, logged once per
+        episode; the camera is not waited for) or rejected (a duplicate). Only a frame returned here
+        moves the shared time."""
         clock = self._clocks[k]
         clock.update(device_us, arrival_us)
         cam = self.stats.cameras[self.rig.camera_ids[k]]
@@ -353,14 +351,23 @@ class FusionServer:
         line = self._gate.verdict(k, reason, arrival_us / 1e6)
         if line is not None:
             log.warning(line)
-        if reason is None:
-            self._shared_time.admit(k, t_us, device_us, arrival_us)
-            return t_us
+        if reason is not None:
+            self._set_aside(k, cam, reason, was_admitted)
+            return None
+        last = self._last_matcher_us[k]
+        if last is not None and t_us <= last:
+            cam.rejected += 1  # a duplicate, or a clock that went back within the jump threshold
+            return None
+        self._shared_time.admit(k, t_us, device_us, arrival_us)
+        return t_us
+
+    def _set_aside(self, k: int, cam: Any, reason: str, was_admitted: bool) -> None:
+        """Count camera k's frame set aside; stop waiting for the camera when it was admitted until now."""
         cam.set_aside += 1
         cam.set_aside_reason = reason
+        self._shared_time.set_aside(k)
         if was_admitted:
             self.matcher.set_absent(k)  # the others never wait for it
-        return None
 
     def _authenticated(self, parts: list[bytes]) -> bytes | None:
         token = self.config.token
