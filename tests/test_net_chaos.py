@@ -250,10 +250,11 @@ class Attacker:
         self._paced(self.rng.uniform(0.3, 0.45), each)
 
     def fake_bodies(self) -> None:
-        """Each camera's next frame, sent before it, with 15 fake bodies beside the person's own."""
+        """Each camera's frame after next (two frame periods ahead, so it is there before the real
+        one even on a loaded machine; inside the time gate), with 15 fake bodies beside the person's own."""
         def each(n):
             for k in range(3):
-                frame = self._real_frame(k, n + 1)
+                frame = self._real_frame(k, n + 2)
                 if frame is None:
                     continue
                 world = _core.transform_points(self.rig.world_from_camera[k], frame[2][:1])[0]
