@@ -168,3 +168,20 @@ def test_the_public_surface_is_all_and_the_sub_packages():
     assert not shown & {"Any", "annotations", "importlib", "check_simd"}
     for name in shown:
         getattr(sf, name)
+
+
+def test_the_topology_holds_the_left_right_twins_in_any_case():
+    """One twin table (the topology's) for every mirror: K4ABT's HAND_LEFT <-> HAND_RIGHT and
+    Kinect v2's CamelCase ShoulderLeft <-> ShoulderRight (the live association's own table missed
+    those), midline joints their own twin."""
+    from skelfuse.net.association import PersonTracker, mirror_permutation
+
+    for topology, (left, right), mid in ((sf.K4ABT_32, ("HAND_LEFT", "HAND_RIGHT"), "PELVIS"), (sf.KINECT_V2_25, ("ShoulderLeft", "ShoulderRight"), "SpineBase")):
+        twins = topology.twins
+        names = list(topology.names)
+        assert twins.dtype == np.int64 and len(twins) == len(names)
+        assert twins[names.index(left)] == names.index(right) and twins[names.index(right)] == names.index(left)
+        assert twins[names.index(mid)] == names.index(mid)
+        np.testing.assert_array_equal(twins[twins], np.arange(len(names)))
+        np.testing.assert_array_equal(mirror_permutation(topology), twins)
+        np.testing.assert_array_equal(PersonTracker(topology).mirror, twins)

@@ -18,7 +18,7 @@ from skelfuse import _core
 from skelfuse.net.association import Observation, PersonTracker, body_sizes, distance_matrix_mm, mirror_permutation
 
 RTOL = 1e-12
-MIRROR = mirror_permutation(list(sf.K4ABT_32.names))
+MIRROR = mirror_permutation(sf.K4ABT_32)
 BONES = np.asarray(sf.K4ABT_32.bones, np.int64)
 REFERENCE_MM = np.asarray(sf.K4ABT_32.reference_bone_lengths_mm, np.float64)
 

@@ -126,7 +126,7 @@ class Run:
             from skelfuse.net.association import mirror_permutation
             import skelfuse as sf
 
-            mirror = mirror_permutation(list(sf.K4ABT_32.names))
+            mirror = mirror_permutation(sf.K4ABT_32)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # a skeleton without a joint: mean of nothing
                 errors = [label_agnostic_error(m.positions, self.scene.truth_in_world(m.timestamp_us // PERIOD_US)[0], mirror) for m in self.received]

@@ -105,7 +105,7 @@ def test_three_nodes_one_killed_and_restarted(tmp_path, scene):
     # label-agnostically, per frame the better of the skeleton and its mirror image.
     from skelfuse.net.association import mirror_permutation
 
-    mirror = mirror_permutation(list(sf.K4ABT_32.names))
+    mirror = mirror_permutation(sf.K4ABT_32)
     live = np.array([label_agnostic_error(m.positions, scene.truth_in_world(t)[0], mirror) for m, t in zip(received, ticks)])
     offline = offline_errors(scene, ticks, without_camera_1=used == 2, mirror=mirror)
     assert np.median(live) <= 1.15 * np.median(offline) + 5.0, (np.median(live), np.median(offline))

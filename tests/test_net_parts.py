@@ -218,7 +218,7 @@ def test_a_person_leaving_and_coming_back_gets_the_same_id(scene):
 
 def test_distance_is_mirror_invariant_and_size_scales():
     names = list(sf.K4ABT_32.names)
-    mirror = mirror_permutation(names)
+    mirror = mirror_permutation(sf.K4ABT_32)
     assert names[mirror[names.index("HAND_LEFT")]] == "HAND_RIGHT" and mirror[0] == 0
     rng = np.random.default_rng(0)
     skel = rng.normal(0, 300, (1, 32, 3))

@@ -279,7 +279,7 @@ def test_a_person_first_seen_by_one_mirrored_view_is_not_fused_backwards(scene):
     import skelfuse as sf
     from skelfuse.net.association import mirror_permutation
 
-    mirror = mirror_permutation(list(sf.K4ABT_32.names))
+    mirror = mirror_permutation(sf.K4ABT_32)
     server = FusionServer(scene.rig, f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}", ServerConfig())
     errors = []
     try:

@@ -93,20 +93,7 @@ struct Sides {
 impl Sides {
     fn of(topology: &Topology) -> Option<Self> {
         let upper: Vec<String> = topology.names().iter().map(|n| n.to_uppercase()).collect();
-        let find = |name: &str| upper.iter().position(|n| n == name);
-        let mut twin: Vec<usize> = (0..upper.len()).collect();
-        for (i, n) in upper.iter().enumerate() {
-            let other = if n.contains("LEFT") {
-                n.replace("LEFT", "RIGHT")
-            } else if n.contains("RIGHT") {
-                n.replace("RIGHT", "LEFT")
-            } else {
-                continue;
-            };
-            if let Some(j) = find(&other) {
-                twin[i] = j;
-            }
-        }
+        let twin = topology.twins().to_vec();
         let paired_twins: Vec<(usize, usize)> = (0..twin.len()).filter(|&i| twin[i] != i).map(|i| (i, twin[i])).collect();
         if paired_twins.is_empty() {
             return None;

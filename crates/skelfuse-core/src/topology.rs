@@ -82,6 +82,26 @@ pub struct Topology {
     bones: Vec<(usize, usize)>,
     /// Entry `j` is the reference length (mm) of the bone `parents[j] -> j`; the root entry is 0.
     reference_bone_lengths_mm: Vec<f32>,
+    /// Entry `j` is joint j's left/right twin ([`Topology::twins`]).
+    twins: Vec<usize>,
+}
+
+/// The left/right twin of every joint by name ([`Topology::twins`]).
+fn twins_of(names: &[String]) -> Vec<usize> {
+    let upper: Vec<String> = names.iter().map(|n| n.to_uppercase()).collect();
+    (0..upper.len())
+        .map(|i| {
+            let n = &upper[i];
+            let other = if n.contains("LEFT") {
+                n.replace("LEFT", "RIGHT")
+            } else if n.contains("RIGHT") {
+                n.replace("RIGHT", "LEFT")
+            } else {
+                return i;
+            };
+            upper.iter().position(|m| *m == other).unwrap_or(i)
+        })
+        .collect()
 }
 
 impl Topology {
@@ -138,7 +158,15 @@ impl Topology {
         }
         let mut lengths = reference_bone_lengths_mm;
         lengths[root] = 0.0;
-        Ok(Self { name: name.into(), names, parents, root, bones, reference_bone_lengths_mm: lengths })
+        let twins = twins_of(&names);
+        Ok(Self { name: name.into(), names, parents, root, bones, reference_bone_lengths_mm: lengths, twins })
+    }
+
+    /// Entry `j`: joint j's left/right twin — the joint whose name has LEFT for RIGHT or the other
+    /// way round (any case: `HAND_LEFT` ↔ `HAND_RIGHT`, `ShoulderLeft` ↔ `ShoulderRight`) — or j
+    /// itself on the midline. The one table every mirror, swap check and association uses.
+    pub fn twins(&self) -> &[usize] {
+        &self.twins
     }
 
     /// The topology's name, e.g. `"k4abt_32"`.

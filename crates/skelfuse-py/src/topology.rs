@@ -61,6 +61,14 @@ impl PyTopology {
         PyArray1::from_vec(py, flat).reshape([self.inner.bones().len(), 2])
     }
 
+    /// int64[J]: each joint's left/right twin (itself on the midline), by name in any case
+    /// (``HAND_LEFT`` ↔ ``HAND_RIGHT``, ``ShoulderLeft`` ↔ ``ShoulderRight``).
+    #[getter]
+    fn twins<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let twins: Vec<i64> = self.inner.twins().iter().map(|&t| t as i64).collect();
+        PyArray1::from_vec(py, twins)
+    }
+
     /// float32[J]: reference length (mm) of the bone ending at each joint (root 0).
     #[getter]
     fn reference_bone_lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {

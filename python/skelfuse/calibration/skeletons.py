@@ -199,14 +199,7 @@ def mirror_permutation(topology: Any, num_joints: int) -> np.ndarray | None:
     topology = data_topology(topology, num_joints)
     if topology is None:
         return None
-    names = [str(n).upper() for n in topology.names]
-    index = {n: i for i, n in enumerate(names)}
-    perm = np.arange(num_joints)
-    for i, n in enumerate(names):
-        for left, right in (("LEFT", "RIGHT"), ("RIGHT", "LEFT")):
-            if left in n:
-                perm[i] = index.get(n.replace(left, right), i)
-    return perm
+    return np.asarray(topology.twins, dtype=np.int64)
 
 
 def estimate_lags(pos: np.ndarray, valid: np.ndarray, reference: int, max_lag: int) -> np.ndarray:

@@ -199,7 +199,7 @@ def consistent_people(
     from ..net.association import mirror_permutation
 
     num_ticks, num_cameras = indices.shape
-    points_of = _mirror_invariant_points(mirror_permutation(list(recordings[0].topology.names)))
+    points_of = _mirror_invariant_points(mirror_permutation(recordings[0].topology))
     tracks = [_tracks(r, ts, indices[:, k], k, num_ticks) for k, (r, ts) in enumerate(zip(recordings, frame_ts))]
     anchor = max(range(num_cameras), key=lambda k: (len(tracks[k]), sum(t.frames for t in tracks[k]), -k))
     partner: dict[int, dict[int, _Track]] = {i: {} for i in range(len(tracks[anchor]))}  # anchor track -> {camera: track}

@@ -121,15 +121,10 @@ class Assignment:
     confirmed: bool = True
 
 
-def mirror_permutation(names: list[str]) -> np.ndarray:
-    """int64[J]: joint index of each joint's left/right counterpart (itself for centre joints)."""
-    index = {n: i for i, n in enumerate(names)}
-    out = np.arange(len(names), dtype=np.int64)
-    for i, n in enumerate(names):
-        for a, b in (("LEFT", "RIGHT"), ("RIGHT", "LEFT")):
-            if a in n and n.replace(a, b) in index:
-                out[i] = index[n.replace(a, b)]
-    return out
+def mirror_permutation(topology) -> np.ndarray:
+    """int64[J]: joint index of each joint's left/right counterpart (itself for centre joints): the
+    topology's own twin table (:attr:`skelfuse.Topology.twins`, any case of LEFT/RIGHT)."""
+    return np.asarray(topology.twins, dtype=np.int64)
 
 
 def _positions(x: np.ndarray) -> np.ndarray:
@@ -176,7 +171,7 @@ class PersonTracker:
         self.num_joints = len(topology.names)
         self.bones = np.asarray(topology.bones, dtype=np.int64)
         self.reference_mm = np.asarray(topology.reference_bone_lengths_mm, dtype=np.float64)
-        self.mirror = mirror_permutation(list(topology.names))
+        self.mirror = mirror_permutation(topology)
         self.active: dict[int, Person] = {}
         self.lost: dict[int, Person] = {}
         self._next_id = 1

@@ -53,7 +53,7 @@ def run_live_demo(seconds: float = 10.0, *, rig: str = "paper3", motion: str = "
     nodes = [_start_node(cid, bind, rig, motion, seed, people, node_seconds) for cid in scene.rig.camera_ids]
     errors: dict[int, list[float]] = {}
     errors_any_labels: dict[int, list[float]] = {}
-    mirror = mirror_permutation(list(server.topology.names))
+    mirror = mirror_permutation(server.topology)
     latency: list[float] = []
     try:
         with Subscriber(publish) as sub:
