@@ -120,15 +120,14 @@ pub struct Fuser {
     bone_config: BoneLengthConfig,
     root_fuser: HandFuser,
     world: Vec<f32>,
-    /// `[K*J]`: the input levels after the mirrored-view fix (what every later step uses).
+    /// `[K*J]`: the input levels after the plausibility gate and the mirrored-view fix (what every
+    /// later step uses; the batch path's per-frame scratch before the fix).
     levels: Vec<u8>,
     mirror: Option<MirrorFixer>,
     hand_prior: Option<HandPrior>,
     memory: Option<ViewMemory>,
     /// `[J*3]` world mm: the memory's places for this frame's joints no view observes (NaN: none).
     memory_fill: Vec<f32>,
-    /// `[K*J]`: this frame's levels with implausible joints set to NONE ([`crate::plausibility`]).
-    gated: Vec<u8>,
     /// `[J]` mm: this frame's bone lengths for the rebuild of a hand-made fusion (see `finish`).
     frame_lengths_mm: Vec<f32>,
     camera_centres_mm: Vec<[f32; 3]>,
@@ -218,7 +217,6 @@ impl Fuser {
             memory: Some(ViewMemory::new(&topology, k, MemoryConfig::default())),
             memory_fill: vec![f32::NAN; j * 3],
             frame_lengths_mm: vec![0.0; j],
-            gated: vec![0; k * j],
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
@@ -447,11 +445,10 @@ impl Fuser {
             let tile = first..frames.min(first + LANES);
             for (lane, t) in tile.clone().enumerate() {
                 let (p, c) = (&positions[t * kj3..(t + 1) * kj3], &confidence[t * kj..(t + 1) * kj]);
-                self.gated.resize(kj, 0);
-                plausibility::gate_into(p, c, &mut self.gated);
-                self.bones.observe(&self.topology, p, &self.gated);
+                self.gate(p, c);
+                self.bones.observe(&self.topology, p, &self.levels);
                 lengths[t * j..(t + 1) * j].copy_from_slice(self.bones.lengths_mm());
-                for (row, &level) in levels.iter_mut().zip(&self.gated) {
+                for (row, &level) in levels.iter_mut().zip(&self.levels) {
                     row[lane] = level;
                 }
             }
@@ -532,12 +529,11 @@ impl Fuser {
             return Err(FuseError::Shape { what: "features".into(), expected: format!("{} values", frames * n), got: out.len().to_string() });
         }
         let history = self.mirror.clone();
-        let mut gated = vec![0; k * j];
         for t in 0..frames {
             let p = &positions[t * k * j * 3..(t + 1) * k * j * 3];
-            plausibility::gate_into(p, &confidence[t * k * j..(t + 1) * k * j], &mut gated);
+            self.gate(p, &confidence[t * k * j..(t + 1) * k * j]);
             self.world_views(p);
-            self.fix_mirrored(&gated);
+            self.fix_mirrored();
             self.normalize_views();
             features::write_input(&self.normalized, &self.levels, &mut out[t * n..(t + 1) * n]);
         }
@@ -605,9 +601,14 @@ impl Fuser {
         }
     }
 
-    /// Copy the levels and swap back mirrored views (in `world` and `levels`).
-    fn fix_mirrored(&mut self, confidence: &[u8]) {
-        self.levels.copy_from_slice(confidence);
+    /// This frame's levels into `levels`, a joint no depth camera could have tracked as NONE
+    /// ([`crate::plausibility`]).
+    fn gate(&mut self, positions: &[f32], confidence: &[u8]) {
+        plausibility::gate_into(positions, confidence, &mut self.levels);
+    }
+
+    /// Swap back mirrored views (in `world` and `levels`).
+    fn fix_mirrored(&mut self) {
         if let Some(m) = self.mirror.as_mut() {
             m.fix(&mut self.world, &mut self.levels, &self.camera_centres_mm);
         }
@@ -615,13 +616,10 @@ impl Fuser {
 
     /// Steps 2–3 for one frame (already checked): bone lengths, world views, mirrored-view fix.
     fn prepare(&mut self, positions: &[f32], confidence: &[u8]) {
-        let mut gated = std::mem::take(&mut self.gated);
-        gated.resize(confidence.len(), 0);
-        plausibility::gate_into(positions, confidence, &mut gated);
-        self.bones.observe(&self.topology, positions, &gated);
+        self.gate(positions, confidence);
+        self.bones.observe(&self.topology, positions, &self.levels);
         self.world_views(positions);
-        self.fix_mirrored(&gated);
-        self.gated = gated;
+        self.fix_mirrored();
     }
 
     /// The memory across frames: learn from this frame's views (after the mirrored-view fix) and

@@ -30,6 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import _core
 from .._core import MEDIUM
 from .recording import Recording
 
@@ -114,7 +115,6 @@ def associate_with_rig(
     (``confirmed``: whether they are, ``unconfirmed``: tentative people, ``reidentified``,
     ``untracked_groups``).
     """
-    from .. import _core
     from ..net.association import Bodies, PersonTracker
 
     topology = recordings[0].topology

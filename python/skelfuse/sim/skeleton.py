@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _core
 from ..errors import InputValueError
 
 #: K4ABT joint names in SDK order (KINECT.md §1.1); checked against ``sf.K4ABT_32`` in the tests.
@@ -74,16 +75,9 @@ def rest_offsets_mm(height_mm: float = REFERENCE_HEIGHT_MM) -> np.ndarray:
 
 
 def mirror_index() -> np.ndarray:
-    """int64[32]: for each joint the index of its left/right counterpart (itself on the midline)."""
-    swap = {"_LEFT": "_RIGHT", "_RIGHT": "_LEFT"}
-    out = []
-    for name in JOINT_NAMES:
-        for a, b in swap.items():
-            if name.endswith(a):
-                name = name[: -len(a)] + b
-                break
-        out.append(J[name])
-    return np.asarray(out, dtype=np.int64)
+    """int64[32]: for each joint the index of its left/right counterpart (itself on the midline):
+    the K4ABT topology's own twin table."""
+    return np.asarray(_core.K4ABT_32.twins, dtype=np.int64)
 
 
 def rot_x(angle: np.ndarray) -> np.ndarray:
