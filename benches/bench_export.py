@@ -23,7 +23,6 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=4.0)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    import numpy as np
 
     import skelfuse as sf
     from skelfuse.export import fill_missing, solve_rotations

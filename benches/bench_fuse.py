@@ -114,7 +114,6 @@ class NumpyPipeline:
 
 
 def onnx_session(weights, biases):
-    import onnx
     import onnxruntime as ort
     from onnx import TensorProto, helper, numpy_helper
 
@@ -200,8 +199,8 @@ def main() -> None:
     try:
         from threadpoolctl import threadpool_info, threadpool_limits
     except ImportError:  # pragma: no cover
-        raise SystemExit("pip install '.[bench]' first (threadpoolctl, onnxruntime, onnx)")
-    limits = threadpool_limits(1)
+        raise SystemExit("pip install '.[bench]' first (threadpoolctl, onnxruntime, onnx)") from None
+    threadpool_limits(1)  # for the whole run: nothing restores it
     blas = ", ".join(f"{i['internal_api']} {i.get('architecture', '')}".strip() for i in threadpool_info())
 
     session = sf.sim.simulate(rig="paper3", motion=["walk", "reach", "hands_behind_back"], seconds=max(40.0, args.batch / 30 + 1), fps=30, seed=0)

@@ -12,8 +12,8 @@ from skelfuse.errors import InputValueError
 from skelfuse.export import osc
 
 pythonosc = pytest.importorskip("pythonosc")
-from pythonosc.osc_bundle import OscBundle
-from pythonosc.osc_message import OscMessage
+from pythonosc.osc_bundle import OscBundle  # noqa: E402 - after the importorskip
+from pythonosc.osc_message import OscMessage  # noqa: E402
 
 ascii_text = st.text(alphabet=st.characters(min_codepoint=1, max_codepoint=127), max_size=40)
 address = ascii_text.map(lambda s: "/" + s.replace("#", "").replace(" ", ""))

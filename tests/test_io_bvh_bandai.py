@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import skelfuse as sf
-from skelfuse.io import bvh_to_k4abt, read_bvh
+from skelfuse.io import bvh_to_k4abt
 from skelfuse.io.bvh_k4abt import BANDAI_NAMCO, as_rig_map
 
 DATA = "mocap_bvh_bandai_namco"
 NAMES = list(sf.K4ABT_32.names)
-I = {n: i for i, n in enumerate(NAMES)}
+INDEX = {n: i for i, n in enumerate(NAMES)}
 PARENT = {int(b): int(a) for a, b in sf.K4ABT_32.bones}
 CLIPS = [
     ("dataset-1", "dataset-1_walk_normal_001.bvh"),
@@ -46,25 +46,25 @@ def test_bandai_clips_map_onto_k4abt(shared_data, folder, name):
         assert low * ref[j] < length < high * ref[j], (NAMES[j], length, ref[j])
     # Upright: head above the pelvis (y down) in every frame, the feet at the floor. The head is 1.40-1.45 m
     # up (the skeleton's trunk is short for its legs; the simulator gives the body its own proportions).
-    assert np.all(p[:, I["HEAD"], 1] < p[:, I["PELVIS"], 1])
+    assert np.all(p[:, INDEX["HEAD"], 1] < p[:, INDEX["PELVIS"], 1])
     assert p[..., 1].max() == pytest.approx(0.0, abs=1e-3)
-    feet = p[:, [I["FOOT_LEFT"], I["FOOT_RIGHT"]], 1].max(axis=1)
+    feet = p[:, [INDEX["FOOT_LEFT"], INDEX["FOOT_RIGHT"]], 1].max(axis=1)
     assert np.median(feet) > -60.0, "one foot is on the floor most of the time"
-    assert 1300 < np.median(-p[:, I["HEAD"], 1]) < 1900
+    assert 1300 < np.median(-p[:, INDEX["HEAD"], 1]) < 1900
     # Not mirrored: the left shoulder and hip are on the person's left (up x face forward), where the
     # head is level enough for the face to say where forward is (a deep bow points it at the floor).
-    forward = p[:, I["NOSE"]] - p[:, I["HEAD"]]
+    forward = p[:, INDEX["NOSE"]] - p[:, INDEX["HEAD"]]
     level = np.hypot(forward[:, 0], forward[:, 2]) > 0.7 * np.linalg.norm(forward, axis=-1)
     assert level.mean() > 0.5
     left = np.cross([0.0, -1.0, 0.0], forward)
     for a, b in (("SHOULDER_LEFT", "SHOULDER_RIGHT"), ("HIP_LEFT", "HIP_RIGHT")):
-        assert np.mean(np.einsum("ti,ti->t", left, p[:, I[a]] - p[:, I[b]])[level] > 0) > 0.95, a
+        assert np.mean(np.einsum("ti,ti->t", left, p[:, INDEX[a]] - p[:, INDEX[b]])[level] > 0) > 0.95, a
 
 
 def test_left_hand_is_the_one_raised(shared_data):
     """Labels not swapped: in raise-up-left-hand the left wrist goes above the head, the right stays low."""
     p = bvh_to_k4abt(shared_data(DATA, "dataset-2", "dataset-2_raise-up-left-hand_normal_001.bvh")).positions_mm
-    above_head = p[:, I["HEAD"], 1] - p[:, [I["WRIST_LEFT"], I["WRIST_RIGHT"]], 1].T  # > 0: wrist higher
+    above_head = p[:, INDEX["HEAD"], 1] - p[:, [INDEX["WRIST_LEFT"], INDEX["WRIST_RIGHT"]], 1].T  # > 0: wrist higher
     assert above_head[0].max() > 50.0 and above_head[1].max() < -300.0
 
 
@@ -72,8 +72,8 @@ def test_hand_follows_the_recorded_wrist(shared_data):
     """HAND comes from the wrist's rotation, not the forearm's line: waving bends it off that line."""
     p = bvh_to_k4abt(shared_data(DATA, "dataset-1", "dataset-1_bye_normal_001.bvh")).positions_mm.astype(np.float64)
     for side in ("LEFT", "RIGHT"):
-        forearm = p[:, I[f"WRIST_{side}"]] - p[:, I[f"ELBOW_{side}"]]
-        hand = p[:, I[f"HAND_{side}"]] - p[:, I[f"WRIST_{side}"]]
+        forearm = p[:, INDEX[f"WRIST_{side}"]] - p[:, INDEX[f"ELBOW_{side}"]]
+        hand = p[:, INDEX[f"HAND_{side}"]] - p[:, INDEX[f"WRIST_{side}"]]
         cos = np.einsum("ti,ti->t", forearm, hand) / np.linalg.norm(forearm, axis=-1) / np.linalg.norm(hand, axis=-1)
         bend = np.degrees(np.arccos(np.clip(cos, -1, 1)))
         assert bend.max() - bend.min() > 3.0, side
@@ -85,7 +85,7 @@ def test_simulate_a_bandai_clip(shared_data):
     s = sf.sim.simulate("paper3", path, seconds=2.0, seed=0)
     assert s.truth.shape == (60, 32, 3) and np.all(np.isfinite(s.truth)) and np.all(np.isfinite(s.positions))
     assert s.truth[..., 1].max() <= 1.0
-    assert 1450 < -s.truth[:, I["HEAD"], 1].min() < 1900
+    assert 1450 < -s.truth[:, INDEX["HEAD"], 1].min() < 1900
     assert s.metadata["truth_stand_ins"] == list(STAND_INS)
     assert np.mean(s.confidence == 2) > 0.5
 
@@ -142,7 +142,7 @@ def test_map_of_ones_own(shared_data, tmp_path):
         bvh_to_k4abt(mine)  # no built-in map knows 'root'
     out = bvh_to_k4abt(mine, rig_map=mapping)
     assert out.stand_ins == rig.stand_ins
-    body = [I[n] for n in NAMES if n not in rig.stand_ins]
+    body = [INDEX[n] for n in NAMES if n not in rig.stand_ins]
     np.testing.assert_allclose(out.positions_mm[:, body], base.positions_mm[:, body], atol=1e-3)
     s = sf.sim.simulate("single", str(mine), seconds=1.0, seed=0, rig_map=mapping)
     assert np.all(np.isfinite(s.truth)) and s.metadata["truth_stand_ins"] == list(rig.stand_ins)
@@ -175,7 +175,7 @@ def test_training_recipe_mixes_real_clips(shared_data):
 
     _, mask = session_targets(sessions[2], "truth", sf.K4ABT_32)
     mask = mask.reshape(len(sessions[2]), 32, 3)
-    assert not mask[:, [I[n] for n in STAND_INS]].any() and mask[:, I["HAND_LEFT"]].all()
+    assert not mask[:, [INDEX[n] for n in STAND_INS]].any() and mask[:, INDEX["HAND_LEFT"]].all()
     assert len(sf.training.from_session(sessions[2], "truth")) == 100
     # A folder counts as its clips; names alone are the recipe as before (no clip sessions).
     d2 = simulated_sessions("single", 140, [folder / "dataset-2"], seed=0)

@@ -131,7 +131,7 @@ def test_warnings_and_errors_are_one_line_each_and_a_warning_is_said_once(monkey
 
     def warns_then_fails(args):
         for _ in range(2):
-            warnings.warn("the board is seen\nface-on in every image", UserWarning)
+            warnings.warn("the board is seen\nface-on in every image", UserWarning, stacklevel=1)
         raise sf.InputValueError("bad\nthing")
 
     monkeypatch.setattr(info_cli, "run", warns_then_fails)

@@ -91,7 +91,7 @@ def test_bad_files_name_the_line(tmp_path):
         "extra": (lambda ls: ls.append("1"), r"bad.skeleton:30: unexpected data after the 1 frames"),
         "state": (lambda ls: ls.__setitem__(4, ls[4].rsplit(" ", 1)[0] + " 5"), r"trackingState must be 0, 1 or 2"),
     }
-    for name, (edit, message) in variants.items():
+    for edit, message in variants.values():
         changed = list(lines)
         edit(changed)
         path.write_text("\n".join(changed) + "\n")

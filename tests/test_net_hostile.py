@@ -60,7 +60,7 @@ def test_one_frame_stamped_ahead_is_set_aside_and_fusion_goes_on(scene, caplog):
 
 def test_a_stream_stamped_ahead_does_not_take_over_and_the_camera_comes_back(scene, caplog):
     caplog.set_level(logging.WARNING, "skelfuse.net.server")
-    shift = lambda k, n: HOUR_US if (k == 0 and 15 <= n - h.n0 < 40) else 0
+    shift = lambda k, n: HOUR_US if (k == 0 and 15 <= n - h.n0 < 40) else 0  # noqa: E731
     with Harness(scene, seconds=2.8) as h:
         h.n0 = int(time.time() * 1e6 // PERIOD_US) + 1
         h.play(70, shift=shift)
@@ -76,7 +76,7 @@ def test_a_stream_stamped_ahead_does_not_take_over_and_the_camera_comes_back(sce
 def test_a_wired_node_off_the_shared_clock_is_set_aside_not_fused_alone(scene):
     """+20 s on one node (firmware that did not reset a subordinate's clock) and a node whose clock
     jumps back 5 s: the other views are fused on time, never that node's 1-view frames."""
-    shift = lambda k, n: 20_000_000 if k == 2 else (-5_000_000 if k == 1 and n - h.n0 >= 30 else 0)
+    shift = lambda k, n: 20_000_000 if k == 2 else (-5_000_000 if k == 1 and n - h.n0 >= 30 else 0)  # noqa: E731
     with Harness(scene, seconds=2.6) as h:
         h.n0 = int(time.time() * 1e6 // PERIOD_US) + 1
         h.play(60, shift=shift)
@@ -91,7 +91,7 @@ def test_a_wired_node_off_the_shared_clock_is_set_aside_not_fused_alone(scene):
 
 
 def test_unsynchronised_node_whose_clock_jumps_back_is_placed_again_after_a_few_frames(scene):
-    shift = lambda k, n: -5_000_000 if k == 2 and n - h.n0 >= 25 else 0
+    shift = lambda k, n: -5_000_000 if k == 2 and n - h.n0 >= 25 else 0  # noqa: E731
     with Harness(scene, seconds=2.5, sync="unsynchronised") as h:
         h.n0 = int(time.time() * 1e6 // PERIOD_US) + 1
         h.play(60, shift=shift)

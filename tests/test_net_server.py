@@ -94,7 +94,7 @@ def test_malformed_flood_and_unknown_cameras_are_counted_and_fusion_goes_on(scen
 
 def test_a_stalled_camera_degrades_to_fewer_views_and_rejoins(scene):
     with Harness(scene, seconds=3.0) as h:
-        stalled = lambda i: (0, 1) if 20 <= i < 45 else (0, 1, 2)  # camera 2 away for 25 frames
+        stalled = lambda i: (0, 1) if 20 <= i < 45 else (0, 1, 2)  # noqa: E731 - camera 2 away for 25 frames
         h.play(75, cameras=stalled)
         h.drain(300)
     used = [m.num_cameras for m in h.received]
@@ -144,7 +144,7 @@ def test_full_queue_drops_the_oldest_frames_and_counts_them(scene):
 
 def test_unsynchronised_node_whose_clock_jumps_is_realigned(scene):
     jump_at = 40
-    shift = lambda k, n: (3_000_000 if k == 2 else 0) + (5_000_000 if (k == 2 and n - h.n0 >= jump_at) else 0) + (-1_000_000 if k == 1 else 0)
+    shift = lambda k, n: (3_000_000 if k == 2 else 0) + (5_000_000 if (k == 2 and n - h.n0 >= jump_at) else 0) + (-1_000_000 if k == 1 else 0)  # noqa: E731
     with Harness(scene, seconds=3.5, sync="unsynchronised") as h:
         h.n0 = int(time.time() * 1e6 // PERIOD_US) + 1
         h.play(90, shift=shift)
@@ -183,7 +183,7 @@ def test_two_people_are_fused_separately_with_stable_ids(tmp_path):
     for pid, messages in by_person.items():
         assert recorded[pid].timestamps_us.tolist() == [m.timestamp_us for m in messages]
         np.testing.assert_array_equal(recorded[pid].positions, np.nan_to_num(np.stack([m.positions for m in messages])))
-    for pid, messages in by_person.items():
+    for messages in by_person.values():
         errors = [np.nanmean(np.linalg.norm(m.positions - h.scene.truth_in_world(m.timestamp_us // PERIOD_US), axis=-1), axis=-1) for m in messages]
         nearest = {int(np.argmin(e)) for e in errors}
         assert len(nearest) == 1  # always the same true person

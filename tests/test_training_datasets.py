@@ -43,7 +43,7 @@ def test_truth_hung_from_the_fused_root_rebuilds_to_the_truth_at_that_root(sessi
     lengths = np.linalg.norm(session.truth - session.truth[:, PARENTS.clip(0)], axis=-1).astype(np.float32)
 
     def error_at_fused_root(targets):
-        rebuilt = np.stack([sf.denormalize(y, l, r) for y, l, r in zip(targets.reshape(-1, 32, 3), lengths, fused[:, root])])
+        rebuilt = np.stack([sf.denormalize(y, length, r) for y, length, r in zip(targets.reshape(-1, 32, 3), lengths, fused[:, root])])
         return np.linalg.norm(np.delete(rebuilt - session.truth, root, axis=1), axis=-1)
 
     root_error = np.linalg.norm(fused[:, root] - session.truth[:, root], axis=-1)

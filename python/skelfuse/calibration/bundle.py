@@ -61,7 +61,7 @@ def bundle_adjust(
     cost = _cost(observations, intrinsics, cams, boards)
     lam = 1e-3
     it = 0
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 - the count run is returned
         h, g = _normal_equations(observations, intrinsics, cams, boards, cam_slot, n_params)
         improved = False
         for _ in range(10):

@@ -79,7 +79,7 @@ def spanning_tree_poses(num_nodes: int, edges: Sequence[Edge], reference: int) -
 
     def push_from(node: int) -> None:
         nonlocal counter
-        for other, other_from_node, w in adj[node]:
+        for other, _, w in adj[node]:
             if np.isnan(poses[other, 0, 0]):
                 heapq.heappush(heap, (-w, counter, node, other))
                 counter += 1

@@ -104,7 +104,8 @@ def fit_floor(points: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float, np.
     if spread < MIN_FLOOR_SPREAD_MM:
         raise CalibrationError(
             f"floor: the feet cover too small an area (RMS spread {spread:.0f} mm across, need {MIN_FLOOR_SPREAD_MM:g}) "
-            f"to define the floor plane; record someone walking around the room, or give the IMU's gravity (gravity_in_camera; on the command line --gravity X,Y,Z from 'skelfuse devices --imu SERIAL')"
+            "to define the floor plane; record someone walking around the room, or give the IMU's gravity "
+            "(gravity_in_camera; on the command line --gravity X,Y,Z from 'skelfuse devices --imu SERIAL')"
         )
     n = vt[2]
     return n, float(n @ centre), inl

@@ -313,7 +313,7 @@ def plot_occluded_pose(
                    zorder=5, label="occluded joint (truth)")
         for j in worst:
             # Where each guess of the worst joints is, joined to the truth.
-            for name, p, colour, lw, _ in skeletons[1:]:
+            for name, p, colour, _, _ in skeletons[1:]:
                 q = np.asarray(p, np.float64)[j]
                 if np.all(np.isfinite(q)):
                     ax.plot([truth_t[j, axis], q[axis]], [-truth_t[j, 1], -q[1]], ":", color=colour, lw=1.2, zorder=4)

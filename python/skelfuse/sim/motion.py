@@ -436,7 +436,7 @@ def pose_from_channels(ch: Channels) -> np.ndarray:
     local[:, J["NECK"]] = rot_x(-ch["neck_flex"]) @ rot_y(ch["head_yaw"])
     for s, m in SIDES:
         side = "RIGHT" if s == "r" else "LEFT"
-        g = lambda c: ch[f"{c}_{s}"]  # noqa: E731
+        g = lambda c: ch[f"{c}_{s}"]  # noqa: E731, B023 - used within this iteration
         local[:, J[f"SHOULDER_{side}"]] = (
             rot_y(-m * g("shoulder_horiz")) @ rot_z(-m * g("shoulder_abd")) @ rot_x(g("shoulder_flex")) @ rot_y(-m * g("shoulder_rot"))
         )

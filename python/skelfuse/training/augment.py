@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._core import LOW, MEDIUM, NONE
+from .._core import LOW, NONE
 from ..errors import InputValueError
 
 #: Joints at which a hidden limb starts (its whole subtree is hidden), matched by name prefix.

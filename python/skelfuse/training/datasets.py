@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _core
+from .._core import MEDIUM
 from ..errors import InputValueError, ShapeError
-from .augment import MEDIUM, OcclusionAugment, occlude
+from .augment import OcclusionAugment, occlude
 
 TARGETS = ("truth", "mean", "consensus")
 #: Largest distance (mm, normalised space) of a MEDIUM view from the views' mean for ``consensus``.
