@@ -88,6 +88,10 @@ class Rig:
         K distinct non-negative ints (default ``0..K-1``); the ids capture nodes send on the wire.
     """
 
+    #: Median residual (mm) a calibration measured, set on the rig it returns (not saved with it);
+    #: absent on a rig made otherwise.
+    residuals_mm: float
+
     def __init__(
         self,
         world_from_camera: np.ndarray,

@@ -348,7 +348,8 @@ def _make_rig(
     k_count: int,
     reference: int,
 ) -> Rig:
-    reports, per_camera = [], {k: [] for k in range(k_count)}
+    reports: list[PairReport] = []
+    per_camera: dict[int, list[np.ndarray]] = {k: [] for k in range(k_count)}
     for p in pairs:
         r = np.linalg.norm(apply(world_from_camera[p.b], p.source) - apply(world_from_camera[p.a], p.target), axis=1)
         reports.append(

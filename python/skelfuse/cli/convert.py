@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..io.recording import Recording
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from ..io.formats import read_recordings, write_recordings
     from ..rig import Rig
 
-    recordings = {}
+    recordings: dict[str, Recording] = {}
     for path in tqdm(args.inputs, desc="reading", unit="file", disable=len(args.inputs) < 2):
         for label, rec in read_recordings(path).items():
             key = label if label not in recordings else f"{label}_{len(recordings)}"

@@ -104,24 +104,30 @@ def _top_level_items(text: str) -> dict[str, Any]:
 
     decoder = json.JSONDecoder()
     space = re.compile(r"\s*")
+
+    def skip_space(at: int) -> int:
+        m = space.match(text, at)
+        assert m is not None  # r"\s*" matches anywhere
+        return m.end()
+
     out: dict[str, Any] = {}
-    i = space.match(text).end()
+    i = skip_space(0)
     if not text.startswith("{", i):
         return out
     i += 1
     try:
         while True:
-            i = space.match(text, i).end()
+            i = skip_space(i)
             if text.startswith("}", i):
                 return out
             key, i = decoder.raw_decode(text, i)
-            i = space.match(text, i).end()
+            i = skip_space(i)
             if not isinstance(key, str) or not text.startswith(":", i):
                 return out
-            i = space.match(text, i + 1).end()
+            i = skip_space(i + 1)
             value, i = decoder.raw_decode(text, i)
             out[key] = value
-            i = space.match(text, i).end()
+            i = skip_space(i)
             if not text.startswith(",", i):
                 return out
             i += 1

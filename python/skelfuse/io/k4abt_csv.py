@@ -63,7 +63,8 @@ def read_k4abt_csv(path: str | os.PathLike[str], *, orientations: bool = True) -
     _check_tracked_positions(positions_mm, confidence, positions_path, lines, header, columns[:, 1:])
     positions = blank_implausible_untracked(positions_mm, confidence).astype(np.float32)
     orientation_path = positions_path.with_name(positions_path.name.replace("positions", "orientations"))
-    quats, join_stats = None, {}
+    quats = None
+    join_stats: dict[str, Any] = {}
     if orientations and orientation_path != positions_path and orientation_path.exists():
         quats, join_stats = _read_orientations(orientation_path, timestamps, body_ids, topology)
     return Recording(

@@ -127,7 +127,9 @@ def associate_with_rig(
     rows_of: dict[int, np.ndarray] = {}
     confirmed: set[int] = set()
     for t in range(num_ticks):
-        cameras, body, rows = [], [], []
+        cameras: list[int] = []
+        body: list[int] = []
+        rows: list[tuple[int, int]] = []
         for k in range(num_cameras):
             f = indices[t, k]
             if f >= 0:
@@ -160,9 +162,9 @@ def associate_with_rig(
     # A person is kept once confirmed (a one-tick ghost is no person); a clip in which nobody is
     # (shorter than confirm_ticks, or bodies that never agree) keeps its tentative people instead.
     for pid in sorted(confirmed or rows_of):
-        rows = rows_of[pid]
-        ids = {k: sorted({int(i) for i in recordings[k].body_ids[rows[rows[:, k] >= 0, k]]}) for k in range(num_cameras)}
-        people.append(PersonViews(pid, rows, {k: v for k, v in ids.items() if v}))
+        person_rows = rows_of[pid]
+        ids = {k: sorted({int(i) for i in recordings[k].body_ids[person_rows[person_rows[:, k] >= 0, k]]}) for k in range(num_cameras)}
+        people.append(PersonViews(pid, person_rows, {k: v for k, v in ids.items() if v}))
     people.sort(key=lambda p: (-p.views, p.person_id))
     counts = {
         "confirmed": bool(confirmed),

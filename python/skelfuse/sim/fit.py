@@ -16,7 +16,7 @@ parameter                    matched to
                              iterated: a joint inherits its parent's noise along the bone)
 ``bone_length_noise_mm``     median deviation of MEDIUM bones from their usual length (direct)
 ``low_error_mm``             median disagreement where one view is LOW
-``low_flicker_share``,       share of LOW (flicker added when geometry hides too little,
+``low_joint_share``,         share of LOW (flicker added when geometry hides too little,
 ``occluder_radius_scale``    capsules thinned when it hides too much)
 ``hand_none_slope``          share of NONE (the SDK's far-hand NONE)
 ``hand_tip_none_ratio``      NONE share of hand tips and thumbs / of hands (direct)
@@ -154,8 +154,11 @@ def fit_to_recording(recording_dir: str | os.PathLike[str], *, sets: tuple[str, 
         if np.isfinite(sim["one_low_median_mm"]):
             excess = lambda s: max(s["one_low_median_mm"] - s["medium_median_mm"], 1.0)  # noqa: E731
             model.low_error_mm *= float(np.clip(np.sqrt(excess(target) / excess(sim)), 0.7, 1.4))
-        model.low_flicker_share = float(np.clip(model.low_flicker_share + (target["share_low"] - sim["share_low"]) * len(JOINT_NAMES) / len(FLICKER_JOINTS), 0.0, 0.2))
-        if model.low_flicker_share == 0.0 and sim["share_low"] > target["share_low"]:
+        # one share for the extremities here; sim.lowfit then fits each joint's own share
+        flicker = [J[n] for n in FLICKER_JOINTS]
+        share = float(np.clip(np.mean(np.asarray(model.low_joint_share)[flicker]) + (target["share_low"] - sim["share_low"]) * len(JOINT_NAMES) / len(FLICKER_JOINTS), 0.0, 0.2))
+        model.low_joint_share = [share if j in flicker else 0.0 for j in range(len(JOINT_NAMES))]
+        if share == 0.0 and sim["share_low"] > target["share_low"]:
             # geometry alone hides more than the real tracker loses: it sees through thinner cover
             model.occluder_radius_scale *= float(np.clip(np.sqrt(target["share_low"] / sim["share_low"]), 0.7, 1.0))
         model.hand_none_slope *= float(np.clip(target["share_none"] / max(sim["share_none"], 1e-4), 0.5, 2.0))
@@ -218,7 +221,7 @@ def _pool(per_set: list[stats.TwoViewStats], confidences: list[np.ndarray]) -> s
 
 
 def _per_joint_median(pa, ca, pb, cb, per_set) -> np.ndarray:
-    dists = [[] for _ in JOINT_NAMES]
+    dists: list[list[np.ndarray]] = [[] for _ in JOINT_NAMES]
     for a, c_a, b, c_b, st in zip(pa, ca, pb, cb, per_set):
         m = st.a_from_b
         d = np.linalg.norm(a - (b @ m[:3, :3].T + m[:3, 3]), axis=-1)
@@ -263,7 +266,7 @@ def _tip_none_ratio(streams: list[realdata.CameraStream]) -> float:
 
 
 def _mean_run(flags: list[np.ndarray]) -> float:
-    lengths = []
+    lengths: list[np.ndarray] = []
     for f in flags:
         f2 = f.reshape(len(f), -1).astype(np.int8)
         edges = np.diff(np.vstack([np.zeros((1, f2.shape[1]), np.int8), f2, np.zeros((1, f2.shape[1]), np.int8)]), axis=0)

@@ -118,7 +118,8 @@ def bandai_namco_split(folder: str | os.PathLike) -> tuple[list[str], list[str]]
     ``BANDAI_HELD_OUT_STYLES`` (file names ``dataset-N_{content}_{style}_{take}.bvh``).
     """
     _, clips = motion_clips([folder])
-    train, held_out = [], []
+    train: list[str] = []
+    held_out: list[str] = []
     for clip in clips:
         parts = Path(clip).stem.split("_")
         if len(parts) != 4:
