@@ -2,7 +2,7 @@
 PYTHON ?= python3
 PYTEST_ARGS ?= -q
 
-.PHONY: help install wheel wheel-manylinux2014 test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
+.PHONY: help install wheel wheel-manylinux2014 lint test test-rust test-python test-simd-paths bench bench-rust bench-python demo fuzz clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -27,7 +27,15 @@ wheel-manylinux2014:  ## the same wheel for glibc >= 2.17, linked with zig (pip 
 	$(PYTHON) -m pip install -q "maturin>=1.7,<2" "ziglang>=0.13,<0.16"
 	$(PYTHON) -m maturin build --release --zig --compatibility manylinux2014 --out dist --target-dir target/zig
 
-test: install wheel test-rust test-python test-simd-paths  ## run every test: Rust (cargo test) and Python (pytest), on every SIMD path
+# Lints, first after the install so that their failures show in seconds: clippy with warnings as
+# errors (the crates' [workspace.lints] deny unwrap/expect/panic), ruff and mypy as pyproject.toml
+# configures them. No `cargo fmt --check`: the project's Rust is not rustfmt-formatted.
+lint:  ## clippy (-D warnings), ruff and mypy; the tools come with `make install` (the [test] extra)
+	cargo clippy --workspace --all-targets -- -D warnings
+	$(PYTHON) -m ruff check python tests benches
+	$(PYTHON) -m mypy
+
+test: install lint wheel test-rust test-python test-simd-paths  ## lint, then every test: Rust (cargo test) and Python (pytest), on every SIMD path
 # tests/test_wheel.py installs the wheel just built (expanded when pytest starts, after `wheel`).
 test: export SKELFUSE_WHEEL = $(firstword $(shell ls -t dist/skelfuse-*.whl 2>/dev/null))
 
