@@ -8,10 +8,13 @@ bones keep their length (the tracker fits one: the noise turns bones, it does no
 the tracker predicts them — the limb held at its last seen offset from its parent, relaxing towards
 a rest pose, off by a per-occlusion error and drifting, not white noise; a hidden joint between seen
 ones (a wrist behind the other forearm, its hand in view) is bridged between them instead, since the
-tracker fits one skeleton to what it sees; left/right swaps when the person faces away; body-id changes.
+tracker fits one skeleton to what it sees; whole-body mirrors when the person faces away (the tracker
+takes the back for the front: labels swap *and* face, feet and knees turn to the camera); body-id changes.
 
 The parameters live in :class:`TrackerModel`; the fitted values (``tracker_fit.json``) come from
-:func:`skelfuse.sim.fit.fit_to_recording` on the real dual recording (``docs/simulator.md``).
+:func:`skelfuse.sim.fit.fit_to_recording` (MEDIUM noise, NONE) and :func:`skelfuse.sim.lowfit.fit_low_model`
+(LOW: which joints, how long, how far off) on the real dual recordings; ``TrackerModel.fitted(rig)`` loads
+the LOW model fitted on another real rig (``tracker_fit_<rig>.json``, ``docs/simulator.md``).
 """
 
 from __future__ import annotations
@@ -27,10 +30,15 @@ from .._core import LOW, MEDIUM, NONE
 from ..errors import InputValueError
 from .skeleton import JOINT_NAMES, PARENTS, J, mirror_index
 FIT_FILE = Path(__file__).with_name("tracker_fit.json")
+#: The rig whose fit ``tracker_fit.json`` holds; other real rigs have ``tracker_fit_<rig>.json``.
+DEFAULT_FIT_RIG = "bjarne_trial"
 HAND_JOINTS = {"LEFT": ("HAND_LEFT", "HANDTIP_LEFT", "THUMB_LEFT"), "RIGHT": ("HAND_RIGHT", "HANDTIP_RIGHT", "THUMB_RIGHT")}
-#: Joints whose spontaneous LOW flicker the real recording shows (tips of the limbs, the ears).
+#: Joints whose spontaneous LOW the unfitted default model draws (tips of the limbs, the ears); the
+#: fitted model has a share per joint (``low_joint_share``).
 FLICKER_JOINTS = ("HANDTIP_LEFT", "HANDTIP_RIGHT", "THUMB_LEFT", "THUMB_RIGHT", "WRIST_LEFT", "WRIST_RIGHT",
                   "ANKLE_LEFT", "ANKLE_RIGHT", "FOOT_LEFT", "FOOT_RIGHT", "EAR_LEFT", "EAR_RIGHT")  # fmt: skip
+#: Share of frames each of those joints is spontaneously LOW in the unfitted default.
+DEFAULT_FLICKER_SHARE = 0.003
 #: Distance at which ``medium_noise_mm`` holds (the real recording's subject distance, mm).
 NOISE_REFERENCE_DISTANCE_MM = 2000.0
 
@@ -56,23 +64,33 @@ class TrackerModel:
     bone_length_noise_mm: float = 4.0
     #: Capsule radius multiplier of the occlusion test (how much cover hides a joint). Assumed 1.
     occluder_radius_scale: float = 1.0
-    #: σ per axis of the per-occlusion placement error of LOW joints (mm). Fitted: one-view-LOW disagreement.
+    #: σ per axis of the per-occlusion placement error of LOW joints from their first LOW frame (mm).
+    #: Fitted: median disagreement with the other view's MEDIUM on a joint's first LOW frame.
     low_error_mm: float = 40.0
     #: Time constant (s) with which a held LOW limb relaxes to the rest pose (assumed).
     low_relax_s: float = 1.0
-    #: Random-walk drift of a LOW prediction, σ per axis after one second (mm; assumed).
+    #: Random-walk drift of a LOW prediction, σ per axis after one second (mm). Fitted: how the
+    #: disagreement grows with the frames since the joint was last MEDIUM (ages ≥ 4 frames).
     low_drift_mm_per_sqrt_s: float = 15.0
-    #: Share of frames an extremity joint flickers to LOW without a geometric cause. Fitted: LOW share.
-    low_flicker_share: float = 0.003
-    #: Mean length of a flicker (frames at 30 fps). Fitted: run lengths of LOW in the recording.
+    #: Per joint (32, K4ABT order): share of tracked frames it goes LOW without a geometric cause
+    #: (the real tracker loses hand tips, feet, ankles and ears far more than the ray casting hides
+    #: them). Fitted: each joint's LOW share.
+    low_joint_share: list[float] = field(default_factory=lambda: [DEFAULT_FLICKER_SHARE if n in FLICKER_JOINTS else 0.0 for n in JOINT_NAMES])
+    #: Mean length of a short LOW episode (frames at 30 fps). Fitted: the real LOW run lengths are a
+    #: mixture of two geometric laws (many one-frame flickers, a tail of long losses).
     low_flicker_frames: float = 3.0
+    #: Mean length of a long LOW episode (frames at 30 fps). Fitted: that mixture's second law.
+    low_long_frames: float = 3.0
+    #: Share of the spontaneous LOW time spent in long episodes. Fitted: that mixture's weight.
+    low_long_share: float = 0.0
     #: P(hand joints NONE) per unit of the far hand's hiddenness (−lateral exposure). Fitted: NONE share.
     hand_none_slope: float = 0.86
     #: P(hand tip / thumb NONE | hand NONE). Fitted.
     hand_tip_none_ratio: float = 0.5
     #: Mean length of a hand-NONE run (frames). Fitted.
     hand_none_frames: float = 15.0
-    #: Largest P(left/right swap) when the person faces straight away from a camera (assumed).
+    #: Largest P(whole-body mirror) when the person faces straight away from a camera (assumed: the real
+    #: sets never show one, their subjects face both cameras).
     swap_max: float = 0.8
     #: Facing (cos of the angle to the camera) below which swaps start (−0.34 = 110° away; assumed).
     swap_facing_below: float = -0.34
@@ -86,11 +104,17 @@ class TrackerModel:
     min_joints_in_view: float = 0.5
 
     @classmethod
-    def fitted(cls) -> "TrackerModel":
-        """The model fitted on the real dual recording (``tracker_fit.json``), or the defaults if absent."""
-        if FIT_FILE.exists():
-            return cls.load(FIT_FILE)
-        return cls()
+    def fitted(cls, rig: str | None = None) -> "TrackerModel":
+        """The model fitted on a real dual rig: ``None`` or ``"bjarne_trial"`` → ``tracker_fit.json``
+        (or the defaults if absent); another rig (``"arne_flywheel"``) → ``tracker_fit_<rig>.json``,
+        its LOW model and MEDIUM scale fitted on that rig's sets."""
+        if rig is None or rig == DEFAULT_FIT_RIG:
+            return cls.load(FIT_FILE) if FIT_FILE.exists() else cls()
+        path = fit_file(rig)
+        if not path.exists():
+            have = sorted(p.stem.removeprefix("tracker_fit_") for p in FIT_FILE.parent.glob("tracker_fit_*.json"))
+            raise InputValueError(f"no tracker model fitted on rig {rig!r}: expected {path.name}; fitted rigs: {[DEFAULT_FIT_RIG, *have]}")
+        return cls.load(path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "TrackerModel":
@@ -111,13 +135,23 @@ class TrackerModel:
             f.write("\n")
 
     def validate(self) -> None:
-        if len(self.joint_noise_factor) != len(JOINT_NAMES):
-            raise InputValueError(f"joint_noise_factor: expected {len(JOINT_NAMES)} values, got {len(self.joint_noise_factor)}")
+        for name in ("joint_noise_factor", "low_joint_share"):
+            if len(getattr(self, name)) != len(JOINT_NAMES):
+                raise InputValueError(f"{name}: expected {len(JOINT_NAMES)} values, got {len(getattr(self, name))}")
+        if not all(0 <= v < 1 for v in self.low_joint_share):
+            raise InputValueError(f"low_joint_share: expected shares in [0, 1), got {self.low_joint_share}")
+        if not 0 <= self.low_long_share <= 1:
+            raise InputValueError(f"low_long_share: expected a share in [0, 1], got {self.low_long_share}")
         if not 0 <= self.noise_ar1 < 1:
             raise InputValueError(f"noise_ar1: expected 0 <= value < 1, got {self.noise_ar1}")
-        for name in ("medium_noise_mm", "low_error_mm", "low_relax_s", "low_flicker_frames", "hand_none_frames", "swap_frames"):
+        for name in ("medium_noise_mm", "low_error_mm", "low_relax_s", "low_flicker_frames", "low_long_frames", "hand_none_frames", "swap_frames"):
             if not getattr(self, name) > 0:
                 raise InputValueError(f"{name}: expected a positive value, got {getattr(self, name)}")
+
+
+def fit_file(rig: str) -> Path:
+    """Where the model fitted on real rig ``rig`` lives (``tracker_fit.json`` for the default rig)."""
+    return FIT_FILE if rig == DEFAULT_FIT_RIG else FIT_FILE.with_name(f"tracker_fit_{rig}.json")
 
 
 @dataclass
@@ -192,9 +226,7 @@ def observe(obs: Observation, model: TrackerModel, fps: float, rng: np.random.Ge
         model.swap_max * np.clip((model.swap_facing_below - obs.facing) / (1 + model.swap_facing_below), 0, 1),
         model.swap_frames / per_frame,
     ) & tracked
-    mirror = mirror_index()
-    positions = np.where(swapped[..., None, None], positions[:, :, mirror], positions)
-    conf = np.where(swapped[..., None], conf[:, :, mirror], conf)
+    positions, conf = mirror_whole_body(positions, conf, swapped)
     dropped = rng.random((t_count, k_count)) < model.drop_share
     lost = dropped | ~tracked
     conf[lost] = NONE
@@ -212,11 +244,7 @@ def confidence_levels(obs: Observation, model: TrackerModel, tracked: np.ndarray
     """uint8[T,K,J] levels before swaps and drops."""
     conf = np.full(obs.in_view.shape, MEDIUM, dtype=np.uint8)
     conf[obs.occluded] = LOW
-    flick_idx = [J[n] for n in FLICKER_JOINTS]
-    flicker = persistent_flags(
-        rng, np.full(conf[:, :, flick_idx].shape, model.low_flicker_share), model.low_flicker_frames / per_frame
-    )
-    conf[:, :, flick_idx] = np.where(flicker, LOW, conf[:, :, flick_idx])
+    conf[spontaneous_low(model, conf.shape, per_frame, rng)] = LOW
     for s, side in enumerate(("LEFT", "RIGHT")):
         hand, tip, thumb = (J[n] for n in HAND_JOINTS[side])
         p = np.clip(model.hand_none_slope * -obs.hand_exposure[:, :, s], 0, 0.95)
@@ -228,6 +256,47 @@ def confidence_levels(obs: Observation, model: TrackerModel, tracked: np.ndarray
     conf[~obs.in_view] = NONE
     conf[~tracked] = NONE
     return conf
+
+
+def spontaneous_low(model: TrackerModel, shape: tuple[int, int, int], per_frame: float, rng: np.random.Generator) -> np.ndarray:
+    """bool[T,K,J] LOW without a geometric cause: per joint its share, as short flickers or long
+    losses, and every joint below a lost one lost with it."""
+    share = np.asarray(model.low_joint_share, dtype=np.float64)[None, None, :]
+    joints = np.nonzero(share[0, 0] > 0)[0]
+    out = np.zeros(shape, dtype=bool)
+    if len(joints) == 0:
+        return out
+    sub = (shape[0], shape[1], len(joints))
+    for part, frames in ((1.0 - model.low_long_share, model.low_flicker_frames), (model.low_long_share, model.low_long_frames)):
+        if part > 0:
+            out[:, :, joints] |= persistent_flags(rng, np.broadcast_to(share[:, :, joints] * part, sub), frames / per_frame)
+    # a lost joint takes the limb beyond it along (a LOW knee carries a LOW ankle and foot): with the
+    # bones holding their length, a tip lost alone could never be further off than its bone is long
+    for j in range(1, len(JOINT_NAMES)):  # parents come before their children
+        out[:, :, j] |= out[:, :, PARENTS[j]]
+    return out
+
+
+def mirror_whole_body(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A tracker that takes the back for the front, where ``swapped`` (bool[T,K]): every joint is
+    reflected through the body's coronal plane (through the pelvis, spanned by the hips' left–right
+    line and the spine), so face, feet and bent knees point to the camera instead of away, and the
+    labels swap left for right (the joint on the camera's left is now called right). Reflection and
+    relabelling together give a proper right-handed body, as a tracker reports; a label swap alone
+    left the face and toes where they were. positions float64[T,K,J,3], conf uint8[T,K,J]."""
+    if not swapped.any():
+        return positions, conf
+    mirror = mirror_index()
+    across = positions[..., J["HIP_LEFT"], :] - positions[..., J["HIP_RIGHT"], :]
+    up = positions[..., J["SPINE_CHEST"], :] - positions[..., J["PELVIS"], :]
+    normal = np.cross(across, up)  # forward or backward: the reflection does not care which
+    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
+    pelvis = positions[..., J["PELVIS"], None, :]
+    offset = positions - pelvis
+    reflected = pelvis + offset - 2.0 * np.sum(offset * normal[..., None, :], axis=-1, keepdims=True) * normal[..., None, :]
+    positions = np.where(swapped[..., None, None], reflected[:, :, mirror], positions)
+    conf = np.where(swapped[..., None], conf[:, :, mirror], conf)
+    return positions, conf
 
 
 def medium_noise(truth: np.ndarray, model: TrackerModel, per_frame: float, rng: np.random.Generator) -> np.ndarray:
@@ -267,9 +336,10 @@ def predict_low(noisy: np.ndarray, truth: np.ndarray, conf: np.ndarray, rest_off
         relax = np.exp(-age_s / model.low_relax_s)[..., None]
         offset = rest_offset[:, :, j] + (held - rest_offset[:, :, j]) * relax
         offset = np.where(bridged[..., None], truth[:, :, j] - truth[:, :, p], offset)
-        # one placement error per occlusion run, faded in over the first frames, plus a drift
+        # one placement error per occlusion run, whole from its first frame (the real guesses are
+        # 48–64 mm off the other view's MEDIUM on their first LOW frame), plus a drift
         run_error = rng.standard_normal(conf.shape[:2] + (3,)) * model.low_error_mm
-        error = run_error[np.maximum(last_seen, 0), k_idx] * np.minimum(1.0, age_s * fps / 3.0)[..., None]
+        error = run_error[np.maximum(last_seen, 0), k_idx]
         walk = np.cumsum(rng.standard_normal(conf.shape[:2] + (3,)) * model.low_drift_mm_per_sqrt_s / np.sqrt(fps), axis=0)
         drift = np.where(bridged[..., None], 0.0, walk - walk[np.maximum(last_seen, 0), k_idx])
         out[:, :, j] = np.where(unseen[..., None], out[:, :, p] + offset + error + drift, out[:, :, j])
