@@ -87,6 +87,7 @@ fn model(t: &Topology) -> FusionModel {
         output_offset: skelfuse_core::offset::OutputOffset::None,
         max_correction_mm: None,
         trained_rigs: Vec::new(),
+        body_frame: None,
     };
     match FusionModel::from_parts(parts) {
         Ok(m) => m,

@@ -26,6 +26,7 @@
 #![deny(missing_docs)]
 
 pub mod association;
+pub mod body_frame;
 pub mod delimited;
 pub mod features;
 pub mod fuser;

@@ -19,8 +19,10 @@
 //! residual network whose output is added to the confidence-level mean of its input views;
 //! `world_level_mean_v1`, the same mean taken over the world views and normalised after fusing
 //! ([`crate::world_fusion`]); `views_robust_v1`, added to the `robust` fusion of its input views, with `offset_inlier_distance_mm`
-//! and `offset_iterations` in the metadata). Hidden layers use the sigmoid (paper Eq. 5), the last
-//! layer is linear (Eq. 6).
+//! and `offset_iterations` in the metadata), `input_frame` ([`crate::body_frame`]: `world`, the
+//! default, or `body_v1`, a geometry-free network fed in the body's frame, with
+//! `body_frame_joints` = JSON `{"up": [..], "left": [..], "right": [..]}`), and `max_correction_mm`,
+//! `trained_rigs`. Hidden layers use the sigmoid (paper Eq. 5), the last layer is linear (Eq. 6).
 
 use std::collections::HashMap;
 
@@ -28,6 +30,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
 use thiserror::Error;
 
+use crate::body_frame::{self, BodyFrameJoints};
 use crate::features;
 use crate::mlp::{Dense, Mlp};
 use crate::offset::{self, OutputOffset};
@@ -109,6 +112,10 @@ pub struct ModelParts {
     /// Its inputs are in the world frame of such a rig, so [`FusionModel::check_rig`] refuses a rig
     /// none of them is. Empty: not recorded (files written before it was; not checked).
     pub trained_rigs: Vec<Vec<[f64; 16]>>,
+    /// `Some`: the network is fed in the body's frame ([`crate::body_frame`]) and is geometry-free
+    /// (any rig of this many cameras and this topology); `None`: in the world's orientation, bound
+    /// to its training rigs.
+    pub body_frame: Option<BodyFrameJoints>,
 }
 
 /// How far a camera may be turned (degrees) and moved (mm) from where a model's training rig had it
@@ -124,6 +131,15 @@ pub const RIG_TOLERANCE_MM: f64 = 300.0;
 pub struct FusionModel {
     parts: ModelParts,
     network: Mlp,
+}
+
+/// The buffers a model's forward pass reuses from call to call (any size: they grow as needed).
+#[derive(Debug, Clone, Default)]
+pub struct ForwardScratch {
+    network: [Vec<f32>; 2],
+    /// A body-frame model's turned input `[frames * n]` and its rotations.
+    turned: Vec<f32>,
+    rotations: Vec<[f32; 9]>,
 }
 
 impl FusionModel {
@@ -170,27 +186,58 @@ impl FusionModel {
     /// The model on one frame: features `[n]` ([`crate::features`] layout) → fused normalised
     /// skeleton `[m]` (mm, root at the origin). For a model whose offset the fuser computes
     /// ([`OutputOffset::world_fuser`]) this is its corrections alone: use [`Self::forward_with`].
-    pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+    pub fn forward(&self, input: &[f32], output: &mut [f32], scratch: &mut ForwardScratch) {
         self.forward_with(input, None, output, scratch);
     }
 
     /// [`Self::forward`] with the world offset `[m]` ([`crate::world_fusion`]: the fused normalised
     /// skeleton of [`OutputOffset::world_fuser`]) where the model needs one; its finite values are
     /// added after the corrections are limited. Ignored by the other offsets.
-    pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
-        self.network.forward(input, output, scratch);
+    pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut ForwardScratch) {
+        match &self.parts.body_frame {
+            None => self.network.forward(input, output, &mut scratch.network),
+            Some(_) => self.network_in_body_frame(input, 1, output, scratch),
+        }
         self.finish(input, 1, world_offset, output);
     }
 
     /// The model on `frames` frames: `[frames * n]` → `[frames * m]` (see [`Self::forward`]).
-    pub fn forward_batch(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+    pub fn forward_batch(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut ForwardScratch) {
         self.forward_batch_with(input, frames, None, output, scratch);
     }
 
     /// [`Self::forward_batch`] with the frames' world offsets `[frames * m]` (see [`Self::forward_with`]).
-    pub fn forward_batch_with(&self, input: &[f32], frames: usize, world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
-        self.network.forward_batch(input, frames, output, scratch);
+    pub fn forward_batch_with(&self, input: &[f32], frames: usize, world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut ForwardScratch) {
+        match &self.parts.body_frame {
+            None => self.network.forward_batch(input, frames, output, &mut scratch.network),
+            Some(_) => self.network_in_body_frame(input, frames, output, scratch),
+        }
         self.finish(input, frames, world_offset, output);
+    }
+
+    /// The network of a body-frame model: each frame's input turned into its body frame, the
+    /// network, its output turned back into the world.
+    fn network_in_body_frame(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut ForwardScratch) {
+        let Some(b) = &self.parts.body_frame else { unreachable!("called for body-frame models") };
+        let (n, m, j) = (self.network.inputs(), self.network.outputs(), self.parts.joints);
+        let ForwardScratch { network, turned, rotations } = scratch;
+        turned.resize(frames * n, 0.0);
+        rotations.clear();
+        for (x, t) in input[..frames * n].chunks_exact(n).zip(turned.chunks_exact_mut(n)) {
+            let r = b.body_from_world(x, j);
+            body_frame::rotate_input(&r, x, t);
+            rotations.push(r);
+        }
+        self.network.forward_batch(turned, frames, output, network);
+        for (r, y) in rotations.iter().zip(output[..frames * m].chunks_exact_mut(m)) {
+            body_frame::rotate_points_back(r, y);
+        }
+    }
+
+    /// Whether the model serves any rig of its number of cameras and its topology: its network is
+    /// fed in the body frame ([`crate::body_frame`]), so neither camera ids nor their poses matter.
+    pub fn geometry_free(&self) -> bool {
+        self.parts.body_frame.is_some()
     }
 
     /// From the network's output to the model's: limit the corrections, add the offset.
@@ -213,7 +260,8 @@ impl FusionModel {
         self.parts.camera_ids.len()
     }
 
-    /// Refuse the model unless it was made for this topology and these camera ids (rig order).
+    /// Refuse the model unless it was made for this topology and these camera ids (rig order; a
+    /// geometry-free model takes any ids, as many as it was made for).
     pub fn check_fits(&self, topology: &Topology, camera_ids: &[u32]) -> Result<(), ModelError> {
         let p = &self.parts;
         if p.topology != topology.name() || p.joints != topology.num_joints() {
@@ -234,7 +282,12 @@ impl FusionModel {
                 camera_ids
             )));
         }
-        if p.camera_ids != camera_ids {
+        if let Some(b) = &p.body_frame {
+            let want = BodyFrameJoints::of(topology).map_err(ModelError::Mismatch)?;
+            if *b != want {
+                return Err(ModelError::Mismatch(format!("model's body frame joints {b:?} are not topology {}'s {want:?}", topology.name())));
+            }
+        } else if p.camera_ids != camera_ids {
             return Err(ModelError::Mismatch(format!(
                 "model was trained for cameras {:?} (in this order), the rig has {:?}",
                 p.camera_ids, camera_ids
@@ -273,10 +326,10 @@ impl FusionModel {
 
     /// Refuse the model unless the rig's cameras (`world_from_camera`, rig order) are where one of
     /// its training rigs had them, within [`RIG_TOLERANCE_DEG`] and [`RIG_TOLERANCE_MM`]; a model
-    /// that recorded no rig is not checked.
+    /// that recorded no rig, or a geometry-free one ([`Self::geometry_free`]), is not checked.
     pub fn check_rig(&self, world_from_camera: &[RigidTransform]) -> Result<(), ModelError> {
         let rigs = &self.parts.trained_rigs;
-        if rigs.is_empty() {
+        if rigs.is_empty() || self.geometry_free() {
             return Ok(());
         }
         // How far a camera is from its place, in tolerances (1 = at the edge of both).
@@ -372,6 +425,26 @@ impl FusionModel {
             None => None,
             Some(_) => Some(parse_meta::<f32>(meta, "max_correction_mm")?),
         };
+        let body_frame = match meta.get("input_frame").map(String::as_str) {
+            None | Some(body_frame::WORLD_FRAME) => None,
+            Some(body_frame::BODY_FRAME) => {
+                let text = key("body_frame_joints")?;
+                let joints: HashMap<String, Vec<usize>> = serde_json::from_str(text).map_err(|e| ModelError::Metadata {
+                    key: "body_frame_joints".into(),
+                    expected: "a JSON object {\"up\": [..], \"left\": [..], \"right\": [..]} of joint indices".into(),
+                    got: format!("{:?} ({e})", text.chars().take(80).collect::<String>()),
+                })?;
+                let list = |k: &str| joints.get(k).cloned().unwrap_or_default();
+                Some(BodyFrameJoints { up: list("up"), left: list("left"), right: list("right") })
+            }
+            Some(other) => {
+                return Err(ModelError::Metadata {
+                    key: "input_frame".into(),
+                    expected: format!("{:?} or {:?} (a newer skelfuse may know more)", body_frame::WORLD_FRAME, body_frame::BODY_FRAME),
+                    got: format!("{other:?}"),
+                })
+            }
+        };
         let mut layers = Vec::new();
         while st.names().iter().any(|n| *n == format!("layers.{}.weight", layers.len())) {
             let i = layers.len();
@@ -403,6 +476,7 @@ impl FusionModel {
                         got: text.chars().take(80).collect(),
                     })?,
             },
+            body_frame,
         };
         Self::from_parts(parts)
     }
@@ -456,6 +530,11 @@ impl FusionModel {
         }
         if !p.trained_rigs.is_empty() {
             meta.insert("trained_rigs".into(), serde_json::to_string(&p.trained_rigs).map_err(|e| ModelError::Container(e.to_string()))?);
+        }
+        if let Some(b) = &p.body_frame {
+            meta.insert("input_frame".into(), body_frame::BODY_FRAME.into());
+            let joints = serde_json::json!({"up": b.up, "left": b.left, "right": b.right});
+            meta.insert("body_frame_joints".into(), joints.to_string());
         }
         if let Some((inlier_distance_mm, iterations)) = offset_robust {
             meta.insert("offset_inlier_distance_mm".into(), inlier_distance_mm.to_string());
@@ -542,6 +621,9 @@ fn validate(p: &ModelParts) -> Result<(), ModelError> {
         });
     }
     let (n, m) = (features::input_width(k, j), features::output_width(j));
+    if let Some(b) = &p.body_frame {
+        b.check(j).map_err(|expected| ModelError::Metadata { key: "body_frame_joints".into(), expected, got: "other indices".into() })?;
+    }
     if let Some(limit) = p.max_correction_mm {
         if p.output_offset == OutputOffset::None || !(limit.is_finite() && limit > 0.0) {
             return Err(ModelError::Metadata {
@@ -645,6 +727,7 @@ mod tests {
             output_offset: OutputOffset::None,
             max_correction_mm: None,
             trained_rigs: Vec::new(),
+            body_frame: None,
         }
     }
 
@@ -684,6 +767,71 @@ mod tests {
         let back = FusionModel::from_bytes(&model.to_bytes().unwrap()).unwrap();
         assert_eq!(back.parts().trained_rigs, model.parts().trained_rigs);
         assert!(FusionModel::from_parts(ModelParts { trained_rigs: vec![vec![pose(0.0, 0.0)]], ..tiny_parts(2, 25) }).is_err());
+    }
+
+    /// `tiny_parts` fed in the body frame of Kinect v2's topology.
+    fn body_parts(k: usize) -> ModelParts {
+        let t = Topology::kinect_v2_25();
+        ModelParts { body_frame: Some(BodyFrameJoints::of(&t).unwrap()), ..tiny_parts(k, t.num_joints()) }
+    }
+
+    #[test]
+    fn a_body_frame_model_is_geometry_free_and_round_trips() {
+        let t = Topology::kinect_v2_25();
+        let trained = vec![pose(0.0, 0.0), pose(90.0, 2000.0)];
+        let model = FusionModel::from_parts(ModelParts { trained_rigs: vec![trained], ..body_parts(2) }).unwrap();
+        assert!(model.geometry_free());
+        // Any rig of as many cameras, any ids: taken.
+        assert!(model.check_rig(&rig(&[pose(0.0, 0.0), pose(-40.0, -1400.0)])).is_ok());
+        assert!(model.check_fits(&t, &[7, 3]).is_ok());
+        assert!(model.check_fits(&t, &[7, 3, 4]).unwrap_err().to_string().contains("2-camera"));
+        let back = FusionModel::from_bytes(&model.to_bytes().unwrap()).unwrap();
+        assert_eq!(back, model);
+        // A world-frame model is not.
+        let world = FusionModel::from_parts(tiny_parts(2, 25)).unwrap();
+        assert!(!world.geometry_free() && world.check_fits(&t, &[7, 3]).is_err());
+        // Joints that are not the topology's body frame, or out of range: refused.
+        let mut other = body_parts(2);
+        other.body_frame.as_mut().unwrap().up.pop();
+        let e = FusionModel::from_parts(other).unwrap().check_fits(&t, &[0, 1]).unwrap_err().to_string();
+        assert!(e.contains("body frame joints"), "{e}");
+        let mut bad = body_parts(2);
+        bad.body_frame.as_mut().unwrap().left.push(99);
+        assert!(FusionModel::from_parts(bad).unwrap_err().to_string().contains("body_frame_joints"));
+    }
+
+    #[test]
+    fn a_body_frame_model_turns_its_input_and_output() {
+        // The model's output on the views of a turned world is its output turned.
+        let model = FusionModel::from_parts(body_parts(2)).unwrap();
+        let t = Topology::kinect_v2_25();
+        let (j, n) = (t.num_joints(), features::input_width(2, t.num_joints()));
+        let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { 2.0 } else { ((i as f32) * 0.61).sin() * 300.0 }).collect();
+        let (c, s) = (0.6f32, 0.8f32);
+        let turn = [c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c];
+        let mut turned = vec![0.0; n];
+        body_frame::rotate_input(&turn, &x, &mut turned);
+        let mut scratch = ForwardScratch::default();
+        let (mut a, mut b) = (vec![0.0; 3 * j], vec![0.0; 3 * j]);
+        model.forward(&x, &mut a, &mut scratch);
+        model.forward(&turned, &mut b, &mut scratch);
+        let transposed = [turn[0], turn[3], turn[6], turn[1], turn[4], turn[7], turn[2], turn[5], turn[8]];
+        body_frame::rotate_points_back(&transposed, &mut a);
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-2 * (1.0 + p.abs()), "{p} vs {q}");
+        }
+        // The batch path gives the same frames.
+        let mut batch = vec![0.0; 6 * j];
+        model.forward_batch(&[x.clone(), turned.clone()].concat(), 2, &mut batch, &mut scratch);
+        for (p, q) in batch[3 * j..].iter().zip(&b) {
+            assert!((p - q).abs() < 1e-3 * (1.0 + p.abs()), "{p} vs {q}");
+        }
+        // An unknown frame in a file is refused by name.
+        let mut bytes = model.to_bytes().unwrap();
+        let at = bytes.windows(9).position(|w| w == b"\"body_v1\"").unwrap();
+        bytes[at + 7] = b'9';
+        let e = FusionModel::from_bytes(&bytes).unwrap_err().to_string();
+        assert!(e.contains("input_frame"), "{e}");
     }
 
     #[test]
@@ -729,7 +877,7 @@ mod tests {
             let back = FusionModel::from_bytes(&residual.to_bytes().unwrap()).unwrap();
             assert_eq!(back, residual);
             let (mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
-            let mut scratch = [Vec::new(), Vec::new()];
+            let mut scratch = ForwardScratch::default();
             direct.forward(&x, &mut a, &mut scratch);
             residual.forward(&x, &mut b, &mut scratch);
             parts.output_offset.add_to(&x, 1, 25, &mut offset);
@@ -761,7 +909,7 @@ mod tests {
         let n = model.network().inputs();
         let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { (i % 3) as f32 } else { (i as f32 * 0.7).sin() * 300.0 }).collect();
         let (mut got, mut want) = (vec![0.0; 75], vec![0.0; 75]);
-        alone.forward(&x, &mut got, &mut [Vec::new(), Vec::new()]);
+        alone.forward(&x, &mut got, &mut ForwardScratch::default());
         base.output_offset.add_to(&x, 1, 25, &mut want);
         assert_eq!(got, want);
         assert!(FusionModel::from_parts(tiny_parts(2, 25)).unwrap().offset_only().is_none(), "a direct model has no offset");
@@ -771,8 +919,8 @@ mod tests {
         let n = features::input_width(2, 25);
         let x: Vec<f32> = (0..n).map(|i| if i % 4 == 3 { 2.0 } else { (i as f32 * 0.3).sin() * 90.0 }).collect();
         let (mut raw, mut a, mut b, mut offset) = (vec![0.0; 75], vec![0.0; 75], vec![0.0; 75], vec![0.0; 75]);
-        let mut scratch = [Vec::new(), Vec::new()];
-        free.network().forward(&x, &mut raw, &mut scratch);
+        free.network().forward(&x, &mut raw, &mut [Vec::new(), Vec::new()]);
+        let mut scratch = ForwardScratch::default();
         free.forward(&x, &mut a, &mut scratch);
         limited.forward(&x, &mut b, &mut scratch);
         base.output_offset.add_to(&x, 1, 25, &mut offset);

@@ -40,6 +40,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fuser::world_offset, m)?)?;
     m.add_function(wrap_pyfunction!(model::views_level_mean, m)?)?;
     m.add_function(wrap_pyfunction!(model::views_offset, m)?)?;
+    m.add_function(wrap_pyfunction!(model::body_from_world, m)?)?;
     matching::register(m)?;
     association::register(m)?;
     one_euro::register(m)?;

@@ -3,7 +3,8 @@
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use skelfuse_core::mlp::Dense;
-use skelfuse_core::model::ModelParts;
+use skelfuse_core::body_frame::{self, BodyFrameJoints};
+use skelfuse_core::model::{ForwardScratch, ModelParts};
 use skelfuse_core::fusion::RobustConfig;
 use skelfuse_core::offset::{self, OutputOffset};
 use skelfuse_core::{features, FusionModel};
@@ -29,7 +30,7 @@ pub struct PyFusionModel {
 /// Layer buffers behind a lock (the model is shared between threads); a copy of the model starts
 /// with its own.
 #[derive(Default)]
-struct Scratch(std::sync::Mutex<[Vec<f32>; 2]>);
+struct Scratch(std::sync::Mutex<ForwardScratch>);
 
 impl Clone for Scratch {
     fn clone(&self) -> Self {
@@ -81,6 +82,29 @@ pub(crate) fn output_offset_of(name: &str, level_weights: Option<Vec<f32>>, inli
         _ => None,
     };
     OutputOffset::from_settings(name, level_weights.as_deref(), robust).map_err(|e| error(Kind::Value, format!("output_offset {name:?}: expected {e}")))
+}
+
+/// float32[B, 3, 3]: the body frame's ``body_from_world`` of each row of features float32[B, n]
+/// (the ``views_normalized_xyzc_v1`` layout of ``topology``'s joints, default ``k4abt_32``): the
+/// rotation a geometry-free model (``input_frame="body_v1"``) turns that frame's views by before its
+/// network, and its output back by after. Rows: the body's left, back and up axes in the world; the
+/// identity where no body frame is defined (``skelfuse_core::body_frame``). A trainer turns its
+/// targets by it.
+#[pyfunction]
+#[pyo3(signature = (features, topology=None))]
+pub fn body_from_world<'py>(py: Python<'py>, features: &Bound<'py, PyAny>, topology: Option<PyRef<'_, PyTopology>>) -> PyResult<Bound<'py, numpy::PyArray3<f32>>> {
+    let t = topology_or_default(topology);
+    let frame = BodyFrameJoints::of(&t).map_err(|e| error(Kind::Value, e))?;
+    let x: PyReadonlyArrayDyn<'_, f32> = readonly(features, "features", "float32")?;
+    let per_view = features::input_width(1, t.num_joints());
+    if x.ndim() != 2 || x.shape()[1] == 0 || !x.shape()[1].is_multiple_of(per_view) {
+        return Err(error(Kind::Shape, format!("features: expected shape (B, K*{per_view}) for {} joints of {}, got {:?}", t.num_joints(), t.name(), x.shape())));
+    }
+    let (b, n) = (x.shape()[0], x.shape()[1]);
+    let input = contiguous(&x);
+    let joints = t.num_joints();
+    let rotations: Vec<f32> = py.detach(|| input.chunks_exact(n).flat_map(|row| frame.body_from_world(row, joints)).collect());
+    PyArray1::from_vec(py, rotations).reshape([b, 3, 3])
 }
 
 /// What a residual model adds its output to, for each row of features: float32[B, n] (the
@@ -162,12 +186,15 @@ impl PyFusionModel {
     /// the network may move a joint from the offset (a longer correction is shortened to it).
     /// ``trained_rigs`` (a list of float64[K, 4, 4] world_from_camera): the rigs it was trained on,
     /// written to the file; a :class:`Fuser` then refuses a rig none of them is (a camera turned
-    /// more than 10° or moved more than 300 mm from every one), with a ``ModelError``.
+    /// more than 10° or moved more than 300 mm from every one), with a ``ModelError`` — unless
+    /// ``input_frame="body_v1"``: the network is fed in the body's frame (``skelfuse_core::body_frame``,
+    /// its joints found from the topology) and the model is geometry-free, taken by any rig of as
+    /// many cameras (any ids, any poses). ``"world"`` (the default): the world's orientation.
     #[staticmethod]
     #[pyo3(signature = (weights, biases, *, input_mean, input_std, output_mean, output_std, camera_ids,
                         topology=None, reference_bone_lengths_mm=None, training="{}", output_offset="none",
                         offset_level_weights=None, offset_inlier_distance_mm=None, offset_iterations=None,
-                        max_correction_mm=None, trained_rigs=None))]
+                        max_correction_mm=None, trained_rigs=None, input_frame="world"))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays(
         weights: Vec<Bound<'_, PyAny>>,
@@ -186,9 +213,15 @@ impl PyFusionModel {
         offset_iterations: Option<usize>,
         max_correction_mm: Option<f32>,
         trained_rigs: Option<Vec<Bound<'_, PyAny>>>,
+        input_frame: &str,
     ) -> PyResult<Self> {
         let output_offset = output_offset_of(output_offset, offset_level_weights, offset_inlier_distance_mm, offset_iterations)?;
         let t = topology_or_default(topology);
+        let body_frame = match input_frame {
+            body_frame::WORLD_FRAME => None,
+            body_frame::BODY_FRAME => Some(BodyFrameJoints::of(&t).map_err(|e| error(Kind::Value, e))?),
+            other => return Err(error(Kind::Value, format!("input_frame: expected {:?} or {:?}, got {other:?}", body_frame::WORLD_FRAME, body_frame::BODY_FRAME))),
+        };
         if weights.len() != biases.len() || weights.is_empty() {
             return Err(error(Kind::Shape, format!("expected as many biases as weights (at least one), got {} and {}", weights.len(), biases.len())));
         }
@@ -220,8 +253,22 @@ impl PyFusionModel {
             output_offset,
             max_correction_mm,
             trained_rigs: trained_rigs.unwrap_or_default().iter().enumerate().map(|(i, r)| rig_matrices(r, i)).collect::<PyResult<_>>()?,
+            body_frame,
         };
         Ok(Self::wrap(FusionModel::from_parts(parts).py()?))
+    }
+
+    /// ``"body_v1"`` for a network fed in the body's frame (geometry-free: any rig of its number of
+    /// cameras), ``"world"`` for one fed in the world's orientation (bound to its training rigs).
+    #[getter]
+    fn input_frame(&self) -> &'static str {
+        if self.inner.geometry_free() { body_frame::BODY_FRAME } else { body_frame::WORLD_FRAME }
+    }
+
+    /// Whether any rig of its number of cameras and its topology may use it (``input_frame`` ``"body_v1"``).
+    #[getter]
+    fn geometry_free(&self) -> bool {
+        self.inner.geometry_free()
     }
 
     /// How many different rigs it was trained on (its training rigs grouped by "the same rig":
@@ -283,7 +330,7 @@ impl PyFusionModel {
             Ok(mut scratch) if b <= crate::fuser::KEPT_BUFFER_FRAMES => self.inner.forward_batch_with(&input, b, world_offset, &mut out, &mut scratch),
             // A long batch, or another thread is in `forward` (or one panicked in it): buffers of
             // this call's own.
-            _ => self.inner.forward_batch_with(&input, b, world_offset, &mut out, &mut [Vec::new(), Vec::new()]),
+            _ => self.inner.forward_batch_with(&input, b, world_offset, &mut out, &mut ForwardScratch::default()),
         });
         PyArray1::from_vec(py, out).reshape([b, m])
     }
