@@ -133,7 +133,7 @@ pub struct Fuser {
     camera_centres_mm: Vec<[f32; 3]>,
     normalized: Vec<f32>,
     input: Vec<f32>,
-    mlp_scratch: [Vec<f32>; 2],
+    mlp_scratch: crate::model::ForwardScratch,
     /// `[J*3]` world mm, `[J*3]` normalised mm and `[J]` levels: a world fusion's scratch (the
     /// hand-made fusers' skeleton before normalising; a world offset and its levels).
     fused_world: Vec<f32>,
@@ -175,6 +175,8 @@ struct BatchScratch {
     memory_fill: Vec<f32>,
     /// `[T*J]` mm: per frame, the σ of each of the memory's places (∞: none).
     memory_sigma: Vec<f32>,
+    /// `[J*3]` rows: the tile's frames' memory places (models with a world offset and the memory).
+    fill_tile: Vec<[f32; LANES]>,
     /// `[T*J]` mm: per frame, the rebuild's bone lengths (the views' observed ones; `lengths` elsewhere).
     rebuild_lengths: Vec<f32>,
 }
@@ -220,7 +222,7 @@ impl Fuser {
             camera_centres_mm: world_from_camera.iter().map(|t| t.to_f32().translation_mm).collect(),
             normalized: vec![0.0; k * j * 3],
             input: vec![0.0; features::input_width(k, j)],
-            mlp_scratch: [Vec::new(), Vec::new()],
+            mlp_scratch: crate::model::ForwardScratch::default(),
             fused_world: vec![0.0; j * 3],
             world_offset: vec![0.0; j * 3],
             offset_levels: vec![0.0; j],
@@ -321,9 +323,6 @@ impl Fuser {
         }
         self.apply_hand_prior(&mut out.normalized);
         self.finish(&out.normalized, &mut out.positions, &mut out.confidence);
-        if let (Method::Mlp(_), Some(m)) = (&self.method, &self.memory) {
-            memory::apply_sure_fill(&self.memory_fill, m.fill_sigma_mm(), m.config().keep_sigma_mm, &mut out.positions, &mut out.confidence);
-        }
         Ok(())
     }
 
@@ -439,7 +438,8 @@ impl Fuser {
             batch.memory_sigma.resize(frames * j, f32::INFINITY);
         }
         batch.rebuild_lengths.resize(frames * j, 0.0);
-        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill, memory_sigma, rebuild_lengths } = batch;
+        batch.fill_tile.resize(if self.memory.is_some() { per_frame } else { 0 }, [f32::NAN; LANES]);
+        let BatchScratch { world, levels, normalized, inputs, roots, lengths, best_levels, offsets, well_seen, fused_world, fused_levels, offset_tile, lengths_tile, memory_fill, memory_sigma, fill_tile, rebuild_lengths } = batch;
         let root = self.topology.root();
         for first in (0..frames).step_by(LANES) {
             let tile = first..frames.min(first + LANES);
@@ -465,7 +465,8 @@ impl Fuser {
             if let Some(m) = self.mirror.as_mut() {
                 m.fix_tile(world, levels, tile.len(), &self.camera_centres_mm);
             }
-            for (lane, t) in tile.clone().enumerate() {
+            // (A network correcting a world fusion takes that fusion's lengths, below.)
+            for (lane, t) in tile.clone().enumerate().filter(|_| offset_fuser.is_none()) {
                 let (w, l) = (&*world, &*levels);
                 let (point, level) = (|v: usize, joint: usize| lanes::point(w, v * j + joint, lane), |v: usize, joint: usize| l[v * j + joint][lane]);
                 observed_view_lengths_into(&self.topology, k, point, level, &lengths[t * j..(t + 1) * j], &mut rebuild_lengths[t * j..(t + 1) * j]);
@@ -487,13 +488,21 @@ impl Fuser {
             if let Some(f) = &offset_fuser {
                 for (lane, t) in tile.clone().enumerate() {
                     lanes::put(&lengths[t * j..(t + 1) * j], lane, lengths_tile);
+                    if !fill_tile.is_empty() {
+                        lanes::put(&memory_fill[t * j * 3..(t + 1) * j * 3], lane, fill_tile);
+                    }
                 }
                 let views = WorldTile { topology: &self.topology, reference_mm: &self.reference_mm, bone_lengths_mm: lengths_tile, cameras: k, world, levels };
-                fuse_and_normalize_lanes(f, &views, FusedTile { world: fused_world, levels: fused_levels, normalized: offset_tile });
+                let fill = (!fill_tile.is_empty()).then_some(&fill_tile[..]);
+                fuse_and_normalize_lanes(f, &views, fill, FusedTile { world: fused_world, levels: fused_levels, normalized: offset_tile });
                 for (lane, t) in tile.clone().enumerate() {
                     for (o, row) in offsets[t * per_frame..(t + 1) * per_frame].iter_mut().zip(offset_tile.iter()) {
                         *o = row[lane];
                     }
+                    // Rebuilt like a fusion in the world (see `finish`): its bones where placed.
+                    let (fw, fl, fill) = (&*fused_world, &*fused_levels, self.memory.as_ref().map(|_| &memory_fill[t * j * 3..(t + 1) * j * 3]));
+                    let placed = |_, joint: usize| fl[joint][lane] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+                    frame_lengths_into(&self.topology, 1, |_, joint| lanes::point(fw, joint, lane), placed, &lengths[t * j..(t + 1) * j], &mut rebuild_lengths[t * j..(t + 1) * j]);
                 }
             }
             normalize_lanes_into(&self.topology, world, &self.reference_mm, normalized);
@@ -511,8 +520,13 @@ impl Fuser {
                 features::write_tile_inputs(normalized, levels, tile.len(), j, tile_inputs, highest);
             }
             for (lane, t) in tile.enumerate() {
-                let root_views = (0..k).map(|v| (lanes::point(world, v * j + root, lane), levels[v * j + root][lane]));
-                let (fused_root, _) = self.root_fuser.fuse_joint_views(root_views);
+                let world_root = offset_fuser.is_some().then(|| lanes::point(fused_world, root, lane)).filter(|p| p.iter().all(|v| v.is_finite()));
+                let fused_root = if let Some(world_root) = world_root {
+                    world_root
+                } else {
+                    let root_views = (0..k).map(|v| (lanes::point(world, v * j + root, lane), levels[v * j + root][lane]));
+                    self.root_fuser.fuse_joint_views(root_views).0
+                };
                 roots[t * 3..t * 3 + 3].copy_from_slice(&fused_root);
             }
         }
@@ -659,7 +673,8 @@ impl Fuser {
     fn world_offset_of_frame(&mut self) -> bool {
         let Some(f) = self.world_offset_fuser() else { return false };
         let views = WorldTile::frame(&self.topology, &self.reference_mm, self.bones.lengths_mm(), self.camera_ids.len(), &self.world, &self.levels);
-        fuse_and_normalize_lanes(&f, &views, FusedTile::frame(&mut self.fused_world, &mut self.offset_levels, &mut self.world_offset));
+        let fill = self.memory.is_some().then(|| lanes::rows(&self.memory_fill));
+        fuse_and_normalize_lanes(&f, &views, fill, FusedTile::frame(&mut self.fused_world, &mut self.offset_levels, &mut self.world_offset));
         true
     }
 
@@ -672,7 +687,8 @@ impl Fuser {
     fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &mut [f32]) {
         let (j, root) = (self.topology.num_joints(), self.topology.root());
         let (fused_root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels);
-        if let Method::Hand(_) = self.method {
+        let from_fused_world = self.rebuilds_from_fused_world();
+        if from_fused_world {
             let fill = self.memory.as_ref().map(|_| &self.memory_fill[..]);
             let placed = |_, joint: usize| out_confidence[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
             let fused = &self.fused_world;
@@ -684,14 +700,22 @@ impl Fuser {
         }
         let lengths = &self.frame_lengths_mm[..];
         let world_root = [0, 1, 2].map(|a| self.fused_world[3 * root + a]);
-        let root_mm = if matches!(self.method, Method::Hand(_)) && world_root.iter().all(|v| v.is_finite()) { world_root } else { fused_root };
+        let root_mm = if from_fused_world && world_root.iter().all(|v| v.is_finite()) { world_root } else { fused_root };
         denormalize_into(&self.topology, normalized, lengths, root_mm, out_positions);
         mark_unseen(out_positions, out_confidence);
-        if let (Method::Hand(_), Some(m)) = (&self.method, &self.memory) {
-            // The memory's surest places stay where it put them (its other places went in before
-            // the body-model stages, and their levels are raised already).
+        if let Some(m) = &self.memory {
+            // The memory's surest places stay where it put them (for a fusion in the world its
+            // other places went in before the body-model stages, and their levels are raised already).
             memory::apply_sure_fill(&self.memory_fill, m.fill_sigma_mm(), m.config().keep_sigma_mm, out_positions, out_confidence);
         }
+    }
+
+    /// Whether the output is rebuilt like a fusion in the world — at its fused world skeleton's
+    /// root, with its bones' lengths where placed (a hand-made fuser, or a network correcting a
+    /// world fusion, [`OutputOffset::world_fuser`]) — or at the root fuser's root with the views'
+    /// observed lengths (a network on the normalised views alone).
+    fn rebuilds_from_fused_world(&self) -> bool {
+        matches!(self.method, Method::Hand(_)) || self.world_offset_fuser().is_some()
     }
 }
 
@@ -871,6 +895,7 @@ mod tests {
             output_offset,
             max_correction_mm,
             trained_rigs: Vec::new(),
+            body_frame: None,
         })
         .unwrap()
     }
@@ -912,7 +937,65 @@ mod tests {
             // Residual models over the world fusions, which the fuser computes for them.
             for offset in world_offsets() {
                 batch_matches_single_frames(&t, world_offset_model(&t, offset));
+                batch_matches_single_frames(&t, in_body_frame(&t, world_offset_model(&t, offset)));
             }
+        }
+    }
+
+    /// `model` fed in `t`'s body frame.
+    fn in_body_frame(t: &Topology, model: FusionModel) -> FusionModel {
+        let mut parts = model.parts().clone();
+        parts.body_frame = Some(crate::body_frame::BodyFrameJoints::of(t).unwrap());
+        FusionModel::from_parts(parts).unwrap()
+    }
+
+    /// `model` with every input weighing a little in every output, mixing the axes (so the frame
+    /// it sees its input in matters). (Dense weights also round differently in the batch's matrix
+    /// product than one frame at a time, so the bit-for-bit test keeps the sparse ones.)
+    fn mixing(model: FusionModel) -> FusionModel {
+        let mut parts = model.parts().clone();
+        for (i, w) in parts.layers[0].weight.iter_mut().enumerate() {
+            *w += 0.01 * ((i as f32) * 0.37).sin();
+        }
+        FusionModel::from_parts(parts).unwrap()
+    }
+
+    /// A geometry-free model on a rig whose world is turned and moved, the cameras where they were
+    /// relative to the person: the same skeleton, turned and moved alike; a world-frame model with
+    /// the same weights is not (and is refused on that rig once it records its training rig).
+    #[test]
+    fn a_geometry_free_model_serves_a_turned_rig() {
+        let t = Topology::k4abt_32();
+        let views = views_of(&skeleton(&t), &rig());
+        let conf = vec![2u8; 96];
+        let turn = RigidTransform { rotation: *Rotation3::from_euler_angles(0.4, -1.2, 0.3).matrix(), translation_mm: Vector3::new(500.0, -300.0, 1200.0) };
+        let turned_rig: Vec<RigidTransform> = rig().iter().map(|c| turn.compose(c)).collect();
+        let world_model = mixing(world_offset_model(&t, world_offsets()[1]));
+        let body_model = in_body_frame(&t, world_model.clone());
+        let fused = |model: &FusionModel, rig: &[RigidTransform]| {
+            let mut f = Fuser::new(t.clone(), vec![0, 1, 2], rig, Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
+            let mut out = FusedFrame::new(32);
+            f.fuse(&views, &conf, &mut out).unwrap();
+            out.positions
+        };
+        let farthest = |model: &FusionModel| {
+            let mut expected = fused(model, &rig());
+            turn.apply_in_place(&mut expected);
+            expected.iter().zip(fused(model, &turned_rig)).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+        };
+        assert!(farthest(&body_model) < 0.05, "{}", farthest(&body_model));
+        assert!(farthest(&world_model) > 1.0, "{}", farthest(&world_model));
+        // Recording its training rig, the world-frame model refuses the turned one; the body-frame one takes it.
+        let row_major = |c: &RigidTransform| -> [f64; 16] {
+            let m = c.to_matrix4();
+            std::array::from_fn(|i| m[(i / 4, i % 4)])
+        };
+        let trained = vec![rig().iter().map(row_major).collect::<Vec<_>>()];
+        for (model, refused) in [(world_model, true), (body_model, false)] {
+            let model = FusionModel::from_parts(ModelParts { trained_rigs: trained.clone(), ..model.parts().clone() }).unwrap();
+            assert!(model.check_rig(&rig()).is_ok());
+            let made = Fuser::new(t.clone(), vec![0, 1, 2], &turned_rig, Method::Mlp(Box::new(model)), BoneLengthConfig::default());
+            assert_eq!(made.is_err(), refused);
         }
     }
 
@@ -981,7 +1064,7 @@ mod tests {
         let make = || Fuser::new(t.clone(), vec![0, 1, 2], &rig(), Method::Mlp(Box::new(model.clone())), BoneLengthConfig::default()).unwrap();
         let (mut one, mut batch) = (make(), make());
         let mut out = FusedFrame::new(j);
-        let (mut want_p, mut want_c, mut want_n, mut swapped) = (Vec::new(), Vec::new(), Vec::new(), false);
+        let (mut want_p, mut want_c, mut want_n, mut swapped) = (Vec::new(), Vec::new(), Vec::<f32>::new(), false);
         for frame in 0..frames {
             one.fuse(&positions[frame * kj3..(frame + 1) * kj3], &confidence[frame * kj..(frame + 1) * kj], &mut out).unwrap();
             swapped |= one.mirrored_views()[2];
@@ -993,6 +1076,9 @@ mod tests {
         let (mut bp, mut bc, mut bn) = (vec![0.0; frames * j3], vec![0.0; frames * j], vec![0.0; frames * j3]);
         batch.fuse_batch(frames, &positions, &confidence, &mut bp, &mut bc, &mut bn).unwrap();
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        if let Some(i) = bn.iter().zip(&want_n).position(|(a, b)| a.to_bits() != b.to_bits()) {
+            panic!("{}: normalised value {i} (frame {}) differs: batch {} vs one by one {}", t.name(), i / j3, bn[i], want_n[i]);
+        }
         assert_eq!(bits(&bn), bits(&want_n));
         assert_eq!(bits(&bc), bits(&want_c));
         assert_eq!(bits(&bp), bits(&want_p));

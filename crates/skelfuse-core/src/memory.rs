@@ -298,6 +298,23 @@ pub fn apply_sure_fill(fill: &[f32], sigma_mm: &[f32], keep_sigma_mm: f32, posit
     apply_fill_where(fill, positions, levels, |joint, level| level <= 0.0 || sigma_mm[joint] < keep_sigma_mm);
 }
 
+/// [`apply_fill`] for every lane of a tile ([`crate::lanes`]): `fill` `[J*3]` rows (NaN: none) into
+/// the fused `positions` `[J*3]` rows and `levels` `[J]` rows.
+pub fn apply_fill_lanes<const N: usize>(fill: &[[f32; N]], positions: &mut [[f32; N]], levels: &mut [[f32; N]]) {
+    let (fill, _) = fill.as_chunks::<3>();
+    let (positions, _) = positions.as_chunks_mut::<3>();
+    for ((f, p), level) in fill.iter().zip(positions).zip(levels) {
+        for l in 0..N {
+            if f.iter().all(|axis| axis[l].is_finite()) {
+                for a in 0..3 {
+                    p[a][l] = f[a][l];
+                }
+                level[l] = level[l].max(FILLED_LEVEL);
+            }
+        }
+    }
+}
+
 fn apply_fill_where(fill: &[f32], positions: &mut [f32], levels: &mut [f32], take: impl Fn(usize, f32) -> bool) {
     for (joint, ((f, p), level)) in fill.chunks_exact(3).zip(positions.chunks_exact_mut(3)).zip(levels.iter_mut()).enumerate() {
         if f.iter().all(|v| v.is_finite()) && take(joint, *level) {

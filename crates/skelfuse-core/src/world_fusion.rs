@@ -112,7 +112,7 @@ pub fn fuse_and_normalize(fuser: &HandFuser, tile: &WorldTile<'_, 1>, fill: Opti
 /// above NONE and its point finite), so one frame as a one-lane tile and 8 frames at once give the
 /// same bits as [`fuse_and_normalize`].
 #[inline(always)]
-pub fn level_mean_and_normalize_lanes<const N: usize>(level_weights: &[f32; 4], tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
+pub fn level_mean_and_normalize_lanes<const N: usize>(level_weights: &[f32; 4], tile: &WorldTile<'_, N>, fill: Option<&[[f32; N]]>, out: FusedTile<'_, N>) {
     let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
     let FusedTile { world: fused_world, levels: fused_levels, normalized: out_normalized } = out;
     let joints = topology.num_joints();
@@ -127,6 +127,9 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(level_weights: &[f32; 4], 
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    if let Some(fill) = fill {
+        crate::memory::apply_fill_lanes(fill, fused_world, fused_levels);
+    }
     bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
 }
@@ -136,11 +139,11 @@ pub fn level_mean_and_normalize_lanes<const N: usize>(level_weights: &[f32; 4], 
 /// weighted 1), `robust` through [`robust_and_normalize_lanes`]. Either way a lane gets the bits
 /// [`fuse_and_normalize`] gives its frame.
 #[inline(always)]
-pub fn fuse_and_normalize_lanes<const N: usize>(fuser: &HandFuser, tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
+pub fn fuse_and_normalize_lanes<const N: usize>(fuser: &HandFuser, tile: &WorldTile<'_, N>, fill: Option<&[[f32; N]]>, out: FusedTile<'_, N>) {
     match fuser {
-        HandFuser::Mean => level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], tile, out),
-        HandFuser::Confidence(weights) => level_mean_and_normalize_lanes(&weights.per_level, tile, out),
-        HandFuser::Robust(config) => robust_and_normalize_lanes(config, tile, out),
+        HandFuser::Mean => level_mean_and_normalize_lanes(&[0.0, 1.0, 1.0, 1.0], tile, fill, out),
+        HandFuser::Confidence(weights) => level_mean_and_normalize_lanes(&weights.per_level, tile, fill, out),
+        HandFuser::Robust(config) => robust_and_normalize_lanes(config, tile, fill, out),
     }
 }
 
@@ -154,7 +157,7 @@ pub fn fuse_and_normalize_lanes<const N: usize>(fuser: &HandFuser, tile: &WorldT
 /// steps branch-free on every lane measured slower: a tile's joints are rarely unsettled in all
 /// eight frames, and then the vector work is wasted on the lanes that needed none.)
 #[inline(always)]
-pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &WorldTile<'_, N>, out: FusedTile<'_, N>) {
+pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &WorldTile<'_, N>, fill: Option<&[[f32; N]]>, out: FusedTile<'_, N>) {
     let WorldTile { topology, reference_mm, bone_lengths_mm, cameras, world, levels } = *tile;
     let FusedTile { world: fused_world, levels: fused_levels, normalized: out_normalized } = out;
     let joints = topology.num_joints();
@@ -191,6 +194,9 @@ pub fn robust_and_normalize_lanes<const N: usize>(config: &RobustConfig, tile: &
         }
     }
     place_unreported(cameras, joints, world, levels, fused_world, fused_levels);
+    if let Some(fill) = fill {
+        crate::memory::apply_fill_lanes(fill, fused_world, fused_levels);
+    }
     bridge_guesses(topology, bone_lengths_mm, fused_world, fused_levels);
     normalize_lanes_into(topology, fused_world, reference_mm, out_normalized);
 }
@@ -360,7 +366,7 @@ mod tests {
         let (levels1, _) = levels.as_chunks::<1>();
         let lengths = lanes::rows(t.reference_bone_lengths_mm());
         let tile = WorldTile { topology: &t, reference_mm: r, bone_lengths_mm: lengths, cameras, world: lanes::rows(&world), levels: levels1 };
-        level_mean_and_normalize_lanes(&weights, &tile, FusedTile { world: &mut f1, levels: &mut c1, normalized: &mut n1 });
+        level_mean_and_normalize_lanes(&weights, &tile, None, FusedTile { world: &mut f1, levels: &mut c1, normalized: &mut n1 });
         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&n1.concat()), bits(&normalized));
         assert_eq!(bits(&c1.concat()), bits(&confidence));
@@ -466,7 +472,7 @@ mod robust_lane_props {
             let (mut f2, mut c2, mut n2) = (vec![0.0; j * 3], vec![0.0; j], vec![0.0; j * 3]);
             let (levels1, _) = levels.as_chunks::<1>();
             let tile = WorldTile { topology: &t, reference_mm: r, bone_lengths_mm: lanes::rows(r), cameras: k, world: lanes::rows(&world), levels: levels1 };
-            robust_and_normalize_lanes(&config, &tile, FusedTile::frame(&mut f2, &mut c2, &mut n2));
+            robust_and_normalize_lanes(&config, &tile, None, FusedTile::frame(&mut f2, &mut c2, &mut n2));
             let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&f2), bits(&f1));
             prop_assert_eq!(bits(&c2), bits(&c1));
@@ -513,7 +519,7 @@ mod lane_tests {
             let (mut fused, mut levels, mut normalized) = (vec![[0.0; LANES]; j * 3], vec![[0.0; LANES]; j], vec![[0.0; LANES]; j * 3]);
             let lengths: Vec<[f32; LANES]> = t.reference_bone_lengths_mm().iter().enumerate().map(|(b, &r)| std::array::from_fn(|lane| r * (1.0 + 0.01 * (b + lane) as f32))).collect();
             let tile = WorldTile { topology: &t, reference_mm: t.reference_bone_lengths_mm(), bone_lengths_mm: &lengths, cameras: k, world: &world_tile, levels: &level_tile };
-            fuse_and_normalize_lanes(&fuser, &tile, FusedTile { world: &mut fused, levels: &mut levels, normalized: &mut normalized });
+            fuse_and_normalize_lanes(&fuser, &tile, None, FusedTile { world: &mut fused, levels: &mut levels, normalized: &mut normalized });
             for (lane, (w, l)) in frames.iter().enumerate() {
                 let (mut f1, mut n1, mut c1) = (vec![0.0; j * 3], vec![0.0; j * 3], vec![0.0; j]);
                 let frame_lengths: Vec<f32> = lengths.iter().map(|r| r[lane]).collect();
