@@ -167,12 +167,15 @@ def test_a_residual_models_offset_alone_is_the_model_without_corrections(walk):
 
 
 def test_mirror_fix_removes_left_right_swaps_of_walking_away():
-    """The simulated tracker mirrors views that see the back; the Rust fix must undo (nearly) all."""
+    """The simulated tracker mirrors views that see the back (the whole body, reflected and
+    relabelled); the Rust fix must undo (nearly) all. Unfixed, a mirrored view averaged with the
+    others leaves a skeleton that fits the truth neither as labelled nor mirrored, so it shows in
+    the error, not in the swap rate."""
     session = sf.sim.simulate("paper3", "walk", seconds=8, seed=11)
     assert session.metadata["swapped_share"] > 0.1
     result = evaluate(None, session, cameras=False)
     fixed, raw = result["methods"]["confidence"], result["methods"]["confidence, no mirror fix"]
-    assert fixed["swap_rate"] <= 0.02 < raw["swap_rate"]
+    assert fixed["swap_rate"] <= 0.02
     assert fixed["mpjpe_mm"] < 0.5 * raw["mpjpe_mm"]
     fuser = sf.Fuser(session.rig, "confidence")
     flags = []

@@ -22,6 +22,8 @@ SHIFT_IN_WORLD_MM = np.array([1200.0, 0.0, 0.0])
 #: Largest median distance (mm) of a kept view's MEDIUM joints from its own person's truth: half the
 #: 1200 mm between the people (the simulated tracker's views are a median of ~20-50 mm off).
 SAME_PERSON_MM = 600.0
+#: The joints on the body's midline (their own left/right twin).
+MIDLINE = np.asarray(sf._core.K4ABT_32.twins) == np.arange(len(sf._core.K4ABT_32.names))
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +72,8 @@ def _person_of_views(session, sim):
             if session.timestamps_us[t, k] < 0:
                 continue
             sim_t = int(np.argmin(np.abs(sim.timestamps_us[:, k] - session.timestamps_us[t, k])))
-            seen = session.confidence[t, k] >= 2
+            # The midline joints: a view the tracker mirrored (the whole body turned about the spine) still has them in place.
+            seen = (session.confidence[t, k] >= 2) & MIDLINE
             p = sf._core.transform_points(rig.world_from_camera[k], session.positions[t, k])[seen]
             d = [np.median(np.linalg.norm(p - truth[sim_t][seen], axis=1)) for truth in (truth_a, truth_b)]
             assert min(d) < SAME_PERSON_MM, f"tick {t} camera {k}: {d} mm from both people"

@@ -3,6 +3,8 @@ their age, how long joints stay LOW, and the whole-body mirror."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -56,7 +58,8 @@ def test_a_view_that_takes_the_back_for_the_front_mirrors_the_whole_body():
     """Turning in front of two cameras: most frames where the views disagree on left and right,
     they disagree on where the face points too (a label swap alone kept the face; the rest are
     frames where the back view's face is a LOW guess or the turn puts the face across both)."""
-    s = sf.sim.simulate("ring:2", "turn", seconds=18.0, seed=3)
+    whole_body = dataclasses.replace(tracker.TrackerModel.fitted(), whole_body_mirrors=True)
+    s = sf.sim.simulate("ring:2", "turn", seconds=18.0, seed=3, tracker=whole_body)
     counts = lowfit.session_low_stats(s)["mirror"]
     assert counts["crossed"] > 50
     assert counts["whole_body"] >= 0.6 * counts["crossed"]

@@ -1,6 +1,12 @@
 //! Fix mirrored views (DESIGN §4 step 2): a body tracker that sees a person from behind often
-//! labels their left side as the right one. This step finds such views and swaps their labels
-//! back before fusing.
+//! takes the back for the front — it labels their left side as the right one, and turns the whole
+//! body to match: face, toes and bent knees point to the camera instead of away. This step finds
+//! such views and swaps the labels back; with [`MirrorConfig::whole_body`] it also reflects the view
+//! through its own coronal plane (the plane through its root across the hips and shoulders and up
+//! the spine, whose normal is the view's facing below), which turns face and feet back, and judges
+//! the views' agreement on the view so un-mirrored. Off by default: neither real rig we have shows a
+//! mirror of either kind, and on the simulator's whole-body mirrors it still misjudges a ring whose
+//! two back views mirror at once before a facing history exists, and frames of a turn.
 //!
 //! Per frame, on the views already mapped into the world, every assignment of "swapped / not
 //! swapped" to the K views gets a cost in millimetres, and the cheapest one wins:
@@ -61,6 +67,10 @@ pub struct MirrorConfig {
     pub regret_decay: f32,
     /// Fewest left/right joints two views must share for their agreement to count.
     pub min_shared_joints: usize,
+    /// Undo a whole-body mirror (relabel, then reflect through the view's coronal plane) rather
+    /// than a label swap alone, for a tracker that turns face and feet too when it takes the back
+    /// for the front (off by default: see the module docs).
+    pub whole_body: bool,
 }
 
 impl Default for MirrorConfig {
@@ -73,6 +83,7 @@ impl Default for MirrorConfig {
             hysteresis_mm: 10.0,
             regret_decay: 0.8,
             min_shared_joints: 3,
+            whole_body: false,
         }
     }
 }
@@ -117,6 +128,9 @@ struct Layout<'a> {
     views: usize,
     joints: usize,
     min_shared: usize,
+    /// Whether a view's mirrored alternative is reflected through its coronal plane too
+    /// ([`MirrorConfig::whole_body`]).
+    whole_body: bool,
 }
 
 /// The per-frame mirrored-view fixer of one rig; keeps the previous frame's decisions and facing.
@@ -142,6 +156,9 @@ struct Scratch {
     seen: Vec<f32>,
     /// The same for a tile of [`LANES`] frames.
     seen_lanes: Vec<[f32; LANES]>,
+    /// `[K*J*3]` rows: each view as it would be un-mirrored ([`unmirrored_into`]), one frame or a tile.
+    unmirrored: Vec<f32>,
+    unmirrored_lanes: Vec<[f32; LANES]>,
     /// One frame's evidence, or a tile's (one per lane).
     evidence: Vec<Evidence>,
     unary: Vec<[f32; 2]>,
@@ -205,12 +222,13 @@ impl MirrorFixer {
     /// `confidence` `[K*J]`, `camera_centres_mm` `[K]` (each camera's position in the world).
     pub fn fix(&mut self, world: &mut [f32], confidence: &mut [u8], camera_centres_mm: &[[f32; 3]]) {
         let Some(sides) = self.sides.as_ref() else { return };
-        let layout = Layout { sides, root: self.root, views: self.swapped.len(), joints: self.joints, min_shared: self.config.min_shared_joints };
+        let layout = self.layout(sides);
         let sc = &mut self.scratch;
         let (world, levels) = (rows_mut(world), confidence.as_chunks_mut::<1>().0);
         sc.seen.resize(layout.views * layout.joints, 0.0);
+        sc.unmirrored.resize(layout.views * layout.joints * 3, 0.0);
         sc.evidence.resize_with(1, Evidence::default);
-        evidence(layout, world, levels, rows_mut(&mut sc.seen), 1, &mut sc.evidence);
+        evidence(layout, world, levels, rows_mut(&mut sc.seen), rows_mut(&mut sc.unmirrored), 1, &mut sc.evidence);
         self.decide_and_swap(world, levels, 0, camera_centres_mm);
     }
 
@@ -220,14 +238,19 @@ impl MirrorFixer {
     /// frame's, follow frame by frame. Bit for bit as [`Self::fix`] on each frame in turn.
     pub fn fix_tile(&mut self, world: &mut [[f32; LANES]], levels: &mut [[u8; LANES]], frames: usize, camera_centres_mm: &[[f32; 3]]) {
         let Some(sides) = self.sides.as_ref() else { return };
-        let layout = Layout { sides, root: self.root, views: self.swapped.len(), joints: self.joints, min_shared: self.config.min_shared_joints };
+        let layout = self.layout(sides);
         let sc = &mut self.scratch;
         sc.seen_lanes.resize(layout.views * layout.joints, [0.0; LANES]);
+        sc.unmirrored_lanes.resize(layout.views * layout.joints * 3, [0.0; LANES]);
         sc.evidence.resize_with(LANES, Evidence::default);
-        evidence_of_tile(layout, world, levels, &mut sc.seen_lanes, frames, &mut sc.evidence);
+        evidence_of_tile(layout, world, levels, &mut sc.seen_lanes, &mut sc.unmirrored_lanes, frames, &mut sc.evidence);
         for lane in 0..frames {
             self.decide_and_swap(world, levels, lane, camera_centres_mm);
         }
+    }
+
+    fn layout<'a>(&self, sides: &'a Sides) -> Layout<'a> {
+        Layout { sides, root: self.root, views: self.swapped.len(), joints: self.joints, min_shared: self.config.min_shared_joints, whole_body: self.config.whole_body }
     }
 
     /// Decide one frame (lane `lane` of `world` `[K*J*3]` rows and `levels` `[K*J]` rows) from its
@@ -290,7 +313,10 @@ impl MirrorFixer {
         }
         for v in 0..k {
             if sc.decision[v] {
-                swap_view(sides, j * v..j * (v + 1), lane, world, levels, &mut sc.points, &mut sc.levels);
+                // The coronal plane: through the view's root, its facing the normal (None where the
+                // torso is not seen: the labels alone are swapped).
+                let coronal = if c.whole_body { ev.facings[v].map(|normal| (ev.roots[v], normal)) } else { None };
+                swap_view(sides, j * v..j * (v + 1), lane, coronal, world, levels, &mut sc.points, &mut sc.levels);
             }
         }
         if let Some(f) = fused_facing(&ev.facings, &sc.decision).filter(|_| anchors) {
@@ -301,39 +327,101 @@ impl MirrorFixer {
 }
 
 /// A frame's or a tile's evidence ([`Evidence`]) for its first `lanes` lanes: the seen masks
-/// ([`seen_into`], into `seen`), the facings and roots ([`evidence_into`]) and the view pairs
-/// ([`pairwise_lanes`]). `world` `[K*J*3]` rows, `levels` `[K*J]` rows.
+/// ([`seen_into`], into `seen`), the facings and roots ([`evidence_into`]), each view un-mirrored
+/// ([`unmirrored_into`], into `unmirrored`) and the view pairs ([`pairwise_lanes`]). `world`
+/// `[K*J*3]` rows, `levels` `[K*J]` rows.
 #[inline(always)]
-fn evidence<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], levels: &[[u8; N]], seen: &mut [[f32; N]], lanes: usize, out: &mut [Evidence]) {
+fn evidence<const N: usize>(
+    layout: Layout<'_>,
+    world: &[[f32; N]],
+    levels: &[[u8; N]],
+    seen: &mut [[f32; N]],
+    unmirrored: &mut [[f32; N]],
+    lanes: usize,
+    out: &mut [Evidence],
+) {
     seen_into(world, levels, seen);
     evidence_into(layout, world, seen, lanes, out);
-    pairwise_lanes(layout, world, seen, lanes, out);
+    unmirrored_into(layout, world, lanes, out, unmirrored);
+    pairwise_lanes(layout, world, unmirrored, seen, lanes, out);
+}
+
+/// Each view as the fix would un-mirror it, per lane: joint i takes its twin's point, reflected
+/// through the view's coronal plane (through its root, normal its facing) with
+/// [`Layout::whole_body`] where the facing is known (and in the first `lanes` lanes). `world`
+/// `[K*J*3]` rows → `out` `[K*J*3]` rows. The same arithmetic as [`swap_view`]'s.
+#[inline(always)]
+fn unmirrored_into<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], lanes: usize, evidence: &[Evidence], out: &mut [[f32; N]]) {
+    let Layout { sides, views: k, joints: j, whole_body, .. } = layout;
+    let (p, _) = world.as_chunks::<3>();
+    let (u, _) = out.as_chunks_mut::<3>();
+    for v in 0..k {
+        for (i, &t) in sides.twin.iter().enumerate() {
+            u[v * j + i] = p[v * j + t];
+        }
+        if !whole_body {
+            continue;
+        }
+        for (l, ev) in evidence.iter().enumerate().take(lanes.min(N)) {
+            let Some(normal) = ev.facings[v] else { continue };
+            for row in &mut u[v * j..(v + 1) * j] {
+                let q = reflected([row[0][l], row[1][l], row[2][l]], ev.roots[v], normal);
+                for a in 0..3 {
+                    row[a][l] = q[a];
+                }
+            }
+        }
+    }
+}
+
+/// `q` reflected through the plane through `origin` with unit `normal`.
+#[inline(always)]
+fn reflected(q: [f32; 3], origin: [f32; 3], normal: [f32; 3]) -> [f32; 3] {
+    let d = 2.0 * dot(sub(q, origin), normal);
+    [0, 1, 2].map(|a| q[a] - d * normal[a])
 }
 
 /// [`evidence`] on a tile of [`LANES`] frames, in AVX2 on that SIMD path or wider (the same arithmetic,
 /// bit for bit: the lanes only add, multiply and take square roots, which are exact in every
 /// instruction set; with SSE2 alone the compiler's 4-wide code measured several times slower,
 /// shuffling half-filled registers).
-fn evidence_of_tile(layout: Layout<'_>, world: &[[f32; LANES]], levels: &[[u8; LANES]], seen: &mut [[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
+fn evidence_of_tile(
+    layout: Layout<'_>,
+    world: &[[f32; LANES]],
+    levels: &[[u8; LANES]],
+    seen: &mut [[f32; LANES]],
+    unmirrored: &mut [[f32; LANES]],
+    lanes: usize,
+    out: &mut [Evidence],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if crate::simd::path() >= crate::simd::SimdPath::Avx2 {
             // SAFETY: the process's path is one the CPU runs: AVX2 or wider.
-            unsafe { evidence_of_tile_avx2(layout, world, levels, seen, lanes, out) };
+            unsafe { evidence_of_tile_avx2(layout, world, levels, seen, unmirrored, lanes, out) };
             return;
         }
     }
-    evidence(layout, world, levels, seen, lanes, out);
+    evidence(layout, world, levels, seen, unmirrored, lanes, out);
 }
 
 /// [`evidence`] built for AVX2, the view pairs in intrinsics ([`pairwise_avx2`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn evidence_of_tile_avx2(layout: Layout<'_>, world: &[[f32; LANES]], levels: &[[u8; LANES]], seen: &mut [[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
+unsafe fn evidence_of_tile_avx2(
+    layout: Layout<'_>,
+    world: &[[f32; LANES]],
+    levels: &[[u8; LANES]],
+    seen: &mut [[f32; LANES]],
+    unmirrored: &mut [[f32; LANES]],
+    lanes: usize,
+    out: &mut [Evidence],
+) {
     seen_into(world, levels, seen);
     evidence_into(layout, world, seen, lanes, out);
+    unmirrored_into(layout, world, lanes, out, unmirrored);
     // SAFETY: this function runs only where the CPU has AVX2.
-    unsafe { pairwise_avx2(layout, world, seen, lanes, out) };
+    unsafe { pairwise_avx2(layout, world, unmirrored, seen, lanes, out) };
 }
 
 /// [`pairwise_lanes`] on a tile of [`LANES`] = 8 frames in AVX2 intrinsics, one vector per row: the
@@ -341,7 +429,7 @@ unsafe fn evidence_of_tile_avx2(layout: Layout<'_>, world: &[[f32; LANES]], leve
 /// portable code's select does).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
+unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], unmirrored: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
     let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     use std::arch::x86_64::{
         _mm256_add_ps, _mm256_and_ps, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_sqrt_ps,
@@ -355,6 +443,7 @@ unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], seen: &[[f3
         _mm256_sqrt_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])), _mm256_mul_ps(d[2], d[2])))
     };
     let (p, _) = points.as_chunks::<3>();
+    let (u, _) = unmirrored.as_chunks::<3>();
     let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
     for a in 0..k {
         for b in a + 1..k {
@@ -363,7 +452,7 @@ unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], seen: &[[f3
                 let (ai, bi, bt) = (a * j + i, b * j + i, b * j + t);
                 let used = _mm256_cmp_ps::<_CMP_NEQ_OQ>(_mm256_mul_ps(_mm256_mul_ps(load(&seen[ai]), load(&seen[bi])), load(&seen[bt])), zero);
                 same = _mm256_add_ps(same, _mm256_and_ps(used, distance(&p[ai], &p[bi])));
-                cross = _mm256_add_ps(cross, _mm256_and_ps(used, distance(&p[ai], &p[bt])));
+                cross = _mm256_add_ps(cross, _mm256_and_ps(used, distance(&p[ai], &u[bi])));
                 shared = _mm256_add_ps(shared, _mm256_and_ps(used, one));
             }
             let mut sums = [[0.0f32; LANES]; 3];
@@ -442,11 +531,14 @@ fn unary_costs(c: &MirrorConfig, was_swapped: bool, previous: Option<([f32; 3], 
 }
 
 /// Relabel one view of lane `lane` left ↔ right: the joints `view` (that view's range of the `[K*J]`
-/// joints) of `world` `[K*J*3]` rows and `levels` `[K*J]` rows, through two scratch buffers.
+/// joints) of `world` `[K*J*3]` rows and `levels` `[K*J]` rows, through two scratch buffers; then,
+/// with a `coronal` plane (a point on it and its unit normal, world mm), reflect every joint through it.
+#[allow(clippy::too_many_arguments)]
 fn swap_view<const N: usize>(
     sides: &Sides,
     view: std::ops::Range<usize>,
     lane: usize,
+    coronal: Option<([f32; 3], [f32; 3])>,
     world: &mut [[f32; N]],
     levels: &mut [[u8; N]],
     points: &mut Vec<[f32; 3]>,
@@ -459,8 +551,12 @@ fn swap_view<const N: usize>(
     scratch_levels.clear();
     scratch_levels.extend(c.iter().map(|row| row[lane]));
     for (joint, &t) in sides.twin.iter().enumerate() {
+        let q = match coronal {
+            Some((origin, normal)) => reflected(points[t], origin, normal),
+            None => points[t],
+        };
         for axis in 0..3 {
-            p[joint][axis][lane] = points[t][axis];
+            p[joint][axis][lane] = q[axis];
         }
         c[joint][lane] = scratch_levels[t];
     }
@@ -507,21 +603,23 @@ fn facing_lanes<const N: usize>(sides: &Sides, root: usize, points: &[[f32; N]],
 }
 
 /// Per view pair `(a, b)`, a < b, and lane: the mean distance of their left/right joints as
-/// labelled (`[0]`) and with one of them mirrored (`[1]`), over the joints seen in `a` and, with
-/// their twins, in `b`; None where they share fewer than `min_shared`. `points` `[K*J*3]` rows,
-/// `seen` `[K*J]` rows; written into `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
+/// labelled (`[0]`) and with `b` un-mirrored (`[1]`: `unmirrored`, [`unmirrored_into`]), over the
+/// joints seen in `a` and, with their twins, in `b`; None where they share fewer than
+/// `min_shared`. `points` and `unmirrored` `[K*J*3]` rows, `seen` `[K*J]` rows; written into
+/// `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
 /// not shared adds an exact 0), so a tile's frames are summed in vector instructions, each lane in
 /// the same order as one frame alone.
 #[inline(always)]
-fn pairwise_lanes<const N: usize>(layout: Layout<'_>, points: &[[f32; N]], seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
+fn pairwise_lanes<const N: usize>(layout: Layout<'_>, points: &[[f32; N]], unmirrored: &[[f32; N]], seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
     let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     let (p, _) = points.as_chunks::<3>();
+    let (u, _) = unmirrored.as_chunks::<3>();
     for a in 0..k {
         for b in a + 1..k {
             let (mut same, mut cross, mut shared) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
             for &(i, t) in &sides.paired_twins {
                 // Whole rows, indexed once: the lane loop below then has no bounds checks and vectorises.
-                let (pa, pb, pt) = (&p[a * j + i], &p[b * j + i], &p[b * j + t]);
+                let (pa, pb, pt) = (&p[a * j + i], &p[b * j + i], &u[b * j + i]);
                 let (sa, sb, st) = (&seen[a * j + i], &seen[b * j + i], &seen[b * j + t]);
                 let (to_same, to_twin) = (lane_distances(pa, pb), lane_distances(pa, pt));
                 // Plain loops over the lanes: the form the compiler vectorises best (closures and
@@ -726,11 +824,23 @@ mod tests {
         p
     }
 
+    /// `p` with its left/right labels swapped, nothing moved (a tracker mirroring labels only).
     fn mirrored(t: &Topology, p: &[f32]) -> Vec<f32> {
         let sides = Sides::of(t).unwrap();
         let mut out = p.to_vec();
         for (i, &tw) in sides.twin.iter().enumerate() {
             out[3 * i..3 * i + 3].copy_from_slice(&p[3 * tw..3 * tw + 3]);
+        }
+        out
+    }
+
+    /// What a tracker that takes the back of `p` (a [`person`], facing -z, coronal plane z = 0)
+    /// for the front reports when it turns the whole body: labels swapped and the body reflected
+    /// through that plane.
+    fn whole_body_mirrored(t: &Topology, p: &[f32]) -> Vec<f32> {
+        let mut out = mirrored(t, p);
+        for z in out.iter_mut().skip(2).step_by(3) {
+            *z = -*z;
         }
         out
     }
@@ -756,8 +866,14 @@ mod tests {
     fn the_odd_view_out_is_swapped_back() {
         let t = Topology::k4abt_32();
         let p = person(&t);
-        let (mut world, mut conf) = rig(&[p.clone(), p.clone(), mirrored(&t, &p)]);
+        let (mut world, mut conf) = rig(&[p.clone(), p.clone(), whole_body_mirrored(&t, &p)]);
         let cams = [[0.0, -500.0, -2500.0], [2000.0, -500.0, -1500.0], [0.0, -500.0, 2500.0]];
+        let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig { whole_body: true, ..MirrorConfig::default() });
+        fixer.fix(&mut world, &mut conf, &cams);
+        assert_eq!(fixer.swapped(), &[false, false, true]);
+        assert!(world[64 * 3..].iter().zip(&p).all(|(a, b)| (a - b).abs() < 1e-4), "feet turned back too");
+        // A tracker that swaps the labels only: the default fix, labels alone, restores it.
+        let (mut world, mut conf) = rig(&[p.clone(), p.clone(), mirrored(&t, &p)]);
         let mut fixer = MirrorFixer::new(&t, 3, MirrorConfig::default());
         fixer.fix(&mut world, &mut conf, &cams);
         assert_eq!(fixer.swapped(), &[false, false, true]);
@@ -957,7 +1073,9 @@ mod tests {
     }
 
     /// The pairwise costs as the module docs define them, one joint at a time, with branches.
-    fn pairwise_reference(sides: &Sides, k: usize, j: usize, points: &[[f32; 3]], seen: &[bool], min_shared: usize) -> Vec<Option<[f32; 2]>> {
+    /// The view pairs' costs by their definition; `coronal` per view: its plane (root, facing)
+    /// where the mirrored alternative is reflected through it too.
+    fn pairwise_reference(sides: &Sides, k: usize, j: usize, points: &[[f32; 3]], seen: &[bool], min_shared: usize, coronal: &[Option<([f32; 3], [f32; 3])>]) -> Vec<Option<[f32; 2]>> {
         let mut out = vec![None; k * k];
         for a in 0..k {
             for b in a + 1..k {
@@ -965,7 +1083,8 @@ mod tests {
                 for &(i, t) in &sides.paired_twins {
                     if seen[a * j + i] && seen[b * j + i] && seen[b * j + t] {
                         same += norm(sub(points[a * j + i], points[b * j + i]));
-                        cross += norm(sub(points[a * j + i], points[b * j + t]));
+                        let twin = coronal[b].map_or(points[b * j + t], |(origin, normal)| reflected(points[b * j + t], origin, normal));
+                        cross += norm(sub(points[a * j + i], twin));
                         n += 1;
                     }
                 }
@@ -983,6 +1102,7 @@ mod tests {
             coords in proptest::collection::vec(-2000.0f32..2000.0, LANES * 4 * 32 * 3),
             levels in proptest::collection::vec(0u8..=3, LANES * 4 * 32),
             k in 1usize..=4,
+            whole_body in proptest::bool::ANY,
         ) {
             use crate::lanes::put;
             let t = Topology::k4abt_32();
@@ -1002,21 +1122,25 @@ mod tests {
                 for (row, &l) in tile_levels.iter_mut().zip(&c) { row[f] = l; }
             }
             let mut seen_tile = vec![[0.0f32; LANES]; n];
+            let mut unmirrored_tile = vec![[0.0f32; LANES]; n * 3];
             let mut tile_evidence = vec![Evidence::default(); LANES];
-            let layout = Layout { sides: &sides, root: t.root(), views: k, joints: 32, min_shared: 3 };
-            evidence_of_tile(layout, &tile, &tile_levels, &mut seen_tile, LANES, &mut tile_evidence);
+            let layout = Layout { sides: &sides, root: t.root(), views: k, joints: 32, min_shared: 3, whole_body };
+            evidence_of_tile(layout, &tile, &tile_levels, &mut seen_tile, &mut unmirrored_tile, LANES, &mut tile_evidence);
             // The portable tile code (what a CPU without AVX2 runs) gives the same.
             let mut portable = vec![Evidence::default(); LANES];
-            evidence(layout, &tile, &tile_levels, &mut seen_tile, LANES, &mut portable);
+            evidence(layout, &tile, &tile_levels, &mut seen_tile, &mut unmirrored_tile, LANES, &mut portable);
             for (f, in_tile) in tile_evidence.iter().enumerate() {
                 let (mut p, mut c) = frame(f);
                 let (points, _) = p.as_chunks::<3>();
                 let seen: Vec<bool> = c.iter().zip(points).map(|(&l, q)| l > 0 && q.iter().all(|v| v.is_finite())).collect();
-                let want = pairwise_reference(&sides, k, 32, points, &seen, 3);
                 let mut seen_rows = vec![0.0f32; n];
+                let mut unmirrored_rows = vec![0.0f32; n * 3];
                 let mut one = vec![Evidence::default()];
                 let (world, frame_levels) = (rows_mut(&mut p), c.as_chunks_mut::<1>().0);
-                evidence(layout, world, frame_levels, rows_mut(&mut seen_rows), 1, &mut one);
+                evidence(layout, world, frame_levels, rows_mut(&mut seen_rows), rows_mut(&mut unmirrored_rows), 1, &mut one);
+                let coronal: Vec<_> = (0..k).map(|v| one[0].facings[v].filter(|_| whole_body).map(|f| (one[0].roots[v], f))).collect();
+                let (points, _) = p.as_chunks::<3>();
+                let want = pairwise_reference(&sides, k, 32, points, &seen, 3, &coronal);
                 let bits = |v: &[Option<[f32; 2]>]| v.iter().map(|o| o.map(|c| c.map(f32::to_bits))).collect::<Vec<_>>();
                 proptest::prop_assert_eq!(bits(&one[0].pair), bits(&want), "frame {}", f);
                 proptest::prop_assert_eq!(bits(&in_tile.pair), bits(&want), "tile lane {}", f);

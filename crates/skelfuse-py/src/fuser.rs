@@ -6,6 +6,7 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray3, PyRe
 use pyo3::prelude::*;
 use skelfuse_core::hand_prior::HandPriorConfig;
 use skelfuse_core::memory::MemoryConfig;
+use skelfuse_core::mirror::MirrorConfig;
 use skelfuse_core::normalize::BoneLengthConfig;
 use skelfuse_core::{features, ConfidenceWeights, FusedFrame, Fuser, HandFuser, Method, RigidTransform, RobustConfig, Topology};
 
@@ -58,7 +59,8 @@ impl PyFusedFrame {
 /// ``inlier_distance_mm`` and ``iterations`` (Weiszfeld steps) are ``robust``'s. The user's bone
 /// lengths are the running median of each bone over the frames where both its joints are MEDIUM,
 /// since construction or the last :meth:`reset`. ``fix_mirrored`` swaps back views whose left and
-/// right are mirrored (the tracker seen from behind) before fusing. A joint that only guesses report
+/// right are mirrored (the tracker seen from behind) before fusing; ``"whole_body"`` also turns
+/// such a view's face and feet back (for a tracker that turns the whole body; ``skelfuse_core::mirror``). A joint that only guesses report
 /// between an observed parent and child (a wrist behind the other forearm) is bridged between them
 /// (``skelfuse_core::world_fusion``). ``hand_prior`` (True, False or a dict of its settings:
 /// ``time_constant_frames``, ``weight_seen``, ``weight_unseen``, ``min_bend_sin``, ``shape_weight``)
@@ -190,6 +192,20 @@ fn hand_prior_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<HandPriorConfig>> {
     settings_arg("hand_prior", arg, &KEYS, HandPriorConfig::default(), set, |c| c.check())
 }
 
+/// The ``fix_mirrored`` argument: ``True`` or None (swap the labels back), ``False`` (off) or
+/// ``"whole_body"`` (also reflect the view through its coronal plane: ``MirrorConfig::whole_body``).
+fn mirror_arg(arg: Option<&Bound<'_, PyAny>>) -> PyResult<Option<MirrorConfig>> {
+    let Some(arg) = arg.filter(|a| !a.is_none()) else { return Ok(Some(MirrorConfig::default())) };
+    if let Ok(on) = arg.extract::<bool>() {
+        return Ok(on.then(MirrorConfig::default));
+    }
+    match arg.extract::<String>().as_deref() {
+        Ok("labels") => Ok(Some(MirrorConfig::default())),
+        Ok("whole_body") => Ok(Some(MirrorConfig { whole_body: true, ..MirrorConfig::default() })),
+        _ => Err(error(Kind::Value, format!("fix_mirrored: expected True, False, \"labels\" or \"whole_body\", got {}", arg.repr().map_or_else(|_| "?".into(), |r| r.to_string())))),
+    }
+}
+
 /// The ``memory`` argument: ``True`` (the default settings), ``False`` (off) or a dict of settings
 /// (the [`MemoryConfig`] fields by name; the ones left out keep their defaults).
 fn memory_arg(arg: &Bound<'_, PyAny>) -> PyResult<Option<MemoryConfig>> {
@@ -285,7 +301,7 @@ fn other_topology_hint(shape: &[usize], lead: usize, joints: usize) -> String {
 #[pymethods]
 impl PyFuser {
     #[new]
-    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=true, hand_prior=None, memory=None))]
+    #[pyo3(signature = (rig, method=None, *, topology=None, weights=None, inlier_distance_mm=50.0, iterations=4, fix_mirrored=None, hand_prior=None, memory=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         rig: &Bound<'_, PyAny>,
@@ -294,7 +310,7 @@ impl PyFuser {
         weights: Option<[f32; 4]>,
         inlier_distance_mm: f32,
         iterations: usize,
-        fix_mirrored: bool,
+        fix_mirrored: Option<&Bound<'_, PyAny>>,
         hand_prior: Option<&Bound<'_, PyAny>>,
         memory: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
@@ -305,8 +321,9 @@ impl PyFuser {
         };
         let topology: Topology = topology_or_default(topology);
         let mut inner = Fuser::new(topology, ids, &transforms, method, BoneLengthConfig::default()).py()?;
-        if !fix_mirrored {
-            inner.set_mirror_fix(None);
+        match mirror_arg(fix_mirrored)? {
+            Some(config) if config == MirrorConfig::default() => {}
+            other => inner.set_mirror_fix(other),
         }
         let prior = hand_prior.map_or(Ok(Some(HandPriorConfig::default())), hand_prior_arg)?;
         if prior != Some(HandPriorConfig::default()) {

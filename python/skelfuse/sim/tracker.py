@@ -96,6 +96,12 @@ class TrackerModel:
     swap_facing_below: float = -0.34
     #: Mean length of a swap episode (frames, assumed).
     swap_frames: float = 20.0
+    #: A mirrored view turns the whole body (reflected through its coronal plane and relabelled: face
+    #: and toes to the camera) rather than swapping the labels alone. Assumed, not measured: neither
+    #: real rig shows a mirror. Off by default: the fuser's whole-body un-mirroring
+    #: (``Fuser(fix_mirrored="whole_body")``) still misjudges a ring whose two back views mirror at
+    #: once before it has a facing history, and frames of a turn (docs/learning.md, "Mirrored views").
+    whole_body_mirrors: bool = False
     #: Body-id changes per minute while tracked (assumed; real id changes come with lost tracks).
     id_changes_per_min: float = 0.2
     #: Share of frames a camera drops. Fitted: timestamp gaps in the recording.
@@ -226,7 +232,10 @@ def observe(obs: Observation, model: TrackerModel, fps: float, rng: np.random.Ge
         model.swap_max * np.clip((model.swap_facing_below - obs.facing) / (1 + model.swap_facing_below), 0, 1),
         model.swap_frames / per_frame,
     ) & tracked
-    positions, conf = mirror_whole_body(positions, conf, swapped)
+    if model.whole_body_mirrors:
+        positions, conf = mirror_whole_body(positions, conf, swapped, truth)
+    else:
+        positions, conf = mirror_labels(positions, conf, swapped)
     dropped = rng.random((t_count, k_count)) < model.drop_share
     lost = dropped | ~tracked
     conf[lost] = NONE
@@ -277,21 +286,36 @@ def spontaneous_low(model: TrackerModel, shape: tuple[int, int, int], per_frame:
     return out
 
 
-def mirror_whole_body(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mirror_labels(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A tracker that swaps left and right labels where ``swapped`` (bool[T,K]), the body left where
+    it is. positions float64[T,K,J,3], conf uint8[T,K,J]."""
+    if not swapped.any():
+        return positions, conf
+    mirror = mirror_index()
+    positions = np.where(swapped[..., None, None], positions[:, :, mirror], positions)
+    conf = np.where(swapped[..., None], conf[:, :, mirror], conf)
+    return positions, conf
+
+
+def mirror_whole_body(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarray, body: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A tracker that takes the back for the front, where ``swapped`` (bool[T,K]): every joint is
     reflected through the body's coronal plane (through the pelvis, spanned by the hips' left–right
     line and the spine), so face, feet and bent knees point to the camera instead of away, and the
     labels swap left for right (the joint on the camera's left is now called right). Reflection and
     relabelling together give a proper right-handed body, as a tracker reports; a label swap alone
-    left the face and toes where they were. positions float64[T,K,J,3], conf uint8[T,K,J]."""
+    left the face and toes where they were. positions float64[T,K,J,3], conf uint8[T,K,J]; the plane
+    is the body's as it is (``body``, the same shape: the true joints; default ``positions``), not
+    as the noisy, guessed joints have it: a LOW hip hundreds of mm off would tilt the plane and
+    throw the whole body a metre."""
     if not swapped.any():
         return positions, conf
     mirror = mirror_index()
-    across = positions[..., J["HIP_LEFT"], :] - positions[..., J["HIP_RIGHT"], :]
-    up = positions[..., J["SPINE_CHEST"], :] - positions[..., J["PELVIS"], :]
+    body = positions if body is None else body
+    across = body[..., J["HIP_LEFT"], :] - body[..., J["HIP_RIGHT"], :]
+    up = body[..., J["SPINE_CHEST"], :] - body[..., J["PELVIS"], :]
     normal = np.cross(across, up)  # forward or backward: the reflection does not care which
     normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
-    pelvis = positions[..., J["PELVIS"], None, :]
+    pelvis = body[..., J["PELVIS"], None, :]
     offset = positions - pelvis
     reflected = pelvis + offset - 2.0 * np.sum(offset * normal[..., None, :], axis=-1, keepdims=True) * normal[..., None, :]
     positions = np.where(swapped[..., None, None], reflected[:, :, mirror], positions)
