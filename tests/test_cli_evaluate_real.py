@@ -110,15 +110,30 @@ def test_cli_evaluate_real_per_rig_pooled_and_leave_one_rig_out(real_folder, tmp
     assert both["methods"][LOW_METHOD]["mean_mm"] == pytest.approx(low)
     assert both["methods"]["robust"]["ratio_to_low"] < both["methods"]["hold last seen"]["ratio_to_low"] < 1
     assert "## Both rigs pooled: %d hidden MEDIUM joints in 3 sets" % both["cases"] in printed
-    # Leave one rig out: both ways; a model bound to its training rigs is refused on the other, with why.
+    # Leave one rig out: both ways; the geometry-free network (the default for real recordings) is
+    # taken on the other rig, tested beside every method, and measured on the unmasked frames too.
     loro = results["leave_one_rig_out"]
     assert [(e["trained_on"], e["tested_on"]) for e in loro] == [("arne_flywheel", "bjarne_trial"), ("bjarne_trial", "arne_flywheel")]
     for e in loro:
         assert e["epochs"] == 3 and e["train_sets"] == list(SETS[e["trained_on"]])
+        assert e["refused"] == {} and e["pooled"]["sets"] == len(SETS[e["tested_on"]])
+        assert list(e["pooled"]["methods"])[-1] == "mlp" and e["pooled"]["methods"]["mlp"]["coverage"] == 1.0
+        unmasked = e["pooled"]["unmasked"]
+        assert unmasked["observations"] > 1000 and 0 < unmasked["robust_mm"] < 60 and 0 < unmasked["mlp_mm"] < 3 * unmasked["robust_mm"]
+        assert f"trained on {e['trained_on']}" in printed
+    assert ": refused" not in printed and printed.count("Nothing hidden") == 2
+
+
+def test_cli_evaluate_real_a_world_frame_network_is_refused_on_the_other_rig(real_folder, tmp_path, capsys):
+    """A network fed in the world's orientation is bound to its training rig: on the other it is
+    refused, with why, and reported so (no figures)."""
+    out = tmp_path / "report"
+    assert cli_main(["evaluate", "--real", str(real_folder), "--network", "--input-frame", "world", *TINY, "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for e in json.loads((out / "results.json").read_text())["leave_one_rig_out"]:
         assert e["pooled"] is None and set(e["refused"]) == set(SETS[e["tested_on"]])
         message = next(iter(e["refused"].values()))
-        assert "rig" in message and "turned" in message
-        assert f"trained on {e['trained_on']}" in printed and message in printed
+        assert "rig" in message and "turned" in message and message in printed
     assert printed.count(": refused") == 2
 
 

@@ -256,10 +256,17 @@ def test_a_model_refuses_a_rig_it_was_not_trained_on(tmp_path):
     with pytest.raises(sf.ShapeError, match=r"trained_rigs\[0\]: expected a float64 array of shape \(K, 4, 4\)"):
         sf.FusionModel.from_arrays(weights, biases, camera_ids=rig.camera_ids, trained_rigs=[np.eye(4)], **std)
     session = sf.sim.simulate("paper3", "walk", seconds=4, seed=1)
-    trained = sf.training.train([session], seed=0, progress=False, max_epochs=2, hidden=(16,))
+    trained = sf.training.train([session], seed=0, progress=False, max_epochs=2, hidden=(16,), input_frame="world")
     np.testing.assert_allclose(trained.trained_rigs[0], session.rig.world_from_camera, rtol=0, atol=1e-9)
     with pytest.raises(sf.ModelError, match="none of them"):
         sf.Fuser(sf.Rig(random_rig(np.random.default_rng(98), 3), camera_ids=session.rig.camera_ids), trained)
+    # The default, geometry-free (fed in the body's frame): the same rig check passes, and so does a
+    # rig of other camera ids.
+    free = sf.training.train([session], seed=0, progress=False, max_epochs=2, hidden=(16,))
+    assert free.geometry_free and free.input_frame == "body_v1" and not trained.geometry_free
+    np.testing.assert_allclose(free.trained_rigs[0], session.rig.world_from_camera, rtol=0, atol=1e-9)
+    elsewhere = sf.Rig(random_rig(np.random.default_rng(98), 3), camera_ids=[7, 8, 9])
+    assert np.isfinite(sf.Fuser(elsewhere, free).fuse_batch(session.positions[:5], session.confidence[:5])).any()
 
 
 def test_bone_length_estimate_follows_the_user():
@@ -387,8 +394,9 @@ def test_memory_follows_each_person_in_time_order_and_forgets_on_reset():
         fuser = sf.Fuser(session.rig, method)
         frames = np.stack([fuser.fuse(p, c).positions for p, c in zip(session.positions, session.confidence)])
         np.testing.assert_allclose(frames, batch, atol=2e-3)
-    # A joint lost in the last frame: remembered, then forgotten after reset().
-    fuser = sf.Fuser(session.rig, "robust")
+    # A joint lost in the last frame: remembered, then forgotten after reset() (the mirror fix off:
+    # a view it swaps back would carry its other hand into the emptied slot).
+    fuser = sf.Fuser(session.rig, "robust", fix_mirrored=False)
     fuser.fuse_batch(session.positions, session.confidence)
     conf = session.confidence[-1].copy()
     conf[:, sf.K4ABT_32.index("HAND_LEFT")] = 0
@@ -420,7 +428,11 @@ def test_crossed_arms_hang_the_seen_hands_from_bridged_wrists():
     was 58-59 mm MPJPE on 15 s of this motion (docs/learning.md), bridged it is about 30."""
     session = sf.sim.simulate("paper3", "hands_chest", seconds=6, seed=3)
     fused = sf.Fuser(session.rig, "robust").fuse_batch(session.positions, session.confidence)
-    assert float(np.nanmean(np.linalg.norm(fused - session.truth, axis=-1))) < 45.0
+    # From 2 s on: this draw starts with both back views of the ring mirrored, which no frame alone
+    # tells from the front view mirrored (the mirror fix's known start problem, docs/learning.md);
+    # bridging is what is measured here.
+    settled = slice(60, None)
+    assert float(np.nanmean(np.linalg.norm(fused[settled] - session.truth[settled], axis=-1))) < 45.0
 
 
 def test_a_fuser_shared_by_threads_takes_turns():
@@ -480,3 +492,22 @@ def test_a_view_no_depth_camera_could_have_tracked_does_not_move_the_fusion():
             np.testing.assert_array_equal(got, want)
         base = sf.Fuser(session.rig, method).fuse_batch(session.positions, others)
         np.testing.assert_array_equal(got, base)
+
+
+def test_whole_body_mirrors_are_undone_with_fix_mirrored_whole_body():
+    """A simulated tracker that turns the whole body when it takes the back for the front (face and
+    feet to the camera, labels swapped): swapping the labels back alone leaves the body reflected;
+    ``fix_mirrored="whole_body"`` reflects it back through the view's coronal plane too (walk,
+    seed 11: robust 62.6 mm unfixed, 46.4 labels only, 27.8 whole body)."""
+    import dataclasses
+
+    whole_body = dataclasses.replace(sf.sim.tracker.TrackerModel.fitted(), whole_body_mirrors=True)
+    session = sf.sim.simulate("paper3", "walk", seconds=8, seed=11, tracker=whole_body)
+    assert session.metadata["swapped_share"] > 0.1
+    error = {}
+    for fix in (False, True, "whole_body"):
+        fused = sf.Fuser(session.rig, "robust", fix_mirrored=fix).fuse_batch(session.positions, session.confidence)
+        error[fix] = float(np.nanmean(np.linalg.norm(fused - session.truth, axis=-1)))
+    assert error["whole_body"] < 0.8 * error[True] < 0.8 * error[False], error
+    with pytest.raises(ValueError, match=r"fix_mirrored: expected True, False, \"labels\" or \"whole_body\", got 'sideways'"):
+        sf.Fuser(session.rig, "robust", fix_mirrored="sideways")

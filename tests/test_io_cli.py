@@ -85,11 +85,14 @@ def test_info_describes_a_fusion_model(tmp_path, capsys):
     assert report["format"] == "model" and report["camera_ids"] == list(session.rig.camera_ids)
     assert report["network"].startswith("384 -> 16 -> 8 -> 96") and report["epochs"] == 2
     assert report["output_offset"].startswith("world_robust_v1") and report["target"] == "truth"
-    assert report["rigs"].startswith("trained on 1 rig(s) (1 calibration(s)); a Fuser refuses a rig none of them is")
-    robust = sf.training.train([session], target="truth", hidden=(16, 8), seed=0, progress=False, max_epochs=1, offset="robust")
+    assert report["input_frame"] == "body_v1"
+    assert report["rigs"] == "trained on 1 rig(s) (1 calibration(s)); geometry-free (fed in the body's frame): any rig of 3 cameras is taken, any ids and poses"
+    robust = sf.training.train([session], target="truth", hidden=(16, 8), seed=0, progress=False, max_epochs=1, offset="robust", input_frame="world")
     robust.save(tmp_path / "r.safetensors")
     assert run("info", tmp_path / "r.safetensors", "--json") == 0
-    described = json.loads(capsys.readouterr().out)["output_offset"]
+    described = json.loads(capsys.readouterr().out)
+    assert described["rigs"].startswith("trained on 1 rig(s) (1 calibration(s)); a Fuser refuses a rig none of them is")
+    described = described["output_offset"]
     assert described == "views_robust_v1 (level weights [0.0, 0.25, 0.6, 1.0], inlier distance 50 mm, 4 iterations, corrections at most 5 mm)"
     (tmp_path / "bad.safetensors").write_bytes(b"not a model")
     with pytest.raises(sf.ModelError, match="safetensors"):

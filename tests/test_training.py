@@ -452,3 +452,63 @@ def test_train_help_shows_the_defaults(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for shown in ["--batch-size BATCH_SIZE mini-batch size (default: 256)", "(default: paper3)", "(default: 100)", "(default: 8)"]:
         assert shown in text, shown
+
+
+def body_from_world_reference(features: np.ndarray, topology) -> np.ndarray:
+    """NumPy reference of the body frame (skelfuse_core::body_frame): up towards the level-weighted
+    midline joints, left along the level-weighted left − right of the pairs hanging from the midline."""
+    twins = np.asarray(topology.twins)
+    parents = np.asarray(topology.parents)
+    joints = len(twins)
+    midline = twins == np.arange(joints)
+    up_joints = np.flatnonzero(midline & (parents >= 0))
+    from_midline = lambda j: parents[j] >= 0 and midline[parents[j]]  # noqa: E731
+    left = [j for j in range(joints) if twins[j] != j and "left" in topology.names[j].lower() and from_midline(j) and from_midline(twins[j])]
+    v = features.reshape(len(features), -1, joints, 4).astype(np.float64)
+    up = (v[:, :, up_joints, :3] * v[:, :, up_joints, 3:]).sum(axis=(1, 2))
+    weight = np.minimum(v[:, :, left, 3], v[:, :, twins[left], 3])[..., None]
+    lateral = (weight * (v[:, :, left, :3] - v[:, :, twins[left], :3])).sum(axis=(1, 2))
+    z = up / np.linalg.norm(up, axis=1, keepdims=True)
+    x = lateral - (lateral * z).sum(axis=1, keepdims=True) * z
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def test_body_frame_is_numpys_and_turns_with_the_world():
+    """_core.body_from_world against its NumPy definition on real features, and a geometry-free
+    model's output on a turned world is its output turned."""
+    session = sf.sim.simulate("paper3", "arms", seconds=2, seed=4)
+    features = sf._core.mlp_features(session.rig, session.positions, session.confidence)
+    rotations = sf._core.body_from_world(features)
+    np.testing.assert_allclose(rotations, body_from_world_reference(features, sf.K4ABT_32), atol=2e-5)
+    np.testing.assert_allclose(np.einsum("nab,ncb->nac", rotations, rotations), np.broadcast_to(np.eye(3), rotations.shape), atol=1e-5)
+    # Its offset read off the features (views_robust_v1), so forward() needs nothing else.
+    model = sf.training.train([session], target="truth", hidden=(16,), seed=0, progress=False, max_epochs=1, offset="robust")
+    assert model.geometry_free and model.input_frame == "body_v1"
+    turn = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))[0]
+    turn *= np.sign(np.linalg.det(turn))
+    v = features.reshape(len(features), -1, 32, 4).copy()
+    v[..., :3] = v[..., :3] @ turn.T
+    turned = model.forward(np.ascontiguousarray(v.reshape(features.shape), np.float32)).reshape(-1, 32, 3)
+    expected = model.forward(features).reshape(-1, 32, 3) @ turn.T
+    np.testing.assert_allclose(turned, expected, atol=0.05)
+    with pytest.raises(sf.ShapeError, match=r"features: expected shape \(B, K\*128\) for 32 joints of k4abt_32, got \[5, 100\]"):
+        sf._core.body_from_world(np.zeros((5, 100), np.float32))
+
+
+def test_one_geometry_free_model_from_rigs_of_other_camera_ids():
+    """Sessions of two rigs with different camera ids train one geometry-free model, which a third
+    rig takes; a world-frame model refuses sessions of different ids, and a bad frame is named."""
+    a = sf.sim.simulate("paper3", "arms", seconds=2, seed=1)
+    b = sf.sim.simulate(sf.sim.make_rig("ring:3", radius_mm=3500.0, tilt_down_deg=20.0), "walk", seconds=2, seed=2)
+    b.rig = sf.Rig(b.rig.world_from_camera, camera_ids=[7, 8, 9])
+    model = sf.training.train([a, b], target="truth", hidden=(16,), seed=0, progress=False, max_epochs=1)
+    assert model.geometry_free and model.distinct_trained_rigs == 2
+    third = sf.sim.simulate("ring:3", "reach", seconds=1, seed=3)
+    third.rig = sf.Rig(np.einsum("ab,kbc->kac", np.diag([1.0, -1.0, -1.0, 1.0]), third.rig.world_from_camera), camera_ids=[4, 5, 6])
+    fused = sf.Fuser(third.rig, model).fuse_batch(third.positions, third.confidence)
+    assert np.nanmean(np.linalg.norm(fused - np.einsum("ab,tjb->tja", np.diag([1.0, -1.0, -1.0]), third.truth), axis=-1)) < 100
+    with pytest.raises(sf.InputValueError, match="train one model per rig"):
+        sf.training.train([a, b], target="truth", hidden=(16,), progress=False, max_epochs=1, input_frame="world")
+    with pytest.raises(sf.InputValueError, match=r"input_frame: expected one of \('world', 'body_v1'\)"):
+        sf.training.train([a], target="truth", progress=False, input_frame="camera")

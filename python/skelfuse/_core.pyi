@@ -205,7 +205,7 @@ class Fuser:
         weights: tuple[float, float, float, float] | None = None,
         inlier_distance_mm: float = 50.0,
         iterations: int = 4,
-        fix_mirrored: bool = True,
+        fix_mirrored: bool | str = True,
         hand_prior: bool | dict[str, float] = True,
         memory: bool | dict[str, float] = True,
     ) -> None: ...

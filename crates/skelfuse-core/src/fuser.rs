@@ -690,7 +690,10 @@ impl Fuser {
         let from_fused_world = self.rebuilds_from_fused_world();
         if from_fused_world {
             let fill = self.memory.as_ref().map(|_| &self.memory_fill[..]);
-            let placed = |_, joint: usize| out_confidence[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+            // The fused world skeleton's own levels: the hand-made fusion's output ones, or a
+            // network's offset's (the batch path reads the same).
+            let fused_levels = if matches!(self.method, Method::Hand(_)) { &*out_confidence } else { &self.offset_levels[..] };
+            let placed = |_, joint: usize| fused_levels[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
             let fused = &self.fused_world;
             frame_lengths_into(&self.topology, 1, |_, joint| [0, 1, 2].map(|a| fused[3 * joint + a]), placed, self.bones.lengths_mm(), &mut self.frame_lengths_mm);
         } else {

@@ -67,6 +67,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     net.add_argument(
         "--augment-copies", type=int, default=None, help="occluded copies of every frame (default: the trainer's for consensus, 10)"
     )
+    net.add_argument(
+        "--input-frame",
+        choices=["world", "body_v1"],
+        default=None,
+        help="the network's input orientation (default: the trainer's, body_v1, geometry-free; "
+        "world models are refused on the other rig, and reported so)",
+    )
     net.add_argument("--seed", type=int, default=0, help="random seed of the training (default 0)")
     p.set_defaults(func=run)
 
@@ -167,9 +174,12 @@ def run_real(args: argparse.Namespace) -> int:
     if args.rig is not None:
         raise InputValueError("--rig: not with --real (every real set is calibrated from its own skeletons)")
     options = {}
-    if args.network or args.epochs is not None or args.hidden is not None or args.augment_copies is not None:
+    trains = (args.epochs, args.hidden, args.augment_copies, args.input_frame)
+    if args.network or any(v is not None for v in trains):
         if not args.network:
-            raise InputValueError("--epochs, --hidden and --augment-copies train the network: only with --network")
+            raise InputValueError("--epochs, --hidden, --augment-copies and --input-frame train the network: only with --network")
+        if args.input_frame is not None:
+            options["input_frame"] = args.input_frame
         if args.epochs is not None:
             options["max_epochs"] = args.epochs
         if args.hidden is not None:

@@ -148,6 +148,17 @@ def offset_description(model) -> str:
     return f"{model.output_offset} ({', '.join(settings)})"
 
 
+def rigs_description(model) -> str:
+    """Which rigs a model serves, in words."""
+    trained = f"trained on {model.distinct_trained_rigs} rig(s) ({len(model.trained_rigs)} calibration(s))"
+    if model.geometry_free:
+        cameras = len(model.camera_ids)
+        return f"{trained}; geometry-free (fed in the body's frame): any rig of {cameras} cameras is taken, any ids and poses"
+    if model.trained_rigs:
+        return f"{trained}; a Fuser refuses a rig none of them is (a camera turned > 10° or moved > 300 mm)"
+    return "not recorded (a file from before trained_rigs): any rig of these camera ids is taken"
+
+
 def model_report(model) -> dict[str, object]:
     """What a fusion model is for and how it was trained (the file's metadata and training JSON)."""
     from ..training import history_of
@@ -160,11 +171,8 @@ def model_report(model) -> dict[str, object]:
         "network": f"{model.num_inputs} -> {' -> '.join(map(str, model.hidden))} -> {model.num_outputs} "
         f"(sigmoid hidden, linear output), {model.multiply_adds} multiply-adds per frame",
         "feature_layout": model.feature_layout,
-        "rigs": (
-            f"trained on {model.distinct_trained_rigs} rig(s) ({len(model.trained_rigs)} calibration(s)); a Fuser refuses a rig none of them is (a camera turned > 10° or moved > 300 mm)"
-            if model.trained_rigs
-            else "not recorded (a file from before trained_rigs): any rig of these camera ids is taken"
-        ),
+        "input_frame": model.input_frame,
+        "rigs": rigs_description(model),
         "output_offset": offset_description(model),
         "target": record.get("target"),
         "train_frames": record.get("train_frames"),

@@ -66,9 +66,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--direct",
         action="store_true",
-        help="the paper's network, which outputs the skeleton itself (default for --target consensus; "
-        "otherwise a residual network that corrects a hand-made fusion of the views, which stays near "
-        "that fusion on motions it never saw)",
+        help="the paper's network, which outputs the skeleton itself (default: a residual network that "
+        "corrects a hand-made fusion of the views, which stays near that fusion on motions and rigs it never saw)",
     )
     p.add_argument(
         "--offset",
@@ -84,6 +83,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=5.0,
         help="a residual network moves a joint at most this far (mm) from the fusion it corrects "
         "(default 5: all of its gain on simulated motions, little of its loss on real motion); 0 = no limit",
+    )
+    p.add_argument(
+        "--input-frame",
+        choices=["world", "body_v1"],
+        default=None,
+        help="the orientation the network sees the views in: body_v1 (each frame turned into the body's own "
+        "frame, a geometry-free model for any rig of as many cameras; the default) or world (the rig's world; "
+        "the model serves its training rigs only; the default with --direct, which measured worse in the body frame)",
     )
     p.add_argument("--no-augment", action="store_true", help="do not inject occlusion into the inputs")
     p.add_argument(
@@ -137,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
         options["augment"] = OcclusionAugment()
     if args.augment_copies is not None:
         options["augment_copies"] = args.augment_copies
+    if args.input_frame is not None:
+        options["input_frame"] = args.input_frame
     model = train(sessions, target=target, hidden=hidden, seed=args.seed, **options)
     model.save(args.output)
     record = json.loads(model.training)

@@ -83,7 +83,9 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
         errors[name] = np.linalg.norm(pred[t, j] - hidden_value, axis=-1)
     names = list((session.topology or _core.K4ABT_32).names)
     low = errors["trust LOW view"]
+    unmasked = {} if model is None else {"unmasked": unmasked_distances(session, reference, model, options)}
     return {
+        **unmasked,
         "cases": int(len(t)),
         "frames": int(len(np.unique(t))),
         "joints": {names[i]: int(c) for i, c in zip(*np.unique(j, return_counts=True))},
@@ -97,6 +99,19 @@ def real_data_test(session, model=None, *, fuser_options: dict | None = None) ->
             for name, e in errors.items()
         },
     }
+
+
+def unmasked_distances(session, world_views: np.ndarray, model, fuser_options: dict) -> dict:
+    """On the session as recorded (nothing hidden): the mean distance (mm) of ``robust``'s and the
+    model's fused joints from every view that sees the joint MEDIUM or better (``world_views``
+    float32[T, K, J, 3]), and how many such (frame, view, joint) there are. Where every view agrees
+    a network should not move the skeleton off them: the issue's goal is ≤ 1.3× ``robust``'s."""
+    seen = session.confidence >= MEDIUM
+    out: dict = {"observations": int(seen.sum())}
+    for name, method in (("robust", "robust"), ("mlp", model)):
+        distance = np.linalg.norm(fused(session, method, **fuser_options)[:, None] - world_views, axis=-1)[seen]
+        out[f"{name}_mm"] = _nanmean(distance)
+    return out
 
 
 def hold_last_seen(world_views: np.ndarray, confidence: np.ndarray) -> np.ndarray:
@@ -292,7 +307,14 @@ def pooled(results) -> dict | None:
     low = methods[LOW_METHOD]["mean_mm"]
     for m in methods.values():
         m["ratio_to_low"] = m["mean_mm"] / low if m["mean_mm"] is not None and low else None
+    unmasked = {}
+    if all("unmasked" in r for r in items):
+        parts = [r["unmasked"] for r in items]
+        count = sum(u["observations"] for u in parts)
+        mean = {k: sum(u[k] * u["observations"] for u in parts) / count for k in ("robust_mm", "mlp_mm")} if count else {}
+        unmasked = {"unmasked": {"observations": count, **mean}}
     return {
+        **unmasked,
         "cases": int(cases),
         "frames": int(sum(r["frames"] for r in items)),
         "sets": len(items),
@@ -450,10 +472,11 @@ def real_sets_markdown(results: dict) -> str:
         lines += [
             "## Leave one rig out: the network",
             "",
-            "Trained self-supervised (`target=\"consensus\"`) on every set of one rig (each with its own "
-            "calibration), tested on the other rig's sets. A model records its training rigs and a Fuser "
-            "refuses a rig none of them is (`ModelError`): a refusal is the correct answer of a network whose "
-            "inputs are bound to its training rigs, and is reported as such.",
+            "Trained self-supervised (`target=\"consensus\"`: geometry-free by default, its input in the "
+            "body's frame) on every set of one rig (each with its own calibration), tested on the other rig's "
+            "sets. A model fed in the world's orientation (`input_frame=\"world\"`) records its training rigs "
+            "and a Fuser refuses a rig none of them is (`ModelError`): such a refusal is the correct answer and "
+            "is reported as such.",
             "",
         ]
         for e in results["leave_one_rig_out"]:
@@ -487,7 +510,15 @@ def _count(n: int, word: str) -> str:
 def _section(title: str, summary: dict | None, suffix: str) -> list[str]:
     if summary is None:
         return [f"{title}: no set with a hidden joint", ""]
-    return [f"{title}: {summary['cases']} hidden MEDIUM joints in {_count(summary['sets'], 'set')}{suffix}", "", completion_table(summary)]
+    lines = [f"{title}: {summary['cases']} hidden MEDIUM joints in {_count(summary['sets'], 'set')}{suffix}", "", completion_table(summary)]
+    u = summary.get("unmasked")
+    if u and u.get("robust_mm"):
+        lines += [
+            f"Nothing hidden, {u['observations']} joints seen MEDIUM or better: the network's joints are {u['mlp_mm']:.1f} mm from "
+            f"the views that see them, `robust`'s {u['robust_mm']:.1f} mm ({u['mlp_mm'] / u['robust_mm']:.2f}×).",
+            "",
+        ]
+    return lines
 
 
 def _mm(m: dict) -> str:

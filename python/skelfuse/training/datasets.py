@@ -68,7 +68,10 @@ class Dataset:
         )
 
     @staticmethod
-    def concatenate(parts: list["Dataset"]) -> "Dataset":
+    def concatenate(parts: list["Dataset"], *, same_cameras: bool = True) -> "Dataset":
+        """The parts one after the other. They must share the topology and the number of cameras, and
+        with ``same_cameras`` (a model bound to its rigs) the camera ids too; the result has the
+        first part's."""
         if not parts:
             raise InputValueError("no data: expected at least one session with frames")
         first = parts[0]
@@ -78,7 +81,7 @@ class Dataset:
                     f"session {i}: topology {p.topology.name} ({p.topology.num_joints} joints) differs from session 0's "
                     f"{first.topology.name} ({first.topology.num_joints}); a model fuses one topology: train one model per topology"
                 )
-            if p.camera_ids != first.camera_ids or p.features.shape[1] != first.features.shape[1]:
+            if (same_cameras and p.camera_ids != first.camera_ids) or p.features.shape[1] != first.features.shape[1]:
                 raise InputValueError(
                     f"session {i}: cameras {p.camera_ids} ({p.features.shape[1]} features) do not match "
                     f"session 0's {first.camera_ids} ({first.features.shape[1]}); train one model per rig"

@@ -95,6 +95,16 @@ class TrainConfig:
     #: in the truth and every view alike, so the network learns to fuse rather than to recall poses.
     repose: PoseAugment | None = field(default_factory=PoseAugment)
     seed: int = 0
+    #: The orientation the network sees the views in: ``"body_v1"`` (each frame turned into the
+    #: body's own frame, the views in random order while training — a geometry-free model that
+    #: serves any rig of as many cameras, ``skelfuse_core::body_frame``) or ``"world"`` (the rig's
+    #: world: the model serves its training rigs only). None (the default) = ``"body_v1"`` for a
+    #: residual network (in simulation as accurate as the world-frame one, within 0.1 mm on
+    #: held-out motions and motion capture; on real rigs it transfers) and ``"world"`` for the
+    #: direct one, which in the body frame measured far worse on the real masked completion (2.15×
+    #: trusting LOW against 0.51×: it must rebuild the whole skeleton through a frame the hidden
+    #: and guessed joints tilt). docs/learning.md.
+    input_frame: str | None = None
     #: BLAS threads while training: 1, because these small matrices gain nothing from more and a
     #: busy 2-core machine makes OpenBLAS's threads 5–20× slower (measured in benches/bench_training.py).
     blas_threads: int | None = 1
@@ -122,8 +132,14 @@ class TrainConfig:
             raise InputValueError(f"offset_inlier_distance_mm: expected a distance > 0, got {self.offset_inlier_distance_mm}")
         if self.max_correction_mm is not None and not (np.isfinite(self.max_correction_mm) and self.max_correction_mm > 0):
             raise InputValueError(f"max_correction_mm: expected a limit > 0 mm or None, got {self.max_correction_mm}")
+        if self.input_frame is not None and self.input_frame not in INPUT_FRAMES:
+            raise InputValueError(f"input_frame: expected one of {INPUT_FRAMES} (or None: the default), got {self.input_frame!r}")
         if not 1 <= int(self.offset_iterations) <= 100:
             raise InputValueError(f"offset_iterations: expected 1 to 100, got {self.offset_iterations}")
+
+    def frame(self) -> str:
+        """The input frame this run trains in (see ``input_frame``)."""
+        return self.input_frame or ("body_v1" if self.residual else "world")
 
     def offset_settings_or_default(self) -> dict:
         """The residual offset as the Rust core takes it (``views_offset``, ``FusionModel.from_arrays``)."""
@@ -144,6 +160,9 @@ class TrainConfig:
         """:meth:`offset_settings_or_default` for a residual network, None for a direct one."""
         return self.offset_settings_or_default() if self.residual else None
 
+
+#: ``TrainConfig.input_frame``: the world's orientation, or the body's (geometry-free).
+INPUT_FRAMES = ("world", "body_v1")
 
 #: ``TrainConfig.offset`` → (the model file's ``output_offset``, its default level weights).
 OFFSETS = {
@@ -209,11 +228,14 @@ def train(
     reference_bone_lengths_mm=None,
     **options,
 ) -> "_core.FusionModel":
-    """Train the fusion network on ``sessions`` (simulated or recorded, one rig) → :class:`~skelfuse.FusionModel`.
+    """Train the fusion network on ``sessions`` (simulated or recorded; each with its rig) → :class:`~skelfuse.FusionModel`.
 
     target: ``"truth"`` | ``"mean"`` | ``"consensus"`` (see :mod:`.datasets`). ``options`` are the
     fields of :class:`TrainConfig` (``optimizer``, ``lr``, ``batch_size``, ``weight_decay``,
-    ``max_epochs``, ``patience``, ``val_fraction``, ``augment``, ``augment_copies``, ...).
+    ``max_epochs``, ``patience``, ``val_fraction``, ``augment``, ``augment_copies``,
+    ``input_frame``, ...). With ``input_frame="world"`` the model serves the rigs of its sessions
+    only (a Fuser refuses another); with ``"body_v1"`` (the default for a residual network) it is geometry-free and serves any rig of as many cameras, so sessions of several rigs (any camera
+    ids) train one model for all of them and for rigs none of them is.
     """
     if target == "consensus":
         # Self-supervised on real recordings there is little data and no truth to re-pose: hide one
@@ -225,15 +247,44 @@ def train(
         # direct network's one gain, rebuilding them from the rest of the view: 0.52 vs 0.84 × LOW
         # without the memory), and a direct network learns the rig: on the other shared rig it was
         # 214–323 mm from the views where they see the joint, the residual one 6–8 mm (robust 2–3).
+        # In the body's frame (the residual network's default input_frame), geometry-free: real recordings come from
+        # users' own rigs, and a model of their sessions must serve the next rig too (on the two
+        # shared real rigs, trained on one and tested on the other: 1.07-1.09x robust's distance
+        # from the views, where the world-frame model was refused, rightly). docs/learning.md.
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
     if config.residual:
         train_set, val_set = residual_of(train_set, config), residual_of(val_set, config)
+    if config.frame() == "body_v1":
+        order = np.random.default_rng([config.seed, 1])
+        train_set, val_set = in_body_frame(train_set, order), in_body_frame(val_set, order)
     with blas_threads(config.blas_threads):
         net, stats, history = fit(train_set, val_set, config, progress=progress)
     record = training_record(config, target, train_set, val_set, history)
-    return to_model(net, stats, train_set, record, offset=config.offset_settings(), max_correction_mm=config.limit_or_none())
+    return to_model(
+        net, stats, train_set, record, offset=config.offset_settings(), max_correction_mm=config.limit_or_none(), input_frame=config.frame()
+    )
+
+
+def in_body_frame(data: Dataset, rng: np.random.Generator | None = None) -> Dataset:
+    """The dataset as a geometry-free network (``input_frame="body_v1"``) sees it: each frame's views
+    in a random order (``rng``; None keeps the rig's), then turned into that frame's body frame
+    (:func:`skelfuse._core.body_from_world`), and its targets (world orientation, residual or not)
+    turned alike. The shuffled order teaches the network no camera's place in the rig."""
+    count, n = data.features.shape
+    joints = data.topology.num_joints
+    cameras = n // (4 * joints)
+    x = data.features.reshape(count, cameras, joints, 4)
+    if rng is not None and cameras > 1:
+        order = np.argsort(rng.random((count, cameras)), axis=1)
+        x = np.take_along_axis(x, order[:, :, None, None], axis=1)
+    x = np.ascontiguousarray(x.reshape(count, n), np.float32)
+    body_from_world = _core.body_from_world(x, data.topology)  # [N, 3, 3]
+    x = x.reshape(count, cameras, joints, 4)
+    x[..., :3] = np.einsum("nab,nkjb->nkja", body_from_world, x[..., :3])
+    y = np.einsum("nab,njb->nja", body_from_world, data.targets.reshape(count, joints, 3)).reshape(count, joints * 3)
+    return replace(data, features=x.reshape(count, n), targets=(y * data.mask).astype(np.float32), info=dict(data.info))
 
 
 def residual_of(data: Dataset, config: TrainConfig) -> Dataset:
@@ -297,7 +348,9 @@ def build_datasets(
                     root_fusion=root_fusion,
                 )
             )
-    return Dataset.concatenate(train_parts), Dataset.concatenate(val_parts)
+    # A geometry-free model serves rigs of any camera ids: sessions of several rigs train one.
+    same = config.frame() != "body_v1"
+    return Dataset.concatenate(train_parts, same_cameras=same), Dataset.concatenate(val_parts, same_cameras=same)
 
 
 def fit(
@@ -402,10 +455,11 @@ def to_model(
     *,
     offset: dict | None = None,
     max_correction_mm: float | None = None,
+    input_frame: str = "world",
 ) -> "_core.FusionModel":
     """The :class:`~skelfuse.FusionModel` (Rust) for a trained network: direct (``offset`` None), or
     residual over ``offset`` (:meth:`TrainConfig.offset_settings`) with its corrections limited to
-    ``max_correction_mm``."""
+    ``max_correction_mm``; fed in the world's orientation or the body's (``input_frame``)."""
     return _core.FusionModel.from_arrays(
         weights=[np.ascontiguousarray(w) for w in net.weights],
         biases=[np.ascontiguousarray(b) for b in net.biases],
@@ -423,6 +477,7 @@ def to_model(
         offset_iterations=None if offset is None else offset.get("iterations"),
         max_correction_mm=max_correction_mm,
         trained_rigs=[np.ascontiguousarray(r, np.float64) for r in data.rigs],
+        input_frame=input_frame,
     )
 
 
