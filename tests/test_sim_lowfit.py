@@ -83,7 +83,9 @@ def test_mirror_whole_body_reflects_the_face_and_swaps_the_labels():
     # a proper body: bone lengths kept
     for j in (J["ELBOW_LEFT"], J["KNEE_RIGHT"]):
         p = sf.K4ABT_32.parents[j]
-        np.testing.assert_allclose(np.linalg.norm(out[:, :, j] - out[:, :, p], axis=-1), np.linalg.norm(pos[:, :, tracker.mirror_index()[j]] - pos[:, :, tracker.mirror_index()[p]], axis=-1), atol=1e-6)
+        twin = tracker.mirror_index()
+        bone = np.linalg.norm(pos[:, :, twin[j]] - pos[:, :, twin[p]], axis=-1)
+        np.testing.assert_allclose(np.linalg.norm(out[:, :, j] - out[:, :, p], axis=-1), bone, atol=1e-6)
 
 
 def test_two_geometric_mixture_recovers_its_laws():

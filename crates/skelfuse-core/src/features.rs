@@ -13,6 +13,9 @@
 //! j at offset `3·j` (mm, root at the origin). It is then rebuilt with the user's bone lengths at the
 //! fused root position.
 //!
+//! A geometry-free model (`input_frame` `body_v1`) turns each frame's `x, y, z` (and its output)
+//! into the body's frame inside the model ([`crate::body_frame`]); the layout is the same.
+//!
 //! The model file stores `input_mean`/`input_std` and `output_mean`/`output_std`: the network sees
 //! `(input − input_mean) / input_std` and its raw output `o` means `o · output_std + output_mean`.
 //! The loader folds both into the first and last layers, so they cost nothing per frame.

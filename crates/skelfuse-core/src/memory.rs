@@ -25,8 +25,10 @@
 //!    into its world skeleton before bridging and normalising (the real trackers' guesses are so poor
 //!    that even an old memory is better: 0.39× trusting LOW, against 0.56× using only the sure
 //!    places), and puts the sure places (σ < [`MemoryConfig::keep_sigma_mm`]) back after the hand
-//!    prior and the rebuild; the network's rebuilt skeleton gets the sure ones, and every place of
-//!    a joint no view reported. A filled joint reports at least LOW.
+//!    prior and the rebuild; a network correcting a world fusion gets them in that fusion the same
+//!    way (its offset, [`crate::offset::OutputOffset::world_fuser`]), and every network's rebuilt
+//!    skeleton gets the sure ones, and every place of a joint no view reported. A filled joint
+//!    reports at least LOW.
 //!
 //! Joints some view observes are not touched. It adds no lag: only past frames are used. Age counts
 //! calls, one per camera frame; [`ViewMemory::reset`] forgets everything (a person left). The
