@@ -107,7 +107,13 @@ class NumpyPipeline:
                 h = 1.0 / (1.0 + np.exp(-h))
         fused = h.reshape(-1, J, 3)
         fd = fused[:, self.children] - fused[:, self.bone_parents]
-        fu = fd / np.linalg.norm(fd, axis=-1, keepdims=True) * bone_lengths[self.children][:, None]
+        # Rebuilt with this frame's bones: the mean over the views that observe both ends (MEDIUM
+        # or better), the running estimate elsewhere (the core's `observed_view_lengths_into`).
+        observed = (confidence[:, :, self.children] >= 2) & (confidence[:, :, self.bone_parents] >= 2)
+        views = observed.sum(axis=1)
+        seen_mm = (np.linalg.norm(d, axis=-1) * observed).sum(axis=1)
+        frame_mm = np.where(views > 0, seen_mm / np.maximum(views, 1), bone_lengths[self.children][None, :])
+        fu = fd / np.linalg.norm(fd, axis=-1, keepdims=True) * frame_mm[..., None]
         w = self.level_weights[confidence[:, :, 0]]
         root = (w[..., None] * world[:, :, 0]).sum(1) / w.sum(1)[:, None]
         return np.einsum("jb,sbx->sjx", self.path, fu) + root[:, None, :]
@@ -219,9 +225,9 @@ def main() -> None:
     npipe = NumpyPipeline(rig, weights, biases, std)
     B = min(args.batch, len(pos))
 
-    # The NumPy pipeline has no memory across frames: the agreement is checked without it (the
-    # timings below are of the default fuser, memory on).
-    plain = sf.Fuser(rig, model, memory=False)
+    # The NumPy pipeline has no memory across frames and no hand prior: the agreement is checked
+    # without them (the timings below are of the default fuser, both on).
+    plain = sf.Fuser(rig, model, memory=False, hand_prior=False)
     plain.fuse_batch(pos, conf)
     ours_batch = plain.fuse_batch(pos[:B], conf[:B])
     np_batch = npipe(pos[:B], conf[:B], lengths)
