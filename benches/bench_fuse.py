@@ -55,9 +55,11 @@ def random_model(rng, rig):
 
 def residual_models(rig, weights, biases, std):
     """The same network as residual models: (name, model) over each output offset the trainer writes
-    (the level means with the trainer's default 5 mm limit on the corrections)."""
+    (the level means with the trainer's default 5 mm limit on the corrections); "world robust" is
+    the trainer's default model, fed in the body frame, and beside it the same fed in the world's."""
     offsets = {
-        "world robust": dict(output_offset="world_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0], max_correction_mm=5.0),
+        "world robust": dict(output_offset="world_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0], max_correction_mm=5.0, input_frame="body_v1"),
+        "world robust, world frame": dict(output_offset="world_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0], max_correction_mm=5.0),
         "world level mean": dict(output_offset="world_level_mean_v1", offset_level_weights=[0.0, 0.05, 1.0, 1.0], max_correction_mm=5.0),
         "level mean": dict(output_offset="views_level_mean_v1", offset_level_weights=[0.0, 0.05, 1.0, 1.0], max_correction_mm=5.0),
         "robust": dict(output_offset="views_robust_v1", offset_level_weights=[0.0, 0.25, 0.6, 1.0]),
