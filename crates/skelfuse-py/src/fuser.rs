@@ -270,10 +270,11 @@ impl FuserState {
         let (k, j) = self.dims();
         let p = readonly::<f32>(positions, "positions", "float32")?;
         let c = readonly::<u8>(confidence, "confidence", "uint8")?;
-        let (axes, values) = if lead == 1 { ("(T, K, J, 3)", format!("(T, {k}, {j}, 3)")) } else { ("(K, J, 3)", format!("({k}, {j}, 3)")) };
         let (ps, cs) = (p.shape(), c.shape());
         let ok = ps.len() == 3 + lead && ps[lead..] == [k, j, 3];
         if !ok {
+            // (Formatted here only: a String per call costs more than the rest of the checks.)
+            let (axes, values) = if lead == 1 { ("(T, K, J, 3)", format!("(T, {k}, {j}, 3)")) } else { ("(K, J, 3)", format!("({k}, {j}, 3)")) };
             let topology = self.inner.topology().name();
             return Err(error(
                 Kind::Shape,
