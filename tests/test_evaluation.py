@@ -18,7 +18,6 @@ from skelfuse.evaluation import (
     hidden_cases,
     jitter,
     joint_groups,
-    mirror_index,
     one_euro,
     real_data_test,
     sequence_metrics,
@@ -45,8 +44,8 @@ def test_groups_cover_every_joint_once():
     assert {NAMES[i] for i in g["feet"]} == {"FOOT_LEFT", "FOOT_RIGHT"}
 
 
-def test_mirror_index_is_an_involution_that_swaps_sides():
-    m = mirror_index(NAMES)
+def test_the_twin_table_is_an_involution_that_swaps_sides():
+    m = np.asarray(sf.K4ABT_32.twins)
     np.testing.assert_array_equal(m[m], np.arange(32))
     assert NAMES[m[NAMES.index("HAND_LEFT")]] == "HAND_RIGHT" and m[0] == 0
 
@@ -60,11 +59,11 @@ def test_metrics_of_known_errors(walk):
     assert m["bone_length_error_mm"] == pytest.approx(0.0, abs=1e-3)
     assert m["jitter_mm"] == pytest.approx(jitter(truth), abs=1e-3)
     assert m["swap_rate"] == 0.0 and m["coverage"] == 1.0
-    mirrored = truth[:, mirror_index(NAMES)]
-    assert swap_rate(mirrored, truth, NAMES) == 1.0
+    mirrored = truth[:, np.asarray(sf.K4ABT_32.twins)]
+    assert swap_rate(mirrored, truth, sf.K4ABT_32) == 1.0
     half = truth.copy()
     half[::2] = mirrored[::2]
-    assert swap_rate(half, truth, NAMES) == pytest.approx(0.5, abs=0.01)
+    assert swap_rate(half, truth, sf.K4ABT_32) == pytest.approx(0.5, abs=0.01)
 
 
 def test_missing_estimates_are_left_out_and_counted(walk):

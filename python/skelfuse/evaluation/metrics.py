@@ -36,18 +36,6 @@ def joint_groups(names: list[str]) -> dict[str, np.ndarray]:
     return {g: np.asarray(idx, dtype=int) for g, idx in out.items() if idx}
 
 
-def mirror_index(names: list[str]) -> np.ndarray:
-    """int[J]: for each joint, the index of its left/right twin (itself on the midline)."""
-    lookup = {n: i for i, n in enumerate(names)}
-    out = np.arange(len(names))
-    for i, n in enumerate(names):
-        for a, b in (("LEFT", "RIGHT"), ("RIGHT", "LEFT"), ("Left", "Right"), ("Right", "Left")):
-            if a in n and n.replace(a, b) in lookup:
-                out[i] = lookup[n.replace(a, b)]
-                break
-    return out
-
-
 def check_pair(pred: np.ndarray, truth: np.ndarray) -> None:
     if pred.shape != truth.shape or pred.ndim != 3 or pred.shape[-1] != 3:
         raise ShapeError(f"expected pred and truth of the same shape (T, J, 3), got {pred.shape} and {truth.shape}")
@@ -83,9 +71,11 @@ def jitter(pred: np.ndarray) -> float | None:
     return mean_where(np.linalg.norm(acc, axis=-1))
 
 
-def swap_rate(pred: np.ndarray, truth: np.ndarray, names: list[str]) -> float | None:
-    """Share of frames whose left/right limbs fit the truth better mirrored than as labelled."""
-    mirror = mirror_index(names)
+def swap_rate(pred: np.ndarray, truth: np.ndarray, topology) -> float | None:
+    """Share of frames whose left/right limbs fit the truth better mirrored than as labelled
+    (``topology``'s twin table, :attr:`skelfuse.Topology.twins`)."""
+    names = list(topology.names)
+    mirror = np.asarray(topology.twins)
     limbs = np.asarray([i for i, n in enumerate(names) if n.upper().startswith(SWAP_PREFIXES) and mirror[i] != i])
     if len(limbs) == 0:
         return None
@@ -118,7 +108,7 @@ def sequence_metrics(pred: np.ndarray, truth: np.ndarray, confidence: np.ndarray
         "per_joint_mm": {n: mean_where(err[:, j]) for j, n in enumerate(names)},
         "bone_length_error_mm": bone_length_error(pred, truth, np.asarray(topology.parents)),
         "jitter_mm": jitter(pred),
-        "swap_rate": swap_rate(pred, truth, names),
+        "swap_rate": swap_rate(pred, truth, topology),
         "coverage": float(np.isfinite(err).sum() / max(has_truth.sum(), 1)),
     }
     return out

@@ -41,7 +41,6 @@ def mirrored_views(world_views: np.ndarray, truth: np.ndarray, twin: np.ndarray)
 
 def repose(session, config: PoseAugment, rng: np.random.Generator):
     """A copy of ``session`` with limbs turned (truth and views alike); see the module docs."""
-    from ..evaluation.metrics import mirror_index
     from ..session import Session
 
     if session.truth is None or session.rig is None:
@@ -50,7 +49,7 @@ def repose(session, config: PoseAugment, rng: np.random.Generator):
     parents = np.asarray(topology.parents)
     below = subtrees(parents)
     roots = limb_roots(topology)
-    twin = mirror_index(list(topology.names))
+    twin = np.asarray(topology.twins)
     w = np.asarray(session.rig.world_from_camera, np.float64)  # [K, 4, 4]
     views = np.einsum("kab,tkjb->tkja", w[:, :3, :3], session.positions.astype(np.float64)) + w[None, :, None, :3, 3]
     truth = session.truth.astype(np.float64).copy()
