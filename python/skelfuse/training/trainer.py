@@ -234,7 +234,8 @@ def train(
     fields of :class:`TrainConfig` (``optimizer``, ``lr``, ``batch_size``, ``weight_decay``,
     ``max_epochs``, ``patience``, ``val_fraction``, ``augment``, ``augment_copies``,
     ``input_frame``, ...). With ``input_frame="world"`` the model serves the rigs of its sessions
-    only (a Fuser refuses another); with ``"body_v1"`` (the default for a residual network) it is geometry-free and serves any rig of as many cameras, so sessions of several rigs (any camera
+    only (a Fuser refuses another); with ``"body_v1"`` (the default for a residual network) it is
+    geometry-free and serves any rig of as many cameras, so sessions of several rigs (any camera
     ids) train one model for all of them and for rigs none of them is.
     """
     if target == "consensus":
@@ -247,10 +248,10 @@ def train(
         # direct network's one gain, rebuilding them from the rest of the view: 0.52 vs 0.84 × LOW
         # without the memory), and a direct network learns the rig: on the other shared rig it was
         # 214–323 mm from the views where they see the joint, the residual one 6–8 mm (robust 2–3).
-        # In the body's frame (the residual network's default input_frame), geometry-free: real recordings come from
-        # users' own rigs, and a model of their sessions must serve the next rig too (on the two
-        # shared real rigs, trained on one and tested on the other: 1.07-1.09x robust's distance
-        # from the views, where the world-frame model was refused, rightly). docs/learning.md.
+        # In the body's frame (the residual network's default input_frame), geometry-free: real
+        # recordings come from users' own rigs, and a model of their sessions must serve the next
+        # rig too (on the two shared real rigs, trained on one and tested on the other: 1.04-1.05x
+        # robust's distance from the views, where the world-frame model was refused, rightly).
     config = TrainConfig(hidden=tuple(int(h) for h in hidden), seed=seed, **options)
     config.validate()
     train_set, val_set = build_datasets(sessions, target, config, reference_bone_lengths_mm)
