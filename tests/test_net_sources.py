@@ -81,10 +81,14 @@ def test_replay_started_late_joins_at_the_frame_due_now(replay_file):
     path, cid, expected, first_us = replay_file
     start_s = time.time() - 1.0
     with pytest.warns(ReplayWarning, match=r"due to start 1\.\d s ago: it joins at the frame due now"):
-        frames = list(replay_source(path, cid, start_s=start_s))
+        replay = replay_source(path, cid, start_s=start_s)
+        first = next(replay)
+        joined_s = time.time()
+        frames = [first, *replay]
     now = time.time()
     assert frames[0].send_at_s >= now - 0.1 and frames[0].send_at_s - now < 0.05  # due now, not 1 s ago
-    assert abs(frames[0].device_timestamp_us - (first_us + 1_000_000)) <= 34_000
+    # The frame due when it joined: a second in, plus however long a busy machine took to get there.
+    assert first_us + 1_000_000 - 34_000 <= frames[0].device_timestamp_us <= first_us + (joined_s - start_s) * 1e6 + 34_000
     _assert_one_clock(frames, expected, start_s, first_us)
     assert len(frames) < len(expected) - 25
     # Past the end of the file: nothing is left to send; refused, or the loop's next round.
