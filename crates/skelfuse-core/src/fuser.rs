@@ -501,7 +501,7 @@ impl Fuser {
                     }
                     // Rebuilt like a fusion in the world (see `finish`): its bones where placed.
                     let (fw, fl, fill) = (&*fused_world, &*fused_levels, self.memory.as_ref().map(|_| &memory_fill[t * j * 3..(t + 1) * j * 3]));
-                    let placed = |_, joint: usize| fl[joint][lane] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+                    let placed = |_, joint: usize| placed_in_world_fusion(fl[joint][lane], fill, joint);
                     frame_lengths_into(&self.topology, 1, |_, joint| lanes::point(fw, joint, lane), placed, &lengths[t * j..(t + 1) * j], &mut rebuild_lengths[t * j..(t + 1) * j]);
                 }
             }
@@ -686,14 +686,13 @@ impl Fuser {
     /// every view).
     fn finish(&mut self, normalized: &[f32], out_positions: &mut [f32], out_confidence: &mut [f32]) {
         let (j, root) = (self.topology.num_joints(), self.topology.root());
-        let (fused_root, _) = self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels);
         let from_fused_world = self.rebuilds_from_fused_world();
         if from_fused_world {
             let fill = self.memory.as_ref().map(|_| &self.memory_fill[..]);
             // The fused world skeleton's own levels: the hand-made fusion's output ones, or a
             // network's offset's (the batch path reads the same).
             let fused_levels = if matches!(self.method, Method::Hand(_)) { &*out_confidence } else { &self.offset_levels[..] };
-            let placed = |_, joint: usize| fused_levels[joint] >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite());
+            let placed = |_, joint: usize| placed_in_world_fusion(fused_levels[joint], fill, joint);
             let fused = &self.fused_world;
             frame_lengths_into(&self.topology, 1, |_, joint| [0, 1, 2].map(|a| fused[3 * joint + a]), placed, self.bones.lengths_mm(), &mut self.frame_lengths_mm);
         } else {
@@ -703,7 +702,11 @@ impl Fuser {
         }
         let lengths = &self.frame_lengths_mm[..];
         let world_root = [0, 1, 2].map(|a| self.fused_world[3 * root + a]);
-        let root_mm = if from_fused_world && world_root.iter().all(|v| v.is_finite()) { world_root } else { fused_root };
+        let root_mm = if from_fused_world && world_root.iter().all(|v| v.is_finite()) {
+            world_root
+        } else {
+            self.root_fuser.fuse_joint(self.camera_ids.len(), j, root, &self.world, &self.levels).0
+        };
         denormalize_into(&self.topology, normalized, lengths, root_mm, out_positions);
         mark_unseen(out_positions, out_confidence);
         if let Some(m) = &self.memory {
@@ -720,6 +723,12 @@ impl Fuser {
     fn rebuilds_from_fused_world(&self) -> bool {
         matches!(self.method, Method::Hand(_)) || self.world_offset_fuser().is_some()
     }
+}
+
+/// Whether a world fusion's joint has a place its bones may be measured from: observed (its fused
+/// `level`), or placed by the memory (`fill` `[J*3]` world mm, NaN where it has none).
+fn placed_in_world_fusion(level: f32, fill: Option<&[f32]>, joint: usize) -> bool {
+    level >= f32::from(OBSERVED_LEVEL) || fill.is_some_and(|f| f[3 * joint].is_finite())
 }
 
 /// `out` `[J]` mm: per joint, the mean length of its bone over the `views` skeletons (`point(view,

@@ -342,25 +342,23 @@ fn evidence<const N: usize>(
 ) {
     seen_into(world, levels, seen);
     evidence_into(layout, world, seen, lanes, out);
-    unmirrored_into(layout, world, lanes, out, unmirrored);
+    let unmirrored = layout.whole_body.then(|| unmirrored_into(layout, world, lanes, out, unmirrored));
     pairwise_lanes(layout, world, unmirrored, seen, lanes, out);
 }
 
-/// Each view as the fix would un-mirror it, per lane: joint i takes its twin's point, reflected
-/// through the view's coronal plane (through its root, normal its facing) with
-/// [`Layout::whole_body`] where the facing is known (and in the first `lanes` lanes). `world`
-/// `[K*J*3]` rows → `out` `[K*J*3]` rows. The same arithmetic as [`swap_view`]'s.
+/// Each view as the whole-body fix ([`Layout::whole_body`]) would un-mirror it, per lane: joint i
+/// takes its twin's point, reflected through the view's coronal plane (through its root, normal its
+/// facing) where the facing is known (and in the first `lanes` lanes). `world` `[K*J*3]` rows →
+/// `out` `[K*J*3]` rows, returned. The same arithmetic as [`swap_view`]'s. (Labels alone need no
+/// copy: the view pairs read the twin's point in place.)
 #[inline(always)]
-fn unmirrored_into<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], lanes: usize, evidence: &[Evidence], out: &mut [[f32; N]]) {
-    let Layout { sides, views: k, joints: j, whole_body, .. } = layout;
+fn unmirrored_into<'u, const N: usize>(layout: Layout<'_>, world: &[[f32; N]], lanes: usize, evidence: &[Evidence], out: &'u mut [[f32; N]]) -> &'u [[f32; N]] {
+    let Layout { sides, views: k, joints: j, .. } = layout;
     let (p, _) = world.as_chunks::<3>();
     let (u, _) = out.as_chunks_mut::<3>();
     for v in 0..k {
         for (i, &t) in sides.twin.iter().enumerate() {
             u[v * j + i] = p[v * j + t];
-        }
-        if !whole_body {
-            continue;
         }
         for (l, ev) in evidence.iter().enumerate().take(lanes.min(N)) {
             let Some(normal) = ev.facings[v] else { continue };
@@ -372,6 +370,7 @@ fn unmirrored_into<const N: usize>(layout: Layout<'_>, world: &[[f32; N]], lanes
             }
         }
     }
+    out
 }
 
 /// `q` reflected through the plane through `origin` with unit `normal`.
@@ -419,7 +418,7 @@ unsafe fn evidence_of_tile_avx2(
 ) {
     seen_into(world, levels, seen);
     evidence_into(layout, world, seen, lanes, out);
-    unmirrored_into(layout, world, lanes, out, unmirrored);
+    let unmirrored = layout.whole_body.then(|| unmirrored_into(layout, world, lanes, out, unmirrored));
     // SAFETY: this function runs only where the CPU has AVX2.
     unsafe { pairwise_avx2(layout, world, unmirrored, seen, lanes, out) };
 }
@@ -429,7 +428,7 @@ unsafe fn evidence_of_tile_avx2(
 /// portable code's select does).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], unmirrored: &[[f32; LANES]], seen: &[[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
+unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], unmirrored: Option<&[[f32; LANES]]>, seen: &[[f32; LANES]], lanes: usize, out: &mut [Evidence]) {
     let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     use std::arch::x86_64::{
         _mm256_add_ps, _mm256_and_ps, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_sqrt_ps,
@@ -443,7 +442,7 @@ unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], unmirrored:
         _mm256_sqrt_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])), _mm256_mul_ps(d[2], d[2])))
     };
     let (p, _) = points.as_chunks::<3>();
-    let (u, _) = unmirrored.as_chunks::<3>();
+    let u = unmirrored.map(|rows| rows.as_chunks::<3>().0);
     let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
     for a in 0..k {
         for b in a + 1..k {
@@ -452,7 +451,8 @@ unsafe fn pairwise_avx2(layout: Layout<'_>, points: &[[f32; LANES]], unmirrored:
                 let (ai, bi, bt) = (a * j + i, b * j + i, b * j + t);
                 let used = _mm256_cmp_ps::<_CMP_NEQ_OQ>(_mm256_mul_ps(_mm256_mul_ps(load(&seen[ai]), load(&seen[bi])), load(&seen[bt])), zero);
                 same = _mm256_add_ps(same, _mm256_and_ps(used, distance(&p[ai], &p[bi])));
-                cross = _mm256_add_ps(cross, _mm256_and_ps(used, distance(&p[ai], &u[bi])));
+                let twin = u.map_or(&p[bt], |u| &u[bi]);
+                cross = _mm256_add_ps(cross, _mm256_and_ps(used, distance(&p[ai], twin)));
                 shared = _mm256_add_ps(shared, _mm256_and_ps(used, one));
             }
             let mut sums = [[0.0f32; LANES]; 3];
@@ -603,23 +603,23 @@ fn facing_lanes<const N: usize>(sides: &Sides, root: usize, points: &[[f32; N]],
 }
 
 /// Per view pair `(a, b)`, a < b, and lane: the mean distance of their left/right joints as
-/// labelled (`[0]`) and with `b` un-mirrored (`[1]`: `unmirrored`, [`unmirrored_into`]), over the
-/// joints seen in `a` and, with their twins, in `b`; None where they share fewer than
-/// `min_shared`. `points` and `unmirrored` `[K*J*3]` rows, `seen` `[K*J]` rows; written into
-/// `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
+/// labelled (`[0]`) and with `b` un-mirrored (`[1]`: its twins' points, or `unmirrored`,
+/// [`unmirrored_into`]), over the joints seen in `a` and, with their twins, in `b`; None where they
+/// share fewer than `min_shared`. `points` and `unmirrored` `[K*J*3]` rows, `seen` `[K*J]` rows;
+/// written into `out[lane].pair` `[K*K]`. Branch-free over the lanes (a joint
 /// not shared adds an exact 0), so a tile's frames are summed in vector instructions, each lane in
 /// the same order as one frame alone.
 #[inline(always)]
-fn pairwise_lanes<const N: usize>(layout: Layout<'_>, points: &[[f32; N]], unmirrored: &[[f32; N]], seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
+fn pairwise_lanes<const N: usize>(layout: Layout<'_>, points: &[[f32; N]], unmirrored: Option<&[[f32; N]]>, seen: &[[f32; N]], lanes: usize, out: &mut [Evidence]) {
     let Layout { sides, views: k, joints: j, min_shared, .. } = layout;
     let (p, _) = points.as_chunks::<3>();
-    let (u, _) = unmirrored.as_chunks::<3>();
+    let u = unmirrored.map(|rows| rows.as_chunks::<3>().0);
     for a in 0..k {
         for b in a + 1..k {
             let (mut same, mut cross, mut shared) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
             for &(i, t) in &sides.paired_twins {
                 // Whole rows, indexed once: the lane loop below then has no bounds checks and vectorises.
-                let (pa, pb, pt) = (&p[a * j + i], &p[b * j + i], &u[b * j + i]);
+                let (pa, pb, pt) = (&p[a * j + i], &p[b * j + i], u.map_or(&p[b * j + t], |u| &u[b * j + i]));
                 let (sa, sb, st) = (&seen[a * j + i], &seen[b * j + i], &seen[b * j + t]);
                 let (to_same, to_twin) = (lane_distances(pa, pb), lane_distances(pa, pt));
                 // Plain loops over the lanes: the form the compiler vectorises best (closures and

@@ -196,7 +196,7 @@ impl FusionModel {
     pub fn forward_with(&self, input: &[f32], world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut ForwardScratch) {
         match &self.parts.body_frame {
             None => self.network.forward(input, output, &mut scratch.network),
-            Some(_) => self.network_in_body_frame(input, 1, output, scratch),
+            Some(body) => self.network_in_body_frame(body, input, 1, output, scratch),
         }
         self.finish(input, 1, world_offset, output);
     }
@@ -210,15 +210,14 @@ impl FusionModel {
     pub fn forward_batch_with(&self, input: &[f32], frames: usize, world_offset: Option<&[f32]>, output: &mut [f32], scratch: &mut ForwardScratch) {
         match &self.parts.body_frame {
             None => self.network.forward_batch(input, frames, output, &mut scratch.network),
-            Some(_) => self.network_in_body_frame(input, frames, output, scratch),
+            Some(body) => self.network_in_body_frame(body, input, frames, output, scratch),
         }
         self.finish(input, frames, world_offset, output);
     }
 
     /// The network of a body-frame model: each frame's input turned into its body frame, the
     /// network, its output turned back into the world.
-    fn network_in_body_frame(&self, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut ForwardScratch) {
-        let Some(b) = &self.parts.body_frame else { unreachable!("called for body-frame models") };
+    fn network_in_body_frame(&self, b: &BodyFrameJoints, input: &[f32], frames: usize, output: &mut [f32], scratch: &mut ForwardScratch) {
         let (n, m, j) = (self.network.inputs(), self.network.outputs(), self.parts.joints);
         let ForwardScratch { network, turned, rotations } = scratch;
         turned.resize(frames * n, 0.0);

@@ -309,7 +309,6 @@ def mirror_whole_body(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarr
     throw the whole body a metre."""
     if not swapped.any():
         return positions, conf
-    mirror = mirror_index()
     body = positions if body is None else body
     across = body[..., J["HIP_LEFT"], :] - body[..., J["HIP_RIGHT"], :]
     up = body[..., J["SPINE_CHEST"], :] - body[..., J["PELVIS"], :]
@@ -318,9 +317,7 @@ def mirror_whole_body(positions: np.ndarray, conf: np.ndarray, swapped: np.ndarr
     pelvis = body[..., J["PELVIS"], None, :]
     offset = positions - pelvis
     reflected = pelvis + offset - 2.0 * np.sum(offset * normal[..., None, :], axis=-1, keepdims=True) * normal[..., None, :]
-    positions = np.where(swapped[..., None, None], reflected[:, :, mirror], positions)
-    conf = np.where(swapped[..., None], conf[:, :, mirror], conf)
-    return positions, conf
+    return mirror_labels(np.where(swapped[..., None, None], reflected, positions), conf, swapped)
 
 
 def medium_noise(truth: np.ndarray, model: TrackerModel, per_frame: float, rng: np.random.Generator) -> np.ndarray:
